@@ -1,0 +1,56 @@
+"""ilc-opt: optimisation-centric iterative learning control on CasADi.
+
+The public names are re-exported here; each lives in a small module named
+for what it holds (see DESIGN.md).
+"""
+
+from .errors import (
+    DimensionError,
+    FileFormatError,
+    ILCError,
+    ModelError,
+    NonFiniteError,
+    ParameterError,
+    SolverError,
+    StepSizeError,
+)
+from .feedback import PID, closed_loop
+from .laws import GradientILC, OptimalGainGradientILC, PTypeILC, UpdateLaw, UpdateResult
+from .lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
+from .linear import LinearModel
+from .model import Model, Trajectory
+from .plant import LinearPlant, Plant, SimulatedPlant, TrialData
+from .runner import History, run_trials
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "PID",
+    "DimensionError",
+    "FileFormatError",
+    "GradientILC",
+    "History",
+    "ILCError",
+    "LiftedOperator",
+    "LinearModel",
+    "LinearPlant",
+    "Model",
+    "ModelError",
+    "NonFiniteError",
+    "OptimalGainGradientILC",
+    "PTypeILC",
+    "ParameterError",
+    "Plant",
+    "SimulatedPlant",
+    "SolverError",
+    "StepSizeError",
+    "Trajectory",
+    "TrialData",
+    "UpdateLaw",
+    "UpdateResult",
+    "closed_loop",
+    "from_lifted",
+    "lifted_matrix",
+    "run_trials",
+    "to_lifted",
+]

@@ -1,0 +1,51 @@
+"""The exception hierarchy of ilc-opt.
+
+Every error the toolkit raises on purpose is an :class:`ILCError`. Each
+subclass also inherits the matching built-in exception, so code that already
+catches ``ValueError`` or ``RuntimeError`` keeps working.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DimensionError",
+    "FileFormatError",
+    "ILCError",
+    "ModelError",
+    "NonFiniteError",
+    "ParameterError",
+    "SolverError",
+    "StepSizeError",
+]
+
+
+class ILCError(Exception):
+    """Base class of every error raised by ilc-opt."""
+
+
+class DimensionError(ILCError, ValueError):
+    """An array has the wrong shape, or two objects disagree on a size."""
+
+
+class NonFiniteError(ILCError, ValueError):
+    """An array holds NaN or inf where finite numbers are required."""
+
+
+class ModelError(ILCError, ValueError):
+    """A model cannot be used as asked (wrong kind, zero lifted matrix, ...)."""
+
+
+class ParameterError(ILCError, ValueError):
+    """A hyper-parameter, sample time or length is out of its valid range."""
+
+
+class StepSizeError(ParameterError):
+    """A learning gain lies outside the range that guarantees convergence."""
+
+
+class FileFormatError(ILCError, ValueError):
+    """A file is not what ilc-opt wrote (missing fields, wrong version, ...)."""
+
+
+class SolverError(ILCError, RuntimeError):
+    """A numerical solver failed."""

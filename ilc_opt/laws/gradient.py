@@ -1,0 +1,94 @@
+"""Gradient ILC, paper eq 25: ``u_{k+1} = u_k + β Gᵀ e_k``."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..errors import ParameterError, StepSizeError
+from ..lifted import LiftedOperator
+from ..linear import LinearModel
+from .base import LiftedLaw, UpdateResult, timed
+
+__all__ = ["GradientILC"]
+
+
+class GradientILC(LiftedLaw):
+    """Steepest descent on ``½‖e‖²`` (paper eqs 19–25) with a fixed gain ``β``.
+
+    The error evolves as ``e_{k+1} = (I − β G Gᵀ) e_k`` (eq 28), so the error
+    norm decreases monotonically for every ``e_0`` **iff**
+    ``0 < β < 2 / σ̄(G)²``. (Correction 3 to the paper, which states
+    ``2 / σ̄(G)``: the eigenvalues of ``β G Gᵀ`` are ``β σᵢ²``.)
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete model the law trusts (ILC signal to outputs).
+    beta : float, optional
+        Learning gain. Default ``1 / σ̄(G)²``, computed for each trial length.
+    allow_divergent : bool
+        Accept a ``beta`` outside ``(0, 2/σ̄(G)²)`` instead of raising
+        :class:`~ilc_opt.StepSizeError`.
+
+    Notes
+    -----
+    ``σ̄(G)`` depends on ``N``, so the check runs on the first update (or call
+    :meth:`step_bound` with ``N`` to check early). Each update costs one
+    adjoint and one forward simulation (for the predicted error), O(N).
+    """
+
+    name = "gradient"
+
+    def __init__(
+        self, model: LinearModel, beta: float | None = None, *, allow_divergent: bool = False
+    ) -> None:
+        super().__init__(model)
+        if beta is not None:
+            beta = float(beta)
+            if not np.isfinite(beta):
+                raise ParameterError(f"beta: expected a finite number, got {beta}")
+        self.beta = beta
+        self.allow_divergent = bool(allow_divergent)
+
+    def step_bound(self, N: int) -> float:
+        """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains."""
+        return 2.0 / self.operator(N).norm() ** 2
+
+    def _prepare(self, op: LiftedOperator) -> None:
+        if self.beta is None or self.allow_divergent:
+            return
+        bound = 2.0 / op.norm() ** 2
+        if not 0.0 < self.beta < bound:
+            raise StepSizeError(
+                f"beta: expected 0 < beta < 2/σ̄(G)² = {bound:.6g} for N={op.N} "
+                f"(monotone convergence), got {self.beta:.6g}; pass allow_divergent=True "
+                f"to run it anyway"
+            )
+
+    def gain(self, N: int) -> float:
+        """The gain used for trials of ``N`` samples."""
+        op = self.operator(N)
+        return self.beta if self.beta is not None else 1.0 / op.norm() ** 2
+
+    def update(
+        self,
+        u: Any,
+        e: Any,
+        y: Any = None,
+        signals: dict[str, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """``u + β Gᵀ e`` (eq 25), with the predicted ``‖(I − β G Gᵀ) e‖`` (eq 28)."""
+        start = time.perf_counter()
+        u, e, op = self._signals(u, e)
+        beta = self.gain(op.N)
+        direction = op.rmatvec(e)
+        predicted = e - beta * op.matvec(direction)
+        return UpdateResult(
+            u=u + beta * direction,
+            step=beta,
+            predicted_error_norm=float(np.linalg.norm(predicted)),
+            solve_time=timed(start),
+        )

@@ -1,0 +1,62 @@
+"""P-type (Arimoto) ILC: ``u_{k+1}(t) = u_k(t) + L e_k(t + r)``."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from .._checks import as_signal, check_finite
+from ..errors import DimensionError
+from .base import UpdateResult, timed
+
+__all__ = ["PTypeILC"]
+
+
+class PTypeILC:
+    """The simple model-free law the paper contrasts gradient ILC with.
+
+    ``u_{k+1}(t) = u_k(t) + L e_k(t + r)``: the error is shifted by the
+    relative degree ``r`` so that ``u(t)`` is corrected by the first output it
+    can move. Errors in ilc-opt already live on the shifted grid
+    ``y(r) ... y(N-1+r)`` (DESIGN.md), so column ``t`` of ``e`` *is*
+    ``e(t + r)`` and the update is ``u + L e`` column by column.
+
+    Parameters
+    ----------
+    gain : float or array_like
+        ``L``: a scalar (inputs and outputs paired one to one) or an ``(m, p)``
+        matrix. It converges for every ``N`` iff the spectral radius of
+        ``I − L h_r`` is below 1 (``h_r = C A^(r-1) B``); monotonically only
+        under much stronger conditions.
+    """
+
+    name = "p_type"
+
+    def __init__(self, gain: Any) -> None:
+        L = np.asarray(gain, dtype=float)
+        if L.ndim not in (0, 2):
+            raise DimensionError(
+                f"gain: expected a scalar or an (m, p) matrix, got shape {L.shape}"
+            )
+        check_finite(L, "gain")
+        self.gain = L
+
+    def update(
+        self,
+        u: Any,
+        e: Any,
+        y: Any = None,
+        signals: dict[str, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """``u + L e``; no model, so no predicted error."""
+        start = time.perf_counter()
+        e = as_signal(e, None, None, "e")
+        if self.gain.ndim == 0:
+            u = as_signal(u, e.shape[0], e.shape[1], "u")
+            return UpdateResult(u=u + self.gain * e, solve_time=timed(start))
+        m, p = self.gain.shape
+        e = as_signal(e, p, None, "e")
+        u = as_signal(u, m, e.shape[1], "u")
+        return UpdateResult(u=u + self.gain @ e, solve_time=timed(start))

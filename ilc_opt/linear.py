@@ -1,0 +1,267 @@
+"""Linear state-space models: ZOH discretisation, Markov parameters, relative degree.
+
+A :class:`LinearModel` is the model an update law trusts. Discrete models
+follow paper eq 18::
+
+    x(t+1) = A x(t) + B u(t),    y(t) = C x(t) + D u(t).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ._checks import as_signal, check_finite, positive_float, positive_int
+from ._sweep import StateSweep
+from .errors import DimensionError, ModelError
+
+__all__ = ["LinearModel"]
+
+
+def _names(names: Sequence[str] | None, size: int, prefix: str, what: str) -> tuple[str, ...]:
+    if names is None:
+        return tuple(f"{prefix}{i}" for i in range(size))
+    names = tuple(str(n) for n in names)
+    if len(names) != size:
+        raise DimensionError(f"{what}: expected {size} names, got {len(names)}: {names}")
+    return names
+
+
+class LinearModel:
+    """A linear time-invariant state-space model, continuous or discrete.
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        System matrices, shapes ``(n, n)``, ``(n, m)``, ``(p, n)``, ``(p, m)``.
+        ``D`` may be ``None`` (zero).
+    dt : float, optional
+        Sample time in seconds; ``None`` (the default) for a continuous model.
+    state_names, input_names, output_names : sequence of str, optional
+        Channel names; default ``x0, x1, ...``, ``u0, ...``, ``y0, ...``.
+
+    Examples
+    --------
+    >>> m = LinearModel([[0, 1], [0, 0]], [[0], [1]], [[1, 0]], None)
+    >>> m.discretize(0.1).relative_degree
+    1
+    """
+
+    def __init__(
+        self,
+        A: Any,
+        B: Any,
+        C: Any,
+        D: Any = None,
+        dt: float | None = None,
+        *,
+        state_names: Sequence[str] | None = None,
+        input_names: Sequence[str] | None = None,
+        output_names: Sequence[str] | None = None,
+    ) -> None:
+        A = np.atleast_2d(np.asarray(A, dtype=float))
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise DimensionError(f"A: expected a square matrix, got shape {A.shape}")
+        B = np.asarray(B, dtype=float).reshape(n, -1) if np.size(B) else np.zeros((n, 0))
+        C = np.atleast_2d(np.asarray(C, dtype=float))
+        if C.shape[1] != n:
+            raise DimensionError(f"C: expected {n} columns (the states), got shape {C.shape}")
+        m, p = B.shape[1], C.shape[0]
+        D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float).reshape(p, m)
+        for name, mat in (("A", A), ("B", B), ("C", C), ("D", D)):
+            check_finite(mat, name)
+        self._A, self._B, self._C, self._D = A, B, C, D
+        for mat in (A, B, C, D):
+            mat.setflags(write=False)
+        self._dt = None if dt is None else positive_float(dt, "dt")
+        self.state_names = _names(state_names, n, "x", "state_names")
+        self.input_names = _names(input_names, m, "u", "input_names")
+        self.output_names = _names(output_names, p, "y", "output_names")
+        self._relative_degree: int | None = None
+        self._sweeps: dict[int, StateSweep] = {}
+
+    # -- matrices and sizes -------------------------------------------------
+    A = property(lambda self: self._A, doc="State matrix, ``(n, n)``.")
+    B = property(lambda self: self._B, doc="Input matrix, ``(n, m)``.")
+    C = property(lambda self: self._C, doc="Output matrix, ``(p, n)``.")
+    D = property(lambda self: self._D, doc="Feedthrough matrix, ``(p, m)``.")
+    dt = property(lambda self: self._dt, doc="Sample time in s, ``None`` if continuous.")
+
+    @property
+    def n_states(self) -> int:
+        """Number of states ``n``."""
+        return self._A.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs ``m``."""
+        return self._B.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs ``p``."""
+        return self._C.shape[0]
+
+    @property
+    def is_discrete(self) -> bool:
+        """``True`` when the model has a sample time."""
+        return self._dt is not None
+
+    def __repr__(self) -> str:
+        kind = "continuous" if self._dt is None else f"discrete, dt={self._dt:g}"
+        return f"LinearModel(n={self.n_states}, m={self.n_inputs}, p={self.n_outputs}, {kind})"
+
+    def _with(self, **changes: Any) -> LinearModel:
+        kw = dict(
+            A=self._A,
+            B=self._B,
+            C=self._C,
+            D=self._D,
+            dt=self._dt,
+            state_names=self.state_names,
+            input_names=self.input_names,
+            output_names=self.output_names,
+        )
+        kw.update(changes)
+        return LinearModel(**kw)
+
+    # -- construction -------------------------------------------------------
+    @classmethod
+    def from_statespace(cls, obj: Any) -> LinearModel:
+        """Build a model from anything with ``A, B, C, D`` (and ``dt``) attributes.
+
+        This takes python-control's ``StateSpace`` (``dt = 0`` is continuous,
+        ``dt > 0`` discrete) without ilc-opt depending on python-control.
+        Channel names are taken from ``input_labels`` / ``output_labels`` /
+        ``state_labels`` when present.
+        """
+        try:
+            A, B, C, D = obj.A, obj.B, obj.C, obj.D
+        except AttributeError as exc:
+            raise ModelError(
+                f"from_statespace: expected an object with A, B, C, D attributes, "
+                f"got {type(obj).__name__} ({exc})"
+            ) from None
+        dt = getattr(obj, "dt", None)
+        if dt is True:
+            raise ModelError(
+                "from_statespace: the system is discrete with an unspecified sample "
+                "time (dt=True); give it a numeric dt"
+            )
+        dt = None if dt is None or dt == 0 else float(dt)
+        names = {}
+        for ours, theirs in (
+            ("state_names", "state_labels"),
+            ("input_names", "input_labels"),
+            ("output_names", "output_labels"),
+        ):
+            labels = getattr(obj, theirs, None)
+            if labels is not None:
+                names[ours] = list(labels)
+        return cls(np.asarray(A), np.asarray(B), np.asarray(C), np.asarray(D), dt, **names)
+
+    def discretize(self, dt: float) -> LinearModel:
+        """Exact zero-order-hold discretisation with sample time ``dt``.
+
+        Uses ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` (Van Loan), so
+        ``Ad = e^{A dt}`` and ``Bd = ∫₀^dt e^{A s} ds B`` exactly.
+        """
+        dt = positive_float(dt, "dt")
+        if self.is_discrete:
+            raise ModelError(f"discretize: the model is already discrete (dt={self._dt})")
+        n, m = self.n_states, self.n_inputs
+        block = np.zeros((n + m, n + m))
+        block[:n, :n] = self._A
+        block[:n, n:] = self._B
+        phi = scipy.linalg.expm(block * dt)
+        return self._with(A=phi[:n, :n], B=phi[:n, n:], dt=dt)
+
+    # -- Markov parameters ---------------------------------------------------
+    def markov_parameters(self, count: int) -> np.ndarray:
+        """The first ``count`` Markov parameters ``D, CB, CAB, CA²B, ...``.
+
+        Returns an array shaped ``(count, p, m)`` whose entry ``k`` is the
+        response ``y(k)`` to a unit impulse ``u(0)`` (``h_0 = D``,
+        ``h_k = C A^(k-1) B``); paper eq 20 writes ``g_k = h_(k+r)``.
+        """
+        count = positive_int(count, "count")
+        out = np.empty((count, self.n_outputs, self.n_inputs))
+        out[0] = self._D
+        AkB = self._B
+        for k in range(1, count):
+            out[k] = self._C @ AkB
+            AkB = self._A @ AkB
+        return out
+
+    @property
+    def relative_degree(self) -> int:
+        """Relative degree ``r``: the index of the first non-zero Markov parameter.
+
+        ``r = 0`` when ``D ≠ 0``, otherwise the smallest ``k ≥ 1`` with
+        ``C A^(k-1) B ≠ 0`` (DESIGN.md, time index). A parameter counts as zero
+        when its norm is below ``1e-10 · ‖C‖ ‖A‖^(k-1) ‖B‖``, which separates
+        structural zeros (e.g. ``CB = 0`` of a forward-Euler double integrator)
+        from rounding. For several channels this is the smallest delay over
+        all input/output pairs. Raises :class:`ModelError` when the first
+        ``n + 1`` parameters all vanish (then every one does, by
+        Cayley–Hamilton, and no input moves any output).
+        """
+        if self._relative_degree is None:
+            n = self.n_states
+            h = self.markov_parameters(n + 2)
+            normA = max(np.linalg.norm(self._A, 2), 1.0)
+            scale_cb = np.linalg.norm(self._C, 2) * np.linalg.norm(self._B, 2)
+            for k in range(n + 2):
+                scale = np.linalg.norm(self._D, 2) if k == 0 else scale_cb * normA ** (k - 1)
+                if scale > 0 and np.linalg.norm(h[k], 2) > 1e-10 * scale:
+                    self._relative_degree = k
+                    break
+            else:
+                raise ModelError(
+                    "relative_degree: every Markov parameter is zero, so the inputs "
+                    "cannot move the outputs"
+                )
+        return self._relative_degree
+
+    # -- simulation -----------------------------------------------------------
+    def simulate(self, u: Any, x0: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """Simulate the discrete model from ``x0`` (zeros by default).
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            Inputs ``u(0) ... u(N-1)``.
+        x0 : array_like, shape (n,), optional
+            Initial state.
+
+        Returns
+        -------
+        x : ndarray, shape (n, N + 1)
+            States ``x(0) ... x(N)``.
+        y : ndarray, shape (p, N)
+            Outputs ``y(0) ... y(N-1)``.
+        """
+        self._require_discrete("simulate")
+        u = as_signal(u, self.n_inputs, None, "u")
+        x0 = np.zeros(self.n_states) if x0 is None else np.asarray(x0, float).reshape(-1)
+        if x0.shape != (self.n_states,):
+            raise DimensionError(f"x0: expected {self.n_states} values, got {x0.shape}")
+        x = np.empty((self.n_states, u.shape[1] + 1))
+        x[:, 0] = x0
+        x[:, 1:] = self._sweep(u.shape[1])(x0, u)
+        y = self._C @ x[:, :-1] + self._D @ u
+        return x, y
+
+    def _sweep(self, N: int) -> StateSweep:
+        # Compiled once per trial length and kept on the (immutable) model.
+        if N not in self._sweeps:
+            self._sweeps[N] = StateSweep(self._A, self._B, N)
+        return self._sweeps[N]
+
+    def _require_discrete(self, what: str) -> None:
+        if not self.is_discrete:
+            raise ModelError(f"{what}: expected a discrete model; call discretize(dt) first")

@@ -1,0 +1,237 @@
+"""Plants: what runs one trial. All share the :class:`Plant` protocol.
+
+- :class:`SimulatedPlant`: a nonlinear :class:`~ilc_opt.Model` under a
+  :class:`~ilc_opt.PID`, with an actuator model (e.g. rotor-speed limits),
+  simulated in one compiled CasADi call per trial.
+- :class:`LinearPlant`: a discrete :class:`~ilc_opt.LinearModel`,
+  ``y = G u + free response + offset``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import casadi as ca
+import numpy as np
+
+from ._checks import as_signal, as_vector, positive_int
+from .errors import DimensionError, ModelError, ParameterError
+from .feedback import PID, IlcInput, LoopOutput, closed_loop
+from .lifted import LiftedOperator
+from .linear import LinearModel
+from .model import Model
+
+__all__ = ["LinearPlant", "Plant", "SimulatedPlant", "TrialData"]
+
+
+@dataclass(frozen=True)
+class TrialData:
+    """What one trial returns.
+
+    Attributes
+    ----------
+    y : ndarray, shape (p, N)
+        The outputs on the ILC time grid (``y(r) ... y(N-1+r)``).
+    signals : dict of str to ndarray
+        Logged signals, each shaped ``(k, N)`` (one column per input sample).
+    """
+
+    y: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """Anything that runs a trial: ``run(u)`` with ``u`` shaped ``(m, N)``."""
+
+    n_inputs: int
+    n_outputs: int
+
+    def run(self, u: np.ndarray) -> TrialData:
+        """Run one trial with ILC input ``u`` and return its outputs and logs."""
+        ...
+
+
+class SimulatedPlant:
+    """A nonlinear model in closed loop with a PID, one trial per :meth:`run`.
+
+    Each sample ``t = 0 ... N-1``: the PID sees ``y(t)`` and the setpoint
+    ``s(t) = reference[:, t]`` (the target of the next sample ``y(t+1)``, which
+    a bench knows in advance), the command ``u_total = u_op + u_pid (+ v)`` goes
+    through the actuator, and the model is integrated over ``dt`` by RK4 with
+    the applied input held. The ILC signal ``v`` is added to the PID output
+    (``ilc_input="feedforward"``) or to its setpoint (``"reference"``).
+
+    Parameters
+    ----------
+    model : Model
+        The plant, with as many inputs as outputs (one PID loop each).
+    pid : PID
+        The feedback controller; its ``dt`` is the trial's sample time.
+    reference : array_like, shape (p, N)
+        The PID setpoint on the output samples ``y(1) ... y(N)``.
+    x0 : array_like, optional
+        The state every trial starts from; zeros by default. It is also the
+        operating point of :meth:`linear_model`.
+    u_op : array_like, optional
+        Input at the operating point (trim), added to every command.
+    ilc_input : {"feedforward", "reference"}
+        Where the ILC signal enters.
+    actuator : casadi.Function, optional
+        ``u_command (m) -> (u_applied (m), extra signals...)``; every output
+        after the first is logged under its name. ``None`` applies the command
+        unchanged. When the applied input differs from the command, the PID
+        integrator of that channel is held (anti-windup).
+    substeps : int
+        RK4 sub-steps per sample.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        pid: PID,
+        reference: Any,
+        *,
+        x0: Any = None,
+        u_op: Any = None,
+        ilc_input: IlcInput = "feedforward",
+        actuator: ca.Function | None = None,
+        substeps: int = 4,
+    ) -> None:
+        if not model.n_inputs == model.n_outputs == pid.channels:
+            raise DimensionError(
+                f"SimulatedPlant: expected a model with {pid.channels} inputs and outputs "
+                f"(one per PID loop), got m={model.n_inputs}, p={model.n_outputs}"
+            )
+        if ilc_input not in ("feedforward", "reference"):
+            raise ParameterError(
+                f"ilc_input: expected 'feedforward' or 'reference', got {ilc_input!r}"
+            )
+        self.model, self.pid, self.ilc_input = model, pid, ilc_input
+        self.dt = pid.dt
+        self.reference = as_signal(reference, model.n_outputs, None, "reference")
+        self.N = self.reference.shape[1]
+        self.x0 = np.zeros(model.n_states) if x0 is None else as_vector(x0, model.n_states, "x0")
+        self.u_op = (
+            np.zeros(model.n_inputs) if u_op is None else as_vector(u_op, model.n_inputs, "u_op")
+        )
+        self.n_inputs = self.n_outputs = model.n_outputs
+        self.input_names = (
+            tuple(f"{n}_ff" for n in model.input_names)
+            if ilc_input == "feedforward"
+            else tuple(f"{n}_shift" for n in model.output_names)
+        )
+        self.output_names = model.output_names
+        self._signal_names, self._trial = self._compile(
+            actuator, positive_int(substeps, "substeps")
+        )
+        self.substeps = substeps
+
+    def _compile(
+        self, actuator: ca.Function | None, substeps: int
+    ) -> tuple[list[str], ca.Function]:
+        m, n, c = self.model.n_inputs, self.model.n_states, self.pid.channels
+        if actuator is not None and (
+            actuator.n_in() != 1 or actuator.size1_in(0) != m or actuator.size1_out(0) != m
+        ):
+            raise ModelError(
+                f"actuator: expected a CasADi function of one {m}-vector whose first "
+                f"output is a {m}-vector"
+            )
+        X = ca.SX.sym("X", n + self.pid.n_states)
+        s, v = ca.SX.sym("s", c), ca.SX.sym("v", c)
+        x, xc = X[:n], X[n:]
+        p = ca.DM(self.model.parameter_values)
+        y = self.model._h(x, p)
+        feedforward = self.ilc_input == "feedforward"
+        u_pid, _ = self.pid.step(xc, s if feedforward else s + v, y)
+        u_total = ca.DM(self.u_op) + u_pid + (v if feedforward else 0)
+        extras: list[Any] = []
+        names = ["u_pid", "u_total", "u_applied"]
+        if actuator is None:
+            u_applied = u_total
+        else:
+            res = actuator(u_total)
+            res = res if isinstance(res, tuple | list) else [res]
+            u_applied, extras = res[0], list(res[1:])
+            names += actuator.name_out()[1:]
+        hold = ca.fabs(u_applied - u_total) > 1e-12 * (1 + ca.fabs(u_total))
+        _, xc_next = self.pid.step(xc, s if feedforward else s + v, y, hold)
+        x_next = self.model.rk4_step(self.dt, substeps)(x, u_applied, p)
+        X_next = ca.vertcat(x_next, xc_next)
+        y_next = self.model._h(x_next, p)
+        outs = [X_next, y_next, u_pid, u_total, u_applied, *extras]
+        step = ca.Function("closed_loop_step", [X, s, v], outs)
+        return names, step.mapaccum("trial", self.N)
+
+    def run(self, u: Any) -> TrialData:
+        """Run one trial with ILC signal ``u`` shaped ``(p, N)``.
+
+        Returns the outputs ``y(1) ... y(N)`` and the logged signals
+        ``u_pid``, ``u_total`` (PID plus feedforward), ``u_applied`` (after the
+        actuator), the actuator's extra outputs (e.g. ``rotor_speeds``) and
+        ``x`` (the states ``x(1) ... x(N)``).
+        """
+        v = as_signal(u, self.n_inputs, self.N, "u")
+        n = self.model.n_states
+        y0 = self.model.output(self.x0)
+        X0 = np.concatenate([self.x0, self.pid.initial_state(y0)])
+        X, y, *logs = (
+            np.asarray(o).reshape(-1, self.N) for o in self._trial(X0, self.reference, v)
+        )
+        signals = dict(zip(self._signal_names, logs, strict=True))
+        signals["x"] = X[:n]
+        return TrialData(y=y, signals=signals)
+
+    def linear_model(self, output: LoopOutput = "y") -> LinearModel:
+        """The discrete closed loop from the ILC signal, linearised at ``(x0, u_op)``.
+
+        The model is linearised exactly (CasADi Jacobians), discretised by
+        zero-order hold with the PID's ``dt`` and closed with the PID's exact
+        linear form (:func:`~ilc_opt.closed_loop`). ``output="u_total"`` gives
+        the total input (PID plus feedforward) instead of the outputs. The
+        actuator's limits are not in it: it is the small-signal model.
+        """
+        lin = self.model.linearize(self.x0, self.u_op).discretize(self.dt)
+        return closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
+
+
+class LinearPlant:
+    """A discrete linear plant: ``y = G u + free response of x0 + offset``.
+
+    Parameters
+    ----------
+    model : LinearModel
+        Discrete model from the ILC signal to the outputs.
+    offset : array_like, shape (p, N), optional
+        The trial-invariant part of the output (e.g. the response to the
+        reference through the closed loop). It fixes ``N``.
+    x0 : array_like, optional
+        Initial state of every trial; zeros by default.
+    """
+
+    def __init__(self, model: LinearModel, offset: Any = None, x0: Any = None) -> None:
+        model._require_discrete("LinearPlant")
+        self.model, self.dt = model, model.dt
+        self.n_inputs, self.n_outputs = model.n_inputs, model.n_outputs
+        self.input_names, self.output_names = model.input_names, model.output_names
+        self.offset = None if offset is None else as_signal(offset, model.n_outputs, None, "offset")
+        self.x0 = np.zeros(model.n_states) if x0 is None else as_vector(x0, model.n_states, "x0")
+        self._operators: dict[int, LiftedOperator] = {}
+
+    def operator(self, N: int) -> LiftedOperator:
+        """The lifted operator of this plant over ``N`` samples (kept once built)."""
+        if N not in self._operators:
+            self._operators[N] = LiftedOperator(self.model, N)
+        return self._operators[N]
+
+    def run(self, u: Any) -> TrialData:
+        """Outputs ``y(r) ... y(N-1+r)`` for ILC input ``u`` shaped ``(m, N)``."""
+        N = None if self.offset is None else self.offset.shape[1]
+        u = as_signal(u, self.n_inputs, N, "u")
+        op = self.operator(u.shape[1])
+        y = op.matvec(u) + op.free_response(self.x0)
+        if self.offset is not None:
+            y = y + self.offset
+        return TrialData(y=y, signals={"u_total": u})

@@ -1,0 +1,285 @@
+"""Run ILC trial by trial: :func:`run_trials` and the :class:`History` it returns."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._checks import as_signal, check_finite, positive_int
+from .errors import DimensionError, FileFormatError, NonFiniteError
+from .laws.base import UpdateLaw
+from .plant import Plant
+
+__all__ = ["History", "run_trials"]
+
+_FORMAT = "ilc-opt-history"
+_VERSION = 1
+
+
+@dataclass
+class History:
+    """Everything measured and decided over a run of trials.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (trials, m, N)
+        The ILC input of each trial.
+    outputs : ndarray, shape (trials, p, N)
+        The measured outputs of each trial.
+    errors : ndarray, shape (trials, p, N)
+        ``reference − outputs``.
+    reference : ndarray, shape (p, N)
+        The reference tracked.
+    signals : dict of str to ndarray
+        Logged plant signals, each shaped ``(trials, k, N)``.
+    steps, predicted_error_norms, update_times : ndarray, shape (trials,)
+        Per update: the gain used, the law's predicted ``‖e_{k+1}‖`` and the
+        wall time; the entry of trial ``k`` describes the update made after
+        it (NaN after the last trial, or where a law reports none).
+    dt : float or None
+        Sample time, for time axes.
+    input_names, output_names : tuple of str
+    law : str
+        The law's ``name``.
+    metadata : dict
+        Free-form JSON-serialisable notes, saved with the history.
+    """
+
+    inputs: np.ndarray
+    outputs: np.ndarray
+    errors: np.ndarray
+    reference: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    steps: np.ndarray | None = None
+    predicted_error_norms: np.ndarray | None = None
+    update_times: np.ndarray | None = None
+    dt: float | None = None
+    input_names: tuple[str, ...] = ()
+    output_names: tuple[str, ...] = ()
+    law: str = ""
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        trials = self.inputs.shape[0]
+        nan = np.full(trials, np.nan)
+        for name in ("steps", "predicted_error_norms", "update_times"):
+            if getattr(self, name) is None:
+                setattr(self, name, nan.copy())
+        if not self.output_names:
+            self.output_names = tuple(f"y{i}" for i in range(self.outputs.shape[1]))
+        if not self.input_names:
+            self.input_names = tuple(f"u{i}" for i in range(self.inputs.shape[1]))
+
+    @property
+    def trials(self) -> int:
+        """Number of trials run."""
+        return self.inputs.shape[0]
+
+    @property
+    def error_norms(self) -> np.ndarray:
+        """2-norm of each trial's whole error (all channels and samples), ``(trials,)``."""
+        return np.linalg.norm(self.errors.reshape(self.trials, -1), axis=1)
+
+    @property
+    def channel_error_norms(self) -> np.ndarray:
+        """2-norm of each channel's error per trial, ``(trials, p)``."""
+        return np.linalg.norm(self.errors, axis=2)
+
+    def time(self) -> np.ndarray:
+        """Times of the output samples ``y(1) ... y(N)`` (sample indices if ``dt`` is None)."""
+        N = self.outputs.shape[2]
+        return (np.arange(1, N + 1)) * (self.dt if self.dt is not None else 1.0)
+
+    # -- plots ----------------------------------------------------------------
+    def plot_convergence(self, *, baseline: Any = None, channels: bool = False, ax: Any = None):
+        """Error norm against trial on a log scale; returns the matplotlib Axes.
+
+        Parameters
+        ----------
+        baseline : float or sequence of float, optional
+            A reference level (e.g. PID alone) drawn as a dashed line; one per
+            channel when ``channels`` is true.
+        channels : bool
+            Plot one line per output channel instead of the total norm.
+        ax : matplotlib Axes, optional
+        """
+        from .plotting import plot_convergence
+
+        return plot_convergence(self, baseline=baseline, channels=channels, ax=ax)
+
+    def plot_tracking(self, trials: Any = None, *, channels: Any = None, axes: Any = None):
+        """Outputs of selected trials against the reference, one panel per channel.
+
+        Parameters
+        ----------
+        trials : sequence of int, optional
+            1-based trial numbers; default first, a middle one and the last.
+        channels : sequence of int or str, optional
+            Channels to show; default all.
+        axes : sequence of matplotlib Axes, optional
+        """
+        from .plotting import plot_tracking
+
+        return plot_tracking(self, trials=trials, channels=channels, axes=axes)
+
+    # -- files ----------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the history to one ``.npz`` file (arrays plus JSON metadata).
+
+        The file is written to a temporary name, flushed to disk and renamed,
+        so an interrupted save never leaves a half-written file under
+        ``path``. Returns the path written.
+        """
+        path = Path(path)
+        meta = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "dt": self.dt,
+            "input_names": list(self.input_names),
+            "output_names": list(self.output_names),
+            "law": self.law,
+            "signals": sorted(self.signals),
+            "metadata": self.metadata,
+        }
+        arrays = {
+            "inputs": self.inputs,
+            "outputs": self.outputs,
+            "errors": self.errors,
+            "reference": self.reference,
+            "steps": self.steps,
+            "predicted_error_norms": self.predicted_error_norms,
+            "update_times": self.update_times,
+            **{f"signal__{k}": v for k, v in self.signals.items()},
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, __metadata__=np.array(json.dumps(meta)), **arrays)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> History:
+        """Read a file written by :meth:`save`."""
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise FileFormatError(
+                f"{path}: expected an ilc-opt History .npz file ({exc})"
+            ) from None
+        with data:
+            if "__metadata__" not in data:
+                raise FileFormatError(
+                    f"{path}: expected an ilc-opt History file, found no metadata"
+                )
+            meta = json.loads(str(data["__metadata__"]))
+            if meta.get("format") != _FORMAT or meta.get("version") != _VERSION:
+                raise FileFormatError(
+                    f"{path}: expected format {_FORMAT!r} version {_VERSION}, "
+                    f"got {meta.get('format')!r} version {meta.get('version')!r}"
+                )
+            arrays = {k: data[k] for k in data.files if k != "__metadata__"}
+        signals = {name: arrays.pop(f"signal__{name}") for name in meta["signals"]}
+        return cls(
+            **arrays,
+            signals=signals,
+            dt=meta["dt"],
+            input_names=tuple(meta["input_names"]),
+            output_names=tuple(meta["output_names"]),
+            law=meta["law"],
+            metadata=meta["metadata"],
+        )
+
+
+def run_trials(
+    plant: Plant,
+    law: UpdateLaw,
+    reference: Any,
+    trials: int,
+    u0: Any = None,
+) -> History:
+    """Run ``trials`` trials of ILC and return their :class:`History`.
+
+    Trial 1 uses ``u0`` (zeros by default); after each trial but the last the
+    law computes the next input from the trial's input, error
+    ``e = reference − y``, outputs and logged signals.
+
+    Parameters
+    ----------
+    plant : Plant
+        Runs a trial: ``plant.run(u)`` with ``u`` shaped ``(m, N)``.
+    law : UpdateLaw
+        Computes the next input.
+    reference : array_like, shape (p, N)
+        The target on the output samples of the time convention (for
+        relative degree 1: ``y(1) ... y(N)``).
+    trials : int
+        Number of trials, at least 1.
+    u0 : array_like, shape (m, N), optional
+        Input of the first trial.
+
+    Raises
+    ------
+    NonFiniteError
+        When a trial's outputs or a law's next input hold NaN or inf; the
+        run stops there instead of learning from it.
+    """
+    trials = positive_int(trials, "trials")
+    reference = as_signal(reference, plant.n_outputs, None, "reference")
+    N = reference.shape[1]
+    u = np.zeros((plant.n_inputs, N)) if u0 is None else as_signal(u0, plant.n_inputs, N, "u0")
+    inputs, outputs, logs, updates = [], [], [], []
+    for k in range(1, trials + 1):
+        data = plant.run(u)
+        y = np.asarray(data.y, dtype=float)
+        if y.shape != reference.shape:
+            raise DimensionError(
+                f"trial {k}: expected plant outputs of shape {reference.shape}, got {y.shape}"
+            )
+        try:
+            check_finite(y, f"trial {k} outputs")
+        except NonFiniteError as exc:
+            raise NonFiniteError(f"{exc}; stopping instead of learning from it") from None
+        inputs.append(u)
+        outputs.append(y)
+        logs.append(data.signals)
+        if k == trials:
+            break
+        result = law.update(u, reference - y, y=y, signals=data.signals)
+        check_finite(result.u, f"next input after trial {k} ({law.name})")
+        u = np.asarray(result.u, dtype=float)
+        updates.append(result)
+    nan = np.full(trials, np.nan)
+    steps, predicted, times = nan.copy(), nan.copy(), nan.copy()
+    for i, res in enumerate(updates):
+        steps[i] = np.nan if res.step is None else res.step
+        predicted[i] = np.nan if res.predicted_error_norm is None else res.predicted_error_norm
+        times[i] = res.solve_time
+    names = set.intersection(*(set(s) for s in logs)) if logs else set()
+    outputs_arr = np.stack(outputs)
+    return History(
+        inputs=np.stack(inputs),
+        outputs=outputs_arr,
+        errors=reference[None] - outputs_arr,
+        reference=reference,
+        signals={n: np.stack([s[n] for s in logs]) for n in sorted(names)},
+        steps=steps,
+        predicted_error_norms=predicted,
+        update_times=times,
+        dt=getattr(plant, "dt", None),
+        input_names=tuple(getattr(plant, "input_names", ())),
+        output_names=tuple(getattr(plant, "output_names", ())),
+        law=getattr(law, "name", type(law).__name__),
+    )

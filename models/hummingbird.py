@@ -1,0 +1,234 @@
+"""AscTec Hummingbird on a 3-DOF attitude bench (paper eq 9, eqs 14–17).
+
+Frame and rotor layout (DESIGN.md): body axes x forward, y left, z up;
+rotor 1 front (CW seen from above), 2 left (CCW), 3 back (CW), 4 right (CCW).
+The bench holds the position, so only the attitude ``(φ, θ, ψ)`` and the body
+rates ``(p, q, r)`` move; the collective thrust is held at ``params.thrust``.
+
+Corrections to the paper implemented here
+------------------------------------------
+1. **Eq 14, yaw row.** The paper's ``[d d d d]`` gives no yaw torque: the
+   reaction torques of counter-rotating rotors cancel only with alternating
+   signs. We use ``τψ = d (Ω1² − Ω2² + Ω3² − Ω4²)`` (see :func:`mixer_matrix`).
+2. **Gyroscopic signs in eqs 15–16.** With the spin directions above and z up,
+   the rotors' angular momentum is ``h = −Jp Ωr e_z`` with
+   ``Ωr = Ω1 − Ω2 + Ω3 − Ω4`` (CW about z-up is negative). Euler's equation
+   ``I ω̇ = τ − ω × Iω − ω × h`` and ``ω × h = (−q Jp Ωr, p Jp Ωr, 0)`` give
+   ``+q Jp Ωr / Ixx`` in ``ṗ`` but ``−p Jp Ωr / Iyy`` in ``q̇``; the paper
+   prints ``+`` in both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ilc_opt import Model, ParameterError
+from ilc_opt._checks import as_signal
+
+__all__ = [
+    "HummingbirdParams",
+    "attitude_model",
+    "mixer_matrix",
+    "rotor_actuator",
+    "rotor_speeds",
+    "torques_from_rotor_speeds",
+]
+
+#: Standard gravity, m/s².
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class HummingbirdParams:
+    """Physical constants of the AscTec Hummingbird.
+
+    Attributes
+    ----------
+    Ixx, Iyy, Izz : float
+        Body inertias, kg·m² (paper Table I: 10.7e-3, 10.7e-3, 18.4e-3).
+    Jp : float
+        Rotor inertia about its axis, kg·m² (Table I: 47e-6).
+    mass : float
+        kg (Table I: 0.547).
+    arm_length : float
+        Centre to rotor axis, m (Table I: 0.168).
+    thrust_coeff : float
+        ``b`` in ``T_i = b Ω_i²``, N·s² (5.572e-6; 6.11e-8 N/rpm² from Michael,
+        Mellinger, Lindsey, Kumar, "The GRASP multiple micro-UAV testbed",
+        IEEE Robotics & Automation Magazine, 2010, converted to rad/s).
+    drag_coeff : float
+        ``d`` in ``Q_i = d Ω_i²``, N·m·s² (1.368e-7; 1.5e-9 N·m/rpm², same source).
+    omega_min, omega_max : float
+        Rotor speed limits, rad/s (1075 and 8600 rpm: the AscTec Hummingbird
+        SDK's motor command mapping).
+    thrust : float
+        The collective thrust held on the bench, N; defaults to ``mass · g``
+        (hover, about 490.7 rad/s per rotor).
+    """
+
+    Ixx: float = 10.7e-3
+    Iyy: float = 10.7e-3
+    Izz: float = 18.4e-3
+    Jp: float = 47e-6
+    mass: float = 0.547
+    arm_length: float = 0.168
+    thrust_coeff: float = 5.572e-6
+    drag_coeff: float = 1.368e-7
+    omega_min: float = 1075 * 2 * np.pi / 60
+    omega_max: float = 8600 * 2 * np.pi / 60
+    thrust: float = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.thrust is None:
+            object.__setattr__(self, "thrust", self.mass * GRAVITY)
+        for name in (
+            "Ixx",
+            "Iyy",
+            "Izz",
+            "Jp",
+            "mass",
+            "arm_length",
+            "thrust_coeff",
+            "drag_coeff",
+            "omega_min",
+            "omega_max",
+            "thrust",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ParameterError(
+                    f"HummingbirdParams.{name}: expected a positive number, got {value!r}"
+                )
+        if self.omega_min >= self.omega_max:
+            raise ParameterError(
+                f"HummingbirdParams: expected omega_min < omega_max, got "
+                f"{self.omega_min} >= {self.omega_max}"
+            )
+
+
+def mixer_matrix(params: HummingbirdParams | None = None) -> np.ndarray:
+    """The corrected eq 14: ``[T, τφ, τθ, τψ]ᵀ = M [Ω1², Ω2², Ω3², Ω4²]ᵀ``.
+
+    ``T = b ΣΩi²``, ``τφ = l b (Ω2² − Ω4²)``, ``τθ = l b (Ω3² − Ω1²)`` and
+    ``τψ = d (Ω1² − Ω2² + Ω3² − Ω4²)``. The paper's yaw row ``[d d d d]``
+    (correction 1 in the module docstring) would make ``M`` singular in yaw.
+    """
+    params = HummingbirdParams() if params is None else params
+    b, d, lb = params.thrust_coeff, params.drag_coeff, params.arm_length * params.thrust_coeff
+    return np.array(
+        [
+            [b, b, b, b],
+            [0.0, lb, 0.0, -lb],
+            [-lb, 0.0, lb, 0.0],
+            [d, -d, d, -d],
+        ]
+    )
+
+
+def _squared_speeds(u, params: HummingbirdParams):
+    """``Ω²`` (4 rows) for torques ``u`` (3 rows) at the held thrust; numpy or CasADi."""
+    Minv = np.linalg.inv(mixer_matrix(params))
+    if isinstance(u, ca.SX | ca.MX):
+        return ca.mtimes(ca.DM(Minv[:, :1] * params.thrust), ca.DM.ones(1, u.shape[1])) + ca.mtimes(
+            ca.DM(Minv[:, 1:]), u
+        )
+    return Minv[:, :1] * params.thrust + Minv[:, 1:] @ u
+
+
+def rotor_speeds(u: np.ndarray, params: HummingbirdParams | None = None) -> np.ndarray:
+    """Rotor speeds (rad/s) that give body torques ``u`` at the held thrust.
+
+    Inverts the corrected eq 14 (:func:`mixer_matrix`) for
+    ``[params.thrust, τφ, τθ, τψ]``.
+
+    Parameters
+    ----------
+    u : array_like, shape (3, N)
+        Torques ``τφ, τθ, τψ`` in N·m.
+
+    Returns
+    -------
+    ndarray, shape (4, N)
+        ``Ω1 ... Ω4``. A demand that would need a negative ``Ωi²`` (reverse
+        thrust) is returned as ``−sqrt(|Ωi²|)``, so it shows below every limit
+        instead of vanishing; :func:`torques_from_rotor_speeds` inverts this.
+    """
+    params = HummingbirdParams() if params is None else params
+    u = as_signal(u, 3, None, "u")
+    sq = _squared_speeds(u, params)
+    return np.sign(sq) * np.sqrt(np.abs(sq))
+
+
+def torques_from_rotor_speeds(
+    omega: np.ndarray, params: HummingbirdParams | None = None
+) -> np.ndarray:
+    """Body torques ``(3, N)`` from rotor speeds ``(4, N)`` (eq 14, corrected).
+
+    The inverse of :func:`rotor_speeds`: uses ``Ωi |Ωi|`` for ``Ωi²``.
+    """
+    params = HummingbirdParams() if params is None else params
+    omega = as_signal(omega, 4, None, "omega")
+    return mixer_matrix(params)[1:] @ (omega * np.abs(omega))
+
+
+def rotor_actuator(params: HummingbirdParams | None = None, clip: bool = True) -> ca.Function:
+    """The rotors as an actuator for :class:`ilc_opt.SimulatedPlant`.
+
+    A CasADi function ``u_command (3) -> (u_applied (3), rotor_speeds (4))``.
+    With ``clip`` each ``Ωi`` is held in ``[omega_min, omega_max]`` and the
+    applied torques are those the clipped speeds produce; without it the
+    command passes unchanged.
+    """
+    params = HummingbirdParams() if params is None else params
+    u = ca.SX.sym("u_command", 3)
+    sq = _squared_speeds(u, params)
+    if clip:
+        sq = ca.fmin(ca.fmax(sq, params.omega_min**2), params.omega_max**2)
+        applied = ca.mtimes(ca.DM(mixer_matrix(params)[1:]), sq)
+        speeds = ca.sqrt(sq)
+    else:
+        applied = u
+        speeds = ca.sign(sq) * ca.sqrt(ca.fabs(sq))
+    return ca.Function(
+        "rotors", [u], [applied, speeds], ["u_command"], ["u_applied", "rotor_speeds"]
+    )
+
+
+def attitude_model(params: HummingbirdParams | None = None) -> Model:
+    """The 3-DOF attitude dynamics: eq 9 (kinematics) and eqs 15–17 (rates).
+
+    States ``phi, theta, psi, p, q, r`` (rad, rad/s); inputs the body torques
+    ``tau_phi, tau_theta, tau_psi`` (``u2, u3, u4`` of eq 14, N·m); outputs
+    ``phi, theta, psi``::
+
+        φ̇ = p + sinφ tanθ q + cosφ tanθ r                          (eq 9)
+        θ̇ = cosφ q − sinφ r
+        ψ̇ = (sinφ q + cosφ r) / cosθ
+        ṗ = (τφ + q r (Iyy − Izz) + q Jp Ωr) / Ixx                 (eq 15)
+        q̇ = (τθ + p r (Izz − Ixx) − p Jp Ωr) / Iyy                 (eq 16, sign corrected)
+        ṙ = (τψ + p q (Ixx − Iyy)) / Izz                           (eq 17)
+
+    ``Ωr = Ω1 − Ω2 + Ω3 − Ω4`` uses the rotor speeds that the corrected eq 14
+    gives for the held thrust and the torques (corrections 1 and 2 of the
+    module docstring).
+    """
+    params = HummingbirdParams() if params is None else params
+    names = ("phi", "theta", "psi", "p", "q", "r")
+    x = ca.vertcat(*(ca.SX.sym(n) for n in names))
+    u = ca.vertcat(*(ca.SX.sym(n) for n in ("tau_phi", "tau_theta", "tau_psi")))
+    phi, theta, _psi, p, q, r = (x[i] for i in range(6))
+    omega = ca.sqrt(ca.fmax(_squared_speeds(u, params), 0.0))
+    omega_r = omega[0] - omega[1] + omega[2] - omega[3]
+    P = params
+    rhs = ca.vertcat(
+        p + ca.sin(phi) * ca.tan(theta) * q + ca.cos(phi) * ca.tan(theta) * r,
+        ca.cos(phi) * q - ca.sin(phi) * r,
+        (ca.sin(phi) * q + ca.cos(phi) * r) / ca.cos(theta),
+        (u[0] + q * r * (P.Iyy - P.Izz) + q * P.Jp * omega_r) / P.Ixx,
+        (u[1] + p * r * (P.Izz - P.Ixx) - p * P.Jp * omega_r) / P.Iyy,
+        (u[2] + p * q * (P.Ixx - P.Iyy)) / P.Izz,
+    )
+    return Model(x, u, rhs, x[:3], output_names=names[:3], name="hummingbird-3dof")
