@@ -90,20 +90,30 @@ class PID:
         y0 = per_channel(y0, self.channels, "y0")
         return np.concatenate([np.zeros(2 * self.channels), y0])
 
-    def step(self, state: Any, setpoint: Any, y: Any, hold: Any = 0) -> tuple[Any, Any]:
-        """One sample of the controller as CasADi expressions.
-
-        Returns ``(u, next_state)``; ``hold`` (per channel, 0 or 1) freezes
-        the integrator (anti-windup).
-        """
+    def _split(self, state: Any) -> tuple[Any, Any, Any]:
         c = self.channels
-        z, d_prev, y_prev = state[:c], state[c : 2 * c], state[2 * c :]
-        e = setpoint - y
+        return state[:c], state[c : 2 * c], state[2 * c :]
+
+    def _derivative(self, d_prev: Any, y: Any, y_prev: Any) -> Any:
         a = self.tf / (self.tf + self.dt)
-        d = a * d_prev - ca.DM(self.kd / (self.tf + self.dt)) * (y - y_prev)
-        u = ca.DM(self.kp) * e + ca.DM(self.ki) * z + d
-        z_next = z + self.dt * e * (1 - hold)
-        return u, ca.vertcat(z_next, d, y)
+        return a * d_prev - ca.DM(self.kd / (self.tf + self.dt)) * (y - y_prev)
+
+    def output(self, state: Any, setpoint: Any, y: Any) -> Any:
+        """The control ``u(t)`` as a CasADi expression."""
+        z, d_prev, y_prev = self._split(state)
+        d = self._derivative(d_prev, y, y_prev)
+        return ca.DM(self.kp) * (setpoint - y) + ca.DM(self.ki) * z + d
+
+    def advance(self, state: Any, setpoint: Any, y: Any, hold: Any = 0) -> Any:
+        """The next controller state as a CasADi expression; ``hold`` (per
+        channel, 0 or 1) freezes the integrator (anti-windup)."""
+        z, d_prev, y_prev = self._split(state)
+        z_next = z + self.dt * (setpoint - y) * (1 - hold)
+        return ca.vertcat(z_next, self._derivative(d_prev, y, y_prev), y)
+
+    def step(self, state: Any, setpoint: Any, y: Any, hold: Any = 0) -> tuple[Any, Any]:
+        """One sample: ``(u, next_state)`` as CasADi expressions."""
+        return self.output(state, setpoint, y), self.advance(state, setpoint, y, hold)
 
     def matrices(self) -> dict[str, np.ndarray]:
         """The controller as a linear system (integrator not held)::

@@ -145,7 +145,8 @@ class SimulatedPlant:
         p = ca.DM(self.model.parameter_values)
         y = self.model._h(x, p)
         feedforward = self.ilc_input == "feedforward"
-        u_pid, _ = self.pid.step(xc, s if feedforward else s + v, y)
+        setpoint = s if feedforward else s + v
+        u_pid = self.pid.output(xc, setpoint, y)
         u_total = ca.DM(self.u_op) + u_pid + (v if feedforward else 0)
         extras: list[Any] = []
         names = ["u_pid", "u_total", "u_applied"]
@@ -157,7 +158,7 @@ class SimulatedPlant:
             u_applied, extras = res[0], list(res[1:])
             names += actuator.name_out()[1:]
         hold = ca.fabs(u_applied - u_total) > 1e-12 * (1 + ca.fabs(u_total))
-        _, xc_next = self.pid.step(xc, s if feedforward else s + v, y, hold)
+        xc_next = self.pid.advance(xc, setpoint, y, hold)
         x_next = self.model.rk4_step(self.dt, substeps)(x, u_applied, p)
         X_next = ca.vertcat(x_next, xc_next)
         y_next = self.model._h(x_next, p)

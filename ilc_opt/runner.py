@@ -175,6 +175,8 @@ class History:
         """Read a file written by :meth:`save`."""
         try:
             data = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise
         except (OSError, ValueError) as exc:
             raise FileFormatError(
                 f"{path}: expected an ilc-opt History .npz file ({exc})"

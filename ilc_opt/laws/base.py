@@ -89,11 +89,7 @@ class LiftedLaw:
         """The lifted operator over ``N`` samples (built on first use)."""
         if N not in self._operators:
             self._operators[N] = LiftedOperator(self.model, N)
-            self._prepare(self._operators[N])
         return self._operators[N]
-
-    def _prepare(self, op: LiftedOperator) -> None:
-        """Hook run once per trial length (e.g. to check a step size)."""
 
     def _signals(self, u: Any, e: Any) -> tuple[np.ndarray, np.ndarray, LiftedOperator]:
         e = np.asarray(e, dtype=float)

@@ -57,7 +57,7 @@ class GradientILC(LiftedLaw):
         """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains."""
         return 2.0 / self.operator(N).norm() ** 2
 
-    def _prepare(self, op: LiftedOperator) -> None:
+    def _check_beta(self, op: LiftedOperator) -> None:
         if self.beta is None or self.allow_divergent:
             return
         bound = 2.0 / op.norm() ** 2
@@ -71,6 +71,7 @@ class GradientILC(LiftedLaw):
     def gain(self, N: int) -> float:
         """The gain used for trials of ``N`` samples."""
         op = self.operator(N)
+        self._check_beta(op)
         return self.beta if self.beta is not None else 1.0 / op.norm() ** 2
 
     def update(
