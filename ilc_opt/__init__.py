@@ -4,10 +4,12 @@ The public names are re-exported here; each lives in a small module named
 for what it holds (see DESIGN.md).
 """
 
+from .constraints import ConstraintSet, SignalConstraint
 from .errors import (
     DimensionError,
     FileFormatError,
     ILCError,
+    InfeasibleError,
     ModelError,
     NonFiniteError,
     ParameterError,
@@ -15,7 +17,16 @@ from .errors import (
     StepSizeError,
 )
 from .feedback import PID, closed_loop
-from .laws import GradientILC, OptimalGainGradientILC, PTypeILC, UpdateLaw, UpdateResult
+from .laws import (
+    ConstrainedNormOptimalILC,
+    GradientILC,
+    NormOptimalILC,
+    OptimalGainGradientILC,
+    ProjectedGradientILC,
+    PTypeILC,
+    UpdateLaw,
+    UpdateResult,
+)
 from .lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from .linear import LinearModel
 from .model import Model, Trajectory
@@ -26,21 +37,27 @@ __version__ = "0.1.0"
 
 __all__ = [
     "PID",
+    "ConstrainedNormOptimalILC",
+    "ConstraintSet",
     "DimensionError",
     "FileFormatError",
     "GradientILC",
     "History",
     "ILCError",
+    "InfeasibleError",
     "LiftedOperator",
     "LinearModel",
     "LinearPlant",
     "Model",
     "ModelError",
     "NonFiniteError",
+    "NormOptimalILC",
     "OptimalGainGradientILC",
     "PTypeILC",
     "ParameterError",
     "Plant",
+    "ProjectedGradientILC",
+    "SignalConstraint",
     "SimulatedPlant",
     "SolverError",
     "StepSizeError",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .errors import DimensionError, NonFiniteError, ParameterError
@@ -67,6 +69,8 @@ def positive_int(value: object, name: str) -> int:
 
 def positive_float(value: object, name: str) -> float:
     """Return ``value`` as a positive finite ``float``."""
+    if isinstance(value, bool):
+        raise ParameterError(f"{name}: expected a positive number, got {value!r}")
     try:
         out = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -74,3 +78,46 @@ def positive_float(value: object, name: str) -> float:
     if not np.isfinite(out) or out <= 0:
         raise ParameterError(f"{name}: expected a positive finite number, got {value!r}")
     return out
+
+
+def weight_matrix(
+    value: Any, size: int, name: str, *, definite: bool
+) -> tuple[np.ndarray, float | None]:
+    """A weight as a symmetric ``(size, size)`` matrix, plus its value if it was a scalar.
+
+    A scalar must be positive; a matrix symmetric and positive definite
+    (``definite``) or positive semi-definite.
+    """
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"{name}: expected a positive number or a ({size}, {size}) matrix, got {value!r}"
+        ) from None
+    if arr.ndim == 0:
+        scalar = positive_float(arr, name)
+        return scalar * np.eye(size), scalar
+    if arr.shape != (size, size):
+        raise DimensionError(
+            f"{name}: expected a positive scalar or a ({size}, {size}) matrix, got shape "
+            f"{arr.shape} (for per-channel weights pass np.diag(weights))"
+        )
+    check_finite(arr, name)
+    asym = float(np.max(np.abs(arr - arr.T)))
+    if asym > 1e-12 * max(1.0, float(np.max(np.abs(arr)))):
+        raise ParameterError(
+            f"{name}: expected a symmetric matrix, got max |{name} − {name}ᵀ| = {asym:.3g}"
+        )
+    arr = 0.5 * (arr + arr.T)
+    low = float(np.linalg.eigvalsh(arr)[0])
+    scale = max(float(np.max(np.abs(arr))), np.finfo(float).tiny)
+    if definite and low <= 0:
+        raise ParameterError(
+            f"{name}: expected a positive definite matrix, got smallest eigenvalue {low:.3g}"
+        )
+    if not definite and low < -1e-12 * scale:
+        raise ParameterError(
+            f"{name}: expected a positive semi-definite matrix, got smallest eigenvalue {low:.3g}"
+        )
+    arr.setflags(write=False)
+    return arr, None

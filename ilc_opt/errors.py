@@ -11,6 +11,7 @@ __all__ = [
     "DimensionError",
     "FileFormatError",
     "ILCError",
+    "InfeasibleError",
     "ModelError",
     "NonFiniteError",
     "ParameterError",
@@ -49,3 +50,7 @@ class FileFormatError(ILCError, ValueError):
 
 class SolverError(ILCError, RuntimeError):
     """A numerical solver failed."""
+
+
+class InfeasibleError(SolverError):
+    """The constraints of an optimisation problem cannot all hold."""

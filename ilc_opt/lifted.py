@@ -153,7 +153,7 @@ class LiftedOperator:
                     k=1,
                     which="LM",
                     return_singular_vectors=False,
-                    rng=np.random.default_rng(0),
+                    v0=np.ones(min(self.shape)),  # deterministic start
                 )
                 self._norm = float(s[0])
         return self._norm

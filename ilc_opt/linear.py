@@ -66,12 +66,20 @@ class LinearModel:
         n = A.shape[0]
         if A.shape != (n, n):
             raise DimensionError(f"A: expected a square matrix, got shape {A.shape}")
-        B = np.asarray(B, dtype=float).reshape(n, -1) if np.size(B) else np.zeros((n, 0))
+        B = np.asarray(B, dtype=float)
+        if B.ndim == 1 and B.size == n:
+            B = B.reshape(n, 1)
+        if B.ndim != 2 or B.shape[0] != n:
+            raise DimensionError(f"B: expected {n} rows (the states), got shape {B.shape}")
         C = np.atleast_2d(np.asarray(C, dtype=float))
-        if C.shape[1] != n:
+        if C.ndim != 2 or C.shape[1] != n:
             raise DimensionError(f"C: expected {n} columns (the states), got shape {C.shape}")
         m, p = B.shape[1], C.shape[0]
-        D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float).reshape(p, m)
+        D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float)
+        if D.ndim == 0 and p == m == 1:
+            D = D.reshape(1, 1)
+        if D.shape != (p, m):
+            raise DimensionError(f"D: expected shape ({p}, {m}), got {D.shape}")
         for name, mat in (("A", A), ("B", B), ("C", C), ("D", D)):
             check_finite(mat, name)
         self._A, self._B, self._C, self._D = A, B, C, D
@@ -264,4 +272,7 @@ class LinearModel:
 
     def _require_discrete(self, what: str) -> None:
         if not self.is_discrete:
-            raise ModelError(f"{what}: expected a discrete model; call discretize(dt) first")
+            raise ModelError(
+                f"{what}: expected a discrete model, got a continuous one (dt=None); "
+                f"call discretize(dt) first"
+            )

@@ -43,10 +43,14 @@ class TrialData:
 
 @runtime_checkable
 class Plant(Protocol):
-    """Anything that runs a trial: ``run(u)`` with ``u`` shaped ``(m, N)``."""
+    """Anything that runs a trial: ``run(u)`` with ``u`` shaped ``(m, N)``.
+
+    ``relative_degree`` says which samples ``run`` reports: ``y(r) ... y(N-1+r)``.
+    """
 
     n_inputs: int
     n_outputs: int
+    relative_degree: int
 
     def run(self, u: np.ndarray) -> TrialData:
         """Run one trial with ILC input ``u`` and return its outputs and logs."""
@@ -117,6 +121,7 @@ class SimulatedPlant:
             np.zeros(model.n_inputs) if u_op is None else as_vector(u_op, model.n_inputs, "u_op")
         )
         self.n_inputs = self.n_outputs = model.n_outputs
+        self.relative_degree = 1  # outputs y(1) ... y(N); checked in linear_model()
         self.input_names = (
             tuple(f"{n}_ff" for n in model.input_names)
             if ilc_input == "feedforward"
@@ -193,9 +198,23 @@ class SimulatedPlant:
         linear form (:func:`~ilc_opt.closed_loop`). ``output="u_total"`` gives
         the total input (PID plus feedforward) instead of the outputs. The
         actuator's limits are not in it: it is the small-signal model.
+
+        Raises
+        ------
+        ModelError
+            When the closed loop's relative degree is not 1, so that its lifted
+            ``G`` would not describe the samples ``y(1) ... y(N)`` that
+            :meth:`run` reports.
         """
         lin = self.model.linearize(self.x0, self.u_op).discretize(self.dt)
-        return closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
+        loop = closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
+        if output == "y" and loop.relative_degree != 1:
+            raise ModelError(
+                f"linear_model: the closed loop has relative degree {loop.relative_degree}, "
+                f"but this plant reports y(1) ... y(N) (relative degree 1); with "
+                f"ilc_input='reference' give the PID a proportional gain"
+            )
+        return loop
 
 
 class LinearPlant:
@@ -220,6 +239,11 @@ class LinearPlant:
         self.offset = None if offset is None else as_signal(offset, model.n_outputs, None, "offset")
         self.x0 = np.zeros(model.n_states) if x0 is None else as_vector(x0, model.n_states, "x0")
         self._operators: dict[int, LiftedOperator] = {}
+
+    @property
+    def relative_degree(self) -> int:
+        """``r`` of the model: :meth:`run` reports ``y(r) ... y(N-1+r)``."""
+        return self.model.relative_degree
 
     def operator(self, N: int) -> LiftedOperator:
         """The lifted operator of this plant over ``N`` samples (kept once built)."""

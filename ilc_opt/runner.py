@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ._checks import as_signal, check_finite, positive_int
-from .errors import DimensionError, FileFormatError, NonFiniteError
+from .errors import DimensionError, FileFormatError, ILCError, NonFiniteError
 from .laws.base import UpdateLaw
 from .plant import Plant
 
@@ -20,6 +20,15 @@ __all__ = ["History", "run_trials"]
 
 _FORMAT = "ilc-opt-history"
 _VERSION = 1
+_ARRAYS = (
+    "inputs",
+    "outputs",
+    "errors",
+    "reference",
+    "steps",
+    "predicted_error_norms",
+    "update_times",
+)
 
 
 @dataclass
@@ -44,6 +53,8 @@ class History:
         it (NaN after the last trial, or where a law reports none).
     dt : float or None
         Sample time, for time axes.
+    relative_degree : int
+        ``r`` of the plant: the outputs are ``y(r) ... y(N-1+r)``.
     input_names, output_names : tuple of str
     law : str
         The law's ``name``.
@@ -60,6 +71,7 @@ class History:
     predicted_error_norms: np.ndarray | None = None
     update_times: np.ndarray | None = None
     dt: float | None = None
+    relative_degree: int = 1
     input_names: tuple[str, ...] = ()
     output_names: tuple[str, ...] = ()
     law: str = ""
@@ -92,9 +104,9 @@ class History:
         return np.linalg.norm(self.errors, axis=2)
 
     def time(self) -> np.ndarray:
-        """Times of the output samples ``y(1) ... y(N)`` (sample indices if ``dt`` is None)."""
+        """Times of the output samples ``y(r) ... y(N-1+r)`` (indices if ``dt`` is None)."""
         N = self.outputs.shape[2]
-        return (np.arange(1, N + 1)) * (self.dt if self.dt is not None else 1.0)
+        return (np.arange(N) + self.relative_degree) * (self.dt if self.dt is not None else 1.0)
 
     # -- plots ----------------------------------------------------------------
     def plot_convergence(self, *, baseline: Any = None, channels: bool = False, ax: Any = None):
@@ -141,6 +153,7 @@ class History:
             "format": _FORMAT,
             "version": _VERSION,
             "dt": self.dt,
+            "relative_degree": self.relative_degree,
             "input_names": list(self.input_names),
             "output_names": list(self.output_names),
             "law": self.law,
@@ -193,11 +206,16 @@ class History:
                     f"got {meta.get('format')!r} version {meta.get('version')!r}"
                 )
             arrays = {k: data[k] for k in data.files if k != "__metadata__"}
+        missing = [k for k in _ARRAYS if k not in arrays]
+        missing += [f"signal__{n}" for n in meta.get("signals", []) if f"signal__{n}" not in arrays]
+        if missing:
+            raise FileFormatError(f"{path}: expected arrays {missing} in the file, found none")
         signals = {name: arrays.pop(f"signal__{name}") for name in meta["signals"]}
         return cls(
-            **arrays,
+            **{k: arrays[k] for k in _ARRAYS},
             signals=signals,
             dt=meta["dt"],
+            relative_degree=int(meta.get("relative_degree", 1)),
             input_names=tuple(meta["input_names"]),
             output_names=tuple(meta["output_names"]),
             law=meta["law"],
@@ -211,6 +229,8 @@ def run_trials(
     reference: Any,
     trials: int,
     u0: Any = None,
+    *,
+    save_to: str | os.PathLike | None = None,
 ) -> History:
     """Run ``trials`` trials of ILC and return their :class:`History`.
 
@@ -231,17 +251,35 @@ def run_trials(
         Number of trials, at least 1.
     u0 : array_like, shape (m, N), optional
         Input of the first trial.
+    save_to : path, optional
+        Where to :meth:`History.save` the history when the run ends, also
+        when a law fails part-way.
 
     Raises
     ------
+    DimensionError
+        When the reference, ``u0`` or the law's model do not fit the plant.
     NonFiniteError
         When a trial's outputs or a law's next input hold NaN or inf; the
         run stops there instead of learning from it.
+    ILCError
+        Any error of the law (an infeasible QP, a solver failure) ends the
+        run: the error, re-raised with the trial number in its message,
+        carries the trials so far as ``error.history`` (saved to
+        ``save_to`` if given).
     """
     trials = positive_int(trials, "trials")
+    model = getattr(law, "model", None)
+    if model is not None and (model.n_inputs, model.n_outputs) != (plant.n_inputs, plant.n_outputs):
+        raise DimensionError(
+            f"run_trials: the law's model has {model.n_inputs} inputs and {model.n_outputs} "
+            f"outputs, but the plant has {plant.n_inputs} inputs and {plant.n_outputs} outputs"
+        )
     reference = as_signal(reference, plant.n_outputs, None, "reference")
     N = reference.shape[1]
     u = np.zeros((plant.n_inputs, N)) if u0 is None else as_signal(u0, plant.n_inputs, N, "u0")
+    if hasattr(law, "check_initial"):
+        law.check_initial(u)  # constraint sets that cannot be met: before any trial
     inputs, outputs, logs, updates = [], [], [], []
     for k in range(1, trials + 1):
         data = plant.run(u)
@@ -259,10 +297,26 @@ def run_trials(
         logs.append(data.signals)
         if k == trials:
             break
-        result = law.update(u, reference - y, y=y, signals=data.signals)
-        check_finite(result.u, f"next input after trial {k} ({law.name})")
+        try:
+            result = law.update(u, reference - y, y=y, signals=data.signals)
+            check_finite(result.u, f"next input after trial {k} ({law.name})")
+        except ILCError as exc:
+            history = _history(plant, law, reference, inputs, outputs, logs, updates)
+            if save_to is not None:
+                history.save(save_to)
+            failed = type(exc)(f"update after trial {k} ({law.name}) failed: {exc}")
+            failed.history, failed.trial = history, k
+            raise failed from exc
         u = np.asarray(result.u, dtype=float)
         updates.append(result)
+    history = _history(plant, law, reference, inputs, outputs, logs, updates)
+    if save_to is not None:
+        history.save(save_to)
+    return history
+
+
+def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
+    trials = len(inputs)
     nan = np.full(trials, np.nan)
     steps, predicted, times = nan.copy(), nan.copy(), nan.copy()
     for i, res in enumerate(updates):
@@ -281,6 +335,7 @@ def run_trials(
         predicted_error_norms=predicted,
         update_times=times,
         dt=getattr(plant, "dt", None),
+        relative_degree=int(getattr(plant, "relative_degree", 1)),
         input_names=tuple(getattr(plant, "input_names", ())),
         output_names=tuple(getattr(plant, "output_names", ())),
         law=getattr(law, "name", type(law).__name__),

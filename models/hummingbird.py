@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ilc_opt import Model, ParameterError
+from ilc_opt import LinearModel, Model, ParameterError, SignalConstraint
 from ilc_opt._checks import as_signal
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "attitude_model",
     "mixer_matrix",
     "rotor_actuator",
+    "rotor_speed_limits",
     "rotor_speeds",
     "torques_from_rotor_speeds",
 ]
@@ -232,3 +233,50 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
         (u[2] + p * q * (P.Ixx - P.Iyy)) / P.Izz,
     )
     return Model(x, u, rhs, x[:3], output_names=names[:3], name="hummingbird-3dof")
+
+
+def rotor_speed_limits(
+    total_input_model: LinearModel,
+    params: HummingbirdParams | None = None,
+    *,
+    omega_min: float | None = None,
+    omega_max: float | None = None,
+    signal: str = "u_total",
+) -> SignalConstraint:
+    """Rotor-speed limits ``Ω_min ≤ Ωi(t) ≤ Ω_max`` as linear constraints for the QP laws.
+
+    By the corrected eq 14 the squared rotor speeds are affine in the total
+    torques at the held thrust, ``Ω² = M⁻¹[T; τ] = c + T τ``, so the limits
+    ``Ω_min² ≤ c + T τ_total ≤ Ω_max²`` are linear in the total torque
+    command (PID plus feedforward). The prediction of the next trial's total
+    torque starts from the logged ``u_total`` of the last trial.
+
+    Parameters
+    ----------
+    total_input_model : LinearModel
+        Discrete model from the ILC signal to the total torques, e.g.
+        ``SimulatedPlant.linear_model(output="u_total")``.
+    params : HummingbirdParams, optional
+        Physical constants; default ``HummingbirdParams()``.
+    omega_min, omega_max : float, optional
+        Limits in rad/s; default ``params.omega_min`` and ``params.omega_max``.
+    signal : str
+        The logged signal holding the total torques.
+    """
+    params = HummingbirdParams() if params is None else params
+    lo = params.omega_min if omega_min is None else float(omega_min)
+    hi = params.omega_max if omega_max is None else float(omega_max)
+    if not 0 <= lo < hi:
+        raise ParameterError(
+            f"rotor_speed_limits: expected 0 <= omega_min < omega_max, got {lo}, {hi}"
+        )
+    Minv = np.linalg.inv(mixer_matrix(params))
+    return SignalConstraint(
+        signal=signal,
+        model=total_input_model,
+        lower=lo**2,
+        upper=hi**2,
+        matrix=Minv[:, 1:],
+        offset=Minv[:, 0] * params.thrust,
+        label="rotor speeds squared",
+    )

@@ -1,15 +1,21 @@
 """Update laws, one file each, all behind the :class:`UpdateLaw` protocol."""
 
 from .base import LiftedLaw, UpdateLaw, UpdateResult
+from .constrained import ConstrainedNormOptimalILC
 from .gradient import GradientILC
+from .norm_optimal import NormOptimalILC
 from .optimal_gain import OptimalGainGradientILC
+from .projected_gradient import ProjectedGradientILC
 from .ptype import PTypeILC
 
 __all__ = [
+    "ConstrainedNormOptimalILC",
     "GradientILC",
     "LiftedLaw",
+    "NormOptimalILC",
     "OptimalGainGradientILC",
     "PTypeILC",
+    "ProjectedGradientILC",
     "UpdateLaw",
     "UpdateResult",
 ]

@@ -12,7 +12,27 @@ from ..lifted import LiftedOperator
 from ..linear import LinearModel
 from .base import LiftedLaw, UpdateResult, timed
 
-__all__ = ["GradientILC"]
+__all__ = ["GradientILC", "checked_gain"]
+
+
+def checked_gain(op: LiftedOperator, beta: float | None, allow_divergent: bool) -> float:
+    """``beta``, or ``1/σ̄(G)²`` when it is ``None``, checked against ``(0, 2/σ̄(G)²)``.
+
+    Raises
+    ------
+    StepSizeError
+        When ``beta`` is outside the range and ``allow_divergent`` is false.
+    """
+    if beta is None:
+        return 1.0 / op.norm() ** 2
+    bound = 2.0 / op.norm() ** 2
+    if not allow_divergent and not 0.0 < beta < bound:
+        raise StepSizeError(
+            f"beta: expected 0 < beta < 2/σ̄(G)² = {bound:.6g} for N={op.N} "
+            f"(monotone convergence), got {beta:.6g}; pass allow_divergent=True "
+            f"to run it anyway"
+        )
+    return beta
 
 
 class GradientILC(LiftedLaw):
@@ -35,8 +55,9 @@ class GradientILC(LiftedLaw):
 
     Notes
     -----
-    ``σ̄(G)`` depends on ``N``, so the check runs on the first update (or call
-    :meth:`step_bound` with ``N`` to check early). Each update costs one
+    ``σ̄(G)`` depends on ``N``, so ``beta`` is checked at each update (σ̄ is
+    computed once per ``N``); :meth:`step_bound` gives the bound for a trial
+    length. Each update costs one
     adjoint and one forward simulation (for the predicted error), O(N).
     """
 
@@ -57,22 +78,9 @@ class GradientILC(LiftedLaw):
         """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains."""
         return 2.0 / self.operator(N).norm() ** 2
 
-    def _check_beta(self, op: LiftedOperator) -> None:
-        if self.beta is None or self.allow_divergent:
-            return
-        bound = 2.0 / op.norm() ** 2
-        if not 0.0 < self.beta < bound:
-            raise StepSizeError(
-                f"beta: expected 0 < beta < 2/σ̄(G)² = {bound:.6g} for N={op.N} "
-                f"(monotone convergence), got {self.beta:.6g}; pass allow_divergent=True "
-                f"to run it anyway"
-            )
-
     def gain(self, N: int) -> float:
         """The gain used for trials of ``N`` samples."""
-        op = self.operator(N)
-        self._check_beta(op)
-        return self.beta if self.beta is not None else 1.0 / op.norm() ** 2
+        return checked_gain(self.operator(N), self.beta, self.allow_divergent)
 
     def update(
         self,

@@ -1,0 +1,120 @@
+"""Shared machinery of the QP-based laws: constraint set, sparse QP per trial, warm start."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..constraints import ConstraintSet, SignalConstraint
+from ..linear import LinearModel
+from ..qp import QPResult, SparsePrediction, solve_qp
+from .base import LiftedLaw, UpdateResult, timed
+
+#: OSQP settings used unless the user passes ``solver_settings``. Polishing
+#: (an exact solve on the detected active set) makes active constraints hold
+#: to rounding; OSQP's plain ADMM at tighter tolerances often ends "solved
+#: inaccurate" on these problems.
+OSQP_DEFAULTS = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100_000, "polish": True}
+
+
+class QPLaw(LiftedLaw):
+    """Base of the laws that solve one sparse QP per trial.
+
+    Subclasses build the objective ``(P, q)`` from :meth:`prepared` and pass it
+    to :meth:`_solve`; :attr:`_needs_outputs` says whether the objective needs
+    the sparse prediction of the law's own outputs.
+    """
+
+    _needs_outputs = True
+
+    def __init__(
+        self,
+        model: LinearModel,
+        *,
+        u_min: Any = None,
+        u_max: Any = None,
+        du_max: Any = None,
+        y_min: Any = None,
+        y_max: Any = None,
+        constraints: Sequence[SignalConstraint] = (),
+        solver: str = "osqp",
+        solver_settings: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(model)
+        self.constraint_set = ConstraintSet(
+            model,
+            u_min=u_min,
+            u_max=u_max,
+            du_max=du_max,
+            y_min=y_min,
+            y_max=y_max,
+            constraints=constraints,
+        )
+        self.solver = solver
+        defaults = OSQP_DEFAULTS if solver == "osqp" else {}
+        self.solver_settings = {**defaults, **(solver_settings or {})}
+        self._qp: dict[int, tuple] = {}
+        self._warm: dict[int, np.ndarray] = {}
+
+    def check_initial(self, u0: np.ndarray) -> None:
+        """Refuse a first input that violates the input bounds (before any trial)."""
+        self.constraint_set.check_initial(np.asarray(u0, dtype=float))
+
+    def prepared(self, N: int) -> tuple:
+        """Per trial length: prediction, constraint structure, dynamics, output map."""
+        if N not in self._qp:
+            models = ([self.model] if self._needs_outputs else []) + self.constraint_set.models()
+            pred = SparsePrediction(self.model.n_inputs, N, models)
+            M = pred.output_map(self.model) if self._needs_outputs else None
+            structure = self.constraint_set.structure(pred)
+            self._qp[N] = (pred, structure, pred.dynamics(), M)
+        return self._qp[N]
+
+    def _solve(
+        self,
+        u: np.ndarray,
+        e: np.ndarray,
+        y: Any,
+        signals: Any,
+        objective: tuple[sp.spmatrix, np.ndarray],
+        start: float,
+        extra: dict[str, Any],
+    ) -> UpdateResult:
+        """Solve ``min ½ zᵀ P z + qᵀ z`` under the constraints and return the update."""
+        N = e.shape[1]
+        pred, structure, Aeq, _ = self.prepared(N)
+        P, q = objective
+        G, h, lb, ub = self.constraint_set.rows(pred, structure, u, y, signals)
+        result: QPResult = solve_qp(
+            P,
+            q,
+            G=G,
+            h=h,
+            A=Aeq if Aeq.shape[0] else None,
+            b=np.zeros(Aeq.shape[0]) if Aeq.shape[0] else None,
+            lb=lb,
+            ub=ub,
+            solver=self.solver,
+            initvals=self._warm.get(N),
+            **self.solver_settings,
+        )
+        self._warm[N] = result.x
+        du = pred.input_part(result.x)
+        op = self.operator(N)
+        predicted = e - op.matvec(du)
+        return UpdateResult(
+            u=u + du,
+            predicted_error_norm=float(np.linalg.norm(predicted)),
+            status=result.status,
+            solve_time=timed(start),
+            info={"qp": result, **extra},
+            step=extra.get("step"),
+        )
+
+
+def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:
+    """``I_N ⊗ W``: a per-sample weight repeated over the trial (time-major)."""
+    return sp.kron(sp.eye(N), W, format="csr")

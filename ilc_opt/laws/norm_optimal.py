@@ -1,0 +1,306 @@
+"""Norm-optimal ILC (Amann, Owens, Rogers 1996): lifted and causal Riccati forms."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from .._checks import positive_int, weight_matrix
+from .._sweep import _SX_MAX_STATES
+from ..errors import ParameterError, SolverError
+from ..lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
+from ..linear import LinearModel
+from .base import LiftedLaw, UpdateResult, timed
+
+__all__ = ["NormOptimalILC"]
+
+_METHODS = ("auto", "lifted", "riccati")
+
+#: ``method="auto"`` uses the dense lifted solve while ``N · max(m, p)`` is at most this.
+_AUTO_LIFTED_MAX = 600
+
+
+@dataclass(frozen=True)
+class _LiftedFactor:
+    """Cholesky factor of ``GᵀQ̄G + R̄`` and the dense ``G`` for one ``N``."""
+
+    G: np.ndarray
+    factor: tuple[np.ndarray, bool]
+
+
+@dataclass(frozen=True)
+class _RiccatiSweeps:
+    """The compiled per-trial sweeps for one ``N`` with their time-varying data."""
+
+    backward: ca.Function
+    forward: ca.Function
+    K: ca.DM  # K(i) column-major in column i, shape (m n, N)
+    K_rev: ca.DM  # the same, time-reversed
+    Ruu_inv_rev: ca.DM  # Ruu(i)⁻¹ column-major, time-reversed, shape (m m, N)
+
+
+class NormOptimalILC(LiftedLaw):
+    """Norm-optimal ILC: each input minimises the next error plus the input change.
+
+    The next input ``u_{k+1} = u_k + Δu`` minimises, on the model
+    ``e_{k+1} = e_k − G Δu`` (Amann, Owens and Rogers 1996)::
+
+        J(Δu) = ‖e_{k+1}‖²_Q + ‖Δu‖²_R
+              = Σ_t e_{k+1}(t)ᵀ Q e_{k+1}(t) + Δu(t)ᵀ R Δu(t),
+
+    whose minimiser is, with ``Q̄ = I_N ⊗ Q`` and ``R̄ = I_N ⊗ R``::
+
+        Δu = (Gᵀ Q̄ G + R̄)⁻¹ Gᵀ Q̄ e_k.
+
+    **Convergence.** ``Δu = 0`` is admissible, so on the model
+    ``‖e_{k+1}‖²_Q + ‖Δu‖²_R ≤ ‖e_k‖²_Q``: the error decreases monotonically
+    in the ``Q``-norm for any positive weights and any ``N``, with no step
+    size to tune. For ``Q = q I``, ``R = r I`` and the SVD ``G = U Σ Vᵀ``,
+    ``e_{k+1} = U diag(1 / (1 + σᵢ² q / r)) Uᵀ e_k`` (see :meth:`contraction`).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete model the law trusts (ILC signal to outputs).
+    Q : float or array_like, shape (p, p)
+        Error weight per sample: a positive scalar (``Q = q I``) or a
+        symmetric positive semi-definite matrix.
+    R : float or array_like, shape (m, m)
+        Weight on the input change per sample: a positive scalar or a
+        symmetric positive definite matrix.
+    method : {"auto", "lifted", "riccati"}
+        ``"lifted"``: the dense solve above. ``"riccati"``: the causal
+        time-domain form (see Notes). ``"auto"``: ``"lifted"`` when
+        ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``. Both give the same
+        ``Δu`` up to rounding.
+
+    Notes
+    -----
+    Costs, for ``n`` states and trials of ``N`` samples:
+
+    - ``"lifted"``: builds the dense ``G`` and Cholesky-factors
+      ``Gᵀ Q̄ G + R̄`` once per ``N`` (O(N² m p) memory, O(N³ m³) time);
+      each trial is then one triangular solve pair, O(N² m²).
+    - ``"riccati"``: O(N) time and memory, no ``N × N`` matrix. With
+      ``C̃ = C A^r``, ``D̃ = C A^(r−1) B`` for relative degree ``r ≥ 1``
+      (``C̃ = C``, ``D̃ = D`` for ``r = 0``), the outputs are
+      ``y(r+i) = C̃ x(i) + D̃ Δu(i)`` with ``x(0) = 0``,
+      ``x(i+1) = A x(i) + B Δu(i)``, so ``J`` is a finite-horizon LQ
+      tracking cost with a cross term. A trial-independent Riccati sweep,
+      run once per ``N`` (a Python loop over the samples, O(N n³)), gives,
+      from ``P(N) = 0``::
+
+          Ruu(i) = R + D̃ᵀ Q D̃ + Bᵀ P(i+1) B
+          Sxu(i) = C̃ᵀ Q D̃ + Aᵀ P(i+1) B
+          K(i)   = Ruu(i)⁻¹ Sxu(i)ᵀ
+          P(i)   = C̃ᵀ Q C̃ + Aᵀ P(i+1) A − Sxu(i) Ruu(i)⁻¹ Sxu(i)ᵀ.
+
+      Each trial then runs two compiled CasADi sweeps, O(N n (n + m + p)):
+      backwards from ``ξ(N) = 0``::
+
+          g(i) = D̃ᵀ Q e_k(i) + Bᵀ ξ(i+1),     k(i) = Ruu(i)⁻¹ g(i)
+          ξ(i) = Aᵀ ξ(i+1) + C̃ᵀ Q e_k(i) − K(i)ᵀ g(i)
+               = (A − B K(i))ᵀ ξ(i+1) + (C̃ − D̃ K(i))ᵀ Q e_k(i),
+
+      and forwards from ``x(0) = 0``: ``Δu(i) = −K(i) x(i) + k(i)``,
+      ``x(i+1) = A x(i) + B Δu(i)``.
+
+    Both forms, and the dense ``G`` used by the lifted one, are cached per
+    trial length. The predicted error ``e_k − G Δu`` is computed matrix-free
+    by :meth:`~ilc_opt.LiftedOperator.matvec`.
+
+    References
+    ----------
+    N. Amann, D. H. Owens, E. Rogers, "Iterative learning control for
+    discrete-time systems with exponential rate of convergence", IEE Proc.
+    Control Theory Appl. 143(2), 217–224, 1996.
+    """
+
+    name = "norm_optimal"
+
+    def __init__(self, model: LinearModel, Q: Any, R: Any, *, method: str = "auto") -> None:
+        super().__init__(model)
+        if not isinstance(method, str) or method not in _METHODS:
+            raise ParameterError(
+                f"method: expected one of {', '.join(map(repr, _METHODS))}, got {method!r}"
+            )
+        self.method = method
+        self._Q, self._q = weight_matrix(Q, model.n_outputs, "Q", definite=False)
+        self._R, self._r = weight_matrix(R, model.n_inputs, "R", definite=True)
+        self._lifted: dict[int, _LiftedFactor] = {}
+        self._riccati: dict[int, _RiccatiSweeps] = {}
+
+    Q = property(lambda self: self._Q, doc="Error weight per sample, ``(p, p)``.")
+    R = property(lambda self: self._R, doc="Input-change weight per sample, ``(m, m)``.")
+
+    def method_for(self, N: int) -> str:
+        """The implementation used for trials of ``N`` samples: ``"lifted"`` or ``"riccati"``."""
+        N = positive_int(N, "N")
+        if self.method != "auto":
+            return self.method
+        size = N * max(self.model.n_inputs, self.model.n_outputs)
+        return "lifted" if size <= _AUTO_LIFTED_MAX else "riccati"
+
+    def contraction(self, N: int) -> np.ndarray:
+        """Predicted error contraction per singular value of ``G``: ``1 / (1 + σᵢ² q / r)``.
+
+        For scalar weights ``Q = q I``, ``R = r I`` the error component along
+        the ``i``-th left singular vector of ``G`` is multiplied by this factor
+        every trial (on the model); components outside the range of ``G``
+        (when ``p > m``) do not change. Uses a dense SVD of ``G``, so it is
+        meant for small ``N`` (O(N³) time).
+
+        Returns
+        -------
+        ndarray, shape (N min(m, p),)
+            One factor per singular value, in the order of ``numpy.linalg.svd``
+            (largest ``σᵢ`` first, so smallest factor first).
+
+        Raises
+        ------
+        ParameterError
+            When ``Q`` or ``R`` was given as a matrix.
+        """
+        N = positive_int(N, "N")
+        if self._q is None or self._r is None:
+            raise ParameterError(
+                "contraction: expected scalar weights Q = q and R = r, got a matrix weight; "
+                "the per-singular-value factors hold only for Q = q I, R = r I"
+            )
+        G = self._lifted[N].G if N in self._lifted else lifted_matrix(self.model, N)
+        sigma = np.linalg.svd(G, compute_uv=False)
+        return 1.0 / (1.0 + sigma**2 * self._q / self._r)
+
+    def update(
+        self,
+        u: Any,
+        e: Any,
+        y: Any = None,
+        signals: dict[str, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """``u + Δu`` with ``Δu`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R``.
+
+        Returns the predicted ``‖e − G Δu‖`` (2-norm) and, in ``info``, the
+        implementation used (``"method"``) and the minimal cost ``J``
+        (``"cost"``).
+        """
+        start = time.perf_counter()
+        u, e, op = self._signals(u, e)
+        method = self.method_for(op.N)
+        du = self._lifted_step(e, op) if method == "lifted" else self._riccati_step(e, op)
+        predicted = e - op.matvec(du)
+        cost = float(np.sum(predicted * (self._Q @ predicted)) + np.sum(du * (self._R @ du)))
+        return UpdateResult(
+            u=u + du,
+            predicted_error_norm=float(np.linalg.norm(predicted)),
+            solve_time=timed(start),
+            info={"method": method, "cost": cost},
+        )
+
+    # -- lifted form ----------------------------------------------------------
+    def _lifted_factor(self, N: int) -> _LiftedFactor:
+        if N not in self._lifted:
+            p, m = self.model.n_outputs, self.model.n_inputs
+            G = lifted_matrix(self.model, N)
+            QG = np.einsum("ab,ibj->iaj", self._Q, G.reshape(N, p, N * m)).reshape(N * p, N * m)
+            H = G.T @ QG + np.kron(np.eye(N), self._R)
+            try:
+                factor = scipy.linalg.cho_factor(0.5 * (H + H.T))
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(
+                    f"NormOptimalILC: expected GᵀQ̄G + R̄ to be positive definite for N={N}, "
+                    f"but its Cholesky factorisation failed ({exc})"
+                ) from None
+            self._lifted[N] = _LiftedFactor(G=G, factor=factor)
+        return self._lifted[N]
+
+    def _lifted_step(self, e: np.ndarray, op: LiftedOperator) -> np.ndarray:
+        lifted = self._lifted_factor(op.N)
+        rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
+        return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs)
+
+    # -- causal (Riccati) form ------------------------------------------------
+    def _shifted_output(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(C̃, D̃)`` with ``y(r+i) = C̃ x(i) + D̃ Δu(i)``."""
+        A, B, C = self.model.A, self.model.B, self.model.C
+        r = self.model.relative_degree
+        if r == 0:
+            return C, self.model.D
+        Cr = C @ np.linalg.matrix_power(A, r - 1)
+        return Cr @ A, Cr @ B
+
+    def _riccati_sweeps(self, N: int) -> _RiccatiSweeps:
+        if N in self._riccati:
+            return self._riccati[N]
+        A, B = self.model.A, self.model.B
+        Ct, Dt = self._shifted_output()
+        Q, R = self._Q, self._R
+        n, m = B.shape
+        # Trial-independent backward Riccati sweep: a Python loop over the N
+        # samples, run once per trial length (O(N n³)), never per trial.
+        CQC, CQD, DQD = Ct.T @ Q @ Ct, Ct.T @ Q @ Dt, Dt.T @ Q @ Dt
+        K = np.empty((N, m, n))
+        Rinv = np.empty((N, m, m))
+        P = np.zeros((n, n))
+        eye = np.eye(m)
+        for i in range(N - 1, -1, -1):
+            PB = P @ B
+            Ruu = R + DQD + B.T @ PB
+            Sxu = CQD + A.T @ PB
+            try:
+                factor = scipy.linalg.cho_factor(0.5 * (Ruu + Ruu.T))
+            except np.linalg.LinAlgError as exc:
+                raise SolverError(
+                    f"NormOptimalILC: the Riccati sweep lost positive definiteness at "
+                    f"sample {i} of N={N} ({exc})"
+                ) from None
+            Rinv[i] = scipy.linalg.cho_solve(factor, eye)
+            K[i] = scipy.linalg.cho_solve(factor, Sxu.T)
+            P = CQC + A.T @ P @ A - Sxu @ K[i]
+            P = 0.5 * (P + P.T)
+        # Column i holds K(i) (resp. Ruu(i)⁻¹) flattened column-major, as ca.reshape reads it.
+        K_cols = K.transpose(0, 2, 1).reshape(N, m * n).T
+        Rinv_cols = Rinv.transpose(0, 2, 1).reshape(N, m * m).T
+        backward, forward = self._compile_sweeps(Ct, Dt, N)
+        sweeps = _RiccatiSweeps(
+            backward=backward,
+            forward=forward,
+            K=ca.DM(K_cols),
+            K_rev=ca.DM(K_cols[:, ::-1]),
+            Ruu_inv_rev=ca.DM(Rinv_cols[:, ::-1]),
+        )
+        self._riccati[N] = sweeps
+        return sweeps
+
+    def _compile_sweeps(
+        self, Ct: np.ndarray, Dt: np.ndarray, N: int
+    ) -> tuple[ca.Function, ca.Function]:
+        """The per-trial feedforward (backward) and state (forward) sweeps as ``mapaccum``."""
+        A, B = ca.DM(self.model.A), ca.DM(self.model.B)
+        n, m, p = self.model.n_states, self.model.n_inputs, self.model.n_outputs
+        sym = ca.SX if n <= _SX_MAX_STATES else ca.MX
+        xi, e = sym.sym("xi", n), sym.sym("e", p)
+        Kv, Rv, kff = sym.sym("K", m * n), sym.sym("Ruu_inv", m * m), sym.sym("k", m)
+        K, Rinv = ca.reshape(Kv, m, n), ca.reshape(Rv, m, m)
+        Qe = ca.mtimes(ca.DM(self._Q), e)
+        g = ca.mtimes(ca.DM(Dt.T), Qe) + ca.mtimes(B.T, xi)
+        xi_prev = ca.mtimes(A.T, xi) + ca.mtimes(ca.DM(Ct.T), Qe) - ca.mtimes(K.T, g)
+        back = ca.Function("feedforward_step", [xi, e, Kv, Rv], [xi_prev, ca.mtimes(Rinv, g)])
+        x = sym.sym("x", n)
+        du = -ca.mtimes(K, x) + kff
+        fwd = ca.Function("state_step", [x, Kv, kff], [ca.mtimes(A, x) + ca.mtimes(B, du), du])
+        return back.mapaccum("feedforward_sweep", N), fwd.mapaccum("state_sweep", N)
+
+    def _riccati_step(self, e: np.ndarray, op: LiftedOperator) -> np.ndarray:
+        N, n, m = op.N, self.model.n_states, self.model.n_inputs
+        sweeps = self._riccati_sweeps(N)
+        zero = ca.DM.zeros(n)
+        _, k_rev = sweeps.backward(zero, ca.DM(e[:, ::-1]), sweeps.K_rev, sweeps.Ruu_inv_rev)
+        k = np.asarray(k_rev).reshape(m, N)[:, ::-1]
+        _, du = sweeps.forward(zero, sweeps.K, ca.DM(np.ascontiguousarray(k)))
+        return np.asarray(du).reshape(m, N)

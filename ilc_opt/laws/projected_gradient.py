@@ -1,0 +1,103 @@
+"""Projected gradient ILC: the gradient step of eq 25, then projection onto the constraints."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..constraints import SignalConstraint
+from ..errors import ParameterError
+from ..linear import LinearModel
+from ._qp import QPLaw
+from .base import UpdateResult
+from .gradient import checked_gain
+
+__all__ = ["ProjectedGradientILC"]
+
+
+class ProjectedGradientILC(QPLaw):
+    """``u_{k+1} = Π_C(u_k + β Gᵀ e_k)``: a gradient step, then the closest feasible input.
+
+    The projection ``Π_C(v) = argmin_{u ∈ C} ‖u − v‖²`` onto the constraint set
+    ``C`` (input bounds and rates, predicted outputs and logged signals, all
+    linear in ``u``) is one sparse QP per trial. With a convex ``C`` that
+    holds the solution, projected gradient descent with
+    ``0 < β < 2/σ̄(G)²`` decreases ``½‖e‖²`` on the model monotonically.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete model the law trusts.
+    beta : float, optional
+        Learning gain; default ``1/σ̄(G)²``, checked like :class:`GradientILC`.
+    constraints : sequence of SignalConstraint
+        Bounds on logged signals (e.g. rotor speeds through ``u_total``).
+    u_min, u_max, du_max, y_min, y_max : float or array_like, optional
+        As for :class:`~ilc_opt.ConstrainedNormOptimalILC`.
+    allow_divergent : bool
+        Accept a ``beta`` outside ``(0, 2/σ̄(G)²)``.
+    solver : str
+        Any installed qpsolvers backend; OSQP by default.
+    solver_settings : dict, optional
+        Keyword arguments passed to the solver.
+    """
+
+    name = "projected_gradient"
+    _needs_outputs = False
+
+    def __init__(
+        self,
+        model: LinearModel,
+        beta: float | None = None,
+        constraints: Sequence[SignalConstraint] = (),
+        *,
+        u_min: Any = None,
+        u_max: Any = None,
+        du_max: Any = None,
+        y_min: Any = None,
+        y_max: Any = None,
+        allow_divergent: bool = False,
+        solver: str = "osqp",
+        solver_settings: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            model,
+            u_min=u_min,
+            u_max=u_max,
+            du_max=du_max,
+            y_min=y_min,
+            y_max=y_max,
+            constraints=constraints,
+            solver=solver,
+            solver_settings=solver_settings,
+        )
+        if beta is not None:
+            beta = float(beta)
+            if not np.isfinite(beta):
+                raise ParameterError(f"beta: expected a finite number, got {beta}")
+        self.beta, self.allow_divergent = beta, bool(allow_divergent)
+
+    def update(
+        self,
+        u: Any,
+        e: Any,
+        y: Any = None,
+        signals: dict[str, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``."""
+        start = time.perf_counter()
+        u, e, op = self._signals(u, e)
+        beta = checked_gain(op, self.beta, self.allow_divergent)
+        step = beta * op.rmatvec(e)
+        pred = self.prepared(op.N)[0]
+        mN = u.size
+        n_free = pred.size - mN
+        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
+        q = np.concatenate([-2 * step.T.reshape(-1), np.zeros(n_free)])
+        result = self._solve(u, e, y, signals, (P, q), start, {"step": beta})
+        result.info["unprojected"] = u + step
+        return result

@@ -1,0 +1,248 @@
+"""Sparse lifted predictions and the one front door to the QP solvers.
+
+:class:`SparsePrediction` poses ``G Δu`` without the dense ``G``: the states
+of each model over the trial become QP variables tied to ``Δu`` by the
+dynamics as equality constraints, so every matrix has O(N) non-zeros.
+:func:`solve_qp` solves through `qpsolvers <https://qpsolvers.github.io>`_
+(OSQP by default) and turns every failure into an :class:`~ilc_opt.ILCError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import InfeasibleError, ModelError, SolverError
+from .linear import LinearModel
+
+__all__ = ["QPResult", "SparsePrediction", "solve_qp"]
+
+#: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
+SOLVER_EXTRAS = {"osqp": "ilc-opt (osqp is a dependency)", "clarabel": "ilc-opt[solvers]"}
+
+
+class SparsePrediction:
+    """Variables ``z = [Δu; X_1; X_2; ...]`` of a QP over one trial of ``N`` samples.
+
+    ``Δu`` holds the ``m N`` input changes time-major; each registered model
+    adds its states ``x(1) ... x(N)`` (time-major), bound to ``Δu`` by
+    ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``.
+    """
+
+    def __init__(self, n_inputs: int, N: int, models: Sequence[LinearModel] = ()) -> None:
+        self.m, self.N = n_inputs, N
+        self._models: list[LinearModel] = []
+        self._offsets: list[int] = []
+        self.size = n_inputs * N
+        for model in models:
+            if not any(model is known for known in self._models):
+                self._models.append(model)
+                self._offsets.append(self.size)
+                self.size += model.n_states * N
+
+    def _index(self, model: LinearModel) -> int:
+        for i, known in enumerate(self._models):
+            if known is model:
+                return i
+        raise ModelError("SparsePrediction: the model was not registered at construction")
+
+    def output_map(self, model: LinearModel) -> sp.csr_matrix:
+        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid)."""
+        i = self._index(model)
+        N, n = self.N, model.n_states
+        r = model.relative_degree
+        shift = sp.eye(N, k=-1, format="csr")
+        if r >= 1:
+            Cr = model.C @ np.linalg.matrix_power(model.A, r - 1)
+            on_x, on_u = sp.kron(sp.eye(N), Cr), None
+        else:
+            on_x, on_u = sp.kron(shift, model.C), sp.kron(sp.eye(N), model.D)
+        return self._assemble(i, on_x, on_u, N * model.n_outputs, n)
+
+    def _assemble(self, i: int, on_x, on_u, rows: int, n: int) -> sp.csr_matrix:
+        left = on_u if on_u is not None else sp.csr_matrix((rows, self.m * self.N))
+        before = sp.csr_matrix((rows, self._offsets[i] - self.m * self.N))
+        after = sp.csr_matrix((rows, self.size - self._offsets[i] - n * self.N))
+        return sp.hstack([left, before, on_x, after], format="csr")
+
+    def dynamics(self) -> sp.csr_matrix:
+        """Equality rows ``x(i+1) − A x(i) − B Δu(i) = 0`` of every registered model."""
+        N = self.N
+        shift = sp.eye(N, k=-1, format="csr")
+        blocks = []
+        for i, model in enumerate(self._models):
+            n = model.n_states
+            on_x = sp.eye(n * N) - sp.kron(shift, model.A)
+            on_u = -sp.kron(sp.eye(N), model.B)
+            blocks.append(self._assemble(i, on_x, on_u, n * N, n))
+        if not blocks:
+            return sp.csr_matrix((0, self.size))
+        return sp.vstack(blocks, format="csr")
+
+    def input_part(self, z: np.ndarray) -> np.ndarray:
+        """``Δu`` as a ``(m, N)`` signal from a solution vector ``z``."""
+        return z[: self.m * self.N].reshape(self.N, self.m).T
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """What :func:`solve_qp` found.
+
+    Attributes
+    ----------
+    x : ndarray
+        The primal solution.
+    objective : float
+        ``½ xᵀ P x + qᵀ x`` at ``x``.
+    status : str
+        The solver's status string.
+    solver : str
+        The qpsolvers backend used.
+    build_time, solve_time : float
+        Seconds spent setting up and solving.
+    duals : dict
+        Multipliers: ``"ineq"`` (``G x ≤ h``), ``"eq"`` (``A x = b``) and
+        ``"box"`` (``lb ≤ x ≤ ub``), as qpsolvers reports them.
+    """
+
+    x: np.ndarray
+    objective: float
+    status: str
+    solver: str
+    build_time: float
+    solve_time: float
+    duals: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
+    """Rows of ``M x (≤ or =) rhs`` divided by their largest entry (same solution set)."""
+    if M is None or rhs is None or M.shape[0] == 0:
+        return M, rhs
+    M = sp.csr_matrix(M)
+    norms = np.asarray(abs(M).max(axis=1).todense()).reshape(-1)
+    norms[norms == 0] = 1.0
+    inv = sp.diags(1.0 / norms)
+    return inv @ M, rhs / norms
+
+
+def _precondition(P, q, G, h, A, b):
+    """Equivalent, better-scaled data: unit rows in ``G`` and ``A``, objective scaled
+    to a unit largest Hessian entry. Returns the data and the objective scale."""
+    G, h = _row_scaled(G, h)
+    A, b = _row_scaled(A, b)
+    P = sp.csc_matrix(P)
+    scale = float(abs(P).max()) if P.nnz else 1.0
+    scale = scale if scale > 0 else 1.0
+    return P / scale, q / scale, G, h, A, b, scale
+
+
+@contextlib.contextmanager
+def _quiet_c_stdout(active: bool):
+    """Silence what compiled code prints to file descriptor 1 (OSQP 1.x prints a
+    line about polishing even with ``verbose=False``)."""
+    if not active:
+        yield
+        return
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured)
+        yield
+        return
+    sys.stdout.flush()
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+def _status(solution: Any) -> str:
+    info = (solution.extras or {}).get("info")
+    status = getattr(info, "status", None)
+    if status is not None:
+        return str(status)
+    return "solved" if solution.found else "not solved"
+
+
+def solve_qp(
+    P: sp.spmatrix,
+    q: np.ndarray,
+    *,
+    G: sp.spmatrix | None = None,
+    h: np.ndarray | None = None,
+    A: sp.spmatrix | None = None,
+    b: np.ndarray | None = None,
+    lb: np.ndarray | None = None,
+    ub: np.ndarray | None = None,
+    solver: str = "osqp",
+    initvals: np.ndarray | None = None,
+    **settings: Any,
+) -> QPResult:
+    """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
+
+    Raises
+    ------
+    InfeasibleError
+        The solver proved the constraints cannot all hold.
+    SolverError
+        The solver stopped without a solution (its status is in the message),
+        or the backend is not installed (the message names the extra).
+    """
+    import qpsolvers
+
+    if solver not in qpsolvers.available_solvers:
+        extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
+        raise SolverError(
+            f"solver: {solver!r} is not installed; install {extra}. Installed: "
+            f"{sorted(qpsolvers.available_solvers)}"
+        )
+    start = time.perf_counter()
+    P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
+    problem = qpsolvers.Problem(
+        sp.csc_matrix(P),
+        q,
+        None if G is None else sp.csc_matrix(G),
+        h,
+        None if A is None else sp.csc_matrix(A),
+        b,
+        lb,
+        ub,
+    )
+    with warnings.catch_warnings(), _quiet_c_stdout(solver == "osqp"):
+        warnings.simplefilter("ignore")  # the status is reported below, as an error
+        try:
+            solution = qpsolvers.solve_problem(
+                problem, solver=solver, initvals=initvals, **settings
+            )
+        except qpsolvers.QPError as exc:
+            raise SolverError(f"{solver}: {exc}") from exc
+    status = _status(solution)
+    if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
+        if "infeasible" in status.lower() and "dual" not in status.lower():
+            raise InfeasibleError(f"{solver}: the constraints cannot all hold (status: {status})")
+        raise SolverError(f"{solver}: no solution (status: {status})")
+    x = np.asarray(solution.x, dtype=float)
+    elapsed = time.perf_counter() - start
+    P, q = P * scale, q * scale
+    return QPResult(
+        x=x,
+        objective=float(0.5 * x @ (P @ x) + q @ x),
+        status=status,
+        solver=solver,
+        build_time=float(solution.build_time or 0.0),
+        solve_time=float(solution.solve_time if solution.solve_time is not None else elapsed),
+        duals={"ineq": solution.z, "eq": solution.y, "box": solution.z_box},
+        # The duals belong to the preconditioned problem (rows and objective scaled).
+    )
