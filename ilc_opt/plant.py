@@ -202,16 +202,19 @@ class SimulatedPlant:
         Raises
         ------
         ModelError
-            When the closed loop's relative degree is not 1, so that its lifted
-            ``G`` would not describe the samples ``y(1) ... y(N)`` that
-            :meth:`run` reports.
+            When the loop's relative degree is not that of the samples
+            :meth:`run` reports (1 for ``y(1) ... y(N)``, 0 for the logged
+            ``u_total(0) ... u_total(N-1)``), so its lifted ``G`` would be
+            shifted against them.
         """
         lin = self.model.linearize(self.x0, self.u_op).discretize(self.dt)
         loop = closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
-        if output == "y" and loop.relative_degree != 1:
+        # run() reports y(1) ... y(N) and logs u_total(0) ... u_total(N-1).
+        expected = 1 if output == "y" else 0
+        if loop.relative_degree != expected:
             raise ModelError(
-                f"linear_model: the closed loop has relative degree {loop.relative_degree}, "
-                f"but this plant reports y(1) ... y(N) (relative degree 1); with "
+                f"linear_model: expected the loop to {output} to have relative degree "
+                f"{expected} (the samples run() reports), got {loop.relative_degree}; with "
                 f"ilc_input='reference' give the PID a proportional gain"
             )
         return loop

@@ -20,6 +20,7 @@ __all__ = ["History", "run_trials"]
 
 _FORMAT = "ilc-opt-history"
 _VERSION = 1
+_META_KEYS = ("dt", "input_names", "output_names", "law", "signals", "metadata")
 _ARRAYS = (
     "inputs",
     "outputs",
@@ -199,13 +200,23 @@ class History:
                 raise FileFormatError(
                     f"{path}: expected an ilc-opt History file, found no metadata"
                 )
-            meta = json.loads(str(data["__metadata__"]))
+            try:
+                meta = json.loads(str(data["__metadata__"]))
+            except ValueError:
+                raise FileFormatError(
+                    f"{path}: expected JSON metadata, got unreadable text"
+                ) from None
+            if not isinstance(meta, dict):
+                raise FileFormatError(f"{path}: expected a JSON object as metadata, got {meta!r}")
             if meta.get("format") != _FORMAT or meta.get("version") != _VERSION:
                 raise FileFormatError(
                     f"{path}: expected format {_FORMAT!r} version {_VERSION}, "
                     f"got {meta.get('format')!r} version {meta.get('version')!r}"
                 )
             arrays = {k: data[k] for k in data.files if k != "__metadata__"}
+        keys = [k for k in _META_KEYS if k not in meta]
+        if keys:
+            raise FileFormatError(f"{path}: expected metadata keys {keys}, found none")
         missing = [k for k in _ARRAYS if k not in arrays]
         missing += [f"signal__{n}" for n in meta.get("signals", []) if f"signal__{n}" not in arrays]
         if missing:

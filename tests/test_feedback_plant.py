@@ -360,14 +360,6 @@ def test_linear_model_refuses_a_reference_loop_without_proportional_gain(rng):
         plant.linear_model()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="plant.py SimulatedPlant.linear_model(output='u_total'): with ilc_input="
-    "'reference' and kp = 0 the loop v -> u_total has relative degree 1, so its lifted G "
-    "describes u_total(1..N) while run() logs u_total(0..N-1): off by one sample, and "
-    "not refused as output='y' is",
-)
 def test_u_total_model_matches_logged_samples_or_is_refused():
     model, _ = saturating_double_integrator(umax=1e6)
     N = 20

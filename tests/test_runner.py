@@ -204,12 +204,6 @@ def _history_arrays() -> dict:
     return arrays
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="runner.py History.load: malformed metadata escapes as JSONDecodeError, "
-    "KeyError or AttributeError instead of FileFormatError",
-    raises=(json.JSONDecodeError, KeyError, AttributeError),
-)
 @pytest.mark.parametrize(
     "metadata",
     [
