@@ -176,7 +176,21 @@ class ConstraintSet:
         return out
 
     def check_initial(self, u0: np.ndarray) -> None:
-        """Refuse a first input outside the input bounds, before any trial or solve."""
+        """Refuse a first input outside the input bounds, before any trial or solve.
+
+        Parameters
+        ----------
+        u0 : ndarray, shape (m, N)
+            The input of the first trial (a 2-D float array; ``N`` also sets
+            the length of ``(m, N)`` bounds).
+
+        Raises
+        ------
+        InfeasibleError
+            When ``u0`` is outside ``[u_min, u_max]`` (beyond ``1e-12``), its
+            rate ``|u0(t+1) − u0(t)|`` exceeds ``du_max``, or a lower bound
+            exceeds its upper bound.
+        """
         m, N = u0.shape
         _, lo, hi = self._pairs(N)[0]
         bad = np.argwhere((u0 < lo - 1e-12) | (u0 > hi + 1e-12))
@@ -202,6 +216,21 @@ class ConstraintSet:
         """Trial-independent rows: the rate differences and one map per bounded signal.
 
         Build it once per trial length and pass it to :meth:`rows`.
+
+        Parameters
+        ----------
+        pred : SparsePrediction
+            The QP variables of one trial of ``N = pred.N`` samples; it must
+            have registered every model of :meth:`models`.
+
+        Returns
+        -------
+        tuple
+            ``(diff, maps)``: ``diff``, sparse ``((N-1) m, N m)``, takes the
+            time-major ``Δu`` to its sample-to-sample differences; ``maps``
+            holds one sparse matrix on ``z`` per signal, the outputs first
+            (``M z = G Δu``, or ``None`` when they are not bounded), then one
+            per :class:`SignalConstraint` (``(I_N ⊗ T) G_s Δu``).
         """
         N, m = pred.N, self.model.n_inputs
         diff = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
@@ -223,6 +252,43 @@ class ConstraintSet:
         """``(G, h, lb, ub)`` for ``G z ≤ h`` and ``lb ≤ Δu ≤ ub`` at the current trial.
 
         Rows whose bound is infinite are left out.
+
+        Parameters
+        ----------
+        pred : SparsePrediction
+            The QP variables ``z = [Δu; X_1; ...]`` of one trial, the one
+            :meth:`structure` was built from.
+        structure : tuple
+            What :meth:`structure` returned for ``pred``.
+        u : ndarray, shape (m, N)
+            The last trial's input ``u_k``; the bounds act on ``u_k + Δu``.
+        y : ndarray, shape (p, N) or None
+            The last trial's measured outputs ``y_k``, from which the output
+            bounds predict ``y_k + G Δu``. Required when ``y_min`` or ``y_max``
+            bounds anything, ignored otherwise.
+        signals : dict of str to ndarray or None
+            The last trial's logged signals, each ``(k, N)``; every
+            :class:`SignalConstraint` predicts from ``signals[c.signal]``.
+            Required when there are signal constraints, ignored otherwise.
+
+        Returns
+        -------
+        G : scipy.sparse.csr_matrix or None
+            Inequality rows on ``z``; ``None`` when only the input bounds
+            constrain the trial.
+        h : ndarray or None
+            Their right-hand sides; ``None`` with ``G``.
+        lb, ub : ndarray, shape (pred.size,)
+            Box bounds on ``z``: ``u_min − u_k`` and ``u_max − u_k`` on the
+            ``Δu`` part (time-major), ``∓inf`` on the states.
+
+        Raises
+        ------
+        DimensionError
+            When ``y`` or a constrained signal is needed but missing, or a
+            signal has the wrong shape.
+        InfeasibleError
+            When a lower bound exceeds its upper bound.
         """
         N, m = pred.N, self.model.n_inputs
         pairs = self._pairs(N)

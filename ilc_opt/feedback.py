@@ -86,7 +86,19 @@ class PID:
 
     def initial_state(self, y0: Any) -> np.ndarray:
         """Controller state at the start of a trial: integrator and derivative at
-        rest, last measurement ``y0`` (so the first derivative term is zero)."""
+        rest, last measurement ``y0`` (so the first derivative term is zero).
+
+        Parameters
+        ----------
+        y0 : float or array_like, shape (channels,)
+            The measurement at the start of the trial (a scalar for all
+            channels).
+
+        Returns
+        -------
+        ndarray, shape (3 channels,)
+            ``[0; 0; y0]``: integrators, filtered derivatives, last measurements.
+        """
         y0 = per_channel(y0, self.channels, "y0")
         return np.concatenate([np.zeros(2 * self.channels), y0])
 
@@ -99,20 +111,77 @@ class PID:
         return a * d_prev - ca.DM(self.kd / (self.tf + self.dt)) * (y - y_prev)
 
     def output(self, state: Any, setpoint: Any, y: Any) -> Any:
-        """The control ``u(t)`` as a CasADi expression."""
+        """The control ``u(t)`` as a CasADi expression.
+
+        Parameters
+        ----------
+        state : casadi expression or array_like, shape (3 channels,)
+            Controller state ``[z; d(t−1); y(t−1)]``: integrators, filtered
+            derivatives and last measurements, one entry per channel each
+            (see :meth:`initial_state`).
+        setpoint : casadi expression or array_like, shape (channels,)
+            Setpoint ``s(t)``.
+        y : casadi expression or array_like, shape (channels,)
+            Measurement ``y(t)``.
+
+        Returns
+        -------
+        casadi expression, shape (channels,)
+            ``kp e(t) + ki z(t) + d(t)``; a ``casadi.DM`` for numeric arguments.
+        """
         z, d_prev, y_prev = self._split(state)
         d = self._derivative(d_prev, y, y_prev)
         return ca.DM(self.kp) * (setpoint - y) + ca.DM(self.ki) * z + d
 
     def advance(self, state: Any, setpoint: Any, y: Any, hold: Any = 0) -> Any:
         """The next controller state as a CasADi expression; ``hold`` (per
-        channel, 0 or 1) freezes the integrator (anti-windup)."""
+        channel, 0 or 1) freezes the integrator (anti-windup).
+
+        Parameters
+        ----------
+        state : casadi expression or array_like, shape (3 channels,)
+            Controller state ``[z; d(t−1); y(t−1)]``: integrators, filtered
+            derivatives and last measurements, one entry per channel each
+            (see :meth:`initial_state`).
+        setpoint : casadi expression or array_like, shape (channels,)
+            Setpoint ``s(t)``.
+        y : casadi expression or array_like, shape (channels,)
+            Measurement ``y(t)``.
+        hold : casadi expression or array_like, shape (channels,)
+            Per channel 0 or 1 (a scalar applies to all); 1 freezes that
+            channel's integrator (anti-windup). Default 0.
+
+        Returns
+        -------
+        casadi expression, shape (3 channels,)
+            ``[z(t+1); d(t); y(t)]``; a ``casadi.DM`` for numeric arguments.
+        """
         z, d_prev, y_prev = self._split(state)
         z_next = z + self.dt * (setpoint - y) * (1 - hold)
         return ca.vertcat(z_next, self._derivative(d_prev, y, y_prev), y)
 
     def step(self, state: Any, setpoint: Any, y: Any, hold: Any = 0) -> tuple[Any, Any]:
-        """One sample: ``(u, next_state)`` as CasADi expressions."""
+        """One sample: ``(u, next_state)`` as CasADi expressions.
+
+        Parameters
+        ----------
+        state : casadi expression or array_like, shape (3 channels,)
+            Controller state ``[z; d(t−1); y(t−1)]``: integrators, filtered
+            derivatives and last measurements, one entry per channel each
+            (see :meth:`initial_state`).
+        setpoint : casadi expression or array_like, shape (channels,)
+            Setpoint ``s(t)``.
+        y : casadi expression or array_like, shape (channels,)
+            Measurement ``y(t)``.
+        hold : casadi expression or array_like, shape (channels,)
+            Per channel 0 or 1 (a scalar applies to all); 1 freezes that
+            channel's integrator (anti-windup). Default 0.
+
+        Returns
+        -------
+        tuple
+            ``(output(state, setpoint, y), advance(state, setpoint, y, hold))``.
+        """
         return self.output(state, setpoint, y), self.advance(state, setpoint, y, hold)
 
     def matrices(self) -> dict[str, np.ndarray]:

@@ -32,12 +32,36 @@ _DENSE_NORM_MAX = 800
 
 
 def to_lifted(signal: np.ndarray) -> np.ndarray:
-    """Stack a ``(channels, N)`` signal time-major: ``[s(0); s(1); ...]``."""
+    """Stack a ``(channels, N)`` signal time-major: ``[s(0); s(1); ...]``.
+
+    Parameters
+    ----------
+    signal : array_like, shape (channels, N)
+        One column per sample.
+
+    Returns
+    -------
+    ndarray, shape (channels N,)
+        ``signal.T.reshape(-1)``.
+    """
     return np.asarray(signal).T.reshape(-1)
 
 
 def from_lifted(vector: np.ndarray, channels: int) -> np.ndarray:
-    """Inverse of :func:`to_lifted`: a lifted vector back to ``(channels, N)``."""
+    """Inverse of :func:`to_lifted`: a lifted vector back to ``(channels, N)``.
+
+    Parameters
+    ----------
+    vector : array_like, shape (channels N,)
+        A time-major lifted vector ``[s(0); s(1); ...]``.
+    channels : int
+        Channels per sample; the length of ``vector`` must be a multiple of it.
+
+    Returns
+    -------
+    ndarray, shape (channels, N)
+        One column per sample.
+    """
     return np.asarray(vector).reshape(-1, channels).T
 
 
@@ -47,6 +71,23 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     Block ``(i, j)`` is ``h_(r+i-j)`` for ``i >= j`` and zero above the
     diagonal, where ``h_k`` are the Markov parameters of ``model`` and ``r``
     its relative degree (DESIGN.md time convention).
+
+    Parameters
+    ----------
+    model : LinearModel
+        A discrete model with ``m`` inputs and ``p`` outputs.
+    N : int
+        Samples per trial, positive.
+
+    Returns
+    -------
+    ndarray, shape (N p, N m)
+        ``G``, acting on time-major lifted inputs (:func:`to_lifted`).
+
+    Raises
+    ------
+    ModelError
+        When ``model`` is continuous.
     """
     model._require_discrete("lifted_matrix")
     N = positive_int(N, "N")
@@ -92,7 +133,18 @@ class LiftedOperator:
         return (self.N * self.model.n_outputs, self.N * self.model.n_inputs)
 
     def matvec(self, v: np.ndarray) -> np.ndarray:
-        """``G v`` for an input signal ``v`` shaped ``(m, N)``; returns ``(p, N)``."""
+        """``G v`` for an input signal ``v`` shaped ``(m, N)``; returns ``(p, N)``.
+
+        Parameters
+        ----------
+        v : array_like, shape (m, N)
+            Input samples ``v(0) ... v(N-1)`` (1-D when ``m = 1``).
+
+        Returns
+        -------
+        ndarray, shape (p, N)
+            The response from rest on the output samples ``y(r) ... y(N-1+r)``.
+        """
         v = as_signal(v, self.model.n_inputs, self.N, "v")
         n = self.model.n_states
         X = self._forward(np.zeros(n), v)  # x(1) ... x(N)
@@ -102,7 +154,18 @@ class LiftedOperator:
         return self.model.C @ x + self.model.D @ v
 
     def free_response(self, x0: np.ndarray) -> np.ndarray:
-        """Outputs ``y(r) ... y(N-1+r)`` from initial state ``x0`` with zero input."""
+        """Outputs ``y(r) ... y(N-1+r)`` from initial state ``x0`` with zero input.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            Initial state ``x(0)``.
+
+        Returns
+        -------
+        ndarray, shape (p, N)
+            The free response on the output samples of the time convention.
+        """
         n = self.model.n_states
         x0 = np.asarray(x0, dtype=float).reshape(-1)
         if x0.shape != (n,):
@@ -117,6 +180,17 @@ class LiftedOperator:
 
         The adjoint recursion ``λ(i) = Aᵀ λ(i+1) + (C A^(r-1))ᵀ w(i)`` runs from
         ``i = N-1`` down to 0 and ``(Gᵀ w)(j) = Bᵀ λ(j)``.
+
+        Parameters
+        ----------
+        w : array_like, shape (p, N)
+            An output-side signal on the samples ``y(r) ... y(N-1+r)`` (1-D
+            when ``p = 1``), e.g. the error ``e``.
+
+        Returns
+        -------
+        ndarray, shape (m, N)
+            ``Gᵀ w`` as an input signal.
         """
         w = as_signal(w, self.model.n_outputs, self.N, "w")
         n = self.model.n_states

@@ -146,6 +146,23 @@ class LinearModel:
         ``dt > 0`` discrete) without ilc-opt depending on python-control.
         Channel names are taken from ``input_labels`` / ``output_labels`` /
         ``state_labels`` when present.
+
+        Parameters
+        ----------
+        obj : object
+            Any object with array-like attributes ``A, B, C, D``; optionally
+            ``dt`` (``None`` or ``0``: continuous; a positive number: the
+            sample time in s) and the label attributes above.
+
+        Returns
+        -------
+        LinearModel
+
+        Raises
+        ------
+        ModelError
+            When ``obj`` lacks one of ``A, B, C, D``, or has ``dt=True``
+            (discrete with an unspecified sample time).
         """
         try:
             A, B, C, D = obj.A, obj.B, obj.C, obj.D
@@ -177,6 +194,22 @@ class LinearModel:
 
         Uses ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` (Van Loan), so
         ``Ad = e^{A dt}`` and ``Bd = ∫₀^dt e^{A s} ds B`` exactly.
+
+        Parameters
+        ----------
+        dt : float
+            Sample time in seconds, positive.
+
+        Returns
+        -------
+        LinearModel
+            The discrete model (``Ad``, ``Bd``, the same ``C``, ``D`` and
+            channel names, sample time ``dt``).
+
+        Raises
+        ------
+        ModelError
+            When the model is already discrete.
         """
         dt = positive_float(dt, "dt")
         if self.is_discrete:
@@ -192,9 +225,17 @@ class LinearModel:
     def markov_parameters(self, count: int) -> np.ndarray:
         """The first ``count`` Markov parameters ``D, CB, CAB, CA²B, ...``.
 
-        Returns an array shaped ``(count, p, m)`` whose entry ``k`` is the
-        response ``y(k)`` to a unit impulse ``u(0)`` (``h_0 = D``,
-        ``h_k = C A^(k-1) B``); paper eq 20 writes ``g_k = h_(k+r)``.
+        Parameters
+        ----------
+        count : int
+            How many parameters, positive (``h_0 ... h_(count-1)``).
+
+        Returns
+        -------
+        ndarray, shape (count, p, m)
+            Entry ``k`` is the response ``y(k)`` to a unit impulse ``u(0)``
+            (``h_0 = D``, ``h_k = C A^(k-1) B``); paper eq 20 writes
+            ``g_k = h_(k+r)``.
         """
         count = positive_int(count, "count")
         out = np.empty((count, self.n_outputs, self.n_inputs))

@@ -178,11 +178,41 @@ class Model:
         return x, u, p
 
     def rhs(self, x: Any, u: Any, p: Any = None) -> np.ndarray:
-        """Evaluate ``f(x, u, p)``; returns a vector of length ``n``."""
+        """Evaluate ``f(x, u, p)``; returns a vector of length ``n``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            State.
+        u : array_like, shape (m,)
+            Input.
+        p : array_like, optional
+            Parameter values, one per symbolic parameter; ``None`` uses
+            :attr:`parameter_values`.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            The state derivative ``x'``.
+        """
         return np.asarray(self._f(*self._args(x, u, p))).reshape(-1)
 
     def output(self, x: Any, p: Any = None) -> np.ndarray:
-        """Evaluate ``h(x, p)``; returns a vector of length ``p``."""
+        """Evaluate ``h(x, p)``; returns one value per output.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            State.
+        p : array_like, optional
+            Parameter values, one per symbolic parameter; ``None`` uses
+            :attr:`parameter_values`.
+
+        Returns
+        -------
+        ndarray, shape (n_outputs,)
+            The outputs ``y``.
+        """
         x, _, p = self._args(x, np.zeros(self.n_inputs), p)
         return np.asarray(self._h(x, p)).reshape(-1)
 
@@ -191,6 +221,23 @@ class Model:
 
         ``A = ∂f/∂x``, ``B = ∂f/∂u``, ``C = ∂h/∂x`` by CasADi's algorithmic
         differentiation (compiled once in the constructor), ``D = 0``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            State of the operating point.
+        u : array_like, shape (m,)
+            Input of the operating point (need not be an equilibrium).
+        p : array_like, optional
+            Parameter values, one per symbolic parameter; ``None`` uses
+            :attr:`parameter_values`.
+
+        Returns
+        -------
+        LinearModel
+            A continuous model (``dt=None``) with the model's channel names;
+            :meth:`LinearModel.discretize <ilc_opt.LinearModel.discretize>`
+            makes it discrete.
         """
         A, B, C = (np.asarray(M) for M in self._jac(*self._args(x, u, p)))
         return LinearModel(
@@ -206,7 +253,21 @@ class Model:
     # -- simulation ---------------------------------------------------------
     def rk4_step(self, dt: float, substeps: int = 4) -> ca.Function:
         """A CasADi function ``(x, u, p) -> x(t + dt)``: RK4 with ``substeps``
-        equal sub-steps and ``u`` held constant (zero-order hold)."""
+        equal sub-steps and ``u`` held constant (zero-order hold).
+
+        Parameters
+        ----------
+        dt : float
+            Step length in seconds, positive.
+        substeps : int
+            RK4 sub-steps of ``dt / substeps`` each, positive; default 4.
+
+        Returns
+        -------
+        casadi.Function
+            ``rk4(x, u, p) -> x_next``, built anew on each call (symbolic
+            arguments are accepted, so it can be embedded in larger graphs).
+        """
         dt = positive_float(dt, "dt")
         substeps = positive_int(substeps, "substeps")
         sym = type(self._x)
@@ -233,6 +294,27 @@ class Model:
         The ``N`` RK4 steps run in one compiled CasADi ``mapaccum`` call; the
         compiled function is kept for the next call with the same ``dt``,
         ``N`` and ``substeps``.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            Initial state ``x(0)``.
+        u : array_like, shape (m, N)
+            Inputs ``u(0) ... u(N-1)``, each held over one sample (1-D when
+            ``m = 1``).
+        dt : float
+            Sample time in seconds, positive.
+        substeps : int
+            RK4 sub-steps per sample, positive; default 4.
+        p : array_like, optional
+            Parameter values, one per symbolic parameter, constant over the
+            trajectory; ``None`` uses :attr:`parameter_values`.
+
+        Returns
+        -------
+        Trajectory
+            Times ``0 ... N dt``, states ``x(0) ... x(N)`` and outputs
+            ``y(0) ... y(N)``.
         """
         u = as_signal(u, self.n_inputs, None, "u")
         N = u.shape[1]

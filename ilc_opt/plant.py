@@ -53,7 +53,19 @@ class Plant(Protocol):
     relative_degree: int
 
     def run(self, u: np.ndarray) -> TrialData:
-        """Run one trial with ILC input ``u`` and return its outputs and logs."""
+        """Run one trial with ILC input ``u`` and return its outputs and logs.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The ILC input ``u(0) ... u(N-1)`` of the trial.
+
+        Returns
+        -------
+        TrialData
+            The outputs ``y(r) ... y(N-1+r)``, shape ``(p, N)``, and the
+            logged signals, each ``(k, N)``.
+        """
         ...
 
 
@@ -174,10 +186,21 @@ class SimulatedPlant:
     def run(self, u: Any) -> TrialData:
         """Run one trial with ILC signal ``u`` shaped ``(p, N)``.
 
-        Returns the outputs ``y(1) ... y(N)`` and the logged signals
-        ``u_pid``, ``u_total`` (PID plus feedforward), ``u_applied`` (after the
-        actuator), the actuator's extra outputs (e.g. ``rotor_speeds``) and
-        ``x`` (the states ``x(1) ... x(N)``).
+        Parameters
+        ----------
+        u : array_like, shape (p, N)
+            The ILC signal ``v(0) ... v(N-1)`` (``p = m``, one per loop): a
+            feedforward added to the PID output or a setpoint shift, as
+            ``ilc_input`` says. ``N`` must be that of ``reference``.
+
+        Returns
+        -------
+        TrialData
+            The outputs ``y(1) ... y(N)`` and the logged signals ``u_pid``,
+            ``u_total`` (PID plus feedforward), ``u_applied`` (after the
+            actuator), the actuator's extra outputs (e.g. ``rotor_speeds``),
+            each ``(k, N)`` over samples ``0 ... N-1``, and ``x`` (the states
+            ``x(1) ... x(N)``).
         """
         v = as_signal(u, self.n_inputs, self.N, "u")
         n = self.model.n_states
@@ -198,6 +221,20 @@ class SimulatedPlant:
         linear form (:func:`~ilc_opt.closed_loop`). ``output="u_total"`` gives
         the total input (PID plus feedforward) instead of the outputs. The
         actuator's limits are not in it: it is the small-signal model.
+
+        Parameters
+        ----------
+        output : {"y", "u_total"}
+            ``"y"`` (the default): the model of the outputs ``y(1) ... y(N)``
+            that :meth:`run` reports, relative degree 1. ``"u_total"``: the
+            model of the logged ``u_total(0) ... u_total(N-1)``, relative
+            degree 0, e.g. for a :class:`~ilc_opt.SignalConstraint`.
+
+        Returns
+        -------
+        LinearModel
+            The discrete closed loop from the ILC signal
+            (:func:`~ilc_opt.closed_loop` with this plant's ``ilc_input``).
 
         Raises
         ------
@@ -249,13 +286,37 @@ class LinearPlant:
         return self.model.relative_degree
 
     def operator(self, N: int) -> LiftedOperator:
-        """The lifted operator of this plant over ``N`` samples (kept once built)."""
+        """The lifted operator of this plant over ``N`` samples (kept once built).
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial.
+
+        Returns
+        -------
+        LiftedOperator
+            ``G`` of the plant's model over ``N`` samples.
+        """
         if N not in self._operators:
             self._operators[N] = LiftedOperator(self.model, N)
         return self._operators[N]
 
     def run(self, u: Any) -> TrialData:
-        """Outputs ``y(r) ... y(N-1+r)`` for ILC input ``u`` shaped ``(m, N)``."""
+        """Outputs ``y(r) ... y(N-1+r)`` for ILC input ``u`` shaped ``(m, N)``.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The ILC input ``u(0) ... u(N-1)`` (1-D when ``m = 1``). When an
+            ``offset`` was given, ``N`` must be its number of samples.
+
+        Returns
+        -------
+        TrialData
+            ``y = G u + free response of x0 + offset``, shape ``(p, N)``, and
+            ``u`` logged as ``signals["u_total"]``.
+        """
         N = None if self.offset is None else self.offset.shape[1]
         u = as_signal(u, self.n_inputs, N, "u")
         op = self.operator(u.shape[1])

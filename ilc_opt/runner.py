@@ -148,6 +148,17 @@ class History:
         The file is written to a temporary name, flushed to disk and renamed,
         so an interrupted save never leaves a half-written file under
         ``path``. Returns the path written.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file to write, replaced if it exists; written as given (no
+            ``.npz`` suffix is added). Missing parent directories are created.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
         """
         path = Path(path)
         meta = {
@@ -186,7 +197,25 @@ class History:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> History:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The ``.npz`` file.
+
+        Returns
+        -------
+        History
+
+        Raises
+        ------
+        FileNotFoundError
+            When ``path`` does not exist.
+        FileFormatError
+            When the file is not an ilc-opt History file of this format
+            version, or its metadata or arrays are incomplete.
+        """
         try:
             data = np.load(path, allow_pickle=False)
         except FileNotFoundError:

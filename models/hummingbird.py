@@ -241,6 +241,7 @@ def rotor_speed_limits(
     *,
     omega_min: float | None = None,
     omega_max: float | None = None,
+    margin: float = 0.0,
     signal: str = "u_total",
 ) -> SignalConstraint:
     """Rotor-speed limits ``Ω_min ≤ Ωi(t) ≤ Ω_max`` as linear constraints for the QP laws.
@@ -260,6 +261,10 @@ def rotor_speed_limits(
         Physical constants; default ``HummingbirdParams()``.
     omega_min, omega_max : float, optional
         Limits in rad/s; default ``params.omega_min`` and ``params.omega_max``.
+    margin : float
+        Fraction of the speed range ``[omega_min, omega_max]`` kept free at
+        each end, in ``[0, 0.5)``: the learned command then leaves the PID and
+        the model error some authority before the rotors clip.
     signal : str
         The logged signal holding the total torques.
     """
@@ -270,6 +275,9 @@ def rotor_speed_limits(
         raise ParameterError(
             f"rotor_speed_limits: expected 0 <= omega_min < omega_max, got {lo}, {hi}"
         )
+    if not 0 <= margin < 0.5:
+        raise ParameterError(f"rotor_speed_limits: expected 0 <= margin < 0.5, got {margin}")
+    lo, hi = lo + margin * (hi - lo), hi - margin * (hi - lo)
     Minv = np.linalg.inv(mixer_matrix(params))
     return SignalConstraint(
         signal=signal,

@@ -186,77 +186,8 @@ def undocumented_parameters(func, doc: str, is_init: bool, owner=None) -> list[s
     return [p for p in params if p not in documented]
 
 
-# Gaps found when this test was written (qualified name -> undocumented parameters).
-# Each is a strict xfail: document the parameters in a numpydoc "Parameters" section
-# (the class docstring for __init__) and delete the entry.
-KNOWN_GAPS = {
-    "ConstrainedNormOptimalILC.check_initial": ["u0"],
-    "ConstrainedNormOptimalILC.operator": ["N"],
-    "ConstrainedNormOptimalILC.prepared": ["N"],
-    "ConstrainedNormOptimalILC.update": ["u", "e", "y", "signals"],
-    "ConstraintSet.check_initial": ["u0"],
-    "ConstraintSet.rows": ["pred", "structure", "u", "y", "signals"],
-    "ConstraintSet.structure": ["pred"],
-    "GradientILC.gain": ["N"],
-    "GradientILC.operator": ["N"],
-    "GradientILC.step_bound": ["N"],
-    "GradientILC.update": ["u", "e", "y", "signals"],
-    "History.load": ["path"],
-    "History.save": ["path"],
-    "LiftedOperator.free_response": ["x0"],
-    "LiftedOperator.matvec": ["v"],
-    "LiftedOperator.rmatvec": ["w"],
-    "LinearModel.discretize": ["dt"],
-    "LinearModel.from_statespace": ["obj"],
-    "LinearModel.markov_parameters": ["count"],
-    "LinearPlant.operator": ["N"],
-    "LinearPlant.run": ["u"],
-    "Model.linearize": ["x", "u", "p"],
-    "Model.output": ["x", "p"],
-    "Model.rhs": ["x", "u", "p"],
-    "Model.rk4_step": ["dt", "substeps"],
-    "Model.simulate": ["x0", "u", "dt", "substeps", "p"],
-    "NormOptimalILC.contraction": ["N"],
-    "NormOptimalILC.method_for": ["N"],
-    "NormOptimalILC.operator": ["N"],
-    "NormOptimalILC.update": ["u", "e", "y", "signals"],
-    "OptimalGainGradientILC.operator": ["N"],
-    "OptimalGainGradientILC.update": ["u", "e", "y", "signals"],
-    "PID.advance": ["state", "setpoint", "y", "hold"],
-    "PID.initial_state": ["y0"],
-    "PID.output": ["state", "setpoint", "y"],
-    "PID.step": ["state", "setpoint", "y", "hold"],
-    "PTypeILC.update": ["u", "e", "y", "signals"],
-    "Plant.run": ["u"],
-    "ProjectedGradientILC.check_initial": ["u0"],
-    "ProjectedGradientILC.operator": ["N"],
-    "ProjectedGradientILC.prepared": ["N"],
-    "ProjectedGradientILC.update": ["u", "e", "y", "signals"],
-    "SimulatedPlant.linear_model": ["output"],
-    "SimulatedPlant.run": ["u"],
-    "UpdateLaw.update": ["u", "e", "y", "signals"],
-    "from_lifted": ["vector", "channels"],
-    "lifted_matrix": ["model", "N"],
-    "to_lifted": ["signal"],
-}
-
 _CASES = [
-    pytest.param(
-        qualname,
-        func,
-        doc,
-        id=qualname,
-        marks=[
-            pytest.mark.xfail(
-                strict=True,
-                reason=f"undocumented parameters {KNOWN_GAPS[qualname]} (see test_layout.py)",
-                raises=AssertionError,
-            )
-        ]
-        if qualname in KNOWN_GAPS
-        else [],
-    )
-    for qualname, func, doc in public_callables()
+    pytest.param(qualname, func, doc, id=qualname) for qualname, func, doc in public_callables()
 ]
 
 

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from ilc_opt.cli import main
-from ilc_opt.studies.paper import PaperSetup, check_claims, results_dict, run_study, table
+from ilc_opt.studies.paper import (
+    PAPER_LAWS,
+    PaperSetup,
+    check_claims,
+    results_dict,
+    run_study,
+    table,
+)
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +37,7 @@ def test_bench_matches_section_iv():
 def test_sine_claims_hold(study):
     """Both laws converge monotonically in φ and θ, are below PID from trial 2, and end
     at least ten times below PID by trial 16 (the paper's claims, Section IV)."""
-    claims = check_claims(study, "sine")
+    claims = check_claims(study, "sine", PAPER_LAWS)
     assert len(claims) == 12
     assert all(claims.values()), [k for k, ok in claims.items() if not ok]
 
@@ -65,7 +72,7 @@ def test_results_json_layout(study):
     for traj in ("sine", "step"):
         entry = doc["trajectories"][traj]
         assert set(entry["pid"]) == {"phi", "theta", "psi"}
-        for law in ("gradient", "optimal_gain"):
+        for law in ("gradient", "optimal_gain", "norm_optimal", "constrained_norm_optimal"):
             norms = entry["laws"][law]["error_norms"]
             assert set(norms) == {"phi", "theta", "psi"}
             assert all(len(v) == 16 for v in norms.values())
@@ -80,7 +87,7 @@ def test_cli_writes_results_and_figures(tmp_path, capsys):
     assert "Trajectory sine" in printed and "Trajectory step" in printed
     doc = json.loads((out / "results.json").read_text())
     assert len(doc["trajectories"]["sine"]["laws"]["gradient"]["error_norms"]["phi"]) == 3
-    for name in ("convergence_sine.png", "tracking_step_gradient.png", "inputs_sine.png"):
+    for name in ("convergence_sine.png", "tracking_step_gradient.png", "inputs_sine_gradient.png"):
         assert (out / name).stat().st_size > 1000
 
 

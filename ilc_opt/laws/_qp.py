@@ -60,11 +60,50 @@ class QPLaw(LiftedLaw):
         self._warm: dict[int, np.ndarray] = {}
 
     def check_initial(self, u0: np.ndarray) -> None:
-        """Refuse a first input that violates the input bounds (before any trial)."""
+        """Refuse a first input that violates the input bounds (before any trial).
+
+        :func:`~ilc_opt.run_trials` calls it before the first trial, so a
+        constraint set that the first input cannot meet fails before any
+        trial is run.
+
+        Parameters
+        ----------
+        u0 : array_like, shape (m, N)
+            The input of the first trial.
+
+        Raises
+        ------
+        InfeasibleError
+            When ``u0`` is outside ``[u_min, u_max]`` or its rate exceeds
+            ``du_max``.
+        """
         self.constraint_set.check_initial(np.asarray(u0, dtype=float))
 
     def prepared(self, N: int) -> tuple:
-        """Per trial length: prediction, constraint structure, dynamics, output map."""
+        """Per trial length: prediction, constraint structure, dynamics, output map.
+
+        Built on first use for each ``N`` and kept for later trials.
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial.
+
+        Returns
+        -------
+        pred : SparsePrediction
+            The QP variables ``z = [Δu; X_1; ...]`` of one trial.
+        structure : tuple
+            The trial-independent constraint rows of
+            :meth:`ConstraintSet.structure <ilc_opt.ConstraintSet.structure>`.
+        dynamics : scipy.sparse.csr_matrix
+            The equality rows tying the states in ``z`` to ``Δu``
+            (``dynamics @ z = 0``); zero rows when no model is registered.
+        M : scipy.sparse.csr_matrix or None
+            ``M z = G Δu``, the lifted outputs of the law's model, shape
+            ``(N p, z.size)``; ``None`` when the objective does not need
+            them.
+        """
         if N not in self._qp:
             models = ([self.model] if self._needs_outputs else []) + self.constraint_set.models()
             pred = SparsePrediction(self.model.n_inputs, N, models)

@@ -63,7 +63,29 @@ class UpdateLaw(Protocol):
         y: np.ndarray | None = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """Next input from the last input ``u`` ``(m, N)`` and error ``e`` ``(p, N)``."""
+        """Next input from the last trial's input, error, outputs and logged signals.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs. Used by laws that predict from the
+            measurement (the constrained laws, for output bounds); ignored
+            by the others.
+        signals : dict of str to ndarray, optional
+            The plant's logged signals (``TrialData.signals``), each shaped
+            ``(k, N)``. Used by the constrained laws for signal constraints;
+            ignored by the others.
+
+        Returns
+        -------
+        UpdateResult
+            The next trial's input ``(m, N)`` and the law's diagnostics.
+        """
         ...
 
 
@@ -86,7 +108,18 @@ class LiftedLaw:
         self._operators: dict[int, LiftedOperator] = {}
 
     def operator(self, N: int) -> LiftedOperator:
-        """The lifted operator over ``N`` samples (built on first use)."""
+        """The lifted operator of the law's model over ``N`` samples (built on first use).
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial (the number of columns of ``u`` and ``e``).
+
+        Returns
+        -------
+        LiftedOperator
+            ``G`` over ``N`` samples, kept for later calls with the same ``N``.
+        """
         if N not in self._operators:
             self._operators[N] = LiftedOperator(self.model, N)
         return self._operators[N]

@@ -118,7 +118,40 @@ class ConstrainedNormOptimalILC(QPLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """Solve this trial's QP; ``info["qp"]`` holds the solver's result."""
+        """Solve this trial's QP; ``info["qp"]`` holds the solver's result.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input ``u_k``.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs ``y_k``: the output bounds constrain
+            ``y_k + G Δu``. Required when ``y_min`` or ``y_max`` is given,
+            ignored otherwise.
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``: every
+            :class:`~ilc_opt.SignalConstraint` bounds the prediction from
+            ``signals[constraint.signal]`` (``s_k``). Required when
+            ``constraints`` is not empty, ignored otherwise.
+
+        Returns
+        -------
+        UpdateResult
+            ``u_k + Δu``, the predicted error norm ``‖e − G Δu‖``, the
+            solver status and, in ``info["qp"]``, the solver's result.
+
+        Raises
+        ------
+        InfeasibleError
+            When the constraints cannot all hold.
+        SolverError
+            When the solver stops without a solution.
+        DimensionError
+            When ``y`` or a constrained signal is needed but missing.
+        """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         P, MtQ = self._hessian(op.N)

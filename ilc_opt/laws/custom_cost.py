@@ -20,12 +20,15 @@ from .base import LiftedLaw, UpdateResult, timed
 
 __all__ = ["CustomCostILC"]
 
-#: IPOPT options used unless ``nlp_options`` overrides them: silent, and the
-#: problem expanded to CasADi's scalar graph (SX) when it can be (faster).
+#: IPOPT options used unless ``nlp_options`` overrides them: silent, the problem
+#: expanded to CasADi's scalar graph (SX) when it can be (faster), and a tighter
+#: tolerance than IPOPT's 1e-8 on its *scaled* error, which on these problems
+#: leaves the input off by about 1e-5 (the QP path is exact to rounding).
 NLP_DEFAULTS: dict[str, Any] = {
     "print_time": False,
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
+    "ipopt.tol": 1e-10,
     "expand": True,
 }
 

@@ -75,11 +75,39 @@ class GradientILC(LiftedLaw):
         self.allow_divergent = bool(allow_divergent)
 
     def step_bound(self, N: int) -> float:
-        """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains."""
+        """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains.
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial.
+
+        Returns
+        -------
+        float
+            The bound; ``σ̄(G)`` is computed once per ``N``.
+        """
         return 2.0 / self.operator(N).norm() ** 2
 
     def gain(self, N: int) -> float:
-        """The gain used for trials of ``N`` samples."""
+        """The gain used for trials of ``N`` samples.
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial.
+
+        Returns
+        -------
+        float
+            ``beta``, or ``1 / σ̄(G)²`` when ``beta`` is ``None``.
+
+        Raises
+        ------
+        StepSizeError
+            When ``beta`` is outside ``(0, 2/σ̄(G)²)`` for this ``N`` and
+            ``allow_divergent`` is false.
+        """
         return checked_gain(self.operator(N), self.beta, self.allow_divergent)
 
     def update(
@@ -89,7 +117,31 @@ class GradientILC(LiftedLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """``u + β Gᵀ e`` (eq 25), with the predicted ``‖(I − β G Gᵀ) e‖`` (eq 28)."""
+        """``u + β Gᵀ e`` (eq 25), with the predicted ``‖(I − β G Gᵀ) e‖`` (eq 28).
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs; ignored (the step depends on ``e`` only).
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``; ignored.
+
+        Returns
+        -------
+        UpdateResult
+            The next input, the gain ``β`` as ``step`` and the predicted
+            error norm.
+
+        Raises
+        ------
+        StepSizeError
+            See :meth:`gain`.
+        """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         beta = self.gain(op.N)

@@ -139,7 +139,19 @@ class NormOptimalILC(LiftedLaw):
     R = property(lambda self: self._R, doc="Input-change weight per sample, ``(m, m)``.")
 
     def method_for(self, N: int) -> str:
-        """The implementation used for trials of ``N`` samples: ``"lifted"`` or ``"riccati"``."""
+        """The implementation used for trials of ``N`` samples: ``"lifted"`` or ``"riccati"``.
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial, positive.
+
+        Returns
+        -------
+        str
+            ``method`` unless it is ``"auto"``; then ``"lifted"`` when
+            ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``.
+        """
         N = positive_int(N, "N")
         if self.method != "auto":
             return self.method
@@ -154,6 +166,11 @@ class NormOptimalILC(LiftedLaw):
         every trial (on the model); components outside the range of ``G``
         (when ``p > m``) do not change. Uses a dense SVD of ``G``, so it is
         meant for small ``N`` (O(N³) time).
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial, positive.
 
         Returns
         -------
@@ -185,9 +202,30 @@ class NormOptimalILC(LiftedLaw):
     ) -> UpdateResult:
         """``u + Δu`` with ``Δu`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R``.
 
-        Returns the predicted ``‖e − G Δu‖`` (2-norm) and, in ``info``, the
-        implementation used (``"method"``) and the minimal cost ``J``
-        (``"cost"``).
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs; ignored (the step depends on ``e`` only).
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``; ignored.
+
+        Returns
+        -------
+        UpdateResult
+            ``u + Δu``, the predicted ``‖e − G Δu‖`` (2-norm) and, in
+            ``info``, the implementation used (``"method"``) and the minimal
+            cost ``J`` (``"cost"``).
+
+        Raises
+        ------
+        SolverError
+            When ``GᵀQ̄G + R̄`` (lifted) or ``Ruu(i)`` (Riccati) is not
+            numerically positive definite.
         """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)

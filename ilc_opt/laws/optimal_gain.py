@@ -55,7 +55,26 @@ class OptimalGainGradientILC(LiftedLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """One step with the gain of eq 34; one adjoint and one forward simulation."""
+        """One step with the gain of eq 34; one adjoint and one forward simulation.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs; ignored (the step depends on ``e`` only).
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``; ignored.
+
+        Returns
+        -------
+        UpdateResult
+            The next input ``u + β_k Gᵀ e``, the gain ``β_k`` as ``step`` and
+            the predicted error norm ``‖(I − β_k G Gᵀ) e‖`` (eq 30).
+        """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         g = op.rmatvec(e)  # Gᵀ e

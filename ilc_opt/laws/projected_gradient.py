@@ -13,7 +13,7 @@ from ..constraints import SignalConstraint
 from ..errors import ParameterError
 from ..linear import LinearModel
 from ._qp import QPLaw
-from .base import UpdateResult
+from .base import UpdateResult, timed
 from .gradient import checked_gain
 
 __all__ = ["ProjectedGradientILC"]
@@ -88,11 +88,58 @@ class ProjectedGradientILC(QPLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``."""
+        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``).
+        y : array_like, shape (p, N), optional
+            Its measured outputs: the output bounds constrain
+            ``y + G Δu``. Required when ``y_min`` or ``y_max`` is given,
+            ignored otherwise.
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``: every
+            :class:`~ilc_opt.SignalConstraint` bounds the prediction from
+            ``signals[constraint.signal]``. Required when ``constraints`` is
+            not empty, ignored otherwise.
+
+        Returns
+        -------
+        UpdateResult
+            The projected input, the gain ``β`` as ``step``, the predicted
+            error norm ``‖e − G Δu‖``, the solver status, and in ``info`` the
+            solver's result (``"qp"``) and ``"unprojected"``.
+
+        Raises
+        ------
+        StepSizeError
+            When ``beta`` is outside ``(0, 2/σ̄(G)²)`` and ``allow_divergent``
+            is false.
+        InfeasibleError
+            When the constraints cannot all hold.
+        SolverError
+            When the solver stops without a solution.
+        DimensionError
+            When ``y`` or a constrained signal is needed but missing.
+        """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         beta = checked_gain(op, self.beta, self.allow_divergent)
         step = beta * op.rmatvec(e)
+        if self.constraint_set.empty:  # nothing to project onto: the gradient step
+            predicted = e - op.matvec(step)
+            return UpdateResult(
+                u=u + step,
+                step=beta,
+                predicted_error_norm=float(np.linalg.norm(predicted)),
+                status="unconstrained",
+                solve_time=timed(start),
+                info={"unprojected": u + step},
+            )
         pred = self.prepared(op.N)[0]
         mN = u.size
         n_free = pred.size - mN

@@ -50,7 +50,26 @@ class PTypeILC:
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """``u + L e``; no model, so no predicted error."""
+        """``u + L e``; no model, so no predicted error.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input (``m = p`` for a scalar gain).
+        e : array_like, shape (p, N)
+            Its tracking error ``reference − y`` on the output samples of the
+            time convention (``y(r) ... y(N-1+r)``), so column ``t`` is
+            ``e(t + r)``.
+        y : array_like, shape (p, N), optional
+            Its measured outputs; ignored.
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, each ``(k, N)``; ignored.
+
+        Returns
+        -------
+        UpdateResult
+            The next input; ``step`` and ``predicted_error_norm`` are ``None``.
+        """
         start = time.perf_counter()
         e = as_signal(e, None, None, "e")
         if self.gain.ndim == 0:

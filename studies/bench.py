@@ -1,0 +1,289 @@
+"""The Hummingbird bench of the paper study, the laws compared on it, and their reports.
+
+Shared by ``ilc-opt paper``, ``ilc-opt compare`` and ``ilc-opt rotor-limits``.
+
+Bench of Section IV: ``dt = 0.02 s``, 8 s trials (``N = 400``). Trajectory I
+is a sinusoid and Trajectory II a step, both on roll and pitch with yaw held
+at zero. The nonlinear Hummingbird model (``ilc_opt.models.hummingbird``)
+runs under a PID per axis with the rotor speeds clipped to their limits; the
+laws trust the closed loop linearised at hover.
+
+The paper gives neither its PID gains nor its reference amplitudes, so the
+values in :class:`PaperSetup` are our documented choices (not tuned to make
+ILC look good):
+
+- PID per axis by pole placement on the double integrator ``I φ̈ = τ``:
+  ``kp = I ωn²``, ``kd = 2 ζ ωn I``, ``ki = kp ωn / 10`` with ``ωn = 5 rad/s``,
+  ``ζ = 0.7``, derivative filter ``tf = 2 dt``;
+- sinusoid: 10° amplitude at 0.25 Hz (two periods per trial);
+- step: 0 → 10° at ``t = 1 s``;
+- gradient ILC with the default ``β = 1/σ̄(G)²``; optimal-gain ILC with
+  ``w = 1e-6``; norm-optimal (and its constrained and custom variants) with
+  ``Q = 100``, ``R = 1e-4`` (rad and N·m); P-type with half the deadbeat gain
+  on the first Markov parameter, ``L = 0.5 h₁⁻¹``;
+- the constrained laws bound the commanded rotor speeds to the Hummingbird's
+  limits (no margin unless ``rotor_margin`` says so).
+
+Trial 1 runs with zero ILC input, so it *is* the PID baseline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ilc_opt import (
+    ConstrainedNormOptimalILC,
+    GradientILC,
+    History,
+    NormOptimalILC,
+    OptimalGainGradientILC,
+    ParameterError,
+    ProjectedGradientILC,
+    PTypeILC,
+    SimulatedPlant,
+    run_trials,
+)
+from ilc_opt.feedback import PID
+from ilc_opt.models.hummingbird import (
+    HummingbirdParams,
+    attitude_model,
+    rotor_actuator,
+    rotor_speed_limits,
+    rotor_speeds,
+)
+
+#: Every law key of ``ilc-opt compare``, in table order.
+LAW_NAMES = (
+    "gradient",
+    "optimal_gain",
+    "p_type",
+    "norm_optimal",
+    "constrained_norm_optimal",
+    "projected_gradient",
+    "custom",
+)
+
+
+@dataclass(frozen=True)
+class PaperSetup:
+    """The documented choices of the bench studies (see the module docstring)."""
+
+    dt: float = 0.02
+    duration: float = 8.0
+    amplitude_deg: float = 10.0
+    frequency: float = 0.25
+    step_time: float = 1.0
+    omega_n: float = 5.0
+    zeta: float = 0.7
+    ki_ratio: float = 0.1
+    w: float = 1e-6
+    Q: float = 100.0
+    R: float = 1e-4
+    p_type_fraction: float = 0.5
+    rotor_margin: float = 0.0
+
+    @property
+    def N(self) -> int:
+        """Samples per trial."""
+        return round(self.duration / self.dt)
+
+    def time(self) -> np.ndarray:
+        """Times of the output samples ``y(1) ... y(N)``."""
+        return self.dt * np.arange(1, self.N + 1)
+
+    def references(self) -> dict[str, np.ndarray]:
+        """Trajectory I (``"sine"``) and II (``"step"``), each ``(3, N)`` in rad."""
+        t, a = self.time(), np.deg2rad(self.amplitude_deg)
+        sine = a * np.sin(2 * np.pi * self.frequency * t)
+        step = a * (t >= self.step_time)
+        zero = np.zeros_like(t)
+        return {"sine": np.vstack([sine, sine, zero]), "step": np.vstack([step, step, zero])}
+
+    def pid(self, params: HummingbirdParams) -> PID:
+        """The PID of every axis, by pole placement on ``I φ̈ = τ``."""
+        inertia = np.array([params.Ixx, params.Iyy, params.Izz])
+        kp = inertia * self.omega_n**2
+        return PID(
+            kp=kp,
+            ki=kp * self.omega_n * self.ki_ratio,
+            kd=2 * self.zeta * self.omega_n * inertia,
+            dt=self.dt,
+        )
+
+
+def bench(setup: PaperSetup, reference: np.ndarray) -> SimulatedPlant:
+    """The simulated bench: nonlinear model, PID, rotor limits clipped, ILC as feedforward."""
+    params = HummingbirdParams()
+    return SimulatedPlant(
+        attitude_model(params),
+        setup.pid(params),
+        reference,
+        actuator=rotor_actuator(params, clip=True),
+    )
+
+
+def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
+    """The law ``name`` (a key of :data:`LAW_NAMES`) for ``plant``, with the setup's values."""
+    model = plant.linear_model()
+    rotors = rotor_speed_limits(plant.linear_model(output="u_total"), margin=setup.rotor_margin)
+    factories: dict[str, Callable[[], object]] = {
+        "gradient": lambda: GradientILC(model),
+        "optimal_gain": lambda: OptimalGainGradientILC(model, setup.w),
+        "p_type": lambda: PTypeILC(
+            setup.p_type_fraction * np.linalg.inv(model.markov_parameters(2)[1])
+        ),
+        "norm_optimal": lambda: NormOptimalILC(model, setup.Q, setup.R),
+        "constrained_norm_optimal": lambda: ConstrainedNormOptimalILC(
+            model, setup.Q, setup.R, constraints=[rotors]
+        ),
+        "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors]),
+        "custom": lambda: _custom_law(setup, model),
+    }
+    if name not in factories:
+        raise ParameterError(f"law: expected one of {list(LAW_NAMES)}, got {name!r}")
+    return factories[name]()
+
+
+def _custom_law(setup: PaperSetup, model):
+    from .custom_cost import custom_law
+
+    return custom_law(model, setup)
+
+
+@dataclass
+class StudyResult:
+    """Histories of the PID baseline and of every law, per trajectory."""
+
+    setup: PaperSetup
+    pid: dict[str, History]
+    laws: dict[str, dict[str, History]]
+
+
+class _NoLearning:
+    """The PID baseline: a 'law' that is never asked to update (one trial)."""
+
+    name = "pid"
+
+    def update(self, u, e, y=None, signals=None):  # pragma: no cover - never called
+        raise RuntimeError("the PID baseline runs a single trial")
+
+
+def run_laws(
+    laws: Sequence[str],
+    trials: int,
+    setup: PaperSetup | None = None,
+    trajectories: Sequence[str] = ("sine", "step"),
+) -> StudyResult:
+    """Run the PID alone and each law for ``trials`` trials on each trajectory."""
+    setup = PaperSetup() if setup is None else setup
+    refs = setup.references()
+    unknown = [t for t in trajectories if t not in refs]
+    if unknown:
+        raise ParameterError(f"trajectory: expected one of {sorted(refs)}, got {unknown}")
+    pid, out = {}, {}
+    for traj in trajectories:
+        plant = bench(setup, refs[traj])
+        pid[traj] = run_trials(plant, _NoLearning(), refs[traj], 1)
+        out[traj] = {
+            name: run_trials(plant, make_law(name, setup, plant), refs[traj], trials)
+            for name in laws
+        }
+    return StudyResult(setup=setup, pid=pid, laws=out)
+
+
+def saturation_fraction(history: History) -> np.ndarray:
+    """Per trial, the fraction of samples where the actuator changed the command."""
+    return saturated_samples(history) / history.outputs.shape[2]
+
+
+def saturated_samples(history: History) -> np.ndarray:
+    """Per trial, the number of samples where the rotors clipped the command."""
+    diff = np.abs(history.signals["u_applied"] - history.signals["u_total"])
+    return np.sum(np.any(diff > 1e-9, axis=1), axis=1)
+
+
+def commanded_rotor_speeds(history: History) -> np.ndarray:
+    """Rotor speeds the total torque command asks for, ``(trials, 4, N)`` (before clipping;
+    a demand for reverse thrust is negative, see ``rotor_speeds``)."""
+    return np.stack([rotor_speeds(u) for u in history.signals["u_total"]])
+
+
+def check_claims(
+    result: StudyResult, trajectory: str = "sine", laws: Sequence[str] | None = None
+) -> dict[str, bool]:
+    """The paper's claims on one trajectory, for φ and θ and each law.
+
+    ``monotone``: the channel's error norm never grows from trial to trial;
+    ``below_pid_from_trial_2``: every trial from the second is below PID;
+    ``tenfold_by_last``: the last trial is at least 10 times below PID.
+    """
+    out = {}
+    pid = result.pid[trajectory].channel_error_norms[0]
+    for law, hist in result.laws[trajectory].items():
+        if laws is not None and law not in laws:
+            continue
+        norms = hist.channel_error_norms
+        for i, ch in enumerate(hist.output_names[:2]):
+            out[f"{law}.{ch}.monotone"] = bool(np.all(np.diff(norms[:, i]) <= 0))
+            out[f"{law}.{ch}.below_pid_from_trial_2"] = bool(np.all(norms[1:, i] < pid[i]))
+            out[f"{law}.{ch}.tenfold_by_last"] = bool(norms[-1, i] <= pid[i] / 10)
+    return out
+
+
+def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
+    """A text table shaped like the paper's Table III (error 2-norms, rad)."""
+    names = next(iter(result.pid.values())).output_names
+    lines = []
+    for traj, pid in result.pid.items():
+        lines.append(
+            f"Trajectory {traj}: ‖e‖₂ per channel (rad); sat = samples with rotors clipped"
+        )
+        head = f"  {'approach':<26}{'trial':>6}" + "".join(f"{n:>10}" for n in names)
+        lines.append(head + f"{'sat':>6}")
+        row = pid.channel_error_norms[0]
+        lines.append(f"  {'PID':<26}{'-':>6}" + "".join(f"{v:>10.4f}" for v in row))
+        for law, hist in result.laws[traj].items():
+            shown = [k for k in trials if k <= hist.trials] or [hist.trials]
+            sat = saturated_samples(hist)
+            for j, k in enumerate(shown):
+                label = law if j == 0 else ""
+                row = hist.channel_error_norms[k - 1]
+                cells = "".join(f"{v:>10.4f}" for v in row)
+                lines.append(f"  {label:<26}{k:>6}{cells}{sat[k - 1]:>6d}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _floats(values: np.ndarray) -> list[float | None]:
+    return [None if np.isnan(v) else float(v) for v in values]
+
+
+def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = None) -> dict:
+    """The JSON document written to ``results.json`` by every bench study."""
+    setup = result.setup
+    doc: dict = {"dt": setup.dt, "N": setup.N, "setup": asdict(setup), "trajectories": {}}
+    for traj, pid in result.pid.items():
+        names = pid.output_names
+        entry = {
+            "pid": dict(zip(names, map(float, pid.channel_error_norms[0]), strict=True)),
+            "laws": {},
+        }
+        for law, hist in result.laws[traj].items():
+            rotors = commanded_rotor_speeds(hist)
+            entry["laws"][law] = {
+                "error_norms": {
+                    n: hist.channel_error_norms[:, i].tolist() for i, n in enumerate(names)
+                },
+                "total_error_norms": hist.error_norms.tolist(),
+                "steps": _floats(hist.steps),
+                "predicted_error_norms": _floats(hist.predicted_error_norms),
+                "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
+                "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
+                "saturated_samples": saturated_samples(hist).tolist(),
+            }
+        entry["claims"] = check_claims(result, traj, laws_for_claims)
+        doc["trajectories"][traj] = entry
+    return doc

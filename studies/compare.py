@@ -1,0 +1,70 @@
+"""``ilc-opt compare``: every update law on the paper's Hummingbird bench.
+
+Same bench, PID and references as ``ilc-opt paper`` (see
+:mod:`ilc_opt.studies.bench` for every documented choice). Writes a table, a
+convergence figure with all laws and ``results.json`` in the schema of
+``ilc-opt paper``, with per-trial ``rotor_speed_max``, ``rotor_speed_min``
+(rad/s, the commanded speeds over all rotors and samples) and
+``saturated_samples`` for each law.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ilc_opt.cli import Command
+
+from .bench import LAW_NAMES, StudyResult, results_dict, run_laws, table
+
+__all__ = ["COMMAND", "run_compare"]
+
+
+def run_compare(
+    trajectory: str = "sine", trials: int = 10, laws: tuple[str, ...] = LAW_NAMES
+) -> StudyResult:
+    """Run ``laws`` for ``trials`` trials on ``trajectory`` (``"sine"`` or ``"step"``)."""
+    return run_laws(laws, trials, trajectories=(trajectory,))
+
+
+def write_outputs(result: StudyResult, out: Path) -> list[Path]:
+    """``results.json`` and the convergence figure under ``out``."""
+    from .figures import write_convergence
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    path.write_text(json.dumps(results_dict(result), indent=2) + "\n")
+    written = [path]
+    for traj in result.laws:
+        written.append(write_convergence(result, traj, out / f"convergence_{traj}.png"))
+    return written
+
+
+def _add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trajectory", choices=("sine", "step"), default="sine")
+    parser.add_argument("--trials", type=int, default=10, help="trials per law (default 10)")
+    parser.add_argument(
+        "--laws",
+        nargs="+",
+        choices=LAW_NAMES,
+        default=list(LAW_NAMES),
+        metavar="LAW",
+        help=f"laws to run (default all: {' '.join(LAW_NAMES)})",
+    )
+    parser.add_argument("--out", type=Path, default=Path("out/compare"), help="output folder")
+
+
+def _run(args: argparse.Namespace) -> int:
+    result = run_compare(args.trajectory, args.trials, tuple(args.laws))
+    print(table(result, trials=range(1, args.trials + 1)))
+    for path in write_outputs(result, args.out):
+        print(f"wrote {path}")
+    return 0
+
+
+COMMAND = Command(
+    help="compare every update law on the Hummingbird bench of the paper study",
+    add_arguments=_add_arguments,
+    run=_run,
+)

@@ -1,0 +1,219 @@
+"""Constrained laws: the QP against independent solutions, KKT conditions, failures."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+import ilc_opt as io
+from ilc_opt import lifted_matrix, to_lifted
+from ilc_opt.laws.gradient import GradientILC
+
+SOLVERS = ["osqp"] + (["clarabel"] if importlib.util.find_spec("clarabel") else [])
+N = 25
+
+
+def dense_problem(model, e, q, r):
+    """``H``, ``g`` of ``½ Δuᵀ H Δu − gᵀ Δu`` (norm-optimal cost / 2) from the dense G."""
+    G = lifted_matrix(model, e.shape[1])
+    H = q * G.T @ G + r * np.eye(G.shape[1])
+    return G, H, q * G.T @ to_lifted(e)
+
+
+@pytest.fixture
+def system(make_model, rng):
+    model = make_model(n=4, m=2, p=2)
+    e = rng.standard_normal((2, N))
+    return model, e
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_without_active_constraints_equals_norm_optimal(make_model, rng, solver, r):
+    model = make_model(n=4, m=2, p=2, relative_degree=r)
+    e, u = rng.standard_normal((2, N)), rng.standard_normal((2, N))
+    want = io.NormOptimalILC(model, 3.0, 0.5).update(u, e).u
+    got = io.ConstrainedNormOptimalILC(model, 3.0, 0.5, solver=solver).update(u, e).u
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_input_bounds_match_bounded_least_squares(system, solver):
+    """Box-bounded norm-optimal step = scipy's bounded least squares (lsq_linear)."""
+    model, e = system
+    q, r, umax = 2.0, 0.1, 0.4
+    u = np.zeros((2, N))
+    G = lifted_matrix(model, N)
+    A = np.vstack([np.sqrt(q) * G, np.sqrt(r) * np.eye(2 * N)])
+    b = np.concatenate([np.sqrt(q) * to_lifted(e), np.zeros(2 * N)])
+    ref = scipy.optimize.lsq_linear(A, b, bounds=(-umax, umax), tol=1e-12, method="bvls")
+    law = io.ConstrainedNormOptimalILC(model, q, r, u_min=-umax, u_max=umax, solver=solver)
+    res = law.update(u, e)
+    assert np.sum(np.isclose(np.abs(ref.x), umax)) > 0, "the test needs active bounds"
+    np.testing.assert_allclose(to_lifted(res.u), ref.x, atol=1e-5)
+    assert np.abs(res.u).max() <= umax + 1e-7
+
+
+def kkt_residual(H, g, x, rows, rhs):
+    """Stationarity residual with the best non-negative multipliers on active rows."""
+    slack = rhs - rows @ x
+    active = slack < 1e-6 * (1 + np.abs(rhs))
+    grad = H @ x - g
+    if not active.any():
+        return np.linalg.norm(grad), slack
+    _, res = scipy.optimize.nnls(rows[active].T, -grad)
+    return res, slack
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_kkt_conditions_with_rate_and_output_bounds(system, solver):
+    model, e = system
+    q, r = 1.0, 0.05
+    u = np.zeros((2, N))
+    y = np.zeros((2, N))
+    law = io.ConstrainedNormOptimalILC(
+        model, q, r, du_max=0.15, y_min=-0.8, y_max=0.8, solver=solver
+    )
+    x = to_lifted(law.update(u, e, y=y).u)
+    G, H, g = dense_problem(model, e, q, r)
+    D = np.kron(np.eye(N - 1, N, k=1) - np.eye(N - 1, N), np.eye(2))
+    rows = np.vstack([D, -D, G, -G])
+    rhs = np.concatenate([0.15 * np.ones(2 * (N - 1))] * 2 + [0.8 * np.ones(2 * N)] * 2)
+    res, slack = kkt_residual(H, g, x, rows, rhs)
+    assert slack.min() > -1e-6  # primal feasible
+    assert (slack < 1e-6).sum() > 0, "the test needs active constraints"
+    assert res < 1e-5 * np.linalg.norm(g)  # stationary with λ ≥ 0 on the active rows
+    # For a convex QP these KKT conditions are sufficient: x is the optimum.
+
+
+def test_predictions_start_from_the_measured_trial(system):
+    """y bounds use y_k + G Δu: with the law's model = the plant's, the next
+    trial's measured outputs respect them although the plant has an offset the
+    model does not know."""
+    model, _ = system
+    rng = np.random.default_rng(3)
+    offset = 0.3 * rng.standard_normal((2, N))
+    plant = io.LinearPlant(model, offset=offset)
+    ref = 2.0 * np.ones((2, N))
+    law = io.ConstrainedNormOptimalILC(model, 10.0, 0.01, y_max=1.0)
+    hist = io.run_trials(plant, law, ref, 4)
+    assert hist.outputs[1:].max() <= 1.0 + 1e-5
+    assert np.isclose(hist.outputs[-1].max(), 1.0, atol=1e-4)  # the bound is active
+
+
+def test_cost_decreases_monotonically_on_the_model(system):
+    """Δu = 0 is feasible when u_k is, so ‖e_{k+1}‖²_Q + ‖Δu‖²_R ≤ ‖e_k‖²_Q."""
+    model, _ = system
+    rng = np.random.default_rng(4)
+    ref = rng.standard_normal((2, N))
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-0.3, u_max=0.3, du_max=0.2)
+    hist = io.run_trials(io.LinearPlant(model), law, ref, 6)
+    assert np.all(np.diff(hist.error_norms) <= 1e-9)
+    assert np.abs(hist.inputs).max() <= 0.3 + 1e-7
+
+
+def test_signal_constraint_on_a_logged_signal(system):
+    """A SignalConstraint bounds T s + c with s predicted from the plant's log."""
+    model, e = system
+    ident = io.LinearModel(
+        np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.eye(2), dt=model.dt
+    )  # s = u (r = 0)
+    T = np.array([[1.0, 1.0]])
+    cons = io.SignalConstraint("u_total", ident, lower=-0.2, upper=0.25, matrix=T, offset=[0.05])
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, constraints=[cons])
+    u = 0.01 * np.ones((2, N))
+    res = law.update(u, e, y=np.zeros((2, N)), signals={"u_total": u})
+    s = T @ res.u + 0.05
+    assert s.min() >= -0.2 - 1e-6 and s.max() <= 0.25 + 1e-6
+    assert np.isclose(s.max(), 0.25, atol=1e-5) or np.isclose(s.min(), -0.2, atol=1e-5)
+    with pytest.raises(io.DimensionError, match="u_total"):
+        law.update(u, e, y=np.zeros((2, N)), signals={})
+
+
+def test_projected_gradient_without_constraints_is_gradient(system):
+    model, e = system
+    u = np.zeros((2, N))
+    want = GradientILC(model).update(u, e).u
+    got = io.ProjectedGradientILC(model).update(u, e).u
+    np.testing.assert_allclose(got, want, atol=1e-6 * np.abs(want).max())
+
+
+def test_projection_onto_a_box_is_clipping(system):
+    """Π onto {u_min ≤ u ≤ u_max} is the elementwise clip of the gradient step."""
+    model, e = system
+    u = np.zeros((2, N))
+    step = GradientILC(model).update(u, e).u
+    bound = 0.5 * np.abs(step).max()
+    res = io.ProjectedGradientILC(model, u_min=-bound, u_max=bound).update(u, e)
+    np.testing.assert_allclose(res.u, np.clip(step, -bound, bound), atol=1e-7)
+    np.testing.assert_allclose(res.info["unprojected"], step, atol=1e-12)
+
+
+def test_bounds_that_cannot_hold_are_refused_before_any_trial(system):
+    model, _ = system
+
+    class CountingPlant(io.LinearPlant):
+        runs = 0
+
+        def run(self, u):
+            CountingPlant.runs += 1
+            return super().run(u)
+
+    plant = CountingPlant(model)
+    ref = np.ones((2, N))
+    with pytest.raises(io.InfeasibleError, match="exceeds upper bound"):
+        io.run_trials(plant, io.ConstrainedNormOptimalILC(model, 1, 1, u_min=1, u_max=0), ref, 3)
+    with pytest.raises(io.InfeasibleError, match="u0"):
+        law = io.ConstrainedNormOptimalILC(model, 1, 1, u_min=-0.1, u_max=0.1)
+        io.run_trials(plant, law, ref, 3, u0=np.ones((2, N)))
+    assert CountingPlant.runs == 0
+
+
+def test_infeasible_qp_ends_the_run_with_the_history_saved(system, tmp_path):
+    model, _ = system
+    ref = np.ones((2, N))
+    law = io.ConstrainedNormOptimalILC(model, 1, 1, u_min=-1e-3, u_max=1e-3, y_min=50.0)
+    path = tmp_path / "h.npz"
+    with pytest.raises(io.InfeasibleError, match="after trial 1") as info:
+        io.run_trials(io.LinearPlant(model), law, ref, 5, save_to=path)
+    assert isinstance(info.value, io.ILCError) and isinstance(info.value, RuntimeError)
+    assert info.value.history.trials == 1
+    saved = io.History.load(path)
+    np.testing.assert_array_equal(saved.outputs, info.value.history.outputs)
+
+
+def test_solver_failures_are_errors_not_none(system):
+    model, e = system
+    u = np.zeros((2, N))
+    law = io.ConstrainedNormOptimalILC(
+        model, 1, 1e-3, u_min=-0.01, u_max=0.01, solver_settings={"max_iter": 2, "polish": False}
+    )
+    with pytest.raises(io.SolverError, match="status"):
+        law.update(u, e)
+    with pytest.raises(io.SolverError, match="not installed"):
+        io.ConstrainedNormOptimalILC(model, 1, 1, solver="no_such_solver").update(u, e)
+
+
+def test_warm_start_reuses_the_previous_solution(system):
+    model, e = system
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-0.3, u_max=0.3)
+    u = np.zeros((2, N))
+    first = law.update(u, e)
+    np.testing.assert_array_equal(law._warm[N], first.info["qp"].x)
+    again = law.update(u, e)  # same data, warm-started at the solution
+    np.testing.assert_allclose(again.u, first.u, atol=1e-7)
+
+
+def test_sparse_qp_has_linear_size(make_model):
+    """O(N) non-zeros: doubling N doubles (about) the non-zeros of every matrix."""
+    model = make_model(n=4, m=2, p=2)
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-1, u_max=1, du_max=1)
+    sizes = []
+    for n_samples in (100, 200):
+        P, _ = law._hessian(n_samples)
+        _, _, Aeq, M = law.prepared(n_samples)
+        sizes.append(P.nnz + Aeq.nnz + M.nnz)
+    assert sizes[1] < 2.2 * sizes[0]
