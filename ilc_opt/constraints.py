@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ._checks import check_finite
-from .errors import DimensionError, InfeasibleError, ModelError
+from ._checks import as_signal, check_finite
+from .errors import DimensionError, InfeasibleError, ModelError, ParameterError
 from .linear import LinearModel
 from .qp import SparsePrediction
 
@@ -101,7 +101,8 @@ class ConstraintSet:
     u_min, u_max : float or array_like, optional
         Bounds on the next ILC input: scalar, per channel or ``(m, N)``.
     du_max : float or array_like, optional
-        Bound on ``|u(t+1) − u(t)|`` within the next trial.
+        Bound on ``|u(t+1) − u(t)|`` within the next trial, non-negative: scalar,
+        per channel or ``(m, N-1)`` (one per pair of consecutive samples).
     y_min, y_max : float or array_like, optional
         Bounds on the predicted outputs ``y_k + G Δu``.
     constraints : sequence of SignalConstraint
@@ -126,7 +127,8 @@ class ConstraintSet:
         for c in self.constraints:
             if not isinstance(c, SignalConstraint):
                 raise ModelError(f"constraints: expected SignalConstraint objects, got {c!r}")
-            if c.model.n_inputs != model.n_inputs or c.model.dt != model.dt:
+            same_dt = c.model.dt is not None and np.isclose(c.model.dt, model.dt, rtol=1e-9, atol=0)
+            if c.model.n_inputs != model.n_inputs or not same_dt:
                 raise DimensionError(
                     f"{c.label or c.signal}: its model takes {c.model.n_inputs} inputs at "
                     f"dt={c.model.dt}, the law's takes {model.n_inputs} at dt={model.dt}"
@@ -165,6 +167,8 @@ class ConstraintSet:
                     _bound(c.upper, rows, N, f"{name}.upper", np.inf),
                 )
             )
+        if self.du_max is not None and np.any(_bound(self.du_max, m, N - 1, "du_max", 0) < 0):
+            raise ParameterError(f"du_max: expected non-negative rate bounds, got {self.du_max}")
         for name, lo, hi in out:
             bad = np.argwhere(lo > hi)
             if bad.size:
@@ -191,6 +195,9 @@ class ConstraintSet:
             rate ``|u0(t+1) − u0(t)|`` exceeds ``du_max``, or a lower bound
             exceeds its upper bound.
         """
+        u0 = np.asarray(u0, dtype=float)
+        if u0.ndim != 2 or u0.shape[0] != self.model.n_inputs:
+            raise DimensionError(f"u0: expected shape ({self.model.n_inputs}, N), got {u0.shape}")
         m, N = u0.shape
         _, lo, hi = self._pairs(N)[0]
         bad = np.argwhere((u0 < lo - 1e-12) | (u0 > hi + 1e-12))
@@ -311,17 +318,16 @@ class ConstraintSet:
                     rate - du_k,
                 )
             )
-        measured = [y] + [self._signal(c, signals, N) for c in self.constraints]
-        for (name, lo, hi), M, now, c in zip(
-            pairs[1:], maps, measured, (None, *self.constraints), strict=True
-        ):
+        for (name, lo, hi), M, c in zip(pairs[1:], maps, (None, *self.constraints), strict=True):
             if M is None or (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
                 continue
-            if now is None:
-                raise DimensionError(f"{name}: needs the measured outputs y of the last trial")
             if c is None:
+                if y is None:
+                    raise DimensionError(f"{name}: needs the measured outputs y of the last trial")
+                now = as_signal(y, self.model.n_outputs, N, "y")
                 base = now.T.reshape(-1)
             else:
+                now = self._signal(c, signals, N)
                 T, off = c.transform()
                 base = (T @ now + off[:, None]).T.reshape(-1)
             blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))

@@ -62,7 +62,15 @@ def from_lifted(vector: np.ndarray, channels: int) -> np.ndarray:
     ndarray, shape (channels, N)
         One column per sample.
     """
-    return np.asarray(vector).reshape(-1, channels).T
+    vector = np.asarray(vector)
+    if vector.ndim == 2 and vector.shape[1] == 1:  # a column, as ARPACK passes it
+        vector = vector[:, 0]
+    if vector.ndim != 1 or channels <= 0 or vector.size % channels:
+        raise DimensionError(
+            f"from_lifted: expected a 1-D vector whose length is a multiple of {channels}, "
+            f"got shape {vector.shape}"
+        )
+    return vector.reshape(-1, channels).T
 
 
 def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:

@@ -140,10 +140,8 @@ class SimulatedPlant:
             else tuple(f"{n}_shift" for n in model.output_names)
         )
         self.output_names = model.output_names
-        self._signal_names, self._trial = self._compile(
-            actuator, positive_int(substeps, "substeps")
-        )
-        self.substeps = substeps
+        self.substeps = positive_int(substeps, "substeps")
+        self._signal_names, self._trial = self._compile(actuator, self.substeps)
 
     def _compile(
         self, actuator: ca.Function | None, substeps: int

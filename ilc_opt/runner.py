@@ -224,6 +224,8 @@ class History:
             raise FileFormatError(
                 f"{path}: expected an ilc-opt History .npz file ({exc})"
             ) from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise FileFormatError(f"{path}: expected an ilc-opt History .npz file, got an array")
         with data:
             if "__metadata__" not in data:
                 raise FileFormatError(
@@ -245,11 +247,11 @@ class History:
             arrays = {k: data[k] for k in data.files if k != "__metadata__"}
         keys = [k for k in _META_KEYS if k not in meta]
         if keys:
-            raise FileFormatError(f"{path}: expected metadata keys {keys}, found none")
+            raise FileFormatError(f"{path}: the metadata lacks the keys {keys}")
         missing = [k for k in _ARRAYS if k not in arrays]
         missing += [f"signal__{n}" for n in meta.get("signals", []) if f"signal__{n}" not in arrays]
         if missing:
-            raise FileFormatError(f"{path}: expected arrays {missing} in the file, found none")
+            raise FileFormatError(f"{path}: the file lacks the arrays {missing}")
         signals = {name: arrays.pop(f"signal__{name}") for name in meta["signals"]}
         return cls(
             **{k: arrays[k] for k in _ARRAYS},
@@ -344,9 +346,9 @@ def run_trials(
             history = _history(plant, law, reference, inputs, outputs, logs, updates)
             if save_to is not None:
                 history.save(save_to)
-            failed = type(exc)(f"update after trial {k} ({law.name}) failed: {exc}")
-            failed.history, failed.trial = history, k
-            raise failed from exc
+            exc.history, exc.trial = history, k
+            exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
+            raise
         u = np.asarray(result.u, dtype=float)
         updates.append(result)
     history = _history(plant, law, reference, inputs, outputs, logs, updates)

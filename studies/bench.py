@@ -233,6 +233,11 @@ def check_claims(
     return out
 
 
+def _cells(values) -> str:
+    """Fixed-point cells for norms, scientific once they no longer fit."""
+    return "".join(f"{v:>10.4f}" if abs(v) < 1e4 else f"{v:>10.3e}" for v in values)
+
+
 def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
     """A text table shaped like the paper's Table III (error 2-norms, rad)."""
     names = next(iter(result.pid.values())).output_names
@@ -244,15 +249,14 @@ def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
         head = f"  {'approach':<26}{'trial':>6}" + "".join(f"{n:>10}" for n in names)
         lines.append(head + f"{'sat':>6}")
         row = pid.channel_error_norms[0]
-        lines.append(f"  {'PID':<26}{'-':>6}" + "".join(f"{v:>10.4f}" for v in row))
+        lines.append(f"  {'PID':<26}{'-':>6}" + _cells(row))
         for law, hist in result.laws[traj].items():
             shown = [k for k in trials if k <= hist.trials] or [hist.trials]
             sat = saturated_samples(hist)
             for j, k in enumerate(shown):
                 label = law if j == 0 else ""
                 row = hist.channel_error_norms[k - 1]
-                cells = "".join(f"{v:>10.4f}" for v in row)
-                lines.append(f"  {label:<26}{k:>6}{cells}{sat[k - 1]:>6d}")
+                lines.append(f"  {label:<26}{k:>6}{_cells(row)}{sat[k - 1]:>6d}")
         lines.append("")
     return "\n".join(lines)
 

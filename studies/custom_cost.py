@@ -31,9 +31,13 @@ trial as variables, so the cost can be any expression of ``e``, ``u`` and
 :func:`run` runs both laws, same ``Q = diag(w)`` and ``R = ρ I``, for a few
 trials on the sinusoid; ``ilc-opt custom-cost`` prints the per-channel error
 norms per trial and the roughness ``‖Δ_t u‖`` of the last trial's torque, and
-writes ``results.json`` and figures. Expect the trade-off the cost asks for:
-a torque several times smoother, at a somewhat higher (still small) final
-error than norm-optimal ILC.
+writes ``results.json`` and figures. Expect the trade-off the cost asks for.
+Most of norm-optimal's roughness sits in the first samples of the trial: the
+sinusoid starts with a slope the loop, at rest, cannot follow, and
+norm-optimal ILC buys those samples with a sharp torque kick. The custom cost
+spreads the kick out: its torque is several times smoother, its error the
+same after the first half second, and a little larger (a few millirad) over
+the first samples.
 """
 
 from __future__ import annotations
@@ -225,6 +229,7 @@ def write_outputs(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -239,21 +244,26 @@ def write_outputs(
             ax.semilogy(k, hist.channel_error_norms[:, i], "o-", ms=3, label=law)
         ax.set_title(first.output_names[i])
         ax.set_xlabel("trial")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("‖e‖₂ (rad)")
     axes[0].legend()
     fig.suptitle("sine: error norm per trial, custom cost against norm-optimal ILC")
     written.append(_save(plt, fig, out / "convergence.png"))
 
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), layout="constrained", sharex=True)
+    fig, axes = plt.subplots(2, 3, figsize=(11, 5.8), layout="constrained")
     t = first.time() - first.dt  # input u(i) acts from t = i dt
-    for i, ax in enumerate(axes):
+    start = t <= 0.5
+    for i in range(3):
         for law, hist in histories.items():
-            ax.plot(t, hist.inputs[-1, i], lw=1, label=law)
-        ax.set_title(first.input_names[i])
-        ax.set_xlabel("time (s)")
-    axes[0].set_ylabel("ILC torque (N·m)")
-    axes[0].legend()
+            axes[0, i].plot(t, hist.inputs[-1, i], lw=1, label=law)
+            axes[1, i].plot(t[start], hist.inputs[-1, i, start], ".-", ms=3, lw=1, label=law)
+        axes[0, i].set_title(first.input_names[i])
+        axes[1, i].set_title(f"{first.input_names[i]}, first 0.5 s")
+        axes[1, i].set_xlabel("time (s)")
+    for row in axes:
+        row[0].set_ylabel("ILC torque (N·m)")
+    axes[0, 0].legend()
     fig.suptitle(f"ILC torque of trial {first.trials}")
     written.append(_save(plt, fig, out / "inputs.png"))
     return written

@@ -217,3 +217,15 @@ def test_sparse_qp_has_linear_size(make_model):
         _, _, Aeq, M = law.prepared(n_samples)
         sizes.append(P.nnz + Aeq.nnz + M.nnz)
     assert sizes[1] < 2.2 * sizes[0]
+
+
+def test_bad_constraint_data_is_refused(system):
+    model, e = system
+    u = np.zeros((2, N))
+    with pytest.raises(io.ParameterError, match="du_max"):
+        io.ConstrainedNormOptimalILC(model, 1, 1, du_max=-0.1).update(u, e)
+    law = io.ConstrainedNormOptimalILC(model, 1, 1, y_max=1.0)
+    with pytest.raises(io.DimensionError, match="y"):
+        law.update(u, e, y=np.zeros((N, 2)))  # transposed
+    with pytest.raises(io.DimensionError, match="u0"):
+        law.check_initial(np.zeros(N))

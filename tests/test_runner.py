@@ -334,3 +334,17 @@ def test_plot_tracking(run):
     with pytest.raises(DimensionError, match="trials"):
         hist.plot_tracking([TRIALS + 1])
     plt.close("all")
+
+
+def test_load_refuses_a_plain_npy_file(tmp_path):
+    path = tmp_path / "array.npy"
+    np.save(path, np.zeros(3))
+    with pytest.raises(FileFormatError, match="array"):
+        History.load(path)
+
+
+def test_from_lifted_refuses_a_length_that_does_not_fit():
+    from ilc_opt import DimensionError, from_lifted
+
+    with pytest.raises(DimensionError, match="multiple of 2"):
+        from_lifted(np.zeros(5), 2)

@@ -44,7 +44,8 @@ class ConstrainedNormOptimalILC(QPLaw):
     u_min, u_max : float or array_like, optional
         Bounds on the next input: scalar, per channel or ``(m, N)``.
     du_max : float or array_like, optional
-        Bound on ``|u(t+1) − u(t)|``.
+        Bound on ``|u(t+1) − u(t)|`` within the next trial, non-negative: scalar,
+        per channel or ``(m, N-1)`` (one per pair of consecutive samples).
     y_min, y_max : float or array_like, optional
         Bounds on the predicted outputs.
     constraints : sequence of SignalConstraint
