@@ -1,7 +1,7 @@
 """ilc-opt: optimisation-centric iterative learning control on CasADi.
 
 The public names are re-exported here; each lives in a small module named
-for what it holds (see DESIGN.md).
+for what it holds (see docs/conventions.md).
 """
 
 from .constraints import ConstraintSet, SignalConstraint
@@ -19,6 +19,7 @@ from .errors import (
 from .feedback import PID, closed_loop
 from .laws import (
     ConstrainedNormOptimalILC,
+    CustomCostILC,
     GradientILC,
     NormOptimalILC,
     OptimalGainGradientILC,
@@ -39,6 +40,7 @@ __all__ = [
     "PID",
     "ConstrainedNormOptimalILC",
     "ConstraintSet",
+    "CustomCostILC",
     "DimensionError",
     "FileFormatError",
     "GradientILC",

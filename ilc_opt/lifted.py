@@ -78,7 +78,7 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
 
     Block ``(i, j)`` is ``h_(r+i-j)`` for ``i >= j`` and zero above the
     diagonal, where ``h_k`` are the Markov parameters of ``model`` and ``r``
-    its relative degree (DESIGN.md time convention).
+    its relative degree (the time convention of docs/conventions.md).
 
     Parameters
     ----------

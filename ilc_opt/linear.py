@@ -251,7 +251,7 @@ class LinearModel:
         """Relative degree ``r``: the index of the first non-zero Markov parameter.
 
         ``r = 0`` when ``D ≠ 0``, otherwise the smallest ``k ≥ 1`` with
-        ``C A^(k-1) B ≠ 0`` (DESIGN.md, time index). A parameter counts as zero
+        ``C A^(k-1) B ≠ 0`` (docs/conventions.md, time index). A parameter counts as zero
         when its norm is below ``1e-10 · ‖C‖ ‖A‖^(k-1) ‖B‖``, which separates
         structural zeros (e.g. ``CB = 0`` of a forward-Euler double integrator)
         from rounding. For several channels this is the smallest delay over

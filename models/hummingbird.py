@@ -1,6 +1,6 @@
 """AscTec Hummingbird on a 3-DOF attitude bench (paper eq 9, eqs 14–17).
 
-Frame and rotor layout (DESIGN.md): body axes x forward, y left, z up;
+Frame and rotor layout: body axes x forward, y left, z up;
 rotor 1 front (CW seen from above), 2 left (CCW), 3 back (CW), 4 right (CCW).
 The bench holds the position, so only the attitude ``(φ, θ, ψ)`` and the body
 rates ``(p, q, r)`` move; the collective thrust is held at ``params.thrust``.

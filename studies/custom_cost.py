@@ -54,11 +54,13 @@ import numpy as np
 from ilc_opt import History, NormOptimalILC, run_trials
 from ilc_opt.cli import Command
 from ilc_opt.laws.custom_cost import CustomCostILC
-from ilc_opt.studies.paper import PaperSetup, _bench
+
+from .bench import PaperSetup, bench
 
 __all__ = [
     "COMMAND",
     "SmoothWeights",
+    "custom_law",
     "results_dict",
     "roughness",
     "run",
@@ -111,6 +113,23 @@ def smooth_cost(weights: SmoothWeights) -> Callable[[ca.MX, ca.MX, ca.MX], ca.MX
     return cost
 
 
+def custom_law(model, setup: PaperSetup) -> CustomCostILC:
+    """The ``custom`` law of ``ilc-opt compare``: the smooth-feedforward cost scaled to the
+    setup's norm-optimal weights, ``w = (Q, Q, Q/10)``, ``ρ = R``, ``γ = 10 R``.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete closed loop the law trusts.
+    setup : PaperSetup
+        Gives ``Q`` and ``R``.
+    """
+    weights = SmoothWeights(
+        channels=(setup.Q, setup.Q, setup.Q / 10), rho=setup.R, gamma=10 * setup.R
+    )
+    return CustomCostILC(model, smooth_cost(weights))
+
+
 def roughness(u: np.ndarray) -> float:
     """``‖Δ_t u‖``: the 2-norm of the sample-to-sample change of a signal ``(m, N)``.
 
@@ -146,7 +165,7 @@ def run(
     weights = SmoothWeights() if weights is None else weights
     setup = PaperSetup() if setup is None else setup
     reference = setup.references()["sine"]
-    plant = _bench(setup, reference)
+    plant = bench(setup, reference)
     model = plant.linear_model()
     laws = (
         CustomCostILC(model, smooth_cost(weights)),

@@ -19,7 +19,6 @@ from ilc_opt.cli import Command
 from .bench import (
     PaperSetup,
     StudyResult,
-    bench,
     check_claims,
     results_dict,
     run_laws,
@@ -42,8 +41,6 @@ __all__ = [
 PAPER_LAWS = ("gradient", "optimal_gain")
 #: Extra rows beside them.
 EXTRA_LAWS = ("norm_optimal", "constrained_norm_optimal")
-
-_bench = bench  # for examples written against the first layout
 
 
 def run_study(trials: int = 16, setup: PaperSetup | None = None) -> StudyResult:

@@ -2,6 +2,7 @@
 
 from .base import LiftedLaw, UpdateLaw, UpdateResult
 from .constrained import ConstrainedNormOptimalILC
+from .custom_cost import CustomCostILC
 from .gradient import GradientILC
 from .norm_optimal import NormOptimalILC
 from .optimal_gain import OptimalGainGradientILC
@@ -10,6 +11,7 @@ from .ptype import PTypeILC
 
 __all__ = [
     "ConstrainedNormOptimalILC",
+    "CustomCostILC",
     "GradientILC",
     "LiftedLaw",
     "NormOptimalILC",

@@ -20,12 +20,15 @@ from .base import LiftedLaw, UpdateResult, timed
 
 __all__ = ["CustomCostILC"]
 
-#: IPOPT options used unless ``nlp_options`` overrides them: silent, the problem
-#: expanded to CasADi's scalar graph (SX) when it can be (faster), and a tighter
-#: tolerance than IPOPT's 1e-8 on its *scaled* error, which on these problems
-#: leaves the input off by about 1e-5 (the QP path is exact to rounding).
+#: IPOPT options used unless ``nlp_options`` overrides them: silent, failures
+#: reported through the return status (turned into :class:`SolverError` here),
+#: the problem expanded to CasADi's scalar graph (SX) when it can be (faster),
+#: and a tighter tolerance than IPOPT's 1e-8 on its *scaled* error, which on
+#: these problems leaves the input off by about 1e-5 (the QP path is exact to
+#: rounding).
 NLP_DEFAULTS: dict[str, Any] = {
     "print_time": False,
+    "error_on_fail": False,
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-10,
@@ -42,6 +45,26 @@ _COMPARISONS = (ca.OP_LE, ca.OP_LT, ca.OP_EQ)
 Callback = Callable[[ca.MX, ca.MX, ca.MX], Any]
 
 
+@dataclass(frozen=True)
+class _Pattern:
+    """The sparsity pattern of a CasADi matrix, to rebuild it in SciPy from its non-zeros."""
+
+    shape: tuple[int, int]
+    indptr: np.ndarray
+    indices: np.ndarray
+
+    @classmethod
+    def of(cls, matrix: ca.MX) -> _Pattern:
+        """The pattern of ``matrix`` (CasADi stores matrices column-compressed)."""
+        pattern = matrix.sparsity()
+        indptr = np.asarray(pattern.colind(), dtype=np.int64)
+        return cls(matrix.shape, indptr, np.asarray(pattern.row(), dtype=np.int64))
+
+    def csc(self, nonzeros: ca.DM) -> sp.csc_matrix:
+        """The matrix with these non-zeros, as a SciPy CSC matrix."""
+        return sp.csc_matrix((_vector(nonzeros), self.indices, self.indptr), shape=self.shape)
+
+
 @dataclass
 class _Problem:
     """The optimisation problem of one trial length, built once."""
@@ -51,7 +74,8 @@ class _Problem:
     u_index: np.ndarray  # positions of vec(u) (time-major) in x
     x_index: np.ndarray  # positions of vec(X) (time-major) in x
     bounds: ca.Function  # p -> (lbg, ubg)
-    qp: ca.Function | None  # (x, p) -> (f, ∇f, ∇²f, g, ∂g/∂x), for kind "qp"
+    qp: ca.Function | None  # (x, p) -> (f, ∇f, nz(∇²f), g, nz(∂g/∂x)), for kind "qp"
+    patterns: tuple[_Pattern, _Pattern] | None  # of ∇²f and ∂g/∂x
     nlp: ca.Function | None  # nlpsol, for kind "nlp"
     build_time: float
 
@@ -68,21 +92,32 @@ class CustomCostILC(LiftedLaw):
     and returns ``u_{k+1} = u``. ``cost`` and ``constraints`` are Python
     callables that receive CasADi ``MX`` symbols: ``e`` the predicted next
     error ``(p, N)``, ``u`` the next input ``(m, N)`` and ``u_prev = u_k``
-    ``(m, N)``, on the time grid of DESIGN.md (column ``i`` of ``e`` is the
+    ``(m, N)``, on the time grid of docs/conventions.md (column ``i`` of ``e`` is the
     error at ``y(r + i)``). ``cost`` returns a scalar expression;
     ``constraints`` a list of comparisons built with ``<=``, ``>=`` or ``==``,
     elementwise on matrices (``u <= 0.2``, ``ca.diff(u, 1, 1) >= -0.05``,
-    ``e[0, -1] == 0``, ``opti.bounded``-style ``lb <= x <= ub`` written as two).
+    ``e[:, -1] == 0``; a double inequality as ``ca.Opti.bounded(lb, x, ub)``,
+    since Python's chained ``lb <= x <= ub`` does not work on CasADi symbols).
 
-    **Norm-optimal ILC as a custom cost** (the same update as
-    :class:`~ilc_opt.NormOptimalILC` ``(model, q, r)``)::
+    **Example: norm-optimal ILC as a custom cost.** With positive scalars
+    ``q`` and ``w`` this gives the same update as
+    :class:`~ilc_opt.NormOptimalILC` ``(model, q, w)``; the second law adds
+    input bounds and a limit on the rate of change of the input::
 
         import casadi as ca
 
         def cost(e, u, u_prev):
-            return q * ca.sumsqr(e) + r * ca.sumsqr(u - u_prev)
+            return q * ca.sumsqr(e) + w * ca.sumsqr(u - u_prev)
 
-        law = CustomCostILC(model, cost, lambda e, u, u_prev: [u <= 0.2, u >= -0.2])
+        law = CustomCostILC(model, cost)
+        bounded = CustomCostILC(
+            model,
+            cost,
+            lambda e, u, u_prev: [
+                ca.Opti.bounded(-0.2, u, 0.2),
+                ca.Opti.bounded(-0.05, ca.diff(u, 1, 1), 0.05),  # u(t+1) − u(t)
+            ],
+        )
 
     **Prediction without a dense G.** The model's states over the trial are
     decision variables next to ``u``, tied by the dynamics as equality
@@ -103,16 +138,18 @@ class CustomCostILC(LiftedLaw):
     (``lbg = ubg``) go to the solver as ``A x = b`` and the finite sides of
     the others as ``G x ≤ h``, solved by :func:`~ilc_opt.qp.solve_qp` (OSQP by
     default). Otherwise IPOPT solves the NLP (``casadi.nlpsol``). Both are
-    warm-started from the previous trial's solution (its input change and
-    states). A quadratic cost must be convex for the QP solver; the NLP path
-    needs a cost that is twice differentiable (smooth ``|x|`` as
-    ``sqrt(ε + x²)``).
+    warm-started from the previous trial's solution (its input change applied
+    again, and its states). A quadratic cost must be convex for the QP
+    solver; the NLP path needs a cost that is twice differentiable (smooth
+    ``|x|`` as ``sqrt(ε + x²)``).
 
     **Cost of building.** The first update for a trial length ``N`` calls
     ``cost`` and ``constraints`` once on symbols, builds the problem and
     compiles its derivatives (and, for an NLP, IPOPT's interface); every
-    later trial of that length only evaluates them. :meth:`kind` builds
-    ahead of the first trial and reports the choice.
+    later trial of that length only evaluates them and solves. For the
+    Hummingbird bench (15 states, 3 inputs, ``N = 400``) building takes
+    a few tenths of a second and a trial about 0.05–0.2 s. :meth:`kind`
+    builds ahead of the first trial and reports the choice.
 
     Parameters
     ----------
@@ -298,11 +335,14 @@ class CustomCostILC(LiftedLaw):
         if ca.is_quadratic(f, x) and ca.is_linear(g, x):
             hess, grad = ca.hessian(f, x)
             jac = ca.jacobian(g, x)
-            data = _expanded(ca.Function("custom_cost_qp", [x, par], [f, grad, hess, g, jac]))
+            # The matrices leave as their non-zeros; their patterns are fixed, kept here.
+            patterns = (_Pattern.of(hess), _Pattern.of(jac))
+            outputs = [f, grad, hess.nz[:], g, jac.nz[:]]
+            data = _expanded(ca.Function("custom_cost_qp", [x, par], outputs))
             e_test = np.zeros((p, N)) if e_now is None else e_now
             u_test = np.zeros((m, N)) if u_now is None else u_now
             _, p_test = pack(u_test, np.zeros((n, N)), e_test, u_test)
-            if not _quadratic_model_holds(data, x.numel(), _vector(p_test)):
+            if not _quadratic_model_holds(data, patterns, x.numel(), _vector(p_test)):
                 data = None
         nlp = None if data is not None else self._nlpsol({"x": x, "p": par, "f": f, "g": g})
         return _Problem(
@@ -312,6 +352,7 @@ class CustomCostILC(LiftedLaw):
             x_index=x_index,
             bounds=bounds,
             qp=data,
+            patterns=patterns if data is not None else None,
             nlp=nlp,
             build_time=timed(start),
         )
@@ -343,8 +384,11 @@ class CustomCostILC(LiftedLaw):
         try:
             items = self.constraints(e, u, u_prev)
         except Exception as exc:
+            hint = ""
+            if "truth value" in str(exc):
+                hint = "; write lb <= x <= ub as ca.Opti.bounded(lb, x, ub) or two comparisons"
             raise ModelError(
-                f"constraints(e, u, u_prev) raised {type(exc).__name__}: {exc}"
+                f"constraints(e, u, u_prev) raised {type(exc).__name__}: {exc}{hint}"
             ) from exc
         if not isinstance(items, list | tuple):
             raise ModelError(
@@ -382,7 +426,8 @@ class CustomCostILC(LiftedLaw):
         f0, grad, hess, g0, jac = problem.qp(zero, p)
         lbg, ubg = _bounds(*problem.bounds(p))
         g0 = _vector(g0)
-        J = _csc(jac)
+        H_pattern, J_pattern = problem.patterns
+        J = J_pattern.csc(jac).tocsr()  # rows are picked below
         lower, upper = lbg - g0, ubg - g0  # lbg ≤ g0 + J x ≤ ubg
         eq = lbg == ubg
         up = ~eq & np.isfinite(upper)
@@ -390,7 +435,7 @@ class CustomCostILC(LiftedLaw):
         G = sp.vstack([J[up], -J[low]], format="csc")
         h = np.concatenate([upper[up], -lower[low]])
         result: QPResult = solve_qp(
-            _csc(hess),
+            H_pattern.csc(hess),
             _vector(grad),
             G=G if G.shape[0] else None,
             h=h if G.shape[0] else None,
@@ -478,11 +523,6 @@ def _expanded(function: ca.Function) -> ca.Function:
         return function
 
 
-def _csc(matrix: ca.DM) -> sp.csc_matrix:
-    """A CasADi DM as a SciPy CSC matrix, keeping its sparsity."""
-    return sp.csc_matrix(ca.DM(matrix).sparse())
-
-
 def _bounds(lbg: ca.DM, ubg: ca.DM) -> tuple[np.ndarray, np.ndarray]:
     lbg, ubg = _vector(lbg), _vector(ubg)
     crossed = np.flatnonzero(lbg > ubg)
@@ -495,11 +535,13 @@ def _bounds(lbg: ca.DM, ubg: ca.DM) -> tuple[np.ndarray, np.ndarray]:
     return lbg, ubg
 
 
-def _quadratic_model_holds(data: ca.Function, size: int, p: np.ndarray) -> bool:
+def _quadratic_model_holds(
+    data: ca.Function, patterns: tuple[_Pattern, _Pattern], size: int, p: np.ndarray
+) -> bool:
     """Whether the quadratic/affine model at ``x = 0`` reproduces ``f`` and ``g`` at random
     points (``is_quadratic`` takes ``fabs``, ``sign`` or ``if_else`` on ``x`` for quadratic)."""
     f0, grad, hess, g0, jac = data(np.zeros(size), p)
-    H, J = _csc(hess), _csc(jac)  # sparse: never a dense (size × size) array
+    H, J = patterns[0].csc(hess), patterns[1].csc(jac)
     f0, grad, g0 = float(f0), _vector(grad), _vector(g0)
     rng = np.random.default_rng(0)
     for scale in (1e-2, 1.0):

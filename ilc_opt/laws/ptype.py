@@ -20,7 +20,7 @@ class PTypeILC:
     ``u_{k+1}(t) = u_k(t) + L e_k(t + r)``: the error is shifted by the
     relative degree ``r`` so that ``u(t)`` is corrected by the first output it
     can move. Errors in ilc-opt already live on the shifted grid
-    ``y(r) ... y(N-1+r)`` (DESIGN.md), so column ``t`` of ``e`` *is*
+    ``y(r) ... y(N-1+r)`` (see docs/conventions.md), so column ``t`` of ``e`` *is*
     ``e(t + r)`` and the update is ``u + L e`` column by column.
 
     Parameters
