@@ -12,7 +12,26 @@ from ..lifted import LiftedOperator
 from ..linear import LinearModel
 from .base import LiftedLaw, UpdateResult, timed
 
-__all__ = ["GradientILC", "checked_gain"]
+__all__ = ["GradientILC", "checked_gain", "parse_beta"]
+
+
+def parse_beta(beta: float | None) -> float | None:
+    """``None`` or ``beta`` as a finite float (the range is checked per ``N``, later).
+
+    Parameters
+    ----------
+    beta : float or None
+        A learning gain, or ``None`` for the default ``1/σ̄(G)²``.
+    """
+    if beta is None:
+        return None
+    try:
+        value = float(beta)
+    except (TypeError, ValueError):
+        raise ParameterError(f"beta: expected a number or None, got {beta!r}") from None
+    if not np.isfinite(value):
+        raise ParameterError(f"beta: expected a finite number, got {beta}")
+    return value
 
 
 def checked_gain(op: LiftedOperator, beta: float | None, allow_divergent: bool) -> float:
@@ -67,11 +86,7 @@ class GradientILC(LiftedLaw):
         self, model: LinearModel, beta: float | None = None, *, allow_divergent: bool = False
     ) -> None:
         super().__init__(model)
-        if beta is not None:
-            beta = float(beta)
-            if not np.isfinite(beta):
-                raise ParameterError(f"beta: expected a finite number, got {beta}")
-        self.beta = beta
+        self.beta = parse_beta(beta)
         self.allow_divergent = bool(allow_divergent)
 
     def step_bound(self, N: int) -> float:

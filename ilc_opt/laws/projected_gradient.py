@@ -10,11 +10,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..constraints import SignalConstraint
-from ..errors import ParameterError
 from ..linear import LinearModel
 from ._qp import QPLaw
 from .base import UpdateResult, timed
-from .gradient import checked_gain
+from .gradient import checked_gain, parse_beta
 
 __all__ = ["ProjectedGradientILC"]
 
@@ -75,11 +74,7 @@ class ProjectedGradientILC(QPLaw):
             solver=solver,
             solver_settings=solver_settings,
         )
-        if beta is not None:
-            beta = float(beta)
-            if not np.isfinite(beta):
-                raise ParameterError(f"beta: expected a finite number, got {beta}")
-        self.beta, self.allow_divergent = beta, bool(allow_divergent)
+        self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
 
     def update(
         self,
