@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg
 
-from ._checks import as_signal, positive_int
+from ._checks import as_signal, as_vector, positive_int
 from ._sweep import StateSweep
 from .errors import DimensionError
 from .linear import LinearModel
@@ -175,9 +175,7 @@ class LiftedOperator:
             The free response on the output samples of the time convention.
         """
         n = self.model.n_states
-        x0 = np.asarray(x0, dtype=float).reshape(-1)
-        if x0.shape != (n,):
-            raise DimensionError(f"x0: expected {n} values, got shape {x0.shape}")
+        x0 = as_vector(x0, n, "x0")
         X = self._forward(x0, np.zeros((self.model.n_inputs, self.N)))
         if self.r >= 1:
             return self._Cr @ X

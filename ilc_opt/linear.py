@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ._checks import as_signal, check_finite, positive_float, positive_int
+from ._checks import as_signal, as_vector, check_finite, positive_float, positive_int
 from ._sweep import StateSweep
 from .errors import DimensionError, ModelError
 
@@ -296,9 +296,7 @@ class LinearModel:
         """
         self._require_discrete("simulate")
         u = as_signal(u, self.n_inputs, None, "u")
-        x0 = np.zeros(self.n_states) if x0 is None else np.asarray(x0, float).reshape(-1)
-        if x0.shape != (self.n_states,):
-            raise DimensionError(f"x0: expected {self.n_states} values, got {x0.shape}")
+        x0 = np.zeros(self.n_states) if x0 is None else as_vector(x0, self.n_states, "x0")
         x = np.empty((self.n_states, u.shape[1] + 1))
         x[:, 0] = x0
         x[:, 1:] = self._sweep(u.shape[1])(x0, u)

@@ -129,6 +129,8 @@ class Model:
             if parameter_values is None:
                 raise ModelError("parameter_values: required when parameters are given")
             self._p0 = as_vector(parameter_values, p.numel(), "parameter_values")
+        elif parameter_values is not None and np.size(parameter_values):
+            raise ModelError("parameter_values: given, but the model has no parameters")
         else:
             self._p0 = np.zeros(0)
         self._x, self._u, self._p = x, u, p

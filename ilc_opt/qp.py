@@ -148,7 +148,9 @@ def _precondition(P, q, G, h, A, b):
 @contextlib.contextmanager
 def _quiet_c_stdout(active: bool):
     """Silence what compiled code prints to file descriptor 1 (OSQP 1.x prints a
-    line about polishing even with ``verbose=False``)."""
+    line about polishing even with ``verbose=False``). The redirection is
+    process-wide for the duration of the solve: output of other threads in
+    that window is lost too."""
     if not active:
         yield
         return
@@ -191,6 +193,34 @@ def solve_qp(
     **settings: Any,
 ) -> QPResult:
     """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
+
+    The data are preconditioned first (unit rows in ``G`` and ``A``, the
+    objective scaled to a unit largest Hessian entry), which leaves the
+    solution unchanged and helps first-order solvers such as OSQP.
+
+    Parameters
+    ----------
+    P : sparse matrix, shape (n, n)
+        Symmetric positive semi-definite Hessian.
+    q : ndarray, shape (n,)
+        Linear term.
+    G, h : sparse matrix (k, n) and ndarray (k,), optional
+        Inequalities ``G x ≤ h``.
+    A, b : sparse matrix (l, n) and ndarray (l,), optional
+        Equalities ``A x = b``.
+    lb, ub : ndarray (n,), optional
+        Bounds; ``±inf`` where a variable is free.
+    solver : str
+        A qpsolvers backend that is installed (``qpsolvers.available_solvers``).
+    initvals : ndarray (n,), optional
+        Warm start.
+    **settings
+        Passed to the solver (e.g. OSQP's ``eps_abs``, ``max_iter``).
+
+    Returns
+    -------
+    QPResult
+        The solution; never ``None``.
 
     Raises
     ------

@@ -181,7 +181,10 @@ def rotor_actuator(params: HummingbirdParams | None = None, clip: bool = True) -
     A CasADi function ``u_command (3) -> (u_applied (3), rotor_speeds (4))``.
     With ``clip`` each ``Ωi`` is held in ``[omega_min, omega_max]`` and the
     applied torques are those the clipped speeds produce; without it the
-    command passes unchanged.
+    command passes unchanged. Clipping rotors one by one couples the axes: a
+    large roll command that saturates rotors 2 and 4 also changes the yaw
+    torque, and (through the anti-windup of :class:`ilc_opt.SimulatedPlant`)
+    holds the yaw integrator while it does.
     """
     params = HummingbirdParams() if params is None else params
     u = ca.SX.sym("u_command", 3)
@@ -214,7 +217,10 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
 
     ``Ωr = Ω1 − Ω2 + Ω3 − Ω4`` uses the rotor speeds that the corrected eq 14
     gives for the held thrust and the torques (corrections 1 and 2 of the
-    module docstring).
+    module docstring). When :func:`rotor_actuator` clips, the clipped speeds
+    no longer give the held thrust, so this ``Ωr`` (from the applied torques
+    at the held thrust) differs slightly from the logged ``rotor_speeds``;
+    with ``Jp = 47e-6`` kg·m² the effect on the rates is small.
     """
     params = HummingbirdParams() if params is None else params
     names = ("phi", "theta", "psi", "p", "q", "r")
