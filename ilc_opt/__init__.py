@@ -25,6 +25,7 @@ from .laws import (
     OptimalGainGradientILC,
     ProjectedGradientILC,
     PTypeILC,
+    RelinearizedLaw,
     UpdateLaw,
     UpdateResult,
 )
@@ -59,6 +60,7 @@ __all__ = [
     "ParameterError",
     "Plant",
     "ProjectedGradientILC",
+    "RelinearizedLaw",
     "SignalConstraint",
     "SimulatedPlant",
     "SolverError",

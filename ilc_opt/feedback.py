@@ -212,6 +212,15 @@ class PID:
         return {k: np.asarray(M) for k, M in zip(keys, jac(*zeros), strict=True)}
 
 
+def _blocks(rows: list[list[np.ndarray]]) -> np.ndarray:
+    """``np.block`` for matrices that may be stacked per sample ``(T, r, c)``."""
+    T = next((M.shape[0] for row in rows for M in row if M.ndim == 3), None)
+    if T is None:
+        return np.block(rows)
+    lift = [[np.broadcast_to(M, (T, *M.shape)) if M.ndim == 2 else M for M in row] for row in rows]
+    return np.concatenate([np.concatenate(row, axis=2) for row in lift], axis=1)
+
+
 def closed_loop(
     plant: LinearModel,
     pid: PID,
@@ -230,10 +239,13 @@ def closed_loop(
         A = [[Ap + Bp Dy Cp, Bp Cc],
              [By Cp,         Ac   ]]
 
+    A time-varying plant gives a time-varying closed loop, sample by sample.
+
     Parameters
     ----------
     plant : LinearModel
-        Discrete, strictly proper (``D = 0``), as many inputs as outputs.
+        Discrete, strictly proper (``D = 0``), as many inputs as outputs;
+        constant or time-varying.
     pid : PID
         One loop per plant output.
     ilc_input : {"feedforward", "reference"}
@@ -262,15 +274,15 @@ def closed_loop(
     K = pid.matrices()
     Ap, Bp, Cp = plant.A, plant.B, plant.C
     c = pid.channels
-    A = np.block([[Ap + Bp @ K["Dy"] @ Cp, Bp @ K["Cc"]], [K["By"] @ Cp, K["Ac"]]])
-    B_set = np.vstack([Bp @ K["Ds"], K["Bs"]])  # response to the setpoint
-    B_ilc = np.vstack([Bp, np.zeros((3 * c, c))]) if ilc_input == "feedforward" else B_set
+    A = _blocks([[Ap + Bp @ K["Dy"] @ Cp, Bp @ K["Cc"]], [K["By"] @ Cp, K["Ac"]]])
+    B_set = _blocks([[Bp @ K["Ds"]], [K["Bs"]]])  # response to the setpoint
+    B_ilc = _blocks([[Bp], [np.zeros((3 * c, c))]]) if ilc_input == "feedforward" else B_set
     if output == "y":
-        C = np.hstack([Cp, np.zeros((c, 3 * c))])
+        C = _blocks([[Cp, np.zeros((c, 3 * c))]])
         D_ilc, D_set = np.zeros((c, c)), np.zeros((c, c))
         out_names = plant.output_names
     else:
-        C = np.hstack([K["Dy"] @ Cp, K["Cc"]])
+        C = _blocks([[K["Dy"] @ Cp, K["Cc"]]])
         D_set = K["Ds"]
         D_ilc = np.eye(c) if ilc_input == "feedforward" else K["Ds"]
         out_names = tuple(f"{name}_total" for name in plant.input_names)
@@ -281,7 +293,7 @@ def closed_loop(
     )
     B, D, in_names = B_ilc, D_ilc, v_names
     if include_setpoint:
-        B, D = np.hstack([B_ilc, B_set]), np.hstack([D_ilc, D_set])
+        B, D = _blocks([[B_ilc, B_set]]), _blocks([[D_ilc, D_set]])
         in_names = v_names + tuple(f"{name}_setpoint" for name in plant.output_names)
     pid_names = [f"{kind}_{i}" for kind in ("pid_int", "pid_der", "pid_ylast") for i in range(c)]
     return LinearModel(

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg
 
+from . import _ltv
 from ._checks import as_signal, as_vector, positive_int
 from ._sweep import StateSweep
 from .errors import DimensionError
@@ -100,6 +101,8 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     model._require_discrete("lifted_matrix")
     N = positive_int(N, "N")
     r = model.relative_degree
+    if model.is_time_varying:
+        return _ltv.dense(model, N, r)
     p, m = model.n_outputs, model.n_inputs
     h = model.markov_parameters(r + N)
     lag = np.arange(N)[:, None] - np.arange(N)[None, :]
@@ -127,13 +130,16 @@ class LiftedOperator:
         self.model = model
         self.N = positive_int(N, "N")
         self.r = r = model.relative_degree
+        self._norm: float | None = None
+        self._ltv = _ltv.TimeVaryingLifted(model, self.N, r) if model.is_time_varying else None
+        if self._ltv is not None:
+            return
         A, B, C = model.A, model.B, model.C
         # Output map onto the shifted samples: y(r+i) = C A^(r-1) x(i+1), because
         # the Markov parameters h_1 ... h_(r-1) vanish (see module docstring).
         self._Cr = C @ np.linalg.matrix_power(A, r - 1) if r >= 1 else C
         self._forward = StateSweep(A, B, self.N)
         self._adjoint = StateSweep(A.T, self._Cr.T, self.N)
-        self._norm: float | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -154,6 +160,8 @@ class LiftedOperator:
             The response from rest on the output samples ``y(r) ... y(N-1+r)``.
         """
         v = as_signal(v, self.model.n_inputs, self.N, "v")
+        if self._ltv is not None:
+            return self._ltv.matvec(v)
         n = self.model.n_states
         X = self._forward(np.zeros(n), v)  # x(1) ... x(N)
         if self.r >= 1:
@@ -176,6 +184,8 @@ class LiftedOperator:
         """
         n = self.model.n_states
         x0 = as_vector(x0, n, "x0")
+        if self._ltv is not None:
+            return self._ltv.free_response(x0)
         X = self._forward(x0, np.zeros((self.model.n_inputs, self.N)))
         if self.r >= 1:
             return self._Cr @ X
@@ -199,6 +209,8 @@ class LiftedOperator:
             ``Gᵀ w`` as an input signal.
         """
         w = as_signal(w, self.model.n_outputs, self.N, "w")
+        if self._ltv is not None:
+            return self._ltv.rmatvec(w)
         n = self.model.n_states
         lam = self._adjoint(np.zeros(n), w[:, ::-1])[:, ::-1]
         if self.r >= 1:

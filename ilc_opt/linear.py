@@ -21,6 +21,31 @@ from .errors import DimensionError, ModelError
 __all__ = ["LinearModel"]
 
 
+def _time_varying(A: np.ndarray, B: Any, C: Any, D: Any) -> tuple[np.ndarray, ...]:
+    """Per-sample matrices, each ``(T, rows, cols)``; 2-D ones are repeated over ``T``."""
+    T, n, n2 = A.shape
+    if n != n2:
+        raise DimensionError(f"A: expected per-sample square matrices (T, n, n), got {A.shape}")
+
+    def stack(M: Any, rows: int | None, cols: int | None, name: str) -> np.ndarray:
+        M = np.asarray(M, dtype=float)
+        if M.ndim == 2:
+            M = np.broadcast_to(M, (T, *M.shape)).copy()
+        if M.ndim != 3 or M.shape[0] != T:
+            raise DimensionError(
+                f"{name}: expected (T={T}, rows, cols) or one matrix, got {M.shape}"
+            )
+        if (rows is not None and M.shape[1] != rows) or (cols is not None and M.shape[2] != cols):
+            raise DimensionError(f"{name}: expected ({T}, {rows}, {cols}), got {M.shape}")
+        return M
+
+    B = stack(B, n, None, "B")
+    C = stack(C, None, n, "C")
+    p, m = C.shape[1], B.shape[2]
+    D = np.zeros((T, p, m)) if D is None else stack(D, p, m, "D")
+    return A, B, C, D
+
+
 def _names(names: Sequence[str] | None, size: int, prefix: str, what: str) -> tuple[str, ...]:
     if names is None:
         return tuple(f"{prefix}{i}" for i in range(size))
@@ -62,24 +87,29 @@ class LinearModel:
         input_names: Sequence[str] | None = None,
         output_names: Sequence[str] | None = None,
     ) -> None:
-        A = np.atleast_2d(np.asarray(A, dtype=float))
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise DimensionError(f"A: expected a square matrix, got shape {A.shape}")
-        B = np.asarray(B, dtype=float)
-        if B.ndim == 1 and B.size == n:
-            B = B.reshape(n, 1)
-        if B.ndim != 2 or B.shape[0] != n:
-            raise DimensionError(f"B: expected {n} rows (the states), got shape {B.shape}")
-        C = np.atleast_2d(np.asarray(C, dtype=float))
-        if C.ndim != 2 or C.shape[1] != n:
-            raise DimensionError(f"C: expected {n} columns (the states), got shape {C.shape}")
-        m, p = B.shape[1], C.shape[0]
-        D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float)
-        if D.ndim == 0 and p == m == 1:
-            D = D.reshape(1, 1)
-        if D.shape != (p, m):
-            raise DimensionError(f"D: expected shape ({p}, {m}), got {D.shape}")
+        A = np.asarray(A, dtype=float)
+        if A.ndim == 3:
+            A, B, C, D = _time_varying(A, B, C, D)
+            n, m, p = A.shape[1], B.shape[2], C.shape[1]
+        else:
+            A = np.atleast_2d(A)
+            n = A.shape[0]
+            if A.shape != (n, n):
+                raise DimensionError(f"A: expected a square matrix, got shape {A.shape}")
+            B = np.asarray(B, dtype=float)
+            if B.ndim == 1 and B.size == n:
+                B = B.reshape(n, 1)
+            if B.ndim != 2 or B.shape[0] != n:
+                raise DimensionError(f"B: expected {n} rows (the states), got shape {B.shape}")
+            C = np.atleast_2d(np.asarray(C, dtype=float))
+            if C.ndim != 2 or C.shape[1] != n:
+                raise DimensionError(f"C: expected {n} columns (the states), got shape {C.shape}")
+            m, p = B.shape[1], C.shape[0]
+            D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float)
+            if D.ndim == 0 and p == m == 1:
+                D = D.reshape(1, 1)
+            if D.shape != (p, m):
+                raise DimensionError(f"D: expected shape ({p}, {m}), got {D.shape}")
         for name, mat in (("A", A), ("B", B), ("C", C), ("D", D)):
             check_finite(mat, name)
         self._A, self._B, self._C, self._D = A, B, C, D
@@ -93,26 +123,65 @@ class LinearModel:
         self._sweeps: dict[int, StateSweep] = {}
 
     # -- matrices and sizes -------------------------------------------------
-    A = property(lambda self: self._A, doc="State matrix, ``(n, n)``.")
-    B = property(lambda self: self._B, doc="Input matrix, ``(n, m)``.")
-    C = property(lambda self: self._C, doc="Output matrix, ``(p, n)``.")
-    D = property(lambda self: self._D, doc="Feedthrough matrix, ``(p, m)``.")
+    A = property(lambda self: self._A, doc="State matrix, ``(n, n)`` (``(T, n, n)`` if LTV).")
+    B = property(lambda self: self._B, doc="Input matrix, ``(n, m)`` (``(T, n, m)`` if LTV).")
+    C = property(lambda self: self._C, doc="Output matrix, ``(p, n)`` (``(T, p, n)`` if LTV).")
+    D = property(lambda self: self._D, doc="Feedthrough, ``(p, m)`` (``(T, p, m)`` if LTV).")
     dt = property(lambda self: self._dt, doc="Sample time in s, ``None`` if continuous.")
 
     @property
     def n_states(self) -> int:
         """Number of states ``n``."""
-        return self._A.shape[0]
+        return self._A.shape[-1]
 
     @property
     def n_inputs(self) -> int:
         """Number of inputs ``m``."""
-        return self._B.shape[1]
+        return self._B.shape[-1]
 
     @property
     def n_outputs(self) -> int:
         """Number of outputs ``p``."""
-        return self._C.shape[0]
+        return self._C.shape[-2]
+
+    @property
+    def is_time_varying(self) -> bool:
+        """``True`` when the model holds per-sample matrices ``A_t, B_t, C_t, D_t``."""
+        return self._A.ndim == 3
+
+    @property
+    def horizon(self) -> int | None:
+        """``T``, the number of samples with matrices (``None`` for a constant model)."""
+        return self._A.shape[0] if self.is_time_varying else None
+
+    def matrices(self, T: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A_t, B_t, C_t, D_t)`` for ``t = 0 .. T-1``, each stacked ``(T, rows, cols)``.
+
+        A constant model repeats its matrices (as read-only broadcast views).
+
+        Parameters
+        ----------
+        T : int
+            Samples wanted; at most :attr:`horizon` for a time-varying model.
+        """
+        T = positive_int(T, "T")
+        if not self.is_time_varying:
+            return tuple(np.broadcast_to(M, (T, *M.shape)) for M in self._mats())
+        if T > self.horizon:
+            raise DimensionError(
+                f"matrices: the model has matrices for {self.horizon} samples, {T} were asked"
+            )
+        return tuple(M[:T] for M in self._mats())
+
+    def _mats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self._A, self._B, self._C, self._D
+
+    def _require_lti(self, what: str) -> None:
+        if self.is_time_varying:
+            raise ModelError(
+                f"{what}: expected a time-invariant model, got one with {self.horizon} "
+                f"per-sample matrices"
+            )
 
     @property
     def is_discrete(self) -> bool:
@@ -121,6 +190,8 @@ class LinearModel:
 
     def __repr__(self) -> str:
         kind = "continuous" if self._dt is None else f"discrete, dt={self._dt:g}"
+        if self.is_time_varying:
+            kind += f", time-varying over {self.horizon} samples"
         return f"LinearModel(n={self.n_states}, m={self.n_inputs}, p={self.n_outputs}, {kind})"
 
     def _with(self, **changes: Any) -> LinearModel:
@@ -212,6 +283,7 @@ class LinearModel:
             When the model is already discrete.
         """
         dt = positive_float(dt, "dt")
+        self._require_lti("discretize")
         if self.is_discrete:
             raise ModelError(f"discretize: the model is already discrete (dt={self._dt})")
         n, m = self.n_states, self.n_inputs
@@ -238,6 +310,7 @@ class LinearModel:
             ``g_k = h_(k+r)``.
         """
         count = positive_int(count, "count")
+        self._require_lti("markov_parameters")
         out = np.empty((count, self.n_outputs, self.n_inputs))
         out[0] = self._D
         AkB = self._B
@@ -258,14 +331,25 @@ class LinearModel:
         all input/output pairs. Raises :class:`ModelError` when the first
         ``n + 1`` parameters all vanish (then every one does, by
         Cayley–Hamilton, and no input moves any output).
+
+        A time-varying model has Markov parameters
+        ``h_k(t) = C_(t+k) A_(t+k-1) ... A_(t+1) B_t``; ``r`` is the smallest
+        ``k`` for which some ``h_k(t)`` is non-zero, with norms taken as the
+        largest over ``t``.
         """
         if self._relative_degree is None:
             n = self.n_states
-            h = self.markov_parameters(n + 2)
-            normA = max(np.linalg.norm(self._A, 2), 1.0)
-            scale_cb = np.linalg.norm(self._C, 2) * np.linalg.norm(self._B, 2)
+            h = (
+                self.markov_parameters(n + 2)
+                if not self.is_time_varying
+                else self._ltv_markov(n + 2)
+            )
+            A, B, C, D = (M.reshape(-1, *M.shape[-2:]) for M in self._mats())
+            normA = max(max(np.linalg.norm(a, 2) for a in A), 1.0)
+            scale_cb = max(np.linalg.norm(c, 2) for c in C) * max(np.linalg.norm(b, 2) for b in B)
+            normD = max(np.linalg.norm(d, 2) for d in D)
             for k in range(n + 2):
-                scale = np.linalg.norm(self._D, 2) if k == 0 else scale_cb * normA ** (k - 1)
+                scale = normD if k == 0 else scale_cb * normA ** (k - 1)
                 if scale > 0 and np.linalg.norm(h[k], 2) > 1e-10 * scale:
                     self._relative_degree = k
                     break
@@ -275,6 +359,19 @@ class LinearModel:
                     "cannot move the outputs"
                 )
         return self._relative_degree
+
+    def _ltv_markov(self, count: int) -> np.ndarray:
+        """``max_t |h_k(t)|`` as a ``(count, 1, 1)`` array of norms (time-varying only)."""
+        A, B, C, D = self._mats()
+        T = self.horizon
+        out = np.zeros((count, 1, 1))
+        out[0] = max(np.linalg.norm(d, 2) for d in D)
+        P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
+        for k in range(1, min(count, T)):
+            h = np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
+            out[k] = max(np.linalg.norm(x, 2) for x in h) if len(h) else 0.0
+            P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+        return out
 
     # -- simulation -----------------------------------------------------------
     def simulate(self, u: Any, x0: Any = None) -> tuple[np.ndarray, np.ndarray]:
@@ -299,14 +396,19 @@ class LinearModel:
         x0 = np.zeros(self.n_states) if x0 is None else as_vector(x0, self.n_states, "x0")
         x = np.empty((self.n_states, u.shape[1] + 1))
         x[:, 0] = x0
-        x[:, 1:] = self._sweep(u.shape[1])(x0, u)
-        y = self._C @ x[:, :-1] + self._D @ u
+        N = u.shape[1]
+        x[:, 1:] = self._sweep(N)(x0, u)
+        if not self.is_time_varying:
+            return x, self._C @ x[:, :-1] + self._D @ u
+        _, _, C, D = self.matrices(N)
+        y = np.einsum("tpn,nt->pt", C, x[:, :-1]) + np.einsum("tpm,mt->pt", D, u)
         return x, y
 
     def _sweep(self, N: int) -> StateSweep:
         # Compiled once per trial length and kept on the (immutable) model.
         if N not in self._sweeps:
-            self._sweeps[N] = StateSweep(self._A, self._B, N)
+            A, B = (self._A, self._B) if not self.is_time_varying else self.matrices(N)[:2]
+            self._sweeps[N] = StateSweep(A, B, N)
         return self._sweeps[N]
 
     def _require_discrete(self, what: str) -> None:

@@ -144,6 +144,7 @@ class Model:
             ["A", "B", "C"],
         )
         self._simulators: dict[tuple[float, int, int], ca.Function] = {}
+        self._step_jacobians: dict[tuple[float, int], ca.Function] = {}
 
     # -- sizes ------------------------------------------------------------
     @property
@@ -329,3 +330,64 @@ class Model:
         x = np.concatenate([x0[:, None], X.reshape(self.n_states, N)], axis=1)
         y = np.asarray(self._h.map(N + 1)(x, np.tile(p[:, None], (1, N + 1))))
         return Trajectory(t=dt * np.arange(N + 1), x=x, y=y.reshape(self.n_outputs, N + 1))
+
+    def linearize_along(
+        self, x: Any, u: Any, dt: float, *, substeps: int = 4, p: Any = None
+    ) -> LinearModel:
+        """The exact discrete time-varying linearisation along a trajectory.
+
+        ``A_t = ∂F/∂x``, ``B_t = ∂F/∂u`` of the RK4 step ``F`` of
+        :meth:`rk4_step` (the discrete map the simulator applies) and
+        ``C_t = ∂h/∂x``, all at ``(x(t), u(t))``, by CasADi's algorithmic
+        differentiation; ``δx(t+1) = A_t δx(t) + B_t δu(t)`` is then the
+        first-order response of the simulated trajectory to small changes.
+
+        Parameters
+        ----------
+        x : array_like, shape (n, T)
+            States ``x(0) ... x(T-1)`` of the trajectory.
+        u : array_like, shape (m, T)
+            Inputs ``u(0) ... u(T-1)`` held over each sample.
+        dt : float
+            Sample time, s.
+        substeps : int
+            RK4 sub-steps per sample, as in :meth:`simulate`.
+        p : array_like, optional
+            Parameter values; the model's defaults if omitted.
+
+        Returns
+        -------
+        LinearModel
+            Time-varying, ``T`` samples of ``(A_t, B_t, C_t, D_t = 0)``.
+        """
+        x = as_signal(x, self.n_states, None, "x")
+        T = x.shape[1]
+        u = as_signal(u, self.n_inputs, T, "u")
+        p = self._p0 if p is None else as_vector(p, self._p0.size, "p")
+        key = (positive_float(dt, "dt"), positive_int(substeps, "substeps"))
+        if key not in self._step_jacobians:
+            step = self.rk4_step(dt, substeps)
+            sym = type(self._x)
+            xs, us, ps = (
+                sym.sym(n, k)
+                for n, k in (("x", self.n_states), ("u", self.n_inputs), ("p", self._p0.size))
+            )
+            nxt = step(xs, us, ps)
+            self._step_jacobians[key] = ca.Function(
+                "step_jacobians",
+                [xs, us, ps],
+                [ca.jacobian(nxt, xs), ca.jacobian(nxt, us), ca.jacobian(self._h(xs, ps), xs)],
+            )
+        jac = self._step_jacobians[key].map(T)
+        A, B, C = (np.asarray(M) for M in jac(x, u, np.tile(p[:, None], (1, T))))
+        n, m, q = self.n_states, self.n_inputs, self.n_outputs
+        return LinearModel(
+            A.reshape(n, T, n).transpose(1, 0, 2),
+            B.reshape(n, T, m).transpose(1, 0, 2),
+            C.reshape(q, T, n).transpose(1, 0, 2),
+            None,
+            dt,
+            state_names=self.state_names,
+            input_names=self.input_names,
+            output_names=self.output_names,
+        )

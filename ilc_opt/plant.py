@@ -142,6 +142,12 @@ class SimulatedPlant:
         self.output_names = model.output_names
         self.substeps = positive_int(substeps, "substeps")
         self._signal_names, self._trial = self._compile(actuator, self.substeps)
+        self._actuator_jacobian = None
+        if actuator is not None:
+            cmd = ca.SX.sym("u_command", model.n_inputs)
+            self._actuator_jacobian = ca.Function(
+                "actuator_jacobian", [cmd], [ca.jacobian(actuator(cmd)[0], cmd)]
+            )
 
     def _compile(
         self, actuator: ca.Function | None, substeps: int
@@ -253,6 +259,59 @@ class SimulatedPlant:
                 f"ilc_input='reference' give the PID a proportional gain"
             )
         return loop
+
+    def linear_model_along(self, signals: dict[str, np.ndarray], output: LoopOutput = "y"):
+        """The closed loop linearised along a measured trial (time-varying).
+
+        The model is linearised exactly along the logged states ``x`` (from
+        ``x0``) and applied inputs ``u_applied`` (:meth:`~ilc_opt.Model.linearize_along`),
+        the actuator by its Jacobian at the logged command ``u_total`` (so a
+        rotor at a limit does not respond to a small change of the command),
+        and the PID closed around it sample by sample. The PID's anti-windup
+        hold is not in the linear model. This is the model that makes
+        relinearising laws (:class:`~ilc_opt.laws.RelinearizedLaw`) predict
+        the next trial from the current one rather than from hover.
+
+        Parameters
+        ----------
+        signals : dict of str to ndarray
+            The logged signals of a trial of this plant (``TrialData.signals``),
+            with ``x``, ``u_applied`` and ``u_total``.
+        output : {"y", "u_total"}
+            As for :meth:`linear_model`.
+
+        Returns
+        -------
+        LinearModel
+            Time-varying over ``N + 1`` samples.
+        """
+        missing = [k for k in ("x", "u_applied", "u_total") if k not in signals]
+        if missing:
+            raise DimensionError(f"linear_model_along: the signals lack {missing}")
+        x = np.concatenate(
+            [self.x0[:, None], as_signal(signals["x"], self.model.n_states, self.N, "x")], axis=1
+        )
+        hold_last = lambda s: np.concatenate([s, s[:, -1:]], axis=1)  # noqa: E731
+        u = hold_last(as_signal(signals["u_applied"], self.model.n_inputs, self.N, "u_applied"))
+        lin = self.model.linearize_along(x, u, self.dt, substeps=self.substeps)
+        B = lin.B
+        if self._actuator_jacobian is not None:
+            cmd = hold_last(as_signal(signals["u_total"], self.model.n_inputs, self.N, "u_total"))
+            m = self.model.n_inputs
+            J = np.asarray(self._actuator_jacobian.map(self.N + 1)(cmd))
+            J = J.reshape(m, self.N + 1, m).transpose(1, 0, 2)
+            B = np.einsum("tnm,tmk->tnk", lin.B, J)
+        lin = LinearModel(
+            lin.A,
+            B,
+            lin.C,
+            None,
+            self.dt,
+            state_names=lin.state_names,
+            input_names=lin.input_names,
+            output_names=lin.output_names,
+        )
+        return closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
 
 
 class LinearPlant:

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ._ltv import output_factors
 from .errors import InfeasibleError, ModelError, SolverError
 from .linear import LinearModel
 
@@ -28,6 +29,23 @@ __all__ = ["QPResult", "SparsePrediction", "solve_qp"]
 
 #: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
 SOLVER_EXTRAS = {"osqp": "ilc-opt (osqp is a dependency)", "clarabel": "ilc-opt[solvers]"}
+
+
+def _diagonal(blocks: np.ndarray) -> sp.csr_matrix:
+    """Block-diagonal of a stack ``(K, rows, cols)``; a Kronecker product when the
+    blocks are one repeated matrix (a constant model's broadcast view)."""
+    if blocks.strides[0] == 0:
+        return sp.kron(sp.eye(blocks.shape[0]), blocks[0], format="csr")
+    return sp.block_diag(list(blocks), format="csr")
+
+
+def _subdiagonal(blocks: np.ndarray, N: int, rows: int, cols: int) -> sp.csr_matrix:
+    """``(N rows, N cols)`` sparse matrix with ``blocks[k]`` at block ``(k+1, k)``."""
+    if N == 1:
+        return sp.csr_matrix((rows, cols))
+    body = _diagonal(blocks)
+    body = sp.vstack([sp.csr_matrix((rows, (N - 1) * cols)), body])
+    return sp.hstack([body, sp.csr_matrix((N * rows, cols))], format="csr")
 
 
 class SparsePrediction:
@@ -59,13 +77,12 @@ class SparsePrediction:
         """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid)."""
         i = self._index(model)
         N, n = self.N, model.n_states
-        r = model.relative_degree
-        shift = sp.eye(N, k=-1, format="csr")
-        if r >= 1:
-            Cr = model.C @ np.linalg.matrix_power(model.A, r - 1)
-            on_x, on_u = sp.kron(sp.eye(N), Cr), None
-        else:
-            on_x, on_u = sp.kron(shift, model.C), sp.kron(sp.eye(N), model.D)
+        M, D = output_factors(model, N)
+        if D is None:  # r ≥ 1: y(r+i) = M_i x(i+1), the stored state block i
+            on_x, on_u = _diagonal(M), None
+        else:  # r = 0: y(i) = C_i x(i) + D_i Δu(i), x(i) stored in block i-1
+            on_x = _subdiagonal(M[1:], N, *M.shape[1:])
+            on_u = _diagonal(D)
         return self._assemble(i, on_x, on_u, N * model.n_outputs, n)
 
     def _assemble(self, i: int, on_x, on_u, rows: int, n: int) -> sp.csr_matrix:
@@ -77,12 +94,12 @@ class SparsePrediction:
     def dynamics(self) -> sp.csr_matrix:
         """Equality rows ``x(i+1) − A x(i) − B Δu(i) = 0`` of every registered model."""
         N = self.N
-        shift = sp.eye(N, k=-1, format="csr")
         blocks = []
         for i, model in enumerate(self._models):
             n = model.n_states
-            on_x = sp.eye(n * N) - sp.kron(shift, model.A)
-            on_u = -sp.kron(sp.eye(N), model.B)
+            A, B = model.matrices(N)[:2]
+            on_x = sp.eye(n * N) - _subdiagonal(A[1:], N, n, n)
+            on_u = -_diagonal(B)
             blocks.append(self._assemble(i, on_x, on_u, n * N, n))
         if not blocks:
             return sp.csr_matrix((0, self.size))

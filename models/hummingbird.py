@@ -227,7 +227,10 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
     x = ca.vertcat(*(ca.SX.sym(n) for n in names))
     u = ca.vertcat(*(ca.SX.sym(n) for n in ("tau_phi", "tau_theta", "tau_psi")))
     phi, theta, _psi, p, q, r = (x[i] for i in range(6))
-    omega = ca.sqrt(ca.fmax(_squared_speeds(u, params), 0.0))
+    # Ωi² is floored at (1 rad/s)², not 0: a demand for reverse thrust then has
+    # Ωi = 1 rad/s (negligible gyroscopic effect) and a finite derivative, where
+    # sqrt(max(Ωi², 0)) would give an infinite one and NaN Jacobians.
+    omega = ca.sqrt(ca.fmax(_squared_speeds(u, params), 1.0))
     omega_r = omega[0] - omega[1] + omega[2] - omega[3]
     P = params
     rhs = ca.vertcat(

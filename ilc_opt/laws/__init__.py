@@ -8,6 +8,7 @@ from .norm_optimal import NormOptimalILC
 from .optimal_gain import OptimalGainGradientILC
 from .projected_gradient import ProjectedGradientILC
 from .ptype import PTypeILC
+from .relinearized import RelinearizedLaw
 
 __all__ = [
     "ConstrainedNormOptimalILC",
@@ -18,6 +19,7 @@ __all__ = [
     "OptimalGainGradientILC",
     "PTypeILC",
     "ProjectedGradientILC",
+    "RelinearizedLaw",
     "UpdateLaw",
     "UpdateResult",
 ]

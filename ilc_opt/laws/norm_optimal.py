@@ -11,7 +11,8 @@ import numpy as np
 import scipy.linalg
 
 from .._checks import positive_int, weight_matrix
-from .._sweep import _SX_MAX_STATES
+from .._ltv import output_factors
+from .._sweep import _SX_MAX_STATES, columns
 from ..errors import ParameterError, SolverError
 from ..lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from ..linear import LinearModel
@@ -42,6 +43,8 @@ class _RiccatiSweeps:
     K: ca.DM  # K(i) column-major in column i, shape (m n, N)
     K_rev: ca.DM  # the same, time-reversed
     Ruu_inv_rev: ca.DM  # Ruu(i)⁻¹ column-major, time-reversed, shape (m m, N)
+    forward_data: tuple = ()  # per-sample A(i), B(i) of a time-varying model
+    backward_data_rev: tuple = ()  # per-sample Aᵀ, Bᵀ, C̃ᵀQ, D̃ᵀQ, time-reversed
 
 
 class NormOptimalILC(LiftedLaw):
@@ -263,33 +266,37 @@ class NormOptimalILC(LiftedLaw):
         return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs)
 
     # -- causal (Riccati) form ------------------------------------------------
-    def _shifted_output(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(C̃, D̃)`` with ``y(r+i) = C̃ x(i) + D̃ Δu(i)``."""
-        A, B, C = self.model.A, self.model.B, self.model.C
-        r = self.model.relative_degree
-        if r == 0:
-            return C, self.model.D
-        Cr = C @ np.linalg.matrix_power(A, r - 1)
-        return Cr @ A, Cr @ B
+    def _shifted_output(self, N: int) -> tuple[np.ndarray, ...]:
+        """Per-sample ``(A, B, C̃, D̃)`` with ``y(r+i) = C̃_i x(i) + D̃_i Δu(i)``.
+
+        ``C̃_i = C_(r+i) A_(r+i-1) ... A_(i+1) A_i`` and ``D̃_i`` the same with
+        ``B_i`` last (``C_i``, ``D_i`` when ``r = 0``): the inputs between ``i``
+        and ``r+i`` do not reach ``y(r+i)`` because ``h_1 ... h_(r-1)`` vanish.
+        Each is stacked ``(N, rows, cols)`` (broadcast views for a constant model).
+        """
+        A, B = self.model.matrices(N)[:2]
+        M, D = output_factors(self.model, N)
+        if D is not None:  # r = 0
+            return A, B, M, D
+        return A, B, M @ A, M @ B
 
     def _riccati_sweeps(self, N: int) -> _RiccatiSweeps:
         if N in self._riccati:
             return self._riccati[N]
-        A, B = self.model.A, self.model.B
-        Ct, Dt = self._shifted_output()
+        A, B, Ct, Dt = self._shifted_output(N)
         Q, R = self._Q, self._R
-        n, m = B.shape
+        n, m = self.model.n_states, self.model.n_inputs
         # Trial-independent backward Riccati sweep: a Python loop over the N
         # samples, run once per trial length (O(N n³)), never per trial.
-        CQC, CQD, DQD = Ct.T @ Q @ Ct, Ct.T @ Q @ Dt, Dt.T @ Q @ Dt
         K = np.empty((N, m, n))
         Rinv = np.empty((N, m, m))
         P = np.zeros((n, n))
         eye = np.eye(m)
         for i in range(N - 1, -1, -1):
-            PB = P @ B
-            Ruu = R + DQD + B.T @ PB
-            Sxu = CQD + A.T @ PB
+            Ai, Bi, Ci, Di = A[i], B[i], Ct[i], Dt[i]
+            PB = P @ Bi
+            Ruu = R + Di.T @ Q @ Di + Bi.T @ PB
+            Sxu = Ci.T @ Q @ Di + Ai.T @ PB
             try:
                 factor = scipy.linalg.cho_factor(0.5 * (Ruu + Ruu.T))
             except np.linalg.LinAlgError as exc:
@@ -299,46 +306,87 @@ class NormOptimalILC(LiftedLaw):
                 ) from None
             Rinv[i] = scipy.linalg.cho_solve(factor, eye)
             K[i] = scipy.linalg.cho_solve(factor, Sxu.T)
-            P = CQC + A.T @ P @ A - Sxu @ K[i]
+            P = Ci.T @ Q @ Ci + Ai.T @ P @ Ai - Sxu @ K[i]
             P = 0.5 * (P + P.T)
-        # Column i holds K(i) (resp. Ruu(i)⁻¹) flattened column-major, as ca.reshape reads it.
-        K_cols = K.transpose(0, 2, 1).reshape(N, m * n).T
-        Rinv_cols = Rinv.transpose(0, 2, 1).reshape(N, m * m).T
-        backward, forward = self._compile_sweeps(Ct, Dt, N)
+        K_cols, Rinv_cols = columns(K), columns(Rinv)
+        varying = self.model.is_time_varying
+        backward, forward = self._compile_sweeps(A[0], B[0], Ct[0], Dt[0], N, varying)
+        fwd_data, back_data = (), ()
+        if varying:
+            QC = np.einsum("ab,ibn->ian", Q, Ct)  # Q C̃_i, so that (Q C̃_i)ᵀ = C̃_iᵀ Q
+            QD = np.einsum("ab,ibm->iam", Q, Dt)
+            fwd_data = (ca.DM(columns(A)), ca.DM(columns(B)))
+            back_data = tuple(
+                ca.DM(columns(M)[:, ::-1])
+                for M in (
+                    A.transpose(0, 2, 1),
+                    B.transpose(0, 2, 1),
+                    QC.transpose(0, 2, 1),
+                    QD.transpose(0, 2, 1),
+                )
+            )
         sweeps = _RiccatiSweeps(
             backward=backward,
             forward=forward,
             K=ca.DM(K_cols),
             K_rev=ca.DM(K_cols[:, ::-1]),
             Ruu_inv_rev=ca.DM(Rinv_cols[:, ::-1]),
+            forward_data=fwd_data,
+            backward_data_rev=back_data,
         )
         self._riccati[N] = sweeps
         return sweeps
 
     def _compile_sweeps(
-        self, Ct: np.ndarray, Dt: np.ndarray, N: int
+        self,
+        A0: np.ndarray,
+        B0: np.ndarray,
+        Ct: np.ndarray,
+        Dt: np.ndarray,
+        N: int,
+        varying: bool,
     ) -> tuple[ca.Function, ca.Function]:
-        """The per-trial feedforward (backward) and state (forward) sweeps as ``mapaccum``."""
-        A, B = ca.DM(self.model.A), ca.DM(self.model.B)
+        """The per-trial feedforward (backward) and state (forward) sweeps as ``mapaccum``.
+
+        A constant model's matrices are compiled in; a time-varying model's
+        are further inputs, one data column per sample.
+        """
         n, m, p = self.model.n_states, self.model.n_inputs, self.model.n_outputs
         sym = ca.SX if n <= _SX_MAX_STATES else ca.MX
         xi, e = sym.sym("xi", n), sym.sym("e", p)
         Kv, Rv, kff = sym.sym("K", m * n), sym.sym("Ruu_inv", m * m), sym.sym("k", m)
         K, Rinv = ca.reshape(Kv, m, n), ca.reshape(Rv, m, m)
-        Qe = ca.mtimes(ca.DM(self._Q), e)
-        g = ca.mtimes(ca.DM(Dt.T), Qe) + ca.mtimes(B.T, xi)
-        xi_prev = ca.mtimes(A.T, xi) + ca.mtimes(ca.DM(Ct.T), Qe) - ca.mtimes(K.T, g)
-        back = ca.Function("feedforward_step", [xi, e, Kv, Rv], [xi_prev, ca.mtimes(Rinv, g)])
+        if varying:
+            at, bt = sym.sym("At", n * n), sym.sym("Bt", m * n)
+            qc, qd = sym.sym("CtQ", n * p), sym.sym("DtQ", m * p)
+            AT, BT = ca.reshape(at, n, n), ca.reshape(bt, m, n)
+            CtQ, DtQ = ca.reshape(qc, n, p), ca.reshape(qd, m, p)
+            back_in, back_data = [xi, e, Kv, Rv, at, bt, qc, qd], True
+        else:
+            AT, BT = ca.DM(A0.T), ca.DM(B0.T)
+            CtQ, DtQ = ca.DM(Ct.T @ self._Q), ca.DM(Dt.T @ self._Q)
+            back_in, back_data = [xi, e, Kv, Rv], False
+        g = ca.mtimes(DtQ, e) + ca.mtimes(BT, xi)
+        xi_prev = ca.mtimes(AT, xi) + ca.mtimes(CtQ, e) - ca.mtimes(K.T, g)
+        back = ca.Function("feedforward_step", back_in, [xi_prev, ca.mtimes(Rinv, g)])
         x = sym.sym("x", n)
         du = -ca.mtimes(K, x) + kff
-        fwd = ca.Function("state_step", [x, Kv, kff], [ca.mtimes(A, x) + ca.mtimes(B, du), du])
+        if back_data:
+            a, b = sym.sym("A", n * n), sym.sym("B", n * m)
+            nxt = ca.mtimes(ca.reshape(a, n, n), x) + ca.mtimes(ca.reshape(b, n, m), du)
+            fwd = ca.Function("state_step", [x, Kv, kff, a, b], [nxt, du])
+        else:
+            nxt = ca.mtimes(ca.DM(A0), x) + ca.mtimes(ca.DM(B0), du)
+            fwd = ca.Function("state_step", [x, Kv, kff], [nxt, du])
         return back.mapaccum("feedforward_sweep", N), fwd.mapaccum("state_sweep", N)
 
     def _riccati_step(self, e: np.ndarray, op: LiftedOperator) -> np.ndarray:
         N, n, m = op.N, self.model.n_states, self.model.n_inputs
         sweeps = self._riccati_sweeps(N)
         zero = ca.DM.zeros(n)
-        _, k_rev = sweeps.backward(zero, ca.DM(e[:, ::-1]), sweeps.K_rev, sweeps.Ruu_inv_rev)
+        _, k_rev = sweeps.backward(
+            zero, ca.DM(e[:, ::-1]), sweeps.K_rev, sweeps.Ruu_inv_rev, *sweeps.backward_data_rev
+        )
         k = np.asarray(k_rev).reshape(m, N)[:, ::-1]
-        _, du = sweeps.forward(zero, sweeps.K, ca.DM(np.ascontiguousarray(k)))
+        _, du = sweeps.forward(zero, sweeps.K, ca.DM(np.ascontiguousarray(k)), *sweeps.forward_data)
         return np.asarray(du).reshape(m, N)
