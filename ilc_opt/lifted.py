@@ -18,18 +18,25 @@ time-reversed simulation in O(N) time and memory.
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft
+import scipy.optimize
 import scipy.sparse.linalg
 
 from . import _ltv
 from ._checks import as_signal, as_vector, positive_int
 from ._sweep import StateSweep
-from .errors import DimensionError
+from .errors import DimensionError, ModelError, ParameterError
 from .linear import LinearModel
 
 __all__ = ["LiftedOperator", "from_lifted", "lifted_matrix", "to_lifted"]
 
 # Largest lifted dimension for which the spectral norm is taken from a dense SVD.
 _DENSE_NORM_MAX = 800
+# Trial length from which constant models use the FFT convolution (measured: faster
+# than the compiled sweeps from a few hundred samples on for n ≈ 10).
+_FFT_MIN = 64
+# Smallest lifted dimension for which a stable constant model's H∞ norm stands in for σ̄(G).
+_HINF_MIN = 30_000
 
 
 def to_lifted(signal: np.ndarray) -> np.ndarray:
@@ -110,12 +117,66 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     return blocks.transpose(0, 2, 1, 3).reshape(N * p, N * m)
 
 
+def markov_fast(model: LinearModel, count: int) -> np.ndarray:
+    """``h_0 ... h_(count-1)`` of a constant model by doubling, ``(count, p, m)``.
+
+    ``[A^0 B, ..., A^(2k-1) B]`` is ``[A^0 B, ..., A^(k-1) B]`` followed by
+    ``A^k`` times itself, so ``log₂(count)`` vectorised products replace a
+    Python loop over the samples.
+
+    Parameters
+    ----------
+    model : LinearModel
+        Discrete and time-invariant.
+    count : int
+        How many parameters.
+    """
+    model._require_lti("markov_fast")
+    A, B, C, D = model.A, model.B, model.C, model.D
+    P = B[None]  # A^k B for k = 0 .. len(P) - 1
+    Ak = A
+    while len(P) < count - 1:
+        P = np.concatenate([P, np.einsum("ab,kbm->kam", Ak, P)])
+        Ak = Ak @ Ak
+    h = np.empty((count, model.n_outputs, model.n_inputs))
+    h[0] = D
+    h[1:] = np.einsum("pn,knm->kpm", C, P[: count - 1])
+    return h
+
+
+class _Convolution:
+    """``y(i) = Σ_{j ≤ i} g_(i-j) v(j)`` and its transpose, by real FFTs."""
+
+    def __init__(self, g: np.ndarray, N: int) -> None:
+        self.N, self.L = N, scipy.fft.next_fast_len(2 * N - 1, real=True)
+        self._gf = scipy.fft.rfft(g, n=self.L, axis=0)  # (L/2+1, p, m)
+
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        vf = scipy.fft.rfft(v.T, n=self.L, axis=0)
+        y = scipy.fft.irfft(np.einsum("fpm,fm->fp", self._gf, vf), n=self.L, axis=0)
+        return np.ascontiguousarray(y[: self.N].T)
+
+    def apply_transposed(self, w: np.ndarray) -> np.ndarray:
+        # (Gᵀ w)(j) = Σ_{i ≥ j} g_(i-j)ᵀ w(i): a convolution of the time-reversed w.
+        wf = scipy.fft.rfft(w[:, ::-1].T, n=self.L, axis=0)
+        u = scipy.fft.irfft(np.einsum("fpm,fp->fm", self._gf, wf), n=self.L, axis=0)
+        return np.ascontiguousarray(u[: self.N][::-1].T)
+
+
 class LiftedOperator:
     """Matrix-free ``G`` and ``Gᵀ`` of a discrete model over ``N`` samples.
 
-    ``G @ v`` is a forward simulation from rest; ``Gᵀ @ w`` the adjoint
-    simulation run backwards in time. Both are compiled CasADi sweeps, O(N)
-    in time and memory.
+    Two implementations, chosen by ``method``:
+
+    - ``"sweep"``: ``G @ v`` is a forward simulation from rest and ``Gᵀ @ w``
+      the adjoint simulation run backwards in time, both compiled CasADi
+      sweeps, O(N) time and memory; the only choice for time-varying models;
+    - ``"fft"`` (constant models): ``G`` is a block Toeplitz convolution
+      with the Markov parameters ``h_r ... h_(N-1+r)``, applied by FFT in
+      O(N log N) time and O(N p m) memory. Faster for long trials, where the
+      sweeps' per-sample interpreter cost dominates.
+
+    ``"auto"`` takes ``"fft"`` for constant models from ``N = _FFT_MIN`` on.
 
     Parameters
     ----------
@@ -123,23 +184,49 @@ class LiftedOperator:
         A discrete model.
     N : int
         Samples per trial.
+    method : {"auto", "sweep", "fft"}
+        The implementation.
     """
 
-    def __init__(self, model: LinearModel, N: int) -> None:
+    def __init__(self, model: LinearModel, N: int, method: str = "auto") -> None:
         model._require_discrete("LiftedOperator")
         self.model = model
         self.N = positive_int(N, "N")
         self.r = r = model.relative_degree
         self._norm: float | None = None
+        if method not in ("auto", "sweep", "fft"):
+            raise ParameterError(f"method: expected 'auto', 'sweep' or 'fft', got {method!r}")
+        if method == "fft" and model.is_time_varying:
+            raise ModelError("LiftedOperator: method='fft' needs a time-invariant model")
+        if method == "auto":
+            method = "fft" if not model.is_time_varying and self.N >= _FFT_MIN else "sweep"
+        self.method = method
         self._ltv = _ltv.TimeVaryingLifted(model, self.N, r) if model.is_time_varying else None
+        self._fft = (
+            _Convolution(markov_fast(model, r + self.N)[r:], self.N) if method == "fft" else None
+        )
         if self._ltv is not None:
             return
-        A, B, C = model.A, model.B, model.C
+        A, C = model.A, model.C
         # Output map onto the shifted samples: y(r+i) = C A^(r-1) x(i+1), because
         # the Markov parameters h_1 ... h_(r-1) vanish (see module docstring).
         self._Cr = C @ np.linalg.matrix_power(A, r - 1) if r >= 1 else C
-        self._forward = StateSweep(A, B, self.N)
-        self._adjoint = StateSweep(A.T, self._Cr.T, self.N)
+        self._sweeps: tuple[StateSweep, StateSweep] | None = None
+
+    @property
+    def _forward(self) -> StateSweep:
+        return self._compiled()[0]
+
+    @property
+    def _adjoint(self) -> StateSweep:
+        return self._compiled()[1]
+
+    def _compiled(self) -> tuple[StateSweep, StateSweep]:
+        # Built on first use: the FFT path needs them only for free responses.
+        if self._sweeps is None:
+            A, B = self.model.A, self.model.B
+            self._sweeps = (StateSweep(A, B, self.N), StateSweep(A.T, self._Cr.T, self.N))
+        return self._sweeps
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -162,6 +249,8 @@ class LiftedOperator:
         v = as_signal(v, self.model.n_inputs, self.N, "v")
         if self._ltv is not None:
             return self._ltv.matvec(v)
+        if self._fft is not None:
+            return self._fft.apply(v)
         n = self.model.n_states
         X = self._forward(np.zeros(n), v)  # x(1) ... x(N)
         if self.r >= 1:
@@ -211,6 +300,8 @@ class LiftedOperator:
         w = as_signal(w, self.model.n_outputs, self.N, "w")
         if self._ltv is not None:
             return self._ltv.rmatvec(w)
+        if self._fft is not None:
+            return self._fft.apply_transposed(w)
         n = self.model.n_states
         lam = self._adjoint(np.zeros(n), w[:, ::-1])[:, ::-1]
         if self.r >= 1:
@@ -232,13 +323,27 @@ class LiftedOperator:
     def norm(self) -> float:
         """The largest singular value ``σ̄(G)`` (computed once, then cached).
 
-        A dense SVD for small lifted sizes, otherwise ARPACK (``svds``) on the
-        matrix-free operator, so no ``N × N`` matrix is formed.
+        - small lifted sizes: a dense SVD (exact);
+        - larger ones: ARPACK (``svds``) on the matrix-free operator, so no
+          ``N × N`` matrix is formed;
+        - long trials of a stable constant model (lifted size above
+          ``_HINF_MIN``): the H∞ norm ``max_ω σ̄(G(e^{jω}))`` from a frequency
+          sweep refined around its peak. It bounds ``σ̄(G)`` from above and
+          the gap vanishes as ``N`` grows (the lifted Toeplitz operator tends
+          to the system's Laurent operator), while ARPACK slows down on the
+          clustered top of the spectrum of a long trial. The default gain
+          ``1/σ̄²`` is then conservative by that gap.
         """
         if self._norm is None:
             if max(self.shape) <= _DENSE_NORM_MAX:
                 G = lifted_matrix(self.model, self.N)
                 self._norm = float(np.linalg.norm(G, 2))
+            elif (
+                max(self.shape) > _HINF_MIN
+                and not self.model.is_time_varying
+                and (np.max(np.abs(np.linalg.eigvals(self.model.A))) < 1.0)
+            ):
+                self._norm = hinf_norm(self.model)
             else:
                 s = scipy.sparse.linalg.svds(
                     self.as_linear_operator(),
@@ -249,3 +354,45 @@ class LiftedOperator:
                 )
                 self._norm = float(s[0])
         return self._norm
+
+
+def hinf_norm(model: LinearModel, grid: int = 2048) -> float:
+    """``max_ω σ̄(C (e^{jω} I − A)⁻¹ B + D)`` of a stable constant discrete model.
+
+    A sweep over ``grid`` frequencies in ``[0, π]``, then a bounded scalar
+    search around the best one. The relative degree only multiplies the
+    frequency response by ``e^{jωr}``, so this is also the norm of the
+    shifted lifted system.
+
+    Parameters
+    ----------
+    model : LinearModel
+        Discrete, constant, with every eigenvalue of ``A`` inside the unit circle.
+    grid : int
+        Frequencies of the initial sweep.
+    """
+    model._require_discrete("hinf_norm")
+    model._require_lti("hinf_norm")
+    A, B, C, D = model.A, model.B, model.C, model.D
+    lam, V = np.linalg.eig(A)
+    VB, CV = np.linalg.solve(V, B), C @ V
+
+    def gain(w: float) -> float:
+        H = (CV / (np.exp(1j * w) - lam)) @ VB + D
+        return float(np.linalg.norm(H, 2))
+
+    if np.linalg.cond(V) > 1e8:  # defective: solve instead of diagonalising
+
+        def gain(w: float) -> float:
+            n = A.shape[0]
+            H = C @ np.linalg.solve(np.exp(1j * w) * np.eye(n) - A, B) + D
+            return float(np.linalg.norm(H, 2))
+
+    ws = np.linspace(0.0, np.pi, grid)
+    vals = np.array([gain(w) for w in ws])
+    k = int(np.argmax(vals))
+    lo, hi = ws[max(k - 1, 0)], ws[min(k + 1, grid - 1)]
+    best = scipy.optimize.minimize_scalar(
+        lambda w: -gain(w), bounds=(lo, hi), method="bounded", options={"xatol": 1e-12}
+    )
+    return max(float(vals[k]), -float(best.fun))

@@ -287,7 +287,11 @@ class NormOptimalILC(LiftedLaw):
         Q, R = self._Q, self._R
         n, m = self.model.n_states, self.model.n_inputs
         # Trial-independent backward Riccati sweep: a Python loop over the N
-        # samples, run once per trial length (O(N n³)), never per trial.
+        # samples, run once per trial length (O(N n³)), never per trial. For a
+        # constant model P converges backwards to the stationary solution; once
+        # a step changes it by less than rounding, the remaining K(i), Ruu(i)⁻¹
+        # are copies of the last ones.
+        varying = self.model.is_time_varying
         K = np.empty((N, m, n))
         Rinv = np.empty((N, m, m))
         P = np.zeros((n, n))
@@ -306,10 +310,13 @@ class NormOptimalILC(LiftedLaw):
                 ) from None
             Rinv[i] = scipy.linalg.cho_solve(factor, eye)
             K[i] = scipy.linalg.cho_solve(factor, Sxu.T)
-            P = Ci.T @ Q @ Ci + Ai.T @ P @ Ai - Sxu @ K[i]
-            P = 0.5 * (P + P.T)
+            P_next = Ci.T @ Q @ Ci + Ai.T @ P @ Ai - Sxu @ K[i]
+            P_next = 0.5 * (P_next + P_next.T)
+            if not varying and np.max(np.abs(P_next - P)) <= 1e-13 * np.max(np.abs(P_next)):
+                K[:i], Rinv[:i] = K[i], Rinv[i]
+                break
+            P = P_next
         K_cols, Rinv_cols = columns(K), columns(Rinv)
-        varying = self.model.is_time_varying
         backward, forward = self._compile_sweeps(A[0], B[0], Ct[0], Dt[0], N, varying)
         fwd_data, back_data = (), ()
         if varying:

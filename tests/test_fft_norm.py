@@ -1,0 +1,52 @@
+"""The FFT path of the lifted operator and the H∞ bound on σ̄(G) for long trials."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ilc_opt as io
+from ilc_opt import lifted_matrix, to_lifted
+from ilc_opt.lifted import hinf_norm, markov_fast
+
+
+@pytest.mark.parametrize("r", [0, 1, 2])
+@pytest.mark.parametrize("method", ["sweep", "fft"])
+def test_both_methods_match_the_dense_matrix(make_model, rng, r, method):
+    model = make_model(n=5, m=3, p=2, relative_degree=r)
+    N = 70
+    op = io.LiftedOperator(model, N, method=method)
+    G = lifted_matrix(model, N)
+    v, w = rng.standard_normal((3, N)), rng.standard_normal((2, N))
+    scale = np.abs(G).max() * N
+    np.testing.assert_allclose(to_lifted(op.matvec(v)), G @ to_lifted(v), atol=1e-12 * scale)
+    np.testing.assert_allclose(to_lifted(op.rmatvec(w)), G.T @ to_lifted(w), atol=1e-12 * scale)
+
+
+def test_auto_picks_fft_for_constant_models_only(make_model, rng):
+    model = make_model(n=3, m=1, p=1)
+    assert io.LiftedOperator(model, 200).method == "fft"
+    assert io.LiftedOperator(model, 10).method == "sweep"
+    with pytest.raises(io.ParameterError):
+        io.LiftedOperator(model, 10, method="dense")
+
+
+def test_markov_by_doubling_equals_the_loop(make_model):
+    model = make_model(n=4, m=2, p=3, relative_degree=0)
+    np.testing.assert_allclose(markov_fast(model, 37), model.markov_parameters(37), atol=1e-12)
+
+
+def test_hinf_norm_bounds_sigma_and_is_approached_by_long_trials(make_model):
+    """σ̄(G_N) increases with N towards the H∞ norm and never exceeds it."""
+    model = make_model(n=4, m=2, p=2)
+    h = hinf_norm(model)
+    sig = [np.linalg.norm(lifted_matrix(model, N), 2) for N in (10, 50, 400)]
+    assert sig[0] <= sig[1] <= sig[2] <= h * (1 + 1e-9)
+    assert (h - sig[2]) / h < 1e-3
+    # independent check of the H∞ value: a fine direct frequency sweep
+    w = np.linspace(0, np.pi, 20001)
+    direct = max(
+        np.linalg.norm(model.C @ np.linalg.solve(np.exp(1j * x) * np.eye(4) - model.A, model.B), 2)
+        for x in w
+    )
+    assert direct <= h * (1 + 1e-9) and h <= direct * (1 + 1e-4)
