@@ -17,6 +17,7 @@ from .errors import (
     StepSizeError,
 )
 from .feedback import PID, closed_loop
+from .guard import DivergenceGuard
 from .laws import (
     ConstrainedNormOptimalILC,
     CustomCostILC,
@@ -25,6 +26,7 @@ from .laws import (
     OptimalGainGradientILC,
     ProjectedGradientILC,
     PTypeILC,
+    QFiltered,
     RelinearizedLaw,
     UpdateLaw,
     UpdateResult,
@@ -43,6 +45,7 @@ __all__ = [
     "ConstraintSet",
     "CustomCostILC",
     "DimensionError",
+    "DivergenceGuard",
     "FileFormatError",
     "GradientILC",
     "History",
@@ -60,6 +63,7 @@ __all__ = [
     "ParameterError",
     "Plant",
     "ProjectedGradientILC",
+    "QFiltered",
     "RelinearizedLaw",
     "SignalConstraint",
     "SimulatedPlant",

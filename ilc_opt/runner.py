@@ -13,6 +13,7 @@ import numpy as np
 
 from ._checks import as_signal, check_finite, positive_int
 from .errors import DimensionError, FileFormatError, ILCError, NonFiniteError
+from .guard import DivergenceGuard
 from .laws.base import UpdateLaw
 from .plant import Plant
 
@@ -273,6 +274,7 @@ def run_trials(
     u0: Any = None,
     *,
     save_to: str | os.PathLike | None = None,
+    guard: DivergenceGuard | None = None,
 ) -> History:
     """Run ``trials`` trials of ILC and return their :class:`History`.
 
@@ -296,6 +298,10 @@ def run_trials(
     save_to : path, optional
         Where to :meth:`History.save` the history when the run ends, also
         when a law fails part-way.
+    guard : DivergenceGuard, optional
+        Fall back to the best input so far (or stop) when the error grows;
+        the trials where it acted are in ``metadata["guard_events"]`` and the
+        step scale of every update in ``metadata["step_scales"]``.
 
     Raises
     ------
@@ -323,6 +329,7 @@ def run_trials(
     if hasattr(law, "check_initial"):
         law.check_initial(u)  # constraint sets that cannot be met: before any trial
     inputs, outputs, logs, updates = [], [], [], []
+    best, scale, events, scales, stopped = None, 1.0, [], [], None
     for k in range(1, trials + 1):
         data = plant.run(u)
         y = np.asarray(data.y, dtype=float)
@@ -339,8 +346,19 @@ def run_trials(
         logs.append(data.signals)
         if k == trials:
             break
+        base = (u, reference - y, y, data.signals)
+        norm = float(np.linalg.norm(base[1]))
+        if guard is not None and best is not None and norm > guard.factor * best[0]:
+            events.append(k)
+            if guard.action == "stop":
+                stopped = f"trial {k}: ‖e‖ = {norm:.4g} > {guard.factor:g} × best {best[0]:.4g}"
+                break
+            scale *= guard.shrink
+            base = best[1]
+        elif best is None or norm < best[0]:
+            best = (norm, base)
         try:
-            result = law.update(u, reference - y, y=y, signals=data.signals)
+            result = law.update(base[0], base[1], y=base[2], signals=base[3])
             check_finite(result.u, f"next input after trial {k} ({law.name})")
         except ILCError as exc:
             history = _history(plant, law, reference, inputs, outputs, logs, updates)
@@ -349,9 +367,14 @@ def run_trials(
             exc.history, exc.trial = history, k
             exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
             raise
-        u = np.asarray(result.u, dtype=float)
+        u = base[0] + scale * (np.asarray(result.u, dtype=float) - base[0])
         updates.append(result)
+        scales.append(scale)
     history = _history(plant, law, reference, inputs, outputs, logs, updates)
+    if guard is not None:
+        history.metadata.update(guard_events=events, step_scales=scales)
+        if stopped is not None:
+            history.metadata["stopped"] = stopped
     if save_to is not None:
         history.save(save_to)
     return history

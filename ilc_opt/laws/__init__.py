@@ -8,6 +8,7 @@ from .norm_optimal import NormOptimalILC
 from .optimal_gain import OptimalGainGradientILC
 from .projected_gradient import ProjectedGradientILC
 from .ptype import PTypeILC
+from .qfilter import QFiltered
 from .relinearized import RelinearizedLaw
 
 __all__ = [
@@ -19,6 +20,7 @@ __all__ = [
     "OptimalGainGradientILC",
     "PTypeILC",
     "ProjectedGradientILC",
+    "QFiltered",
     "RelinearizedLaw",
     "UpdateLaw",
     "UpdateResult",

@@ -1,0 +1,105 @@
+"""The robustness filter Q: a zero-phase low-pass applied to any law's next input."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from .._checks import positive_float, positive_int
+from ..errors import ParameterError
+from .base import UpdateLaw, UpdateResult
+
+__all__ = ["QFiltered"]
+
+
+class QFiltered:
+    """``u_{k+1} = Q(L(u_k, e_k))``: any law followed by a zero-phase low-pass ``Q``.
+
+    ``Q`` is a Butterworth low-pass of the given order run forwards and
+    backwards over the trial (``scipy.signal.filtfilt``), so it adds no phase
+    lag; its magnitude response is that of the filter squared. Components of
+    the input above the cutoff, which the model usually predicts worst and
+    measurement noise excites most, are then not learned, at the price of
+    a tracking error that no longer converges to zero above the cutoff (the
+    classic robustness/performance trade of Q-filtered ILC, e.g. Bristow,
+    Tharayil & Alleyne, IEEE Control Systems Magazine 26(3), 2006).
+
+    Parameters
+    ----------
+    law : UpdateLaw
+        The law whose next input is filtered.
+    cutoff : float
+        Cutoff frequency in Hz, below the Nyquist frequency ``1/(2 dt)``.
+    dt : float
+        Sample time, s.
+    order : int
+        Butterworth order (per pass).
+    """
+
+    def __init__(self, law: UpdateLaw, cutoff: float, dt: float, order: int = 2) -> None:
+        self.law = law
+        self.dt = positive_float(dt, "dt")
+        self.cutoff = positive_float(cutoff, "cutoff")
+        nyquist = 0.5 / self.dt
+        if self.cutoff >= nyquist:
+            raise ParameterError(
+                f"cutoff: expected below the Nyquist frequency {nyquist:g} Hz, got {cutoff:g}"
+            )
+        self.order = positive_int(order, "order")
+        self._b, self._a = scipy.signal.butter(self.order, self.cutoff / nyquist)
+        self.name = f"{getattr(law, 'name', 'law')}_q"
+        self.model = getattr(law, "model", None)
+
+    def filter(self, u: np.ndarray) -> np.ndarray:
+        """``Q u``: the zero-phase low-pass along time of a signal ``(channels, N)``.
+
+        Parameters
+        ----------
+        u : ndarray, shape (channels, N)
+            The signal; trials shorter than the filter's padding are refused.
+        """
+        pad = 3 * max(len(self._a), len(self._b))
+        if u.shape[1] <= pad:
+            raise ParameterError(
+                f"QFiltered: trials of {u.shape[1]} samples are too short for an order "
+                f"{self.order} filtfilt (more than {pad} needed)"
+            )
+        return scipy.signal.filtfilt(self._b, self._a, u, axis=1)
+
+    def update(
+        self,
+        u: Any,
+        e: Any,
+        y: Any = None,
+        signals: dict[str, np.ndarray] | None = None,
+    ) -> UpdateResult:
+        """The inner law's update with its next input filtered.
+
+        Parameters
+        ----------
+        u : array_like, shape (m, N)
+            The last trial's input.
+        e : array_like, shape (p, N)
+            Its tracking error on the output samples.
+        y : array_like, shape (p, N), optional
+            Its measured outputs, passed on.
+        signals : dict of str to ndarray, optional
+            The plant's logged signals, passed on.
+
+        Returns
+        -------
+        UpdateResult
+            With ``u`` filtered and ``info["unfiltered"]`` the inner law's input.
+        """
+        res = self.law.update(u, e, y=y, signals=signals)
+        info = {**res.info, "unfiltered": res.u}
+        return UpdateResult(
+            u=self.filter(np.asarray(res.u, dtype=float)),
+            step=res.step,
+            predicted_error_norm=None,  # the model's prediction was for the unfiltered input
+            status=res.status,
+            solve_time=res.solve_time,
+            info=info,
+        )
