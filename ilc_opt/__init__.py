@@ -4,9 +4,14 @@ The public names are re-exported here; each lives in a small module named
 for what it holds (see docs/conventions.md).
 """
 
+__version__ = "0.1.0"  # first: submodules read it
+
 from .constraints import ConstraintSet, SignalConstraint
+from .csvio import read_signals, write_signals
 from .errors import (
+    CSVFormatError,
     DimensionError,
+    ExperimentError,
     FileFormatError,
     ILCError,
     InfeasibleError,
@@ -16,6 +21,7 @@ from .errors import (
     SolverError,
     StepSizeError,
 )
+from .experiment import Experiment
 from .feedback import PID, closed_loop
 from .guard import DivergenceGuard
 from .laws import (
@@ -30,6 +36,7 @@ from .laws import (
     RelinearizedLaw,
     UpdateLaw,
     UpdateResult,
+    make_law,
 )
 from .lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from .linear import LinearModel
@@ -37,15 +44,16 @@ from .model import Model, Trajectory
 from .plant import LinearPlant, Plant, SimulatedPlant, TrialData
 from .runner import History, run_trials
 
-__version__ = "0.1.0"
-
 __all__ = [
     "PID",
+    "CSVFormatError",
     "ConstrainedNormOptimalILC",
     "ConstraintSet",
     "CustomCostILC",
     "DimensionError",
     "DivergenceGuard",
+    "Experiment",
+    "ExperimentError",
     "FileFormatError",
     "GradientILC",
     "History",
@@ -76,6 +84,9 @@ __all__ = [
     "closed_loop",
     "from_lifted",
     "lifted_matrix",
+    "make_law",
+    "read_signals",
     "run_trials",
     "to_lifted",
+    "write_signals",
 ]

@@ -95,7 +95,7 @@ def weight_matrix(
             f"{name}: expected a positive number or a ({size}, {size}) matrix, got {value!r}"
         ) from None
     if arr.ndim == 0:
-        scalar = positive_float(arr, name)
+        scalar = positive_float(float(arr), name)
         return scalar * np.eye(size), scalar
     if arr.shape != (size, size):
         raise DimensionError(

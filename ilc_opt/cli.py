@@ -76,4 +76,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # ``python -m ilc_opt.cli`` runs this file as ``__main__``, whose Command class is not
+    # the ``ilc_opt.cli.Command`` the plugged-in commands are instances of: use the module.
+    from ilc_opt.cli import main as _main
+
+    sys.exit(_main())

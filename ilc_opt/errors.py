@@ -8,7 +8,9 @@ catches ``ValueError`` or ``RuntimeError`` keeps working.
 from __future__ import annotations
 
 __all__ = [
+    "CSVFormatError",
     "DimensionError",
+    "ExperimentError",
     "FileFormatError",
     "ILCError",
     "InfeasibleError",
@@ -46,6 +48,14 @@ class StepSizeError(ParameterError):
 
 class FileFormatError(ILCError, ValueError):
     """A file is not what ilc-opt wrote (missing fields, wrong version, ...)."""
+
+
+class CSVFormatError(ILCError, ValueError):
+    """A signal CSV file is malformed; the message names the file, row and column."""
+
+
+class ExperimentError(ILCError, RuntimeError):
+    """An experiment store refuses an operation (folder in use, log already recorded, ...)."""
 
 
 class SolverError(ILCError, RuntimeError):

@@ -71,6 +71,9 @@ def plot_convergence(
                 label="baseline",
             )
     ax.set_xlabel("trial")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("‖e‖₂")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()

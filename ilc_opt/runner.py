@@ -190,7 +190,11 @@ class History:
                 np.savez(fh, __metadata__=np.array(json.dumps(meta)), **arrays)
                 fh.flush()
                 os.fsync(fh.fileno())
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; save as open() would
             os.replace(tmp, path)
+            _fsync_dir(path.parent)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
@@ -264,6 +268,20 @@ class History:
             law=meta["law"],
             metadata=meta["metadata"],
         )
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Flush a folder's entry table, so a rename survives a power cut (POSIX)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # e.g. Windows: folders cannot be opened
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def run_trials(

@@ -116,6 +116,14 @@ def mixer_matrix(params: HummingbirdParams | None = None) -> np.ndarray:
     ``T = b ΣΩi²``, ``τφ = l b (Ω2² − Ω4²)``, ``τθ = l b (Ω3² − Ω1²)`` and
     ``τψ = d (Ω1² − Ω2² + Ω3² − Ω4²)``. The paper's yaw row ``[d d d d]``
     (correction 1 in the module docstring) would make ``M`` singular in yaw.
+
+    Examples
+    --------
+    >>> M = mixer_matrix()
+    >>> int(np.linalg.matrix_rank(M))
+    4
+    >>> round(float(np.sqrt(HummingbirdParams().thrust / (4 * M[0, 0]))), 1)  # hover, rad/s
+    490.7
     """
     params = HummingbirdParams() if params is None else params
     b, d, lb = params.thrust_coeff, params.drag_coeff, params.arm_length * params.thrust_coeff

@@ -9,9 +9,11 @@ from .optimal_gain import OptimalGainGradientILC
 from .projected_gradient import ProjectedGradientILC
 from .ptype import PTypeILC
 from .qfilter import QFiltered
+from .registry import LAWS, make_law
 from .relinearized import RelinearizedLaw
 
 __all__ = [
+    "LAWS",
     "ConstrainedNormOptimalILC",
     "CustomCostILC",
     "GradientILC",
@@ -24,4 +26,5 @@ __all__ = [
     "RelinearizedLaw",
     "UpdateLaw",
     "UpdateResult",
+    "make_law",
 ]

@@ -76,6 +76,9 @@ class PTypeILC:
             u = as_signal(u, e.shape[0], e.shape[1], "u")
             return UpdateResult(u=u + self.gain * e, solve_time=timed(start))
         m, p = self.gain.shape
-        e = as_signal(e, p, None, "e")
+        if e.shape[0] != p:
+            raise DimensionError(
+                f"gain: an ({m}, {p}) gain needs errors with {p} channels, got {e.shape[0]}"
+            )
         u = as_signal(u, m, e.shape[1], "u")
         return UpdateResult(u=u + self.gain @ e, solve_time=timed(start))

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from .._checks import positive_float, positive_int
 from ..errors import ParameterError
@@ -48,6 +47,8 @@ class QFiltered:
                 f"cutoff: expected below the Nyquist frequency {nyquist:g} Hz, got {cutoff:g}"
             )
         self.order = positive_int(order, "order")
+        import scipy.signal  # only here: importing it costs most of a second
+
         self._b, self._a = scipy.signal.butter(self.order, self.cutoff / nyquist)
         self.name = f"{getattr(law, 'name', 'law')}_q"
         self.model = getattr(law, "model", None)
@@ -66,6 +67,8 @@ class QFiltered:
                 f"QFiltered: trials of {u.shape[1]} samples are too short for an order "
                 f"{self.order} filtfilt (more than {pad} needed)"
             )
+        import scipy.signal
+
         return scipy.signal.filtfilt(self._b, self._a, u, axis=1)
 
     def update(

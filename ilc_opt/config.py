@@ -1,0 +1,298 @@
+"""The TOML file of a bench experiment (``ilc-opt init EXP --config experiment.toml``).
+
+::
+
+    dt = 0.02                       # sample time, s (must be the model's)
+    reference = "reference.csv"     # outputs to track (ilc_opt.csvio layout)
+    u0 = "u0.csv"                   # optional first input; zeros otherwise
+    [model]
+    factory = "my_rig.models:closed_loop"   # returns a discrete LinearModel
+    kwargs = {}                     # keyword arguments of the factory
+    [law]
+    name = "norm_optimal"           # a key of ilc_opt.laws.LAWS
+    Q = 1000.0                      # ... and the law's hyper-parameters
+    R = 0.001
+
+Paths are relative to the TOML file, and its folder is searched first when
+the factory (or a custom law's ``cost = "module:function"`` and
+``constraints = "module:function"``) is imported, so the user's own module
+can sit next to it. Every problem (an unknown key, a factory that cannot be
+imported or returns something other than a discrete ``LinearModel``, a
+hyper-parameter the law does not take) raises an :class:`~ilc_opt.ILCError`
+whose one-line message names the file and the key.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ._checks import positive_float
+from ._imports import import_object, one_line, search_path
+from .errors import FileFormatError, ILCError, ModelError, ParameterError
+from .laws.registry import CALLABLE_KEYS, LAWS, make_law
+from .linear import LinearModel
+
+__all__ = ["ExperimentConfig", "read_config"]
+
+_TOP_KEYS = ("dt", "reference", "u0", "model", "law")
+_MODEL_KEYS = ("factory", "kwargs")
+#: Hyper-parameters a bench experiment cannot set: signal constraints bound
+#: logged plant signals, which a bench log of the outputs does not carry.
+_UNSUPPORTED = {
+    "constrained_norm_optimal": ("constraints",),
+    "projected_gradient": ("constraints",),
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A validated experiment configuration; paths are absolute.
+
+    Attributes
+    ----------
+    source : pathlib.Path
+        The TOML file it was read from.
+    folder : pathlib.Path
+        The folder searched first for the factory's and callbacks' modules.
+    dt : float
+        Sample time, s.
+    reference : pathlib.Path
+        The reference CSV file.
+    u0 : pathlib.Path or None
+        The first input's CSV file, or ``None`` for zeros.
+    factory : str
+        ``"module:function"`` returning the law's ``LinearModel``.
+    kwargs : dict
+        Keyword arguments of the factory.
+    law : str
+        A key of :data:`ilc_opt.laws.LAWS`.
+    hyper : dict
+        The law's hyper-parameters, as written in the TOML file.
+    """
+
+    source: Path
+    folder: Path
+    dt: float
+    reference: Path
+    u0: Path | None
+    factory: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    law: str = ""
+    hyper: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """The configuration as a JSON-serialisable dict (read back by :meth:`from_json`)."""
+        return {
+            "source": str(self.source),
+            "folder": str(self.folder),
+            "dt": self.dt,
+            "reference": str(self.reference),
+            "u0": None if self.u0 is None else str(self.u0),
+            "factory": self.factory,
+            "kwargs": self.kwargs,
+            "law": self.law,
+            "hyper": self.hyper,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ExperimentConfig:
+        """The configuration saved by :meth:`to_json`.
+
+        Parameters
+        ----------
+        data : dict
+            The output of :meth:`to_json`.
+        """
+        try:
+            return cls(
+                source=Path(data["source"]),
+                folder=Path(data["folder"]),
+                dt=float(data["dt"]),
+                reference=Path(data["reference"]),
+                u0=None if data["u0"] is None else Path(data["u0"]),
+                factory=str(data["factory"]),
+                kwargs=dict(data["kwargs"]),
+                law=str(data["law"]),
+                hyper=dict(data["hyper"]),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"expected a saved experiment configuration ({exc!r})") from None
+
+    def _error(self, exc: ILCError, key: str) -> ILCError:
+        """``exc`` with its message prefixed by the file and the TOML key."""
+        exc.args = (f"{self.source}: {key}{one_line(exc)}", *exc.args[1:])
+        return exc
+
+    def build_model(self) -> LinearModel:
+        """Import and call the factory; check it returns a discrete model with this ``dt``.
+
+        Returns
+        -------
+        LinearModel
+        """
+        try:
+            factory = import_object(self.factory, "factory", self.folder)
+        except ILCError as exc:
+            raise self._error(exc, "[model] ") from None
+        if not callable(factory):
+            raise ModelError(
+                f"{self.source}: [model] factory: expected {self.factory!r} to be callable, "
+                f"got {type(factory).__name__}"
+            )
+        try:
+            with search_path(self.folder):
+                model = factory(**self.kwargs)
+        except Exception as exc:
+            raise ModelError(
+                f"{self.source}: [model] factory: {self.factory}(**kwargs) raised "
+                f"{type(exc).__name__}: {one_line(exc)}"
+            ) from exc
+        if not isinstance(model, LinearModel):
+            raise ModelError(
+                f"{self.source}: [model] factory: expected {self.factory!r} to return a "
+                f"LinearModel, got {type(model).__name__}"
+            )
+        if not model.is_discrete:
+            raise ModelError(
+                f"{self.source}: [model] factory: expected a discrete LinearModel, got a "
+                f"continuous one from {self.factory!r} (discretize it with dt)"
+            )
+        if abs(model.dt - self.dt) > 1e-9 * self.dt:
+            raise ParameterError(
+                f"{self.source}: dt: expected the model's sample time {model.dt:g} s "
+                f"(from {self.factory!r}), got {self.dt:g} s"
+            )
+        return model
+
+    def build_law(self, model: LinearModel) -> Any:
+        """The law named in ``[law]`` for ``model``, its references imported.
+
+        Parameters
+        ----------
+        model : LinearModel
+            The model the law trusts (from :meth:`build_model`).
+        """
+        hyper = dict(self.hyper)
+        try:
+            for key in CALLABLE_KEYS.get(self.law, ()):
+                if key in hyper:
+                    hyper[key] = import_object(hyper[key], key, self.folder)
+            with search_path(self.folder):
+                return make_law(self.law, model, **hyper)
+        except ILCError as exc:
+            raise self._error(exc, "[law] ") from None
+
+
+def _path(value: Any, key: str, folder: Path, source: Path) -> Path:
+    if not isinstance(value, str) or not value:
+        raise ParameterError(f"{source}: {key}: expected a file name, got {value!r}")
+    path = (folder / value).resolve()
+    if not path.is_file():
+        raise ParameterError(f"{source}: {key}: expected a file, {path} does not exist")
+    return path
+
+
+def _plain(value: Any, key: str, source: Path) -> None:
+    """Refuse TOML dates and times (not JSON-serialisable, and no law takes one)."""
+    if isinstance(value, datetime.date | datetime.time):
+        raise ParameterError(
+            f"{source}: {key}: expected a number, string, boolean, array or table, got {value!r}"
+        )
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _plain(v, f"{key}.{k}", source)
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _plain(v, f"{key}[{i}]", source)
+
+
+def _unknown(table: dict[str, Any], allowed: tuple[str, ...], where: str, source: Path) -> None:
+    for key in table:
+        if key not in allowed:
+            raise ParameterError(
+                f"{source}: {where}unknown key {key!r}; expected {', '.join(allowed)}"
+            )
+
+
+def read_config(path: str | os.PathLike) -> ExperimentConfig:
+    """Read and check an experiment's TOML file (layout in the module docstring).
+
+    Checks the keys, types and files; the factory is imported and the law
+    built by :meth:`ExperimentConfig.build_model` and
+    :meth:`ExperimentConfig.build_law`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The TOML file.
+
+    Returns
+    -------
+    ExperimentConfig
+
+    Raises
+    ------
+    FileFormatError
+        When the file cannot be read or is not TOML.
+    ParameterError
+        Naming the key, when a key is unknown, missing or of the wrong type.
+    """
+    source = Path(path).resolve()
+    try:
+        doc = tomllib.loads(source.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"{source}: cannot read the config ({one_line(exc)})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise FileFormatError(f"{source}: expected TOML ({one_line(exc)})") from None
+    folder = source.parent
+    _unknown(doc, _TOP_KEYS, "", source)
+    for key in ("dt", "reference", "model", "law"):
+        if key not in doc:
+            raise ParameterError(f"{source}: {key}: missing (expected keys {', '.join(_TOP_KEYS)})")
+    if isinstance(doc["dt"], bool):
+        raise ParameterError(f"{source}: dt: expected a positive number, got {doc['dt']!r}")
+    try:
+        dt = positive_float(doc["dt"], "dt")
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: {exc}") from None
+    model, law = doc["model"], doc["law"]
+    for key, table in (("model", model), ("law", law)):
+        if not isinstance(table, dict):
+            raise ParameterError(f"{source}: {key}: expected a table [{key}], got {table!r}")
+    _unknown(model, _MODEL_KEYS, "[model] ", source)
+    if "factory" not in model:
+        raise ParameterError(f"{source}: [model] factory: missing ('module:function')")
+    kwargs = model.get("kwargs", {})
+    if not isinstance(kwargs, dict):
+        raise ParameterError(f"{source}: [model] kwargs: expected a table, got {kwargs!r}")
+    _plain(kwargs, "[model] kwargs", source)
+    hyper = dict(law)
+    name = hyper.pop("name", None)
+    if name is None:
+        raise ParameterError(f"{source}: [law] name: missing (expected one of {list(LAWS)})")
+    if not isinstance(name, str) or name not in LAWS:
+        raise ParameterError(f"{source}: [law] name: expected one of {list(LAWS)}, got {name!r}")
+    for key in _UNSUPPORTED.get(name, ()):
+        if key in hyper:
+            raise ParameterError(
+                f"{source}: [law] {key}: signal constraints bound logged plant signals, which a "
+                f"bench log of the outputs does not carry; use u_min, u_max, du_max, y_min, y_max"
+            )
+    for key, value in hyper.items():
+        _plain(value, f"[law] {key}", source)
+    return ExperimentConfig(
+        source=source,
+        folder=folder,
+        dt=dt,
+        reference=_path(doc["reference"], "reference", folder, source),
+        u0=None if "u0" not in doc else _path(doc["u0"], "u0", folder, source),
+        factory=model["factory"],
+        kwargs=kwargs,
+        law=name,
+        hyper=hyper,
+    )

@@ -1,0 +1,362 @@
+"""Signals as CSV files, the way bench loggers write them, validated strictly.
+
+Layout
+------
+A header row of channel names, then one row per sample (time-major rows)::
+
+    time,phi,theta,psi
+    0.02,0.0011,0.0012,0.0
+    0.04,0.0043,0.0045,0.0
+    ...
+
+- **Header.** Each channel the file must hold (the model's output names for
+  a measured log or the reference, its input names for an input), once, in
+  any order; no other names. An optional column named ``time`` (seconds)
+  may stand anywhere.
+- **Rows.** Exactly ``N`` rows, one per sample, one cell per header name.
+  Cells are decimal numbers (``-1.5``, ``2e-3``; surrounding spaces are
+  ignored). NaN, inf, empty and non-numeric cells, and blank lines between
+  rows, are refused; blank lines at the start and the end are ignored. The
+  file is UTF-8 (a byte-order mark is accepted) and comma-separated.
+- **Time convention** (docs/conventions.md, paper eqs 18–20). With ``r`` the
+  relative degree of the model and ``dt`` its sample time, row ``i``
+  (``i = 0 ... N-1``, the first row after the header being ``i = 0``) is:
+
+  - in an **input** file, ``u(i)``, at ``t = i·dt`` (``first_index = 0``);
+  - in an **output** file (measured log, reference), ``y(r+i)``, at
+    ``t = (r+i)·dt`` (``first_index = r``). For a ZOH-discretised plant
+    ``r = 1``: the first row is ``y(1)`` at ``t = dt``, the last ``y(N)`` at
+    ``t = N·dt``.
+
+  A ``time`` column must match these times to within ``time_tolerance·dt``.
+
+A malformed file raises :class:`~ilc_opt.CSVFormatError` whose message names
+the file and, where there is one, the row (the line number in the file, the
+header being row 1) and the column (its name and 1-based position).
+
+:func:`write_signals` writes this layout with the ``time`` column first and
+every number in its shortest exact form (``repr``), so that
+``read_signals(write_signals(x))`` returns ``x`` bit for bit.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._atomic import write_atomic
+from ._checks import as_signal, positive_float
+from .errors import CSVFormatError, ParameterError
+
+__all__ = ["TIME_COLUMN", "format_signals", "parse_signals", "read_signals", "write_signals"]
+
+#: Name of the optional time column, in seconds.
+TIME_COLUMN = "time"
+
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+
+
+def _fail(
+    source: str, message: str, row: int | None = None, column: tuple[str, int] | None = None
+) -> CSVFormatError:
+    """The error for ``source``, naming the row (line in the file) and column when known."""
+    where = "" if row is None else f"row {row}: "
+    if column is not None:
+        where = f"row {row}, column {column[1]} ({column[0]!r}): "
+    exc = CSVFormatError(f"{source}: {where}{message}")
+    exc.path, exc.row, exc.column = source, row, None if column is None else column[0]
+    return exc
+
+
+def _index(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise ParameterError(f"first_index: expected a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _cell(text: str, limit: int = 40) -> str:
+    return repr(text if len(text) <= limit else text[:limit] + "…")
+
+
+def parse_signals(
+    data: bytes,
+    channels: Sequence[str],
+    samples: int | None = None,
+    *,
+    dt: float | None = None,
+    first_index: int = 0,
+    time_tolerance: float = 0.01,
+    source: str = "<csv>",
+) -> np.ndarray:
+    """Parse CSV bytes in the layout of this module into a ``(channels, N)`` array.
+
+    Parameters
+    ----------
+    data : bytes
+        The file's content.
+    channels : sequence of str
+        The channel names the file must hold; the rows of the result follow
+        this order, whatever the order of the file's columns.
+    samples : int, optional
+        The number of rows ``N`` required; any positive number if ``None``.
+    dt : float, optional
+        Sample time, s. Required to check a ``time`` column; without it a
+        ``time`` column is refused.
+    first_index : int
+        The time index of the first row: 0 for inputs ``u(0) ...``, the
+        relative degree ``r`` for outputs ``y(r) ...``; row ``i`` is at
+        ``(first_index + i)·dt``.
+    time_tolerance : float
+        Largest accepted ``|t − (first_index + i)·dt|``, as a fraction of ``dt``.
+    source : str
+        The file's name, for messages.
+
+    Returns
+    -------
+    ndarray, shape (len(channels), N)
+
+    Raises
+    ------
+    CSVFormatError
+        When the content breaks the layout (see the module docstring).
+    """
+    channels = tuple(channels)
+    first_index = _index(first_index)
+    if dt is not None:
+        dt = positive_float(dt, "dt")
+    tol = positive_float(time_tolerance, "time_tolerance")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _fail(source, f"expected UTF-8 text, got undecodable byte at {exc.start}") from None
+    reader = csv.reader(io.StringIO(text, newline=""), strict=True)
+    try:
+        rows = [(reader.line_num, row) for row in reader]
+    except csv.Error as exc:
+        raise _fail(source, f"expected CSV, got {exc}", reader.line_num) from None
+    while rows and not rows[-1][1]:  # blank lines at the end (and start) are not rows
+        rows.pop()
+    while rows and not rows[0][1]:
+        rows.pop(0)
+    if not rows:
+        raise _fail(source, "expected a header row of channel names, got an empty file")
+    header_line, header = rows[0]
+    names = [name.strip() for name in header]
+    columns = _columns(names, channels, dt, source, header_line)
+    body = rows[1:]
+    if samples is not None and len(body) != samples:
+        raise _fail(source, f"expected {samples} samples (rows after the header), got {len(body)}")
+    if not body:
+        raise _fail(source, "expected at least one sample after the header, got none")
+    values = np.empty((len(names), len(body)))
+    for i, (line, row) in enumerate(body):
+        if not row:
+            raise _fail(source, f"expected {len(names)} cells, got an empty line", line)
+        if len(row) != len(names):
+            raise _fail(
+                source, f"expected {len(names)} cells (one per header name), got {len(row)}", line
+            )
+        for j, cell in enumerate(row):
+            values[j, i] = _number(cell.strip(), source, line, (names[j], j + 1))
+    if TIME_COLUMN in names:
+        j = names.index(TIME_COLUMN)
+        expected = (first_index + np.arange(len(body))) * dt
+        off = np.flatnonzero(np.abs(values[j] - expected) > tol * dt)
+        if off.size:
+            i = int(off[0])
+            raise _fail(
+                source,
+                f"expected t = {expected[i]:.10g} s (sample {first_index + i} on the grid of "
+                f"dt = {dt:g} s, within {tol:g}·dt), got {values[j, i]:.10g}",
+                body[i][0],
+                (TIME_COLUMN, j + 1),
+            )
+    return values[columns]
+
+
+def _columns(
+    names: list[str], channels: tuple[str, ...], dt: float | None, source: str, line: int
+) -> list[int]:
+    """Positions of ``channels`` in the header, refusing every other header problem."""
+    seen: dict[str, int] = {}
+    for j, name in enumerate(names):
+        if not name:
+            raise _fail(
+                source, "expected a channel name, got an empty header cell", line, ("", j + 1)
+            )
+        if name in seen:
+            raise _fail(
+                source,
+                f"expected each name once, got {name!r} again (first in column {seen[name] + 1})",
+                line,
+                (name, j + 1),
+            )
+        seen[name] = j
+        if name == TIME_COLUMN:
+            if dt is None:
+                raise _fail(
+                    source, "a time column needs a sample time, none given", line, (name, j + 1)
+                )
+        elif name not in channels:
+            raise _fail(
+                source,
+                f"unknown channel {name!r}; expected the channels "
+                f"{list(channels)} and optionally {TIME_COLUMN!r}",
+                line,
+                (name, j + 1),
+            )
+    missing = [c for c in channels if c not in seen]
+    if missing:
+        raise _fail(source, f"expected the channels {list(channels)}, missing {missing}", line)
+    return [seen[c] for c in channels]
+
+
+def _number(cell: str, source: str, line: int, column: tuple[str, int]) -> float:
+    if _NUMBER.fullmatch(cell):
+        value = float(cell)
+        if np.isfinite(value):
+            return value
+        raise _fail(source, f"expected a finite number, got {_cell(cell)} (overflow)", line, column)
+    if _NON_FINITE.fullmatch(cell):
+        raise _fail(source, f"expected a finite number, got {_cell(cell)}", line, column)
+    what = "an empty cell" if not cell else _cell(cell)
+    raise _fail(source, f"expected a number, got {what}", line, column)
+
+
+def read_signals(
+    path: str | os.PathLike,
+    channels: Sequence[str],
+    samples: int | None = None,
+    *,
+    dt: float | None = None,
+    first_index: int = 0,
+    time_tolerance: float = 0.01,
+) -> np.ndarray:
+    """Read a signal CSV file (layout in the module docstring) as ``(channels, N)``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    channels : sequence of str
+        The channel names it must hold, in the order of the result's rows.
+    samples : int, optional
+        The number of rows ``N`` required; any if ``None``.
+    dt : float, optional
+        Sample time, s, to check a ``time`` column.
+    first_index : int
+        Time index of the first row (0 for inputs, ``r`` for outputs).
+    time_tolerance : float
+        Accepted deviation of the ``time`` column from the grid, a fraction of ``dt``.
+
+    Returns
+    -------
+    ndarray, shape (len(channels), N)
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``path`` does not exist.
+    CSVFormatError
+        When the file is malformed.
+    """
+    return parse_signals(
+        Path(path).read_bytes(),
+        channels,
+        samples,
+        dt=dt,
+        first_index=first_index,
+        time_tolerance=time_tolerance,
+        source=str(path),
+    )
+
+
+def format_signals(
+    signals: Any, channels: Sequence[str], *, dt: float | None = None, first_index: int = 0
+) -> bytes:
+    """The CSV bytes of ``signals`` in the layout of this module.
+
+    Parameters
+    ----------
+    signals : array_like, shape (len(channels), N)
+        Finite values, one row per channel.
+    channels : sequence of str
+        Header names: non-empty, unique, not ``"time"``, without commas,
+        quotes, line breaks or surrounding spaces.
+    dt : float, optional
+        Sample time; when given, a ``time`` column ``(first_index + i)·dt``
+        (to 12 significant digits) comes first.
+    first_index : int
+        Time index of the first row (0 for inputs, ``r`` for outputs).
+
+    Returns
+    -------
+    bytes
+        UTF-8 text with ``\\n`` line ends.
+    """
+    channels = tuple(channels)
+    first_index = _index(first_index)
+    for name in channels:
+        if (
+            not isinstance(name, str)
+            or not name
+            or name != name.strip()
+            or name == TIME_COLUMN
+            or any(c in name for c in ',"\r\n')
+        ):
+            raise ParameterError(
+                f"channels: expected non-empty names without commas, quotes, line breaks or "
+                f"surrounding spaces, other than {TIME_COLUMN!r}, got {name!r}"
+            )
+    if len(set(channels)) != len(channels):
+        raise ParameterError(f"channels: expected unique names, got {list(channels)}")
+    values = as_signal(signals, len(channels), None, "signals")
+    N = values.shape[1]
+    rows = [[repr(float(v)) for v in values[:, i]] for i in range(N)]
+    header = list(channels)
+    if dt is not None:
+        dt = positive_float(dt, "dt")
+        header.insert(0, TIME_COLUMN)
+        for i, row in enumerate(rows):  # 12 digits: on the grid, without 0.30000000000000004
+            row.insert(0, f"{(first_index + i) * dt:.12g}")
+    lines = [",".join(header)] + [",".join(row) for row in rows]
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
+def write_signals(
+    path: str | os.PathLike,
+    signals: Any,
+    channels: Sequence[str],
+    *,
+    dt: float | None = None,
+    first_index: int = 0,
+) -> Path:
+    """Write ``signals`` as a CSV file, atomically (temporary file, fsync, rename).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file, replaced if it exists; its folder must exist.
+    signals : array_like, shape (len(channels), N)
+        Finite values, one row per channel.
+    channels : sequence of str
+        Header names (see :func:`format_signals`).
+    dt : float, optional
+        Sample time; when given, a ``time`` column is written first.
+    first_index : int
+        Time index of the first row (0 for inputs, ``r`` for outputs).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    return write_atomic(path, format_signals(signals, channels, dt=dt, first_index=first_index))

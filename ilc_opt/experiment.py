@@ -1,0 +1,364 @@
+"""A bench experiment, trial by trial: ``ilc-opt init``, ``step``, ``status`` and ``export``.
+
+:meth:`Experiment.create` checks an experiment's TOML file
+(:mod:`ilc_opt.config`) and makes its store (:mod:`ilc_opt.store`: layout
+and crash safety) with the first input. :meth:`Experiment.step` validates
+the log of the latest trial, computes the next input with the law, and
+commits both; a bad log changes nothing, a failing law leaves the store at
+the last good trial with the error recorded.
+
+**The law across steps.** Each ``step`` is normally a fresh process, so the
+model and the law are rebuilt from the configuration every time. The model
+is checked against ``model_check.csv`` (its response to a seeded test input
+at init), so an edited factory cannot silently change the model of a
+running experiment. The laws hold no state between trials except caches and
+solver warm starts; a warm-started law (``laws.registry.WARM_STARTED``) is
+first passed the recorded trials again, so the rebuilt law computes what one
+kept alive by :func:`~ilc_opt.run_trials` would. What ``init`` checks is in
+:mod:`ilc_opt.experiment_setup`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._checks import check_finite
+from ._imports import one_line
+from .config import ExperimentConfig, read_config
+from .csvio import format_signals, parse_signals
+from .errors import DimensionError, ExperimentError, FileFormatError, ILCError
+from .experiment_setup import CONFIG, CONFIG_FORMAT, check_model, initial_files
+from .laws.registry import WARM_STARTED
+from .linear import LinearModel
+from .runner import History
+from .store import STATE, Store, input_file, log_file, now, sha256
+
+__all__ = ["Experiment", "StepResult"]
+
+
+def _finite(value: Any) -> float | None:
+    return None if value is None or not np.isfinite(value) else float(value)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one :meth:`Experiment.step` recorded.
+
+    Attributes
+    ----------
+    trial : int
+        The trial whose log was recorded.
+    error_norms : ndarray, shape (trial,)
+        ``‖e‖₂`` of every trial so far, this one last.
+    next_input : pathlib.Path
+        The file of the next trial's input.
+    predicted_error_norm : float or None
+        ``‖e‖`` the law predicts for the next trial on its model.
+    """
+
+    trial: int
+    error_norms: np.ndarray
+    next_input: Path
+    predicted_error_norm: float | None
+
+
+class Experiment:
+    """An experiment store on disk, opened (every checksum checked).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The folder made by :meth:`create`.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.store = Store(path)
+        self.path = self.store.path
+        meta = self.store.load_json(CONFIG, CONFIG_FORMAT, listed=True)
+        try:
+            self.config = ExperimentConfig.from_json(meta["config"])
+            self.samples = int(meta["samples"])
+            self.relative_degree = int(meta["relative_degree"])
+            self.input_names = tuple(meta["input_names"])
+            self.output_names = tuple(meta["output_names"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{self.path / CONFIG}: malformed ({one_line(exc)})") from None
+        self.dt = self.config.dt
+
+    # -- reading ------------------------------------------------------------------
+    @property
+    def trials(self) -> int:
+        """Number of trials recorded."""
+        return self.store.trials
+
+    @property
+    def law(self) -> str:
+        """The law's name (a key of :data:`ilc_opt.laws.LAWS`)."""
+        return self.config.law
+
+    @property
+    def logs(self) -> list[dict[str, Any]]:
+        """Per recorded trial: its source file, checksums, error norms, time recorded."""
+        return [dict(entry) for entry in self.store.state["logs"]]
+
+    @property
+    def updates(self) -> list[dict[str, Any]]:
+        """Per recorded trial: the law's update after it (step, predicted ‖e‖, status, time)."""
+        return [dict(entry) for entry in self.store.state["updates"]]
+
+    @property
+    def errors(self) -> list[dict[str, Any]]:
+        """The failed steps: trial, error type, one-line message, log copy, time."""
+        return [dict(entry) for entry in self.store.state["errors"]]
+
+    @property
+    def next_input(self) -> Path:
+        """The input file of the next trial to run on the bench."""
+        return self.path / input_file(self.trials + 1)
+
+    def _read(self, rel: str, names: tuple[str, ...], first_index: int) -> np.ndarray:
+        return parse_signals(
+            self.store.read(rel),
+            names,
+            self.samples,
+            dt=self.dt,
+            first_index=first_index,
+            source=str(self.path / rel),
+        )
+
+    def reference(self) -> np.ndarray:
+        """The reference, ``(p, N)``."""
+        return self._read("reference.csv", self.output_names, self.relative_degree)
+
+    def input(self, trial: int) -> np.ndarray:
+        """The input of ``trial``, ``(m, N)``.
+
+        Parameters
+        ----------
+        trial : int
+            1-based trial number, up to ``trials + 1`` (the next input).
+        """
+        return self._read(input_file(trial), self.input_names, 0)
+
+    def output(self, trial: int) -> np.ndarray:
+        """The recorded outputs of ``trial``, ``(p, N)``.
+
+        Parameters
+        ----------
+        trial : int
+            1-based trial number, up to ``trials``.
+        """
+        return self._read(log_file(trial), self.output_names, self.relative_degree)
+
+    def history(self) -> History:
+        """Every recorded trial as a :class:`~ilc_opt.History` (trials ≥ 1).
+
+        Its ``metadata`` holds the experiment folder, the resolved
+        configuration, the logs' sources and checksums, and the errors.
+        """
+        k = self.trials
+        if k == 0:
+            raise ExperimentError(f"{self.path}: no trial recorded yet")
+        reference = self.reference()
+        outputs = np.stack([self.output(j) for j in range(1, k + 1)])
+
+        def column(key: str) -> np.ndarray:
+            return np.array([np.nan if u[key] is None else u[key] for u in self.updates])
+
+        return History(
+            inputs=np.stack([self.input(j) for j in range(1, k + 1)]),
+            outputs=outputs,
+            errors=reference[None] - outputs,
+            reference=reference,
+            steps=column("step"),
+            predicted_error_norms=column("predicted_error_norm"),
+            update_times=column("solve_time"),
+            dt=self.dt,
+            relative_degree=self.relative_degree,
+            input_names=self.input_names,
+            output_names=self.output_names,
+            law=self.law,
+            metadata={
+                "experiment": str(self.path.resolve()),
+                "config": self.config.to_json(),
+                "logs": self.logs,
+                "errors": self.errors,
+            },
+        )
+
+    # -- creating -----------------------------------------------------------------
+    @classmethod
+    def create(cls, path: str | os.PathLike, config: str | os.PathLike) -> Experiment:
+        """Check an experiment's TOML file and make its store with the first input.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The store's folder; it must not exist (or be empty).
+        config : str or os.PathLike
+            The TOML file (layout in :mod:`ilc_opt.config`).
+
+        Returns
+        -------
+        Experiment
+            The new store at trial 0, with ``inputs/trial_0001.csv`` (zeros,
+            or the configuration's ``u0``).
+
+        Raises
+        ------
+        ILCError
+            With a one-line message naming the file and key, when the
+            configuration, reference, ``u0`` or law is refused (nothing is
+            written); :class:`~ilc_opt.ExperimentError` when ``path`` is in use.
+        """
+        path = Path(path)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise ExperimentError(f"{path}: exists and is not empty; init never overwrites it")
+        files = initial_files(read_config(config))
+        Store.create(path, files)
+        return cls(path)
+
+    # -- stepping -----------------------------------------------------------------
+    def step(self, measured: str | os.PathLike, *, force: bool = False) -> StepResult:
+        """Record the log of trial ``trials + 1``, compute the next input, commit.
+
+        Parameters
+        ----------
+        measured : str or os.PathLike
+            The bench's CSV log of the latest trial: outputs ``y(r) ...
+            y(N-1+r)``, optionally with a ``time`` column.
+        force : bool
+            Record a log identical to one already recorded (same bytes or
+            same numbers), which is otherwise refused.
+
+        Returns
+        -------
+        StepResult
+
+        Raises
+        ------
+        CSVFormatError
+            When the log is malformed; nothing in the store changes.
+        ExperimentError
+            When the log was recorded before (and not ``force``), cannot be
+            read, or another step holds the store; nothing changes.
+        ILCError
+            When the law fails (an infeasible QP, a solver failure): the
+            store stays at the last good trial, with the error and a copy of
+            the log recorded (:attr:`errors`).
+        """
+        with self.store.locked():
+            return self._step(Path(measured), force)
+
+    def _step(self, measured: Path, force: bool) -> StepResult:
+        try:
+            raw = measured.read_bytes()
+        except OSError as exc:
+            raise ExperimentError(f"{measured}: cannot read the log ({one_line(exc)})") from None
+        r, k = self.relative_degree, self.trials + 1
+        y = parse_signals(
+            raw, self.output_names, self.samples, dt=self.dt, first_index=r, source=str(measured)
+        )
+        digest, data_digest = sha256(raw), sha256(np.ascontiguousarray(y).tobytes())
+        for log in self.logs if not force else ():
+            if digest == log["sha256"] or data_digest == log["data_sha256"]:
+                raise ExperimentError(
+                    f"{measured}: the same log as trial {log['trial']} (from {log['source']}); "
+                    f"refused, pass --force to record it as trial {k} anyway"
+                )
+        reference, u = self.reference(), self.input(k)
+        model = self._model()
+        law = self.config.build_law(model)
+        try:
+            law = self._warmed(law, model, reference)
+            result = law.update(u, reference - y, y=y, signals={})
+            u_next = np.asarray(result.u, dtype=float)
+            if u_next.shape != u.shape:
+                raise DimensionError(f"next input: expected shape {u.shape}, got {u_next.shape}")
+            check_finite(u_next, "next input")
+        except Exception as exc:
+            self._record_failure(k, exc, raw, measured)
+            if isinstance(exc, ILCError):
+                exc.args = (
+                    f"trial {k}: the law {self.law!r} failed ({type(exc).__name__}: "
+                    f"{one_line(exc)}); recorded in {self.path / STATE}, the store stays at "
+                    f"trial {k - 1}",
+                )
+            raise
+        norms = np.linalg.norm(reference - y, axis=1)
+        next_bytes = format_signals(u_next, self.input_names, dt=self.dt)
+        state = json.loads(json.dumps(self.store.state))
+        state["trials"] = k
+        state["logs"].append(
+            {
+                "trial": k,
+                "source": str(measured.resolve()),
+                "sha256": digest,
+                "data_sha256": data_digest,
+                "error_norm": float(np.linalg.norm(norms)),
+                "channel_error_norms": norms.tolist(),
+                "recorded": now(),
+                "forced": bool(force),
+            }
+        )
+        predicted = _finite(result.predicted_error_norm)
+        state["updates"].append(
+            {
+                "trial": k,
+                "step": _finite(result.step),
+                "predicted_error_norm": predicted,
+                "status": str(result.status),
+                "solve_time": float(result.solve_time),
+            }
+        )
+        state["files"][log_file(k)] = digest
+        state["files"][input_file(k + 1)] = sha256(next_bytes)
+        self.store.commit(state, {log_file(k): raw, input_file(k + 1): next_bytes})
+        return StepResult(
+            trial=k,
+            error_norms=np.array([log["error_norm"] for log in state["logs"]]),
+            next_input=self.next_input,
+            predicted_error_norm=predicted,
+        )
+
+    def _model(self) -> LinearModel:
+        """The model rebuilt from its factory, refused if it is not the model of init."""
+        names = (self.input_names, self.output_names, self.relative_degree)
+        stored = self._read("model_check.csv", self.output_names, self.relative_degree)
+        return check_model(self.config.build_model(), self.config, names, stored)
+
+    def _warmed(self, law: Any, model: LinearModel, reference: np.ndarray) -> Any:
+        """``law``, a warm-started one first passed the recorded trials (results discarded)."""
+        if self.law in WARM_STARTED:
+            try:
+                for j in range(1, self.trials + 1):
+                    y = self.output(j)
+                    law.update(self.input(j), reference - y, y=y, signals={})
+            except ILCError:  # these updates succeeded before; if not now, start cold
+                law = self.config.build_law(model)
+        return law
+
+    def _record_failure(self, k: int, exc: BaseException, raw: bytes, measured: Path) -> None:
+        state = json.loads(json.dumps(self.store.state))
+        rel = f"failed/error_{len(state['errors']) + 1:04d}.csv"
+        state["errors"].append(
+            {
+                "trial": k,
+                "type": type(exc).__name__,
+                "message": one_line(exc, 1000),
+                "source": str(measured.resolve()),
+                "log": rel,
+                "recorded": now(),
+            }
+        )
+        state["files"][rel] = sha256(raw)
+        try:
+            self.store.commit(state, {rel: raw})
+        except ILCError as failure:  # the law's error stays the one raised
+            exc.add_note(f"the failure could not be recorded: {one_line(failure)}")

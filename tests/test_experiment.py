@@ -1,0 +1,574 @@
+"""The bench workflow end to end: ilc-opt init / step / status / export on a simulated bench.
+
+The bench is a :class:`~ilc_opt.LinearPlant` of the model the law trusts, so the
+CLI must reproduce :func:`~ilc_opt.run_trials` number for number. Steps are
+killed at every write, in-process and with ``os._exit`` in a subprocess, and
+the store must be left in its last complete state, the step repeatable.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_opt import History, LinearPlant, SolverError, run_trials
+from ilc_opt._imports import import_object
+from ilc_opt.cli import main
+from ilc_opt.csvio import read_signals, write_signals
+from ilc_opt.experiment import Experiment
+from ilc_opt.laws import make_law
+
+ROOT = Path(__file__).resolve().parents[1]
+N, DT = 25, 0.05
+
+RIG = """
+import numpy as np
+from ilc_opt import LinearModel
+
+
+def model(scale=1.0, dt=0.05):
+    A = [[0.9, 0.1, 0, 0], [-0.1, 0.8, 0, 0.05], [0, 0, 0.7, 0.2], [0, 0, -0.2, 0.85]]
+    B = scale * np.array([[1.0, 0], [0.5, 0.2], [0, 1.0], [0.1, 0.3]])
+    C = [[1.0, 0, 0.2, 0], [0, 0.3, 1.0, 0]]
+    return LinearModel(A, B, C, None, dt, input_names=["u_a", "u_b"], output_names=["y_a", "y_b"])
+
+
+def not_a_model():
+    return "a string"
+
+
+def continuous():
+    return LinearModel([[-1.0]], [[1.0]], [[1.0]])
+
+
+def broken():
+    raise RuntimeError("the rig is not connected\\nsecond line")
+
+
+def cost(e, u, u_prev):
+    import casadi as ca
+
+    return 100 * ca.sumsqr(e) + 0.01 * ca.sumsqr(u - u_prev)
+"""
+
+NORM_OPTIMAL = 'name = "norm_optimal"\nQ = 100.0\nR = 0.01\n'
+
+
+class Bench:
+    """A folder with a rig module, a reference and a TOML file, and the simulated bench."""
+
+    def __init__(self, folder: Path, law: str = NORM_OPTIMAL, top: str = "", model: str = ""):
+        self.folder = folder
+        self.module = f"rig_{uuid.uuid4().hex[:10]}"  # one module name per folder
+        (folder / f"{self.module}.py").write_text(RIG)
+        self.model = import_object(f"{self.module}:model", "factory", folder)()
+        t = DT * np.arange(1, N + 1)
+        self.reference = np.vstack([np.sin(2 * np.pi * t / (N * DT)), 0.5 * (t > 0.4)])
+        write_signals(
+            folder / "reference.csv", self.reference, ["y_a", "y_b"], dt=DT, first_index=1
+        )
+        disturbance = 0.05 * np.vstack([np.cos(3 * t), np.ones(N)])
+        self.plant = LinearPlant(self.model, offset=disturbance)
+        self.toml = folder / "experiment.toml"
+        self.write(law, top, model)
+        self.exp = folder / "EXP"
+
+    def write(self, law: str = NORM_OPTIMAL, top: str = "", model: str = "") -> Path:
+        model = model or f'factory = "{self.module}:model"\nkwargs = {{ dt = {DT} }}\n'
+        text = f'dt = {DT}\nreference = "reference.csv"\n{top}\n[model]\n{model}\n[law]\n{law}'
+        self.toml.write_text(text)
+        return self.toml
+
+    def trial(self, name: str = "measured.csv") -> Path:
+        """Run the store's next input on the bench; write the log like a logger would."""
+        exp = Experiment(self.exp)
+        u = read_signals(exp.next_input, exp.input_names, N, dt=DT)
+        out = self.folder / name
+        write_signals(out, self.plant.run(u).y, ["y_a", "y_b"], dt=DT, first_index=1)
+        return out
+
+
+def cli(*args) -> int:
+    return main([str(a) for a in args])
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def listed(folder: Path) -> dict[str, bytes]:
+    """The files state.json lists, with their bytes (what counts in the store)."""
+    files = json.loads((folder / "state.json").read_text())["files"]
+    return {rel: (folder / rel).read_bytes() for rel in files}
+
+
+def one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.fixture
+def bench(tmp_path) -> Bench:
+    return Bench(tmp_path)
+
+
+# -- the workflow against run_trials ----------------------------------------------------
+@pytest.mark.parametrize(
+    "law",
+    [
+        NORM_OPTIMAL,
+        'name = "gradient"\n',
+        'name = "constrained_norm_optimal"\nQ = 100.0\nR = 0.01\nu_max = 0.8\ndu_max = 0.3\n',
+    ],
+    ids=["norm_optimal", "gradient", "constrained_norm_optimal"],
+)
+def test_cli_reproduces_run_trials(bench, law, capsys):
+    bench.write(law)
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    trials = 5
+    for k in range(1, trials + 1):
+        assert cli("step", bench.exp, bench.trial()) == 0
+        assert f"trial {k} recorded" in capsys.readouterr().out
+    hyper = tomllib.loads(law)
+    name = hyper.pop("name")
+    expected = run_trials(
+        bench.plant, make_law(name, bench.model, **hyper), bench.reference, trials + 1
+    )
+    exp = Experiment(bench.exp)
+    history = exp.history()
+    inputs = np.stack([exp.input(k) for k in range(1, trials + 2)])
+    np.testing.assert_allclose(inputs, expected.inputs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(history.error_norms, expected.error_norms[:trials], rtol=1e-9)
+    np.testing.assert_allclose(
+        history.predicted_error_norms, expected.predicted_error_norms[:trials], rtol=1e-7
+    )
+    norms = history.error_norms  # it learns, monotonically (down to a bound's optimum)
+    assert np.all(np.diff(norms) <= 1e-12 * norms[0]) and norms[-1] < 0.5 * norms[0]
+    assert cli("status", bench.exp) == 0
+    out = capsys.readouterr().out
+    assert "y_a" in out and f"next input (trial {trials + 1}" in out
+    assert (bench.exp / "convergence.png").stat().st_size > 0
+    assert cli("export", bench.exp, "--out", bench.folder / "h.npz") == 0
+    loaded = History.load(bench.folder / "h.npz")
+    np.testing.assert_array_equal(loaded.outputs, history.outputs)
+    assert loaded.law == name and loaded.metadata["logs"][0]["trial"] == 1
+
+
+def test_subprocess_workflow_and_one_line_errors(bench):
+    def run(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "ilc_opt.cli", *map(str, args)],
+            capture_output=True,
+            text=True,
+            cwd=bench.folder,
+        )
+
+    done = run("init", "EXP", "--config", "experiment.toml")
+    assert done.returncode == 0, done.stderr
+    assert (bench.exp / "inputs" / "trial_0001.csv").is_file()
+    done = run("step", "EXP", bench.trial())
+    assert done.returncode == 0 and "trial 1 recorded" in done.stdout, done.stderr
+    bad = bench.folder / "bad.csv"
+    bad.write_text(corrupt(bench.trial("good.csv").read_text(), "nan"))
+    before = snapshot(bench.exp)
+    done = run("step", "EXP", bad)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert "bad.csv: row 4, column 3 ('y_b')" in done.stderr and snapshot(bench.exp) == before
+    done = run("status", "EXP")
+    assert done.returncode == 0 and "convergence.png" in done.stdout, done.stderr
+
+
+# -- bad logs: exit 2, one line, the store byte for byte unchanged ----------------------------
+def corrupt(text: str, kind: str) -> str:
+    lines = text.splitlines()
+    if kind == "short":
+        lines = lines[:-1]
+    elif kind == "long":
+        lines = [*lines, lines[-1]]
+    elif kind == "channel":
+        lines = [",".join(c.split(",")[0] for c in lines)]  # only the time column
+        lines = [line + ",0" for line in lines]
+        lines[0] = "time,y_a"
+    elif kind == "unknown":
+        lines[0] = lines[0].replace("y_b", "y_c")
+    elif kind in ("nan", "inf", "text"):
+        cells = lines[3].split(",")
+        cells[2] = {"nan": "nan", "inf": "-inf", "text": "n/a"}[kind]
+        lines[3] = ",".join(cells)
+    elif kind == "time":
+        lines[1], lines[2] = lines[2], lines[1]
+    elif kind == "empty":
+        lines = []
+    return "\n".join(lines) + ("\n" if lines else "")
+
+
+@pytest.mark.parametrize(
+    ("kind", "needle"),
+    [
+        ("short", "expected 25 samples"),
+        ("long", "expected 25 samples"),
+        ("channel", "missing ['y_b']"),
+        ("unknown", "unknown channel 'y_c'"),
+        ("nan", "row 4, column 3 ('y_b'): expected a finite number"),
+        ("inf", "expected a finite number, got '-inf'"),
+        ("text", "expected a number, got 'n/a'"),
+        ("time", "row 2, column 1 ('time')"),
+        ("empty", "empty file"),
+    ],
+)
+def test_bad_logs_are_refused_and_change_nothing(bench, capsys, kind, needle):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial()) == 0
+    good = bench.trial("good.csv")
+    bad = bench.folder / "bad.csv"
+    bad.write_text(corrupt(good.read_text(), kind))
+    capsys.readouterr()
+    before = snapshot(bench.exp)
+    assert cli("step", bench.exp, bad) == 2
+    err = one_error_line(capsys)
+    assert "bad.csv" in err and needle in err, err
+    assert snapshot(bench.exp) == before
+    assert cli("step", bench.exp, good) == 0  # the good log still goes in
+
+
+def test_missing_log_is_one_line(bench, capsys):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    before = snapshot(bench.exp)
+    assert cli("step", bench.exp, bench.folder / "nope.csv") == 2
+    assert "cannot read the log" in one_error_line(capsys)
+    assert snapshot(bench.exp) == before
+
+
+def test_duplicate_log_refused_unless_forced(bench, capsys):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    log = bench.trial()
+    assert cli("step", bench.exp, log) == 0
+    capsys.readouterr()
+    before = snapshot(bench.exp)
+    assert cli("step", bench.exp, log) == 2
+    assert "the same log as trial 1" in one_error_line(capsys)
+    # the same numbers written differently (no time column) are the same log too
+    copy = bench.folder / "copy.csv"
+    y = read_signals(log, ["y_b", "y_a"], N, dt=DT, first_index=1)
+    write_signals(copy, y, ["y_b", "y_a"])
+    assert cli("step", bench.exp, copy) == 2
+    assert snapshot(bench.exp) == before
+    assert cli("step", bench.exp, log, "--force") == 0
+    exp = Experiment(bench.exp)
+    assert exp.trials == 2 and exp.logs[1]["forced"]
+
+
+def test_a_held_lock_refuses_a_second_step(bench, capsys):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    with open(bench.exp / "lock", "a+b") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        assert cli("step", bench.exp, bench.trial()) == 2
+    assert "another ilc-opt step holds it" in one_error_line(capsys)
+    assert Experiment(bench.exp).trials == 0
+
+
+# -- a failing law: the store stays at the last good trial, the error recorded -----------------
+def test_infeasible_law_leaves_the_last_good_trial(bench, capsys):
+    bench.write(
+        'name = "constrained_norm_optimal"\nQ = 100.0\nR = 0.01\n'
+        "y_max = 2.0\nu_min = -0.5\nu_max = 0.5\n"
+    )
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial()) == 0
+    capsys.readouterr()
+    before = listed(bench.exp)
+    far = bench.folder / "far.csv"  # outputs far above y_max, the inputs cannot move enough
+    write_signals(far, np.full((2, N), 50.0), ["y_a", "y_b"], dt=DT, first_index=1)
+    assert cli("step", bench.exp, far) == 2
+    err = one_error_line(capsys)
+    assert "trial 2" in err and "InfeasibleError" in err and "stays at trial 1" in err
+    exp = Experiment(bench.exp)
+    assert exp.trials == 1 and {k: v for k, v in listed(bench.exp).items() if k in before} == before
+    (error,) = exp.errors
+    assert error["trial"] == 2 and error["type"] == "InfeasibleError"
+    assert (bench.exp / error["log"]).read_bytes() == far.read_bytes()  # the log is kept
+    assert cli("step", bench.exp, bench.trial()) == 0  # and the experiment goes on
+    assert Experiment(bench.exp).trials == 2
+
+
+def test_solver_failure_is_recorded_and_the_step_repeatable(bench, capsys, monkeypatch):
+    from ilc_opt.laws.norm_optimal import NormOptimalILC
+
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    log = bench.trial()
+
+    def fail(self, *args, **kwargs):
+        raise SolverError("the factorisation failed\nat sample 3")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(NormOptimalILC, "update", fail)
+        assert cli("step", bench.exp, log) == 2
+    assert "SolverError: the factorisation failed at sample 3" in one_error_line(capsys)
+    assert Experiment(bench.exp).trials == 0 and len(Experiment(bench.exp).errors) == 1
+    assert cli("step", bench.exp, log) == 0  # a failed log is not a recorded one
+    assert Experiment(bench.exp).trials == 1
+
+
+# -- killed mid-write ---------------------------------------------------------------------
+class Killed(BaseException):
+    """Stands for the process being killed (nothing catches a BaseException)."""
+
+
+def _reference_step(bench: Bench, log: Path, tmp: Path) -> dict[str, bytes]:
+    """The listed files after an uninterrupted step, in a copy of the store."""
+    copy = tmp / "reference_store"
+    shutil.copytree(bench.exp, copy)
+    assert cli("step", copy, log) == 0
+    return {k: v for k, v in listed(copy).items() if k != "state.json"}
+
+
+def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial()) == 0
+    log = bench.trial("trial2.csv")
+    expected = _reference_step(bench, log, tmp_path)
+    before, pristine = listed(bench.exp), snapshot(bench.exp)
+    calls: dict[str, int | None] = {"n": 0, "kill": None}
+    real = {name: getattr(os, name) for name in ("open", "replace", "fsync")}
+
+    def killable(name):
+        def wrapper(*args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] == calls["kill"]:
+                raise Killed(name)
+            return real[name](*args, **kwargs)
+
+        return wrapper
+
+    def step(store: Path, kill_at: int | None) -> int | None:
+        calls.update(n=0, kill=kill_at)
+        with monkeypatch.context() as patch:
+            for name in real:
+                patch.setattr(os, name, killable(name))
+            try:
+                return cli("step", store, log)
+            except Killed:
+                return None
+
+    counted = tmp_path / "counted_store"
+    shutil.copytree(bench.exp, counted)
+    assert step(counted, None) == 0
+    total = calls["n"]
+    assert total >= 12  # per file: open, fsync, replace, open folder, fsync folder
+    outcomes = []
+    for at in range(1, total + 1):
+        assert step(bench.exp, at) is None
+        exp = Experiment(bench.exp)  # it opens: every listed checksum holds
+        outcomes.append(exp.trials)
+        if exp.trials == 1:  # killed before the commit: the last complete state
+            assert listed(bench.exp) == before, f"kill at call {at}"
+            assert cli("step", bench.exp, log) == 0  # repeatable, to the same result
+        else:  # killed after state.json's rename: the step is complete
+            assert cli("step", bench.exp, log) == 2  # and a repeat is a duplicate
+        got = {k: v for k, v in listed(bench.exp).items() if k != "state.json"}
+        assert got == expected, f"kill at call {at}"
+        assert not list(bench.exp.rglob("*.tmp"))
+        for rel in set(snapshot(bench.exp)) - set(pristine):  # back to trial 1
+            (bench.exp / rel).unlink()
+        for rel, data in pristine.items():
+            (bench.exp / rel).write_bytes(data)
+    # old state until state.json's rename, then complete (its folder's fsync remains)
+    assert outcomes == [1] * (total - 2) + [2, 2], outcomes
+
+
+KILLER = """
+import os, sys
+kill_at, count = int(sys.argv[1]), [0]
+real = os.fsync
+def fsync(fd):
+    real(fd)
+    count[0] += 1
+    if count[0] == kill_at:
+        os._exit(9)
+os.fsync = fsync
+from ilc_opt.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_step_killed_by_os_exit_at_every_fsync(bench, tmp_path):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial()) == 0
+    log = bench.trial("trial2.csv")
+    expected = _reference_step(bench, log, tmp_path)
+    before = listed(bench.exp)
+    stores, runs = {}, {}
+    for at in range(1, 7):  # each write: its file's fsync, then its folder's; state.json last
+        stores[at] = tmp_path / f"killed_{at}"
+        shutil.copytree(bench.exp, stores[at])
+        runs[at] = subprocess.Popen(  # in parallel: each start-up costs a second or two
+            [sys.executable, "-c", KILLER, str(at), "step", str(stores[at]), str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    outcomes = []
+    for at, run in runs.items():
+        _, err = run.communicate(timeout=120)
+        assert run.returncode == 9, err
+        store = stores[at]
+        exp = Experiment(store)  # it opens: every listed checksum holds
+        outcomes.append(exp.trials)
+        if exp.trials == 1:  # the last complete state, garbage aside; the step repeats
+            assert listed(store) == before
+            assert cli("step", store, log) == 0
+        got = {k: v for k, v in listed(store).items() if k != "state.json"}
+        assert got == expected and not list(store.rglob("*.tmp"))
+    assert outcomes == [1, 1, 1, 1, 1, 2]  # committed by state.json's rename
+
+
+# -- init refuses bad configurations, naming the key ----------------------------------------
+@pytest.mark.parametrize(
+    ("law", "top", "model", "needle"),
+    [
+        (NORM_OPTIMAL, "colour = 3", "", "unknown key 'colour'"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:model"\nkwarg = {{}}', "[model] unknown key 'kwarg'"),
+        (NORM_OPTIMAL + "beta = 1.0\n", "", "", "[law] beta: the law 'norm_optimal'"),
+        ('name = "norm_optimal"\nQ = 1.0\n', "", "", "[law] R: the law 'norm_optimal'"),
+        ('name = "fancy"\n', "", "", "[law] name: expected one of"),
+        ('name = "norm_optimal"\nQ = -1.0\nR = 1.0\n', "", "", "[law] Q: expected a positive"),
+        ('name = "gradient"\nbeta = 1e6\n', "", "", "[law] a test update on the model failed"),
+        (NORM_OPTIMAL, "", 'factory = "no_such_module_x:model"', "[model] factory: cannot import"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:nothing"', "has no attribute 'nothing'"),
+        (NORM_OPTIMAL, "", 'factory = "{m}"', "[model] factory: expected a reference"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:not_a_model"', "return a LinearModel, got str"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:continuous"', "expected a discrete LinearModel"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:broken"', "RuntimeError: the rig is not connected"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:model"\nkwargs = {{ dt = 0.1 }}', "dt: expected"),
+        (NORM_OPTIMAL, "", 'factory = "{m}:model"\nkwargs = {{ gain = 2 }}', "TypeError"),
+        (NORM_OPTIMAL, 'u0 = "missing.csv"', "", "u0: expected a file"),
+        ('name = "custom"\ncost = "{m}:nope"\n', "", "", "[law] cost: module"),
+        ('name = "projected_gradient"\nconstraints = []\n', "", "", "[law] constraints: signal"),
+        (NORM_OPTIMAL + "when = 1979-05-27\n", "", "", "[law] when: expected a number"),
+        (NORM_OPTIMAL, "dt = 0.05", "", "expected TOML"),
+    ],
+)
+def test_init_refuses_bad_configs_naming_the_key(bench, capsys, law, top, model, needle):
+    m = bench.module
+    bench.write(law.format(m=m), top, model.format(m=m))
+    assert cli("init", bench.exp, "--config", bench.toml) == 2
+    err = one_error_line(capsys)
+    assert needle in err and str(bench.toml) in err, err
+    assert not bench.exp.exists() and not list(bench.folder.glob(".EXP*"))
+
+
+def test_init_refuses_a_used_folder_and_bad_references(bench, capsys):
+    bench.exp.mkdir()
+    (bench.exp / "notes.txt").write_text("mine")
+    assert cli("init", bench.exp, "--config", bench.toml) == 2
+    assert "not empty" in one_error_line(capsys)
+    assert (bench.exp / "notes.txt").read_text() == "mine"
+    (bench.folder / "reference.csv").write_text("time,y_a\n0.05,1\n")
+    assert cli("init", bench.folder / "EXP2", "--config", bench.toml) == 2
+    assert "reference.csv: row 1: expected the channels" in one_error_line(capsys)
+
+
+def test_custom_law_from_references_and_u0(bench, capsys):
+    u0 = 0.1 * np.ones((2, N))
+    write_signals(bench.folder / "u0.csv", u0, ["u_b", "u_a"], dt=DT)
+    bench.write(f'name = "custom"\ncost = "{bench.module}:cost"\n', 'u0 = "u0.csv"')
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    exp = Experiment(bench.exp)
+    np.testing.assert_array_equal(exp.input(1), u0)
+    for _ in range(3):
+        assert cli("step", bench.exp, bench.trial()) == 0
+    assert np.all(np.diff(Experiment(bench.exp).history().error_norms) < 0)
+
+
+# -- the store refuses changes made outside ilc-opt -------------------------------------------
+def test_edited_store_file_and_changed_model_are_refused(bench, capsys, monkeypatch):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial()) == 0
+    log = bench.trial()
+    module = sys.modules[bench.module]
+    with monkeypatch.context() as patch:
+        patch.setattr(module, "model", lambda dt: module.__dict__["continuous"]())
+        assert cli("step", bench.exp, log) == 2
+    assert "discrete" in one_error_line(capsys)
+    original = module.model
+    with monkeypatch.context() as patch:
+        patch.setattr(module, "model", lambda dt: original(scale=1.1, dt=dt))
+        assert cli("step", bench.exp, log) == 2
+    assert "returns another model than at init" in one_error_line(capsys)
+    path = bench.exp / "inputs" / "trial_0002.csv"
+    path.write_text(path.read_text().replace("0.0", "0.1", 1))
+    assert cli("step", bench.exp, log) == 2
+    assert "trial_0002.csv: its checksum differs" in one_error_line(capsys)
+    assert cli("status", bench.exp) == 2
+
+
+def test_status_and_export_before_any_trial(bench, capsys):
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    capsys.readouterr()
+    assert cli("status", bench.exp) == 0
+    assert "0 trials" in capsys.readouterr().out
+    assert not (bench.exp / "convergence.png").exists()
+    assert cli("export", bench.exp) == 2
+    assert "no trial recorded yet" in one_error_line(capsys)
+    assert cli("status", bench.folder) == 2
+    assert "expected an experiment store" in one_error_line(capsys)
+
+
+def test_a_module_of_the_same_name_elsewhere_is_refused(tmp_path):
+    first, second = tmp_path / "a", tmp_path / "b"
+    for folder in (first, second):
+        folder.mkdir()
+        (folder / "same_name_rig_x.py").write_text("def model():\n    return 1\n")
+    import_object("same_name_rig_x:model", "factory", first)
+    try:
+        with pytest.raises(ValueError, match="a different module 'same_name_rig_x'"):
+            import_object("same_name_rig_x:model", "factory", second)
+    finally:
+        sys.modules.pop("same_name_rig_x", None)
+
+
+# -- the law registry ----------------------------------------------------------------------
+def test_law_registry_matches_compare_and_checks_hyper_parameters(bench):
+    from ilc_opt.laws import LAWS, CustomCostILC, PTypeILC
+    from ilc_opt.laws.registry import law_parameters
+    from ilc_opt.studies.bench import LAW_NAMES
+
+    assert tuple(LAWS) == LAW_NAMES
+    assert law_parameters("norm_optimal") == ("Q", "R", "method")
+    with pytest.raises(ValueError, match="name: expected one of"):
+        make_law("fancy", bench.model)
+    with pytest.raises(ValueError, match=r"^beta: the law 'norm_optimal'.*takes no"):
+        make_law("norm_optimal", bench.model, Q=1.0, R=1.0, beta=1.0)
+    with pytest.raises(ValueError, match=r"^R: the law 'norm_optimal'.*needs"):
+        make_law("norm_optimal", bench.model, Q=1.0)
+    assert isinstance(make_law("p_type", None, gain=0.5), PTypeILC)
+    law = make_law("custom", bench.model, cost=f"{bench.module}:cost")
+    assert isinstance(law, CustomCostILC) and law.cost is sys.modules[bench.module].cost
+
+
+# -- the shipped example ------------------------------------------------------------------
+def test_example_experiment_runs(tmp_path, capsys):
+    folder = ROOT / "studies" / "example_experiment"
+    spec = importlib.util.spec_from_file_location("example_fake_rig", folder / "fake_rig.py")
+    fake_rig = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fake_rig)
+    exp = tmp_path / "hb"
+    assert cli("init", exp, "--config", folder / "experiment.toml") == 0
+    assert fake_rig.main([str(exp), str(tmp_path / "m.csv"), "--steps", "3"]) == 0
+    norms = Experiment(exp).history().error_norms
+    assert norms[-1] < 0.01 * norms[0]
+    assert "trial 3 recorded" in capsys.readouterr().out
+    assert "ilc-opt step" in (folder / "README.md").read_text()
