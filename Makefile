@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
 
-.PHONY: demo test docs format clean
+.PHONY: demo bench test docs format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 
 demo: $(VENV)/.installed
 	$(BIN)/ilc-opt paper --out $(OUT)
+
+# Ours against the dense lifted baseline, side by side (a few minutes; see studies/benchmark.py).
+bench: $(VENV)/.installed
+	$(BIN)/ilc-opt bench --out out/bench
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

@@ -4,7 +4,9 @@
 of each model over the trial become QP variables tied to ``Δu`` by the
 dynamics as equality constraints, so every matrix has O(N) non-zeros.
 :func:`solve_qp` solves through `qpsolvers <https://qpsolvers.github.io>`_
-(OSQP by default) and turns every failure into an :class:`~ilc_opt.ILCError`.
+(OSQP by default) and turns every failure into an :class:`~ilc_opt.ILCError`;
+:class:`OSQPWorkspace` keeps one OSQP problem across trials (set up once,
+then only the vectors change).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from ._ltv import output_factors
 from .errors import InfeasibleError, ModelError, SolverError
 from .linear import LinearModel
 
-__all__ = ["QPResult", "SparsePrediction", "solve_qp"]
+__all__ = ["OSQPWorkspace", "QPResult", "SparsePrediction", "solve_qp"]
 
 #: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
 SOLVER_EXTRAS = {"osqp": "ilc-opt (osqp is a dependency)", "clarabel": "ilc-opt[solvers]"}
@@ -293,3 +295,108 @@ def solve_qp(
         duals={"ineq": solution.z, "eq": solution.y, "box": solution.z_box},
         # The duals belong to the preconditioned problem (rows and objective scaled).
     )
+
+
+def _same_matrix(a: sp.csc_matrix, b: sp.csc_matrix | None) -> bool:
+    return (
+        b is not None
+        and a.shape == b.shape
+        and a.nnz == b.nnz
+        and np.array_equal(a.indptr, b.indptr)
+        and np.array_equal(a.indices, b.indices)
+        and np.array_equal(a.data, b.data)
+    )
+
+
+class OSQPWorkspace:
+    """One OSQP problem kept across trials: set up once, then only ``q``, ``l``, ``u`` change.
+
+    :meth:`solve` takes the arguments of :func:`solve_qp` and preconditions
+    them the same way. The first call sets OSQP up (scaling and the KKT
+    factorisation); a later call whose matrices are unchanged only updates the
+    vectors (``OSQP.update(q=, l=, u=)``) and starts from the previous primal
+    and dual solution, so the factorisation is kept. Changed matrices set OSQP
+    up again; so does a failed solve.
+
+    Parameters
+    ----------
+    **settings
+        OSQP settings (e.g. ``eps_abs``, ``max_iter``, ``polish``).
+    """
+
+    def __init__(self, **settings: Any) -> None:
+        self.settings = settings
+        self.setups = 0
+        self._solver: Any = None
+        self._P: sp.csc_matrix | None = None
+        self._A: sp.csc_matrix | None = None
+
+    def solve(
+        self,
+        P: sp.spmatrix,
+        q: np.ndarray,
+        *,
+        G: sp.spmatrix | None = None,
+        h: np.ndarray | None = None,
+        A: sp.spmatrix | None = None,
+        b: np.ndarray | None = None,
+        lb: np.ndarray | None = None,
+        ub: np.ndarray | None = None,
+        initvals: np.ndarray | None = None,
+    ) -> QPResult:
+        """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
+
+        ``initvals`` warm-starts a fresh set-up only (a kept workspace starts
+        from its last solution). Returns and raises as :func:`solve_qp`.
+        """
+        import osqp
+
+        start = time.perf_counter()
+        P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
+        n = q.size
+        rows, lo, hi = [], [], []
+        if G is not None and h is not None:
+            rows, lo, hi = [sp.csc_matrix(G)], [np.full(h.size, -np.inf)], [h]
+        if A is not None and b is not None:
+            rows, lo, hi = [*rows, sp.csc_matrix(A)], [*lo, b], [*hi, b]
+        if lb is not None or ub is not None:
+            rows.append(sp.eye(n, format="csc"))
+            lo.append(np.full(n, -np.inf) if lb is None else lb)
+            hi.append(np.full(n, np.inf) if ub is None else ub)
+        M = sp.vstack(rows, format="csc") if rows else sp.csc_matrix((0, n))
+        lower, upper = (np.concatenate(v) if v else np.zeros(0) for v in (lo, hi))
+        Pu = sp.triu(P, format="csc")
+        with warnings.catch_warnings(), _quiet_c_stdout(True):
+            warnings.simplefilter("ignore")
+            if _same_matrix(Pu, self._P) and _same_matrix(M, self._A):
+                self._solver.update(q=q, l=lower, u=upper)
+            else:
+                self._solver = osqp.OSQP()
+                self._solver.setup(P=Pu, q=q, A=M, l=lower, u=upper, verbose=False, **self.settings)
+                self._P, self._A = Pu, M
+                self.setups += 1
+                if initvals is not None:
+                    self._solver.warm_start(x=initvals)
+            built = time.perf_counter()
+            res = self._solver.solve()
+        status = str(res.info.status)
+        if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(res.x)):
+            self._solver = self._P = self._A = None  # start afresh next time
+            if "infeasible" in status.lower() and "dual" not in status.lower():
+                raise InfeasibleError(f"osqp: the constraints cannot all hold (status: {status})")
+            raise SolverError(f"osqp: no solution (status: {status})")
+        x = np.array(res.x, dtype=float)
+        m = 0 if G is None or h is None else h.size
+        meq = 0 if A is None or b is None else b.size
+        y = np.array(res.y, dtype=float)
+        P, q = P * scale, q * scale
+        return QPResult(
+            x=x,
+            objective=float(0.5 * x @ (P @ x) + q @ x),
+            status=status,
+            solver="osqp",
+            build_time=built - start,
+            solve_time=time.perf_counter() - built,
+            duals={"ineq": y[:m], "eq": y[m : m + meq], "box": y[m + meq :]},
+            # As from solve_qp: multipliers of the preconditioned problem.
+        )

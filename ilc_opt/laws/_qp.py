@@ -10,7 +10,7 @@ import scipy.sparse as sp
 
 from ..constraints import ConstraintSet, SignalConstraint
 from ..linear import LinearModel
-from ..qp import QPResult, SparsePrediction, solve_qp
+from ..qp import OSQPWorkspace, QPResult, SparsePrediction, solve_qp
 from .base import LiftedLaw, UpdateResult, timed
 
 #: OSQP settings used unless the user passes ``solver_settings``. Polishing
@@ -58,6 +58,9 @@ class QPLaw(LiftedLaw):
         self.solver_settings = {**defaults, **(solver_settings or {})}
         self._qp: dict[int, tuple] = {}
         self._warm: dict[int, np.ndarray] = {}
+        # With OSQP: one workspace per trial length, set up on the first trial and
+        # then only updated (q, l, u), keeping its factorisation and warm start.
+        self._osqp: dict[int, OSQPWorkspace] = {}
 
     def check_initial(self, u0: np.ndarray) -> None:
         """Refuse a first input that violates the input bounds (before any trial).
@@ -127,19 +130,21 @@ class QPLaw(LiftedLaw):
         pred, structure, Aeq, _ = self.prepared(N)
         P, q = objective
         G, h, lb, ub = self.constraint_set.rows(pred, structure, u, y, signals)
-        result: QPResult = solve_qp(
-            P,
-            q,
-            G=G,
-            h=h,
-            A=Aeq if Aeq.shape[0] else None,
-            b=np.zeros(Aeq.shape[0]) if Aeq.shape[0] else None,
-            lb=lb,
-            ub=ub,
-            solver=self.solver,
-            initvals=self._warm.get(N),
-            **self.solver_settings,
-        )
+        data = {
+            "G": G,
+            "h": h,
+            "A": Aeq if Aeq.shape[0] else None,
+            "b": np.zeros(Aeq.shape[0]) if Aeq.shape[0] else None,
+            "lb": lb,
+            "ub": ub,
+            "initvals": self._warm.get(N),
+        }
+        if self.solver == "osqp":
+            if N not in self._osqp:
+                self._osqp[N] = OSQPWorkspace(**self.solver_settings)
+            result: QPResult = self._osqp[N].solve(P, q, **data)
+        else:
+            result = solve_qp(P, q, solver=self.solver, **data, **self.solver_settings)
         self._warm[N] = result.x
         du = pred.input_part(result.x)
         op = self.operator(N)
