@@ -36,7 +36,7 @@ _DENSE_NORM_MAX = 800
 # than the compiled sweeps from a few hundred samples on for n ≈ 10).
 _FFT_MIN = 64
 # Smallest lifted dimension for which a stable constant model's H∞ norm stands in for σ̄(G).
-_HINF_MIN = 30_000
+_HINF_MIN = 2_400
 
 
 def to_lifted(signal: np.ndarray) -> np.ndarray:

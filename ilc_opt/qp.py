@@ -50,29 +50,50 @@ def _subdiagonal(blocks: np.ndarray, N: int, rows: int, cols: int) -> sp.csr_mat
     return sp.hstack([body, sp.csr_matrix((N * rows, cols))], format="csr")
 
 
+def _same_dynamics(a: LinearModel, b: LinearModel) -> bool:
+    """``True`` when ``a`` and ``b`` have the same ``A`` and ``B`` (so the same states)."""
+    return (
+        a.A.shape == b.A.shape
+        and a.B.shape == b.B.shape
+        and np.array_equal(a.A, b.A)
+        and np.array_equal(a.B, b.B)
+    )
+
+
 class SparsePrediction:
     """Variables ``z = [Δu; X_1; X_2; ...]`` of a QP over one trial of ``N`` samples.
 
     ``Δu`` holds the ``m N`` input changes time-major; each registered model
     adds its states ``x(1) ... x(N)`` (time-major), bound to ``Δu`` by
-    ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``.
+    ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``; models with equal ``A`` and
+    ``B`` share one block of states.
     """
 
     def __init__(self, n_inputs: int, N: int, models: Sequence[LinearModel] = ()) -> None:
         self.m, self.N = n_inputs, N
-        self._models: list[LinearModel] = []
+        self._models: list[LinearModel] = []  # one per state block
         self._offsets: list[int] = []
+        self._blocks: list[tuple[LinearModel, int]] = []  # every model given -> its block
         self.size = n_inputs * N
         for model in models:
-            if not any(model is known for known in self._models):
+            if any(model is known for known, _ in self._blocks):
+                continue
+            # Models with the same dynamics (e.g. one loop with outputs y and one with
+            # outputs u_total) share one block of states: only C and D differ.
+            block = next(
+                (i for i, known in enumerate(self._models) if _same_dynamics(known, model)), None
+            )
+            if block is None:
+                block = len(self._models)
                 self._models.append(model)
                 self._offsets.append(self.size)
                 self.size += model.n_states * N
+            self._blocks.append((model, block))
 
     def _index(self, model: LinearModel) -> int:
-        for i, known in enumerate(self._models):
+        for known, block in self._blocks:
             if known is model:
-                return i
+                return block
         raise ModelError("SparsePrediction: the model was not registered at construction")
 
     def output_map(self, model: LinearModel) -> sp.csr_matrix:

@@ -13,11 +13,20 @@ from ..linear import LinearModel
 from ..qp import OSQPWorkspace, QPResult, SparsePrediction, solve_qp
 from .base import LiftedLaw, UpdateResult, timed
 
-#: OSQP settings used unless the user passes ``solver_settings``. Polishing
-#: (an exact solve on the detected active set) makes active constraints hold
-#: to rounding; OSQP's plain ADMM at tighter tolerances often ends "solved
-#: inaccurate" on these problems.
-OSQP_DEFAULTS = {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 100_000, "polish": True}
+#: OSQP settings used unless the user passes ``solver_settings``. Measured on the
+#: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
+#: tolerances (1e-6 here) leave the update 19 % from the optimum although the
+#: solver reports "solved", because the cost is very flat in some directions;
+#: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
+#: 2.5× the time. Tighter still (1e-8 without polishing) often ends "solved
+#: inaccurate".
+OSQP_DEFAULTS = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "max_iter": 100_000,
+    "polish": True,
+    "polish_refine_iter": 30,
+}
 
 
 class QPLaw(LiftedLaw):
