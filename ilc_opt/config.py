@@ -12,6 +12,10 @@
     name = "norm_optimal"           # a key of ilc_opt.laws.LAWS
     Q = 1000.0                      # ... and the law's hyper-parameters
     R = 0.001
+    [guard]                         # optional divergence guard (ilc_opt.DivergenceGuard)
+    factor = 1.2                    # ‖e‖ > factor × the best so far counts as divergent
+    shrink = 0.5                    # the step scale is multiplied by it at each divergence
+    action = "fallback"             # or "stop"
 
 Paths are relative to the TOML file, and its folder is searched first when
 the factory (or a custom law's ``cost = "module:function"`` and
@@ -34,13 +38,15 @@ from typing import Any
 from ._checks import positive_float
 from ._imports import import_object, one_line, search_path
 from .errors import FileFormatError, ILCError, ModelError, ParameterError
+from .guard import DivergenceGuard
 from .laws.registry import CALLABLE_KEYS, LAWS, make_law
 from .linear import LinearModel
 
 __all__ = ["ExperimentConfig", "read_config"]
 
-_TOP_KEYS = ("dt", "reference", "u0", "model", "law")
+_TOP_KEYS = ("dt", "reference", "u0", "model", "law", "guard")
 _MODEL_KEYS = ("factory", "kwargs")
+_GUARD_KEYS = ("factor", "shrink", "action")
 #: Hyper-parameters a bench experiment cannot set: signal constraints bound
 #: logged plant signals, which a bench log of the outputs does not carry.
 _UNSUPPORTED = {
@@ -73,6 +79,9 @@ class ExperimentConfig:
         A key of :data:`ilc_opt.laws.LAWS`.
     hyper : dict
         The law's hyper-parameters, as written in the TOML file.
+    guard : dict or None
+        The ``[guard]`` table resolved (``factor``, ``shrink``, ``action``,
+        defaults filled in), or ``None`` for no divergence guard.
     """
 
     source: Path
@@ -84,6 +93,11 @@ class ExperimentConfig:
     kwargs: dict[str, Any] = field(default_factory=dict)
     law: str = ""
     hyper: dict[str, Any] = field(default_factory=dict)
+    guard: dict[str, Any] | None = None
+
+    def divergence_guard(self) -> DivergenceGuard | None:
+        """The :class:`~ilc_opt.DivergenceGuard` of ``[guard]``, or ``None``."""
+        return None if self.guard is None else DivergenceGuard(**self.guard)
 
     def to_json(self) -> dict[str, Any]:
         """The configuration as a JSON-serialisable dict (read back by :meth:`from_json`)."""
@@ -97,6 +111,7 @@ class ExperimentConfig:
             "kwargs": self.kwargs,
             "law": self.law,
             "hyper": self.hyper,
+            "guard": self.guard,
         }
 
     @classmethod
@@ -119,6 +134,7 @@ class ExperimentConfig:
                 kwargs=dict(data["kwargs"]),
                 law=str(data["law"]),
                 hyper=dict(data["hyper"]),
+                guard=None if data.get("guard") is None else dict(data["guard"]),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"expected a saved experiment configuration ({exc!r})") from None
@@ -285,6 +301,7 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
             )
     for key, value in hyper.items():
         _plain(value, f"[law] {key}", source)
+    guard = None if "guard" not in doc else _guard(doc["guard"], source)
     return ExperimentConfig(
         source=source,
         folder=folder,
@@ -295,4 +312,22 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
         kwargs=kwargs,
         law=name,
         hyper=hyper,
+        guard=guard,
     )
+
+
+def _guard(table: Any, source: Path) -> dict[str, Any]:
+    """The ``[guard]`` table checked by :class:`~ilc_opt.DivergenceGuard`, defaults filled in."""
+    if not isinstance(table, dict):
+        raise ParameterError(f"{source}: guard: expected a table [guard], got {table!r}")
+    _unknown(table, _GUARD_KEYS, "[guard] ", source)
+    action = table.get("action", DivergenceGuard.action)
+    if not isinstance(action, str):
+        raise ParameterError(
+            f"{source}: [guard] action: expected 'fallback' or 'stop', got {action!r}"
+        )
+    try:
+        guard = DivergenceGuard(**table)
+    except ParameterError as exc:
+        raise ParameterError(f"{source}: [guard] {one_line(exc)}") from None
+    return {"factor": float(guard.factor), "shrink": float(guard.shrink), "action": guard.action}

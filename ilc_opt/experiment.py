@@ -16,6 +16,18 @@ solver warm starts; a warm-started law (``laws.registry.WARM_STARTED``) is
 first passed the recorded trials again, so the rebuilt law computes what one
 kept alive by :func:`~ilc_opt.run_trials` would. What ``init`` checks is in
 :mod:`ilc_opt.experiment_setup`.
+
+**The divergence guard.** With a ``[guard]`` table in the TOML file, each
+step applies :class:`~ilc_opt.DivergenceGuard` as ``run_trials(...,
+guard=...)`` does: a trial whose ``‖e‖`` exceeds ``factor`` times the best
+recorded one counts as divergent. With ``action = "fallback"`` the next input
+is computed from the best trial, ``u = u_best + s (L(u_best) − u_best)``, the
+step scale ``s`` (kept in ``state.json``) multiplied by ``shrink`` first.
+With ``action = "stop"`` the trial is recorded but no next input is written:
+the experiment has ended (as the run of ``run_trials`` does), and later steps
+are refused; to go on, init a new experiment with ``u0`` set to the best
+trial's input. Both are recorded in ``state.json`` (``guard.events``,
+``stopped``).
 """
 
 from __future__ import annotations
@@ -60,12 +72,21 @@ class StepResult:
         The file of the next trial's input.
     predicted_error_norm : float or None
         ``‖e‖`` the law predicts for the next trial on its model.
+    guard_event : dict or None
+        When the divergence guard acted on this trial: its record in
+        ``state.json`` (trial, error norm, best trial and norm, factor,
+        action, the step scale now).
+    stopped : bool
+        The guard (``action = "stop"``) ended the experiment: no next input
+        was written and ``next_input`` is ``None``.
     """
 
     trial: int
     error_norms: np.ndarray
-    next_input: Path
+    next_input: Path | None
     predicted_error_norm: float | None
+    guard_event: dict[str, Any] | None = None
+    stopped: bool = False
 
 
 class Experiment:
@@ -118,9 +139,25 @@ class Experiment:
         return [dict(entry) for entry in self.store.state["errors"]]
 
     @property
-    def next_input(self) -> Path:
-        """The input file of the next trial to run on the bench."""
-        return self.path / input_file(self.trials + 1)
+    def guard_events(self) -> list[dict[str, Any]]:
+        """The trials where the divergence guard acted (see :class:`StepResult`)."""
+        return [dict(e) for e in self.store.state.get("guard", {}).get("events", [])]
+
+    @property
+    def step_scale(self) -> float:
+        """The divergence guard's current step scale (1 until it first acts)."""
+        return float(self.store.state.get("guard", {}).get("scale", 1.0))
+
+    @property
+    def stopped(self) -> dict[str, Any] | None:
+        """Where and why the guard stopped the experiment (``trial``, ``message``), or None."""
+        stopped = self.store.state.get("stopped")
+        return None if stopped is None else dict(stopped)
+
+    @property
+    def next_input(self) -> Path | None:
+        """The input file of the next trial to run on the bench (None once stopped)."""
+        return None if self.stopped else self.path / input_file(self.trials + 1)
 
     def _read(self, rel: str, names: tuple[str, ...], first_index: int) -> np.ndarray:
         return parse_signals(
@@ -160,7 +197,10 @@ class Experiment:
         """Every recorded trial as a :class:`~ilc_opt.History` (trials ≥ 1).
 
         Its ``metadata`` holds the experiment folder, the resolved
-        configuration, the logs' sources and checksums, and the errors.
+        configuration, the logs' sources and checksums, and the errors; with
+        a divergence guard also ``guard_events`` (trial numbers),
+        ``step_scales`` (per update) and ``stopped``, as from
+        :func:`~ilc_opt.run_trials`.
         """
         k = self.trials
         if k == 0:
@@ -189,8 +229,20 @@ class Experiment:
                 "config": self.config.to_json(),
                 "logs": self.logs,
                 "errors": self.errors,
+                **self._guard_metadata(),
             },
         )
+
+    def _guard_metadata(self) -> dict[str, Any]:
+        if self.config.guard is None:
+            return {}
+        meta: dict[str, Any] = {
+            "guard_events": [e["trial"] for e in self.guard_events],
+            "step_scales": [u["scale"] for u in self.updates if u.get("scale") is not None],
+        }
+        if self.stopped is not None:
+            meta["stopped"] = self.stopped["message"]
+        return meta
 
     # -- creating -----------------------------------------------------------------
     @classmethod
@@ -257,6 +309,12 @@ class Experiment:
             return self._step(Path(measured), force)
 
     def _step(self, measured: Path, force: bool) -> StepResult:
+        if self.stopped is not None:
+            raise ExperimentError(
+                f"{self.path}: stopped by the divergence guard at trial "
+                f"{self.stopped['trial']} ({self.stopped['message']}); no input to run, start a "
+                f"new experiment (u0 = the best trial's input)"
+            )
         try:
             raw = measured.read_bytes()
         except OSError as exc:
@@ -273,26 +331,53 @@ class Experiment:
                     f"refused, pass --force to record it as trial {k} anyway"
                 )
         reference, u = self.reference(), self.input(k)
-        model = self._model()
-        law = self.config.build_law(model)
-        try:
-            law = self._warmed(law, model, reference)
-            result = law.update(u, reference - y, y=y, signals={})
-            u_next = np.asarray(result.u, dtype=float)
-            if u_next.shape != u.shape:
-                raise DimensionError(f"next input: expected shape {u.shape}, got {u_next.shape}")
-            check_finite(u_next, "next input")
-        except Exception as exc:
-            self._record_failure(k, exc, raw, measured)
-            if isinstance(exc, ILCError):
-                exc.args = (
-                    f"trial {k}: the law {self.law!r} failed ({type(exc).__name__}: "
-                    f"{one_line(exc)}); recorded in {self.path / STATE}, the store stays at "
-                    f"trial {k - 1}",
-                )
-            raise
         norms = np.linalg.norm(reference - y, axis=1)
-        next_bytes = format_signals(u_next, self.input_names, dt=self.dt)
+        norm = float(np.linalg.norm(norms))
+        guard, event, scale = self.config.divergence_guard(), None, self.step_scale
+        base, u_base, y_base = k, u, y
+        if guard is not None and self.trials > 0:
+            # the best so far, as run_trials keeps it: the first trial of the smallest ‖e‖
+            best = min(self.logs, key=lambda log: log["error_norm"])
+            if norm > guard.factor * best["error_norm"]:
+                if guard.action == "fallback":
+                    scale *= guard.shrink
+                    base = best["trial"]
+                    u_base, y_base = self.input(base), self.output(base)
+                event = {
+                    "trial": k,
+                    "error_norm": norm,
+                    "best_trial": best["trial"],
+                    "best_error_norm": best["error_norm"],
+                    "factor": guard.factor,
+                    "action": guard.action,
+                    "scale": scale,
+                    "recorded": now(),
+                }
+        stop = event is not None and event["action"] == "stop"
+        result, u_next = None, None
+        model = self._model()  # checked on every step, a stopping one too
+        if not stop:
+            law = self.config.build_law(model)
+            try:
+                law = self._warmed(law, model, reference)
+                result = law.update(u_base, reference - y_base, y=y_base, signals={})
+                u_next = np.asarray(result.u, dtype=float)
+                if u_next.shape != u.shape:
+                    raise DimensionError(
+                        f"next input: expected shape {u.shape}, got {u_next.shape}"
+                    )
+                check_finite(u_next, "next input")
+                if guard is not None:  # as run_trials: u_base + s (L(u_base) − u_base)
+                    u_next = u_base + scale * (u_next - u_base)
+            except Exception as exc:
+                self._record_failure(k, exc, raw, measured)
+                if isinstance(exc, ILCError):
+                    exc.args = (
+                        f"trial {k}: the law {self.law!r} failed ({type(exc).__name__}: "
+                        f"{one_line(exc)}); recorded in {self.path / STATE}, the store stays at "
+                        f"trial {k - 1}",
+                    )
+                raise
         state = json.loads(json.dumps(self.store.state))
         state["trials"] = k
         state["logs"].append(
@@ -301,30 +386,50 @@ class Experiment:
                 "source": str(measured.resolve()),
                 "sha256": digest,
                 "data_sha256": data_digest,
-                "error_norm": float(np.linalg.norm(norms)),
+                "error_norm": norm,
                 "channel_error_norms": norms.tolist(),
                 "recorded": now(),
                 "forced": bool(force),
             }
         )
-        predicted = _finite(result.predicted_error_norm)
-        state["updates"].append(
-            {
+        files = {log_file(k): raw}
+        state["files"][log_file(k)] = digest
+        predicted = None
+        if result is None:  # stopped: no update after this trial
+            update = {"trial": k, "step": None, "predicted_error_norm": None}
+            update.update(status="stopped by the divergence guard", solve_time=None)
+        else:
+            predicted = _finite(result.predicted_error_norm)
+            update = {
                 "trial": k,
                 "step": _finite(result.step),
                 "predicted_error_norm": predicted,
                 "status": str(result.status),
                 "solve_time": float(result.solve_time),
             }
-        )
-        state["files"][log_file(k)] = digest
-        state["files"][input_file(k + 1)] = sha256(next_bytes)
-        self.store.commit(state, {log_file(k): raw, input_file(k + 1): next_bytes})
+            next_bytes = format_signals(u_next, self.input_names, dt=self.dt)
+            files[input_file(k + 1)] = next_bytes
+            state["files"][input_file(k + 1)] = sha256(next_bytes)
+        if guard is not None:
+            if not stop:
+                update.update(base_trial=base, scale=scale)
+            record = state.setdefault("guard", {"scale": 1.0, "events": []})
+            record["scale"] = scale
+            if event is not None:
+                record["events"].append(event)
+            if stop:
+                best_norm = event["best_error_norm"]  # the message of run_trials
+                message = f"trial {k}: ‖e‖ = {norm:.4g} > {guard.factor:g} × best {best_norm:.4g}"
+                state["stopped"] = {"trial": k, "message": message, "recorded": now()}
+        state["updates"].append(update)
+        self.store.commit(state, files)
         return StepResult(
             trial=k,
             error_norms=np.array([log["error_norm"] for log in state["logs"]]),
             next_input=self.next_input,
             predicted_error_norm=predicted,
+            guard_event=event,
+            stopped=stop,
         )
 
     def _model(self) -> LinearModel:
@@ -337,7 +442,8 @@ class Experiment:
         """``law``, a warm-started one first passed the recorded trials (results discarded)."""
         if self.law in WARM_STARTED:
             try:
-                for j in range(1, self.trials + 1):
+                for update in self.updates:  # from the trial each update was computed from
+                    j = update.get("base_trial", update["trial"])
                     y = self.output(j)
                     law.update(self.input(j), reference - y, y=y, signals={})
             except ILCError:  # these updates succeeded before; if not now, start cold

@@ -11,6 +11,11 @@
 Every refusal (a bad log, a repeated log, a failing law, a bad config) is one
 line on stderr with exit code 2, and changes nothing in the store but the
 record of a failed law (see :mod:`ilc_opt.experiment`).
+
+With a ``[guard]`` table, ``step`` prints one line when a trial diverged. With
+``action = "stop"`` that step records the trial, writes no next input and
+exits with code 3 (:data:`STOPPED`): the log is recorded, but there is nothing
+left to run; later steps are refused (exit 2).
 """
 
 from __future__ import annotations
@@ -25,8 +30,12 @@ import numpy as np
 
 from .cli import Command
 from .errors import ExperimentError
+from .store import input_file
 
-__all__ = ["EXPORT", "INIT", "STATUS", "STEP", "status_table"]
+__all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "status_table"]
+
+#: Exit code of ``ilc-opt step`` when the divergence guard stopped the experiment.
+STOPPED = 3
 
 
 @contextlib.contextmanager
@@ -73,6 +82,14 @@ def _step_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--force", action="store_true", help="record a log identical to one recorded before"
     )
+    parser.description = (
+        "Record the log of the latest trial and write the next input. With a [guard] table "
+        "in the TOML file, a trial whose error norm exceeds factor × the best so far is "
+        "divergent: with action = 'fallback' the next input is computed from the best trial "
+        "with the step scale multiplied by shrink; with action = 'stop' the trial is recorded, "
+        "no next input is written, the exit code is 3, and later steps are refused (start a "
+        "new experiment, e.g. with u0 = the best trial's input). Refusals exit with code 2."
+    )
 
 
 def _step(args: argparse.Namespace) -> int:
@@ -90,12 +107,34 @@ def _step(args: argparse.Namespace) -> int:
     print(line)
     shown = range(max(1, k - 9), k + 1)
     print("  ‖e‖ by trial: " + "  ".join(f"{j}: {norms[j - 1]:.4e}" for j in shown))
+    event = result.guard_event
+    if event is not None:
+        print(_guard_line(event))
+    if result.stopped:
+        print(
+            f"stopped: no next input written; `ilc-opt step` refuses from now on (start a new "
+            f"experiment, e.g. with u0 = {exp.path / input_file(event['best_trial'])})"
+        )
+        return STOPPED
     predicted = result.predicted_error_norm
     print(
         f"next input (trial {k + 1}): {result.next_input}"
         + ("" if predicted is None else f"; {exp.law} predicts ‖e‖ = {predicted:.4e} on its model")
     )
     return 0
+
+
+def _guard_line(event: dict) -> str:
+    """One line on a divergence the guard acted on (an entry of ``state.json``'s guard events)."""
+    line = (
+        f"trial {event['trial']} diverged: ‖e‖ = {event['error_norm']:.4e} > "
+        f"{event['factor']:g} × best {event['best_error_norm']:.4e} (trial {event['best_trial']})"
+    )
+    if event["action"] == "stop":
+        return line + "; the guard stops the experiment"
+    return (
+        line + f"; next input from trial {event['best_trial']} with step scale {event['scale']:g}"
+    )
 
 
 # -- status -------------------------------------------------------------------------
@@ -112,7 +151,9 @@ def status_table(exp) -> str:
     str
         A header line, one row per trial (total and per-channel ``‖e‖``, its
         ratio to the previous trial, the ``‖e‖`` the law predicted for it,
-        the law's step and status), the next input and the errors recorded.
+        the law's step and status), the divergence guard and its events, the
+        next input (or that the guard stopped the experiment) and the errors
+        recorded.
     """
     lines = [
         f"{exp.path}: law {exp.law}, {len(exp.output_names)} outputs × {exp.samples} samples, "
@@ -129,7 +170,18 @@ def status_table(exp) -> str:
         row += "".join(f" {_norm(v):>11}" for v in log["channel_error_norms"])
         row += f" {_norm(predicted):>11} {_norm(update['step']):>11}  {update['status']}"
         lines.append(row)
-    lines.append(f"next input (trial {exp.trials + 1}, not yet recorded): {exp.next_input}")
+    guard = exp.config.guard
+    if guard is not None:
+        events = exp.guard_events
+        lines.append(
+            f"divergence guard: factor {guard['factor']:g}, shrink {guard['shrink']:g}, action "
+            f"{guard['action']}; step scale {exp.step_scale:g}; {len(events)} events"
+        )
+        lines += [f"  {_guard_line(event)}" for event in events]
+    if exp.stopped is not None:
+        lines.append(f"stopped by the divergence guard at trial {exp.stopped['trial']}: no input")
+    else:
+        lines.append(f"next input (trial {exp.trials + 1}, not yet recorded): {exp.next_input}")
     errors = exp.errors
     if errors:
         last = errors[-1]
@@ -199,7 +251,8 @@ INIT = Command(
     run=_init,
 )
 STEP = Command(
-    help="record the log of the latest bench trial and write the next input",
+    help="record the log of the latest bench trial and write the next input (exit 3: the "
+    "divergence guard stopped the experiment)",
     add_arguments=_step_arguments,
     run=_step,
 )

@@ -380,6 +380,8 @@ def run_trials(
             check_finite(result.u, f"next input after trial {k} ({law.name})")
         except ILCError as exc:
             history = _history(plant, law, reference, inputs, outputs, logs, updates)
+            if guard is not None:
+                history.metadata.update(guard_events=events, step_scales=scales)
             if save_to is not None:
                 history.save(save_to)
             exc.history, exc.trial = history, k

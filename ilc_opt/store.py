@@ -10,7 +10,8 @@ Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.csvio` layout)::
       inputs/trial_NNNN.csv    the input of trial NNNN, u(0) ... u(N-1)
       measured/trial_NNNN.csv  the log of trial NNNN as given to step, byte for byte
       failed/error_NNNN.csv    the log of a step whose law failed, byte for byte
-      state.json               the commit record: trials, checksums, updates, errors
+      state.json               the commit record: trials, checksums, updates, errors,
+                               and the divergence guard's step scale, events and stop
       lock                     locked by a running step (POSIX ``flock``)
 
 **state.json is the truth.** It lists every file of the store that counts,
@@ -99,7 +100,9 @@ class Store:
                 raise ValueError(f"trials = {trials!r} but the logs or updates disagree")
             if not isinstance(self.state["errors"], list):
                 raise ValueError("errors is not a list")
-            needed = [input_file(k) for k in range(1, trials + 2)]
+            # a store the divergence guard stopped has no input after its last trial
+            stopped = self.state.get("stopped") is not None
+            needed = [input_file(k) for k in range(1, trials + (1 if stopped else 2))]
             needed += [log_file(k) for k in range(1, trials + 1)]
             lost = [rel for rel in needed if rel not in files]
             if lost:

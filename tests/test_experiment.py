@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ilc_opt import History, LinearPlant, SolverError, run_trials
+from ilc_opt import DivergenceGuard, History, LinearPlant, SolverError, run_trials
 from ilc_opt._imports import import_object
 from ilc_opt.cli import main
 from ilc_opt.csvio import read_signals, write_signals
@@ -459,6 +459,11 @@ def test_step_killed_by_os_exit_at_every_fsync(bench, tmp_path):
         ('name = "projected_gradient"\nconstraints = []\n', "", "", "[law] constraints: signal"),
         (NORM_OPTIMAL + "when = 1979-05-27\n", "", "", "[law] when: expected a number"),
         (NORM_OPTIMAL, "dt = 0.05", "", "expected TOML"),
+        (NORM_OPTIMAL, "[guard]\nfactr = 1.5", "", "[guard] unknown key 'factr'; expected factor"),
+        (NORM_OPTIMAL, "[guard]\nshrink = 2.0", "", "[guard] shrink: expected a number in (0, 1)"),
+        (NORM_OPTIMAL, "[guard]\nfactor = 0.5", "", "[guard] factor: expected at least 1"),
+        (NORM_OPTIMAL, '[guard]\naction = "pause"', "", "[guard] action: expected 'fallback'"),
+        (NORM_OPTIMAL, "guard = 1.2", "", "guard: expected a table [guard]"),
     ],
 )
 def test_init_refuses_bad_configs_naming_the_key(bench, capsys, law, top, model, needle):
@@ -572,3 +577,173 @@ def test_example_experiment_runs(tmp_path, capsys):
     assert norms[-1] < 0.01 * norms[0]
     assert "trial 3 recorded" in capsys.readouterr().out
     assert "ilc-opt step" in (folder / "README.md").read_text()
+
+
+# -- the divergence guard -----------------------------------------------------------------
+def diverging(bench: Bench, guard: str | None) -> tuple[LinearPlant, object, float]:
+    """The bench's true input gain 3× the model's, a gradient law with β = 1.5/σ̄²: it diverges."""
+    from ilc_opt.laws import GradientILC
+
+    true = import_object(f"{bench.module}:model", "factory", bench.folder)(scale=3.0, dt=DT)
+    bench.plant = LinearPlant(true)
+    beta = 1.5 * GradientILC(bench.model).gain(N)
+    top = "" if guard is None else f"[guard]\n{guard}"
+    bench.write(f'name = "gradient"\nbeta = {beta!r}\n', top)
+    return bench.plant, make_law("gradient", bench.model, beta=beta), beta
+
+
+def test_guard_fallback_reproduces_run_trials(bench, capsys):
+    plant, law, _ = diverging(bench, "factor = 1.2\nshrink = 0.5\n")
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    exp = Experiment(bench.exp)
+    assert exp.config.guard == {"factor": 1.2, "shrink": 0.5, "action": "fallback"}
+    trials = 8
+    for _ in range(trials):
+        assert cli("step", bench.exp, bench.trial()) == 0
+    out = capsys.readouterr().out
+    guard = DivergenceGuard(factor=1.2, shrink=0.5)
+    expected = run_trials(plant, law, bench.reference, trials + 1, guard=guard)
+    events = expected.metadata["guard_events"]
+    assert len(events) >= 2  # it diverged, and the guard acted, more than once
+    exp = Experiment(bench.exp)
+    history = exp.history()
+    inputs = np.stack([exp.input(k) for k in range(1, trials + 2)])
+    np.testing.assert_allclose(inputs, expected.inputs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(history.error_norms, expected.error_norms[:trials], rtol=1e-9)
+    assert history.metadata["guard_events"] == events
+    np.testing.assert_allclose(history.metadata["step_scales"], expected.metadata["step_scales"])
+    assert [e["trial"] for e in exp.guard_events] == events
+    assert exp.step_scale == 0.5 ** len(events)
+    first, k = exp.guard_events[0], events[0]
+    best = int(np.argmin(expected.error_norms[: k - 1])) + 1
+    assert first["best_trial"] == best and first["scale"] == 0.5
+    line = (
+        f"trial {k} diverged: ‖e‖ = {first['error_norm']:.4e} > 1.2 × best "
+        f"{first['best_error_norm']:.4e} (trial {best}); next input from trial {best} with "
+        f"step scale 0.5"
+    )
+    assert line in out.splitlines()
+    state = json.loads((bench.exp / "state.json").read_text())
+    assert state["guard"]["scale"] == exp.step_scale and "stopped" not in state
+    assert history.error_norms[-1] < history.error_norms[0]  # the smaller step learns
+    assert cli("status", bench.exp) == 0
+    out = capsys.readouterr().out
+    assert "divergence guard: factor 1.2, shrink 0.5, action fallback" in out
+    assert f"{len(events)} events" in out and f"  {line}" in out.splitlines()
+
+
+def test_guard_stop_reproduces_run_trials_and_ends_the_experiment(bench, capsys):
+    plant, law, _ = diverging(bench, 'action = "stop"\n')
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    guard = DivergenceGuard(action="stop")
+    expected = run_trials(plant, law, bench.reference, 6, guard=guard)
+    stopped_at = expected.trials
+    assert expected.metadata["guard_events"] == [stopped_at] and stopped_at < 6
+    for _ in range(stopped_at - 1):
+        assert cli("step", bench.exp, bench.trial()) == 0
+    capsys.readouterr()
+    assert cli("step", bench.exp, bench.trial()) == 3
+    out = capsys.readouterr().out
+    assert f"trial {stopped_at} diverged" in out and "the guard stops the experiment" in out
+    assert "no next input written" in out
+    exp = Experiment(bench.exp)  # it opens without an input after the last trial
+    assert exp.trials == stopped_at and exp.next_input is None
+    assert not (bench.exp / "inputs" / f"trial_{stopped_at + 1:04d}.csv").exists()
+    history = exp.history()
+    np.testing.assert_allclose(history.inputs, expected.inputs, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(history.error_norms, expected.error_norms, rtol=1e-9)
+    assert history.metadata["stopped"] == expected.metadata["stopped"]
+    assert history.metadata["guard_events"] == [stopped_at]
+    before = snapshot(bench.exp)
+    log = bench.folder / "again.csv"
+    write_signals(log, np.zeros((2, N)), ["y_a", "y_b"], dt=DT, first_index=1)
+    for args in ((), ("--force",)):
+        assert cli("step", bench.exp, log, *args) == 2
+        assert f"stopped by the divergence guard at trial {stopped_at}" in one_error_line(capsys)
+    assert snapshot(bench.exp) == before
+    assert cli("status", bench.exp) == 0
+    out = capsys.readouterr().out
+    assert "action stop" in out and f"trial {stopped_at} diverged" in out
+    assert f"stopped by the divergence guard at trial {stopped_at}" in out
+    assert cli("export", bench.exp, "--out", bench.folder / "h.npz") == 0
+
+
+def test_no_guard_table_means_no_guard(bench, capsys):
+    diverging(bench, None)
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    for _ in range(3):
+        assert cli("step", bench.exp, bench.trial()) == 0
+    assert "diverged" not in capsys.readouterr().out
+    exp = Experiment(bench.exp)
+    history = exp.history()
+    assert exp.config.guard is None and exp.guard_events == []
+    assert "guard_events" not in history.metadata
+    assert np.all(np.diff(history.error_norms) > 0)  # it learns on, and diverges
+    assert cli("status", bench.exp) == 0
+    assert "divergence guard" not in capsys.readouterr().out
+
+
+def test_guard_step_killed_at_every_write_keeps_the_guard_state(bench, tmp_path, monkeypatch):
+    diverging(bench, "factor = 1.2\nshrink = 0.5\n")
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    while True:  # up to the trial before the first divergence
+        log = bench.trial(f"t{Experiment(bench.exp).trials + 1}.csv")
+        copy = tmp_path / "probe"
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.copytree(bench.exp, copy)
+        assert cli("step", copy, log) == 0
+        if Experiment(copy).guard_events:
+            break
+        assert cli("step", bench.exp, log) == 0
+    expected = {k: v for k, v in listed(copy).items() if k != "state.json"}
+    done = Experiment(copy)
+    before, pristine = listed(bench.exp), snapshot(bench.exp)
+    trials = Experiment(bench.exp).trials
+    real_replace, calls = os.replace, {"n": 0, "kill": 0}
+
+    def replace(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == calls["kill"]:
+            raise Killed("replace")
+        return real_replace(*args, **kwargs)
+
+    for at in (1, 2, 3):  # the log, the next input, state.json: killed before each rename
+        calls.update(n=0, kill=at)
+        with monkeypatch.context() as patch:
+            patch.setattr(os, "replace", replace)
+            with pytest.raises(Killed):
+                cli("step", bench.exp, log)
+        exp = Experiment(bench.exp)
+        assert exp.trials == trials and listed(bench.exp) == before
+        assert exp.guard_events == [] and exp.step_scale == 1.0
+    assert cli("step", bench.exp, log) == 0  # repeated, to the same result
+    exp = Experiment(bench.exp)
+    assert {k: v for k, v in listed(bench.exp).items() if k != "state.json"} == expected
+    assert exp.step_scale == done.step_scale == 0.5
+    assert [e["trial"] for e in exp.guard_events] == [trials + 1]
+    assert set(pristine) <= set(snapshot(bench.exp))
+
+
+def test_guard_fallback_with_a_warm_started_law_reproduces_run_trials(bench):
+    """A warm-started law rebuilt each step, replayed the updates as made (from the best trial)."""
+    true = import_object(f"{bench.module}:model", "factory", bench.folder)(scale=3.0, dt=DT)
+    bench.plant = LinearPlant(true)
+    law = 'name = "constrained_norm_optimal"\nQ = 100.0\nR = 0.01\nu_max = 2.0\n'
+    bench.write(law, "[guard]\nfactor = 1.2")
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    trials = 5
+    for _ in range(trials):
+        assert cli("step", bench.exp, bench.trial()) == 0
+    hyper = tomllib.loads(law)
+    expected = run_trials(
+        bench.plant,
+        make_law(hyper.pop("name"), bench.model, **hyper),
+        bench.reference,
+        trials + 1,
+        guard=DivergenceGuard(factor=1.2),
+    )
+    assert expected.metadata["guard_events"] == [2]
+    exp = Experiment(bench.exp)
+    inputs = np.stack([exp.input(k) for k in range(1, trials + 2)])
+    np.testing.assert_allclose(inputs, expected.inputs, rtol=1e-7, atol=1e-9)
+    assert [u.get("base_trial") for u in exp.updates] == [1, 1, 3, 4, 5]
