@@ -89,7 +89,6 @@ class HummingbirdParams:
             "Ixx",
             "Iyy",
             "Izz",
-            "Jp",
             "mass",
             "arm_length",
             "thrust_coeff",
@@ -103,6 +102,8 @@ class HummingbirdParams:
                 raise ParameterError(
                     f"HummingbirdParams.{name}: expected a positive number, got {value!r}"
                 )
+        if not (np.isfinite(self.Jp) and self.Jp >= 0):  # 0 switches the gyroscopic terms off
+            raise ParameterError(f"HummingbirdParams.Jp: expected a number ≥ 0, got {self.Jp!r}")
         if self.omega_min >= self.omega_max:
             raise ParameterError(
                 f"HummingbirdParams: expected omega_min < omega_max, got "

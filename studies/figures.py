@@ -43,6 +43,8 @@ def write_figures(result: StudyResult, out: Path) -> list[Path]:
 def write_convergence(result: StudyResult, traj: str, path: Path) -> Path:
     """Error norm per channel against trial for every law, PID as a dashed line."""
     plt = _pyplot()
+    from matplotlib.ticker import MaxNLocator
+
     laws = result.laws[traj]
     pid_norms = result.pid[traj].channel_error_norms[0]
     names = result.pid[traj].output_names
@@ -54,6 +56,7 @@ def write_convergence(result: StudyResult, traj: str, path: Path) -> Path:
         ax.axhline(pid_norms[i], ls="--", color="k", lw=1, label="PID")
         ax.set_title(names[i])
         ax.set_xlabel("trial")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("‖e‖₂ (rad)")
     axes[0].legend(fontsize="x-small")

@@ -3,11 +3,11 @@
 On the paper's step (Trajectory II, 0 → 10° on roll and pitch), aggressive
 learning asks the rotors for more than they can give. The study runs two
 unconstrained laws (gradient, norm-optimal) and two constrained ones
-(norm-optimal as a QP, projected gradient) that bound the *commanded* rotor
-speeds to ``[Ω_min, Ω_max]`` (optionally with a margin) through the
-corrected eq 14, and reports per trial: the error norm, the samples where
-the rotors clipped the command, and how far the commanded speeds went past
-a limit (negative: the closest they came).
+(norm-optimal as a QP, projected gradient) that bound the *predicted*
+commanded rotor speeds of the next trial to ``[Ω_min, Ω_max]`` (optionally
+with a margin) through the corrected eq 14, and reports per trial: the error
+norm, the samples where the rotors clipped the command, and how far the
+commanded speeds went past a limit (negative: the closest they came).
 
 The bench and every value are those of :mod:`ilc_opt.studies.bench`; the
 reference is not shaped to make any law look good.

@@ -76,7 +76,7 @@ def test_thrust_follows_mass_and_can_be_set():
 
 @pytest.mark.parametrize(
     "change",
-    [{"Ixx": -1.0}, {"Jp": 0.0}, {"mass": np.nan}, {"omega_min": 1000.0, "omega_max": 900.0}],
+    [{"Ixx": -1.0}, {"Jp": -1e-6}, {"mass": np.nan}, {"omega_min": 1000.0, "omega_max": 900.0}],
 )
 def test_invalid_parameters_raise(change):
     with pytest.raises(ParameterError):

@@ -28,7 +28,12 @@ class ConstrainedNormOptimalILC(QPLaw):
 
     Without active constraints this is :class:`~ilc_opt.NormOptimalILC`.
     Every prediction starts from the last measured trial (``y_k``, ``s_k``),
-    so model error in the free response does not accumulate. The QP is sparse:
+    so model error in the free response does not accumulate. The constraints
+    hold on the model's prediction of the next trial; under model error the
+    measured signals can pass the bounds by the prediction error (on the
+    Hummingbird step, rotor commands passed a limit by up to 318 rad/s in the
+    second trial, shrinking as learning went on): tighten the bounds by a
+    margin where that matters. The QP is sparse:
     the states of each model over the trial are variables, tied to ``Δu`` by
     the dynamics as equality constraints (O(N) non-zeros, no dense ``G``), and
     the solver is warm-started from the previous trial's solution. On the
