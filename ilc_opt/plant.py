@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -101,6 +103,12 @@ class SimulatedPlant:
         integrator of that channel is held (anti-windup).
     substeps : int
         RK4 sub-steps per sample.
+    jit : bool, optional
+        Compile the trial to C with the system's C compiler (CasADi's JIT):
+        about 4× faster per trial for some 0.4 s once. ``None`` (default)
+        does so when a C compiler (``cc``/``gcc``) is on the PATH and the
+        environment variable ``ILC_OPT_JIT`` is not ``0``; a failed compile
+        falls back to CasADi's interpreter (``self.jit`` says which ran).
     """
 
     def __init__(
@@ -114,6 +122,7 @@ class SimulatedPlant:
         ilc_input: IlcInput = "feedforward",
         actuator: ca.Function | None = None,
         substeps: int = 4,
+        jit: bool | None = None,
     ) -> None:
         if not model.n_inputs == model.n_outputs == pid.channels:
             raise DimensionError(
@@ -141,6 +150,11 @@ class SimulatedPlant:
         )
         self.output_names = model.output_names
         self.substeps = positive_int(substeps, "substeps")
+        if jit is None:
+            jit = os.environ.get("ILC_OPT_JIT", "1") != "0" and any(
+                shutil.which(c) for c in ("cc", "gcc")
+            )
+        self._want_jit = bool(jit)
         self._signal_names, self._trial = self._compile(actuator, self.substeps)
         self._actuator_jacobian = None
         if actuator is not None:
@@ -185,7 +199,20 @@ class SimulatedPlant:
         y_next = self.model._h(x_next, p)
         outs = [X_next, y_next, u_pid, u_total, u_applied, *extras]
         step = ca.Function("closed_loop_step", [X, s, v], outs)
-        return names, step.mapaccum("trial", self.N)
+        trial = step.mapaccum("trial", self.N)
+        self.jit = False
+        if self._want_jit:
+            try:
+                jitted = ca.Function(
+                    "trial_jit",
+                    trial.mx_in(),
+                    trial.call(trial.mx_in()),
+                    {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}},
+                )
+                trial, self.jit = jitted, True
+            except RuntimeError:  # no working compiler or headers: interpret
+                pass
+        return names, trial
 
     def run(self, u: Any) -> TrialData:
         """Run one trial with ILC signal ``u`` shaped ``(p, N)``.

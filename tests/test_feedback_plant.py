@@ -401,3 +401,16 @@ def test_linear_plant_validation(mimo_model):
         LinearPlant(mimo_model, offset=np.zeros((3, 10)))
     with pytest.raises(ModelError, match="discrete"):
         LinearPlant(LinearModel([[0.0]], [[1.0]], [[1.0]]))
+
+
+def test_compiled_and_interpreted_trials_agree(hb_model, hb_pid):
+    """The C-compiled trial (CasADi JIT) computes what the interpreter does."""
+    ref = 0.1 * np.ones((3, 50))
+    u = 1e-3 * np.sin(np.linspace(0, 3, 50))[None] * np.ones((3, 1))
+    plain = SimulatedPlant(hb_model, hb_pid, ref, jit=False)
+    assert plain.jit is False
+    compiled = SimulatedPlant(hb_model, hb_pid, ref, jit=True)
+    a, b = plain.run(u), compiled.run(u)
+    np.testing.assert_allclose(b.y, a.y, rtol=1e-12, atol=1e-15)
+    for name in a.signals:
+        np.testing.assert_allclose(b.signals[name], a.signals[name], rtol=1e-12, atol=1e-15)
