@@ -17,7 +17,7 @@ from ._checks import per_channel, positive_float, positive_int
 from .errors import DimensionError, ModelError, ParameterError
 from .linear import LinearModel
 
-__all__ = ["PID", "closed_loop"]
+__all__ = ["PID", "closed_loop", "ilc_signal_names"]
 
 IlcInput = Literal["feedforward", "reference"]
 LoopOutput = Literal["y", "u_total"]
@@ -212,6 +212,28 @@ class PID:
         return {k: np.asarray(M) for k, M in zip(keys, jac(*zeros), strict=True)}
 
 
+def ilc_signal_names(
+    ilc_input: str, input_names: tuple[str, ...], output_names: tuple[str, ...]
+) -> tuple[str, ...]:
+    """Check ``ilc_input`` and name the ILC signal's channels after the loop's.
+
+    ``"feedforward"`` adds to the plant inputs (``tau_phi_ff``, ...);
+    ``"reference"`` shifts the setpoints of the outputs (``phi_shift``, ...).
+
+    Parameters
+    ----------
+    ilc_input : {"feedforward", "reference"}
+        Where the ILC signal enters the loop.
+    input_names, output_names : tuple of str
+        The plant's channel names.
+    """
+    if ilc_input == "feedforward":
+        return tuple(f"{name}_ff" for name in input_names)
+    if ilc_input == "reference":
+        return tuple(f"{name}_shift" for name in output_names)
+    raise ParameterError(f"ilc_input: expected 'feedforward' or 'reference', got {ilc_input!r}")
+
+
 def _blocks(rows: list[list[np.ndarray]]) -> np.ndarray:
     """``np.block`` for matrices that may be stacked per sample ``(T, r, c)``."""
     T = next((M.shape[0] for row in rows for M in row if M.ndim == 3), None)
@@ -267,8 +289,7 @@ def closed_loop(
         )
     if not np.isclose(plant.dt, pid.dt, rtol=1e-9, atol=0):
         raise ModelError(f"closed_loop: plant dt={plant.dt} but PID dt={pid.dt}")
-    if ilc_input not in ("feedforward", "reference"):
-        raise ParameterError(f"ilc_input: expected 'feedforward' or 'reference', got {ilc_input!r}")
+    v_names = ilc_signal_names(ilc_input, plant.input_names, plant.output_names)
     if output not in ("y", "u_total"):
         raise ParameterError(f"output: expected 'y' or 'u_total', got {output!r}")
     K = pid.matrices()
@@ -286,11 +307,6 @@ def closed_loop(
         D_set = K["Ds"]
         D_ilc = np.eye(c) if ilc_input == "feedforward" else K["Ds"]
         out_names = tuple(f"{name}_total" for name in plant.input_names)
-    v_names = (
-        tuple(f"{name}_ff" for name in plant.input_names)
-        if ilc_input == "feedforward"
-        else tuple(f"{name}_shift" for name in plant.output_names)
-    )
     B, D, in_names = B_ilc, D_ilc, v_names
     if include_setpoint:
         B, D = _blocks([[B_ilc, B_set]]), _blocks([[D_ilc, D_set]])

@@ -18,8 +18,8 @@ import casadi as ca
 import numpy as np
 
 from ._checks import as_signal, as_vector, positive_int
-from .errors import DimensionError, ModelError, ParameterError
-from .feedback import PID, IlcInput, LoopOutput, closed_loop
+from .errors import DimensionError, ModelError
+from .feedback import PID, IlcInput, LoopOutput, closed_loop, ilc_signal_names
 from .lifted import LiftedOperator
 from .linear import LinearModel
 from .model import Model
@@ -129,10 +129,7 @@ class SimulatedPlant:
                 f"SimulatedPlant: expected a model with {pid.channels} inputs and outputs "
                 f"(one per PID loop), got m={model.n_inputs}, p={model.n_outputs}"
             )
-        if ilc_input not in ("feedforward", "reference"):
-            raise ParameterError(
-                f"ilc_input: expected 'feedforward' or 'reference', got {ilc_input!r}"
-            )
+        self.input_names = ilc_signal_names(ilc_input, model.input_names, model.output_names)
         self.model, self.pid, self.ilc_input = model, pid, ilc_input
         self.dt = pid.dt
         self.reference = as_signal(reference, model.n_outputs, None, "reference")
@@ -143,11 +140,6 @@ class SimulatedPlant:
         )
         self.n_inputs = self.n_outputs = model.n_outputs
         self.relative_degree = 1  # outputs y(1) ... y(N); checked in linear_model()
-        self.input_names = (
-            tuple(f"{n}_ff" for n in model.input_names)
-            if ilc_input == "feedforward"
-            else tuple(f"{n}_shift" for n in model.output_names)
-        )
         self.output_names = model.output_names
         self.substeps = positive_int(substeps, "substeps")
         if jit is None:
