@@ -29,8 +29,10 @@ Trial 1 runs with zero ILC input, so it *is* the PID baseline.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -259,6 +261,22 @@ def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
                 lines.append(f"  {label:<26}{k:>6}{_cells(row)}{sat[k - 1]:>6d}")
         lines.append("")
     return "\n".join(lines)
+
+
+def write_results(out: Path, doc: dict) -> Path:
+    """Write a study's JSON document to ``out/results.json`` (creating ``out``).
+
+    Parameters
+    ----------
+    out : Path
+        The study's output folder.
+    doc : dict
+        The JSON-serialisable results.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    path.write_text(json.dumps(doc, indent=2) + "\n")
+    return path
 
 
 def _floats(values: np.ndarray) -> list[float | None]:

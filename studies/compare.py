@@ -11,12 +11,11 @@ convergence figure with all laws and ``results.json`` in the schema of
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .bench import LAW_NAMES, StudyResult, results_dict, run_laws, table
+from .bench import LAW_NAMES, StudyResult, results_dict, run_laws, table, write_results
 
 __all__ = ["COMMAND", "run_compare"]
 
@@ -32,10 +31,7 @@ def write_outputs(result: StudyResult, out: Path) -> list[Path]:
     """``results.json`` and the convergence figure under ``out``."""
     from .figures import write_convergence
 
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "results.json"
-    path.write_text(json.dumps(results_dict(result), indent=2) + "\n")
-    written = [path]
+    written = [write_results(out, results_dict(result))]
     for traj in result.laws:
         written.append(write_convergence(result, traj, out / f"convergence_{traj}.png"))
     return written

@@ -43,7 +43,6 @@ the first samples.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -55,7 +54,7 @@ from ilc_opt import History, NormOptimalILC, run_trials
 from ilc_opt.cli import Command
 from ilc_opt.laws.custom_cost import CustomCostILC
 
-from .bench import PaperSetup, bench
+from .bench import PaperSetup, bench, write_results
 
 __all__ = [
     "COMMAND",
@@ -251,9 +250,7 @@ def write_outputs(
     from matplotlib.ticker import MaxNLocator
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = [out / "results.json"]
-    written[0].write_text(json.dumps(results_dict(histories, weights), indent=2) + "\n")
+    written = [write_results(out, results_dict(histories, weights))]
 
     first = next(iter(histories.values()))
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), layout="constrained", sharey=True)

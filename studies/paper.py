@@ -11,7 +11,6 @@ and end at least ten times below PID by trial 16.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from ilc_opt.cli import Command
@@ -24,6 +23,7 @@ from .bench import (
     run_laws,
     saturation_fraction,
     table,
+    write_results,
 )
 
 __all__ = [
@@ -52,10 +52,7 @@ def write_outputs(result: StudyResult, out: Path) -> list[Path]:
     """Write ``results.json``, the histories and the figures under ``out``."""
     from .figures import write_figures
 
-    out.mkdir(parents=True, exist_ok=True)
-    written = [out / "results.json"]
-    doc = results_dict(result, laws_for_claims=PAPER_LAWS)
-    written[0].write_text(json.dumps(doc, indent=2) + "\n")
+    written = [write_results(out, results_dict(result, laws_for_claims=PAPER_LAWS))]
     for traj, laws in result.laws.items():
         for law, hist in laws.items():
             written.append(hist.save(out / f"history_{traj}_{law}.npz"))

@@ -14,7 +14,6 @@ only the sinusoid's amplitude changes.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -30,7 +29,7 @@ from ilc_opt.cli import Command
 from ilc_opt.laws.relinearized import RelinearizedLaw
 from ilc_opt.models.hummingbird import rotor_speed_limits
 
-from .bench import PaperSetup, bench, saturated_samples
+from .bench import PaperSetup, bench, saturated_samples, write_results
 
 __all__ = ["COMMAND", "run_relinearization"]
 
@@ -120,10 +119,7 @@ def _run(args: argparse.Namespace) -> int:
         }
         for a, runs in result.items()
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "results.json"
-    path.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {path}")
+    print(f"wrote {write_results(args.out, doc)}")
     return 0
 
 

@@ -61,7 +61,6 @@ from the base seed and its index, so results do not depend on the executor.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass, replace
@@ -82,7 +81,7 @@ from ilc_opt.models.hummingbird import (
 )
 from ilc_opt.plant import TrialData
 
-from .bench import LAW_NAMES, PaperSetup, _NoLearning, bench, make_law
+from .bench import LAW_NAMES, PaperSetup, _NoLearning, bench, make_law, write_results
 from .montecarlo import map_seeded
 
 __all__ = [
@@ -701,10 +700,7 @@ def _run(args: argparse.Namespace) -> int:
             args.samples, args.laws, trials=args.trials, base_seed=args.seed, setup=setup
         )
         print(sweep_table(doc["sweep"]))
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "results.json"
-    path.write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"wrote {path}")
+    print(f"wrote {write_results(args.out, doc)}")
     return 0
 
 

@@ -16,7 +16,6 @@ reference is not shaped to make any law look good.
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +31,7 @@ from .bench import (
     results_dict,
     run_laws,
     saturated_samples,
+    write_results,
 )
 
 __all__ = ["COMMAND", "CONSTRAINED", "UNCONSTRAINED", "claims", "limit_excess", "run_rotor_limits"]
@@ -115,8 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     for law, hist in result.laws[traj].items():
         doc["trajectories"][traj]["laws"][law]["limit_excess"] = limit_excess(hist).tolist()
     doc["claims"] = claims(result)
-    path = args.out / "results.json"
-    path.write_text(json.dumps(doc, indent=2) + "\n")
+    path = write_results(args.out, doc)
     for p in [path, *write_figures(result, args.out)]:
         print(f"wrote {p}")
     return 0
