@@ -117,33 +117,6 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     return blocks.transpose(0, 2, 1, 3).reshape(N * p, N * m)
 
 
-def markov_fast(model: LinearModel, count: int) -> np.ndarray:
-    """``h_0 ... h_(count-1)`` of a constant model by doubling, ``(count, p, m)``.
-
-    ``[A^0 B, ..., A^(2k-1) B]`` is ``[A^0 B, ..., A^(k-1) B]`` followed by
-    ``A^k`` times itself, so ``log₂(count)`` vectorised products replace a
-    Python loop over the samples.
-
-    Parameters
-    ----------
-    model : LinearModel
-        Discrete and time-invariant.
-    count : int
-        How many parameters.
-    """
-    model._require_lti("markov_fast")
-    A, B, C, D = model.A, model.B, model.C, model.D
-    P = B[None]  # A^k B for k = 0 .. len(P) - 1
-    Ak = A
-    while len(P) < count - 1:
-        P = np.concatenate([P, np.einsum("ab,kbm->kam", Ak, P)])
-        Ak = Ak @ Ak
-    h = np.empty((count, model.n_outputs, model.n_inputs))
-    h[0] = D
-    h[1:] = np.einsum("pn,knm->kpm", C, P[: count - 1])
-    return h
-
-
 class _Convolution:
     """``y(i) = Σ_{j ≤ i} g_(i-j) v(j)`` and its transpose, by real FFTs."""
 
@@ -203,7 +176,9 @@ class LiftedOperator:
         self.method = method
         self._ltv = _ltv.TimeVaryingLifted(model, self.N, r) if model.is_time_varying else None
         self._fft = (
-            _Convolution(markov_fast(model, r + self.N)[r:], self.N) if method == "fft" else None
+            _Convolution(model.markov_parameters(r + self.N)[r:], self.N)
+            if method == "fft"
+            else None
         )
         if self._ltv is not None:
             return

@@ -311,12 +311,15 @@ class LinearModel:
         """
         count = positive_int(count, "count")
         self._require_lti("markov_parameters")
+        # By doubling: [A^0 B ... A^(2k-1) B] is [A^0 B ... A^(k-1) B] followed by A^k
+        # times itself, so log₂(count) vectorised products replace a loop over samples.
+        P, Ak = self._B[None], self._A  # A^k B for k = 0 .. len(P) - 1
+        while len(P) < count - 1:
+            P = np.concatenate([P, np.einsum("ab,kbm->kam", Ak, P)])
+            Ak = Ak @ Ak
         out = np.empty((count, self.n_outputs, self.n_inputs))
         out[0] = self._D
-        AkB = self._B
-        for k in range(1, count):
-            out[k] = self._C @ AkB
-            AkB = self._A @ AkB
+        out[1:] = np.einsum("pn,knm->kpm", self._C, P[: count - 1])
         return out
 
     @property

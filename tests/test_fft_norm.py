@@ -7,7 +7,7 @@ import pytest
 
 import ilc_opt as io
 from ilc_opt import lifted_matrix, to_lifted
-from ilc_opt.lifted import hinf_norm, markov_fast
+from ilc_opt.lifted import hinf_norm
 
 
 @pytest.mark.parametrize("r", [0, 1, 2])
@@ -31,9 +31,15 @@ def test_auto_picks_fft_for_constant_models_only(make_model, rng):
         io.LiftedOperator(model, 10, method="dense")
 
 
-def test_markov_by_doubling_equals_the_loop(make_model):
+def test_markov_parameters_by_doubling_equal_a_plain_loop(make_model):
     model = make_model(n=4, m=2, p=3, relative_degree=0)
-    np.testing.assert_allclose(markov_fast(model, 37), model.markov_parameters(37), atol=1e-12)
+    A, B, C, D = model.A, model.B, model.C, model.D
+    loop, AkB = [D], B
+    for _ in range(36):  # h_k = C A^(k-1) B by a plain loop
+        loop.append(C @ AkB)
+        AkB = A @ AkB
+    np.testing.assert_allclose(model.markov_parameters(37), np.array(loop), atol=1e-12)
+    np.testing.assert_allclose(model.markov_parameters(1), D[None], atol=0)
 
 
 def test_hinf_norm_bounds_sigma_and_is_approached_by_long_trials(make_model):
