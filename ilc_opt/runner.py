@@ -348,6 +348,18 @@ def run_trials(
         law.check_initial(u)  # constraint sets that cannot be met: before any trial
     inputs, outputs, logs, updates = [], [], [], []
     best, scale, events, scales, stopped = None, 1.0, [], [], None
+
+    def finish() -> History:
+        """The trials so far as a History, with the guard's record, saved if asked."""
+        history = _history(plant, law, reference, inputs, outputs, logs, updates)
+        if guard is not None:
+            history.metadata.update(guard_events=events, step_scales=scales)
+            if stopped is not None:
+                history.metadata["stopped"] = stopped
+        if save_to is not None:
+            history.save(save_to)
+        return history
+
     for k in range(1, trials + 1):
         data = plant.run(u)
         y = np.asarray(data.y, dtype=float)
@@ -379,25 +391,13 @@ def run_trials(
             result = law.update(base[0], base[1], y=base[2], signals=base[3])
             check_finite(result.u, f"next input after trial {k} ({law.name})")
         except ILCError as exc:
-            history = _history(plant, law, reference, inputs, outputs, logs, updates)
-            if guard is not None:
-                history.metadata.update(guard_events=events, step_scales=scales)
-            if save_to is not None:
-                history.save(save_to)
-            exc.history, exc.trial = history, k
+            exc.history, exc.trial = finish(), k
             exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
             raise
         u = base[0] + scale * (np.asarray(result.u, dtype=float) - base[0])
         updates.append(result)
         scales.append(scale)
-    history = _history(plant, law, reference, inputs, outputs, logs, updates)
-    if guard is not None:
-        history.metadata.update(guard_events=events, step_scales=scales)
-        if stopped is not None:
-            history.metadata["stopped"] = stopped
-    if save_to is not None:
-        history.save(save_to)
-    return history
+    return finish()
 
 
 def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
