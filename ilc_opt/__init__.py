@@ -1,92 +1,94 @@
 """ilc-opt: optimisation-centric iterative learning control on CasADi.
 
 The public names are re-exported here; each lives in a small module named
-for what it holds (see docs/conventions.md).
+for what it holds (see docs/conventions.md). They are imported on first use
+(PEP 562), so ``import ilc_opt`` and a command such as ``ilc-opt step`` start
+without loading CasADi, NumPy or SciPy: a step takes its store's lock first.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"  # first: submodules read it
 
-from .constraints import ConstraintSet, SignalConstraint
-from .csvio import read_signals, write_signals
-from .errors import (
-    CSVFormatError,
-    DimensionError,
-    ExperimentError,
-    FileFormatError,
-    ILCError,
-    InfeasibleError,
-    ModelError,
-    NonFiniteError,
-    ParameterError,
-    SolverError,
-    StepSizeError,
-)
-from .experiment import Experiment
-from .feedback import PID, closed_loop
-from .guard import DivergenceGuard
-from .laws import (
-    ConstrainedNormOptimalILC,
-    CustomCostILC,
-    GradientILC,
-    NormOptimalILC,
-    OptimalGainGradientILC,
-    ProjectedGradientILC,
-    PTypeILC,
-    QFiltered,
-    RelinearizedLaw,
-    UpdateLaw,
-    UpdateResult,
-    make_law,
-)
-from .lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
-from .linear import LinearModel
-from .model import Model, Trajectory
-from .plant import LinearPlant, Plant, SimulatedPlant, TrialData
-from .runner import History, run_trials
+#: Public name -> the module (of this package) that defines it.
+_EXPORTS = {
+    # .constraints
+    "ConstraintSet": "constraints",
+    "SignalConstraint": "constraints",
+    # .csvio
+    "read_signals": "csvio",
+    "write_signals": "csvio",
+    # .errors
+    "CSVFormatError": "errors",
+    "DimensionError": "errors",
+    "ExperimentError": "errors",
+    "FileFormatError": "errors",
+    "ILCError": "errors",
+    "InfeasibleError": "errors",
+    "ModelError": "errors",
+    "NonFiniteError": "errors",
+    "ParameterError": "errors",
+    "SolverError": "errors",
+    "StepSizeError": "errors",
+    # .experiment
+    "Experiment": "experiment",
+    # .feedback
+    "PID": "feedback",
+    "closed_loop": "feedback",
+    # .guard
+    "DivergenceGuard": "guard",
+    # .laws
+    "ConstrainedNormOptimalILC": "laws",
+    "CustomCostILC": "laws",
+    "GradientILC": "laws",
+    "NormOptimalILC": "laws",
+    "OptimalGainGradientILC": "laws",
+    "ProjectedGradientILC": "laws",
+    "PTypeILC": "laws",
+    "QFiltered": "laws",
+    "RelinearizedLaw": "laws",
+    "UpdateLaw": "laws",
+    "UpdateResult": "laws",
+    "make_law": "laws",
+    # .lifted
+    "LiftedOperator": "lifted",
+    "from_lifted": "lifted",
+    "lifted_matrix": "lifted",
+    "to_lifted": "lifted",
+    # .linear
+    "LinearModel": "linear",
+    # .model
+    "Model": "model",
+    "Trajectory": "model",
+    # .plant
+    "LinearPlant": "plant",
+    "Plant": "plant",
+    "SimulatedPlant": "plant",
+    "TrialData": "plant",
+    # .runner
+    "History": "runner",
+    "run_trials": "runner",
+}
 
-__all__ = [
-    "PID",
-    "CSVFormatError",
-    "ConstrainedNormOptimalILC",
-    "ConstraintSet",
-    "CustomCostILC",
-    "DimensionError",
-    "DivergenceGuard",
-    "Experiment",
-    "ExperimentError",
-    "FileFormatError",
-    "GradientILC",
-    "History",
-    "ILCError",
-    "InfeasibleError",
-    "LiftedOperator",
-    "LinearModel",
-    "LinearPlant",
-    "Model",
-    "ModelError",
-    "NonFiniteError",
-    "NormOptimalILC",
-    "OptimalGainGradientILC",
-    "PTypeILC",
-    "ParameterError",
-    "Plant",
-    "ProjectedGradientILC",
-    "QFiltered",
-    "RelinearizedLaw",
-    "SignalConstraint",
-    "SimulatedPlant",
-    "SolverError",
-    "StepSizeError",
-    "Trajectory",
-    "TrialData",
-    "UpdateLaw",
-    "UpdateResult",
-    "closed_loop",
-    "from_lifted",
-    "lifted_matrix",
-    "make_law",
-    "read_signals",
-    "run_trials",
-    "to_lifted",
-    "write_signals",
-]
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name (or a submodule) on first use."""
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    try:
+        return importlib.import_module(f".{name}", __name__)
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__name__}.{name}":
+            raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
