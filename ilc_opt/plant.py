@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -105,10 +106,13 @@ class SimulatedPlant:
         RK4 sub-steps per sample.
     jit : bool, optional
         Compile the trial to C with the system's C compiler (CasADi's JIT):
-        about 4× faster per trial for some 0.4 s once. ``None`` (default)
-        does so when a C compiler (``cc``/``gcc``) is on the PATH and the
-        environment variable ``ILC_OPT_JIT`` is not ``0``; a failed compile
-        falls back to CasADi's interpreter (``self.jit`` says which ran).
+        about 4× faster per trial for some 0.4 s once, paid by the first
+        :meth:`run` (a plant built only for :meth:`linear_model` compiles
+        nothing). ``None`` (default) does so when a C compiler (``cc``/``gcc``)
+        is on the PATH and the environment variable ``ILC_OPT_JIT`` is not
+        ``0``; a failed compile falls back to CasADi's interpreter (``jit``
+        says which runs). The compiler's files live in a temporary folder,
+        removed once the compiled code is loaded.
     """
 
     def __init__(
@@ -146,7 +150,7 @@ class SimulatedPlant:
             jit = os.environ.get("ILC_OPT_JIT", "1") != "0" and any(
                 shutil.which(c) for c in ("cc", "gcc")
             )
-        self._want_jit = bool(jit)
+        self._want_jit, self._jit = bool(jit), None  # compiled on the first run (see jit)
         self._signal_names, self._trial = self._compile(actuator, self.substeps)
         self._actuator_jacobian = None
         if actuator is not None:
@@ -191,20 +195,20 @@ class SimulatedPlant:
         y_next = self.model._h(x_next, p)
         outs = [X_next, y_next, u_pid, u_total, u_applied, *extras]
         step = ca.Function("closed_loop_step", [X, s, v], outs)
-        trial = step.mapaccum("trial", self.N)
-        self.jit = False
-        if self._want_jit:
-            try:
-                jitted = ca.Function(
-                    "trial_jit",
-                    trial.mx_in(),
-                    trial.call(trial.mx_in()),
-                    {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"]}},
-                )
-                trial, self.jit = jitted, True
-            except RuntimeError:  # no working compiler or headers: interpret
-                pass
-        return names, trial
+        return names, step.mapaccum("trial", self.N)
+
+    @property
+    def jit(self) -> bool:
+        """Whether trials run compiled to C (compiling now, once, if asked and not yet done)."""
+        if self._jit is None:
+            self._jit = False
+            if self._want_jit:
+                with tempfile.TemporaryDirectory(prefix="ilc_opt_jit_") as folder:
+                    try:  # every file in `folder`, none in the working directory
+                        self._trial, self._jit = _compiled(self._trial, folder), True
+                    except RuntimeError:  # no working compiler or headers: interpret
+                        pass
+        return self._jit
 
     def run(self, u: Any) -> TrialData:
         """Run one trial with ILC signal ``u`` shaped ``(p, N)``.
@@ -226,6 +230,7 @@ class SimulatedPlant:
             ``x(1) ... x(N)``).
         """
         v = as_signal(u, self.n_inputs, self.N, "u")
+        self.jit  # noqa: B018 - compiles the trial on the first run
         n = self.model.n_states
         y0 = self.model.output(self.x0)
         X0 = np.concatenate([self.x0, self.pid.initial_state(y0)])
@@ -331,6 +336,24 @@ class SimulatedPlant:
             output_names=lin.output_names,
         )
         return closed_loop(lin, self.pid, ilc_input=self.ilc_input, output=output)
+
+
+def _compiled(trial: ca.Function, folder: str) -> ca.Function:
+    """``trial`` compiled by CasADi's shell JIT with every file in ``folder`` (left to the caller).
+
+    CasADi writes the C source ``jit_tmp*.c`` and the objects
+    ``tmp_casadi_compiler_shell*.o/.so`` to its ``directory`` option (the
+    working directory by default); its own clean-up is off because the
+    caller removes ``folder`` whole, the loaded library staying in memory.
+    """
+    options = {"flags": ["-O2"], "directory": os.path.join(folder, ""), "cleanup": False}
+    inputs = trial.mx_in()
+    return ca.Function(
+        "trial_jit",
+        inputs,
+        trial.call(inputs),
+        {"jit": True, "compiler": "shell", "jit_cleanup": False, "jit_options": options},
+    )
 
 
 class LinearPlant:
