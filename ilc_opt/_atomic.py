@@ -1,4 +1,4 @@
-"""Atomic file writes: a file is either its old content or its new content, never half of each.
+"""Safe file I/O: atomic writes (old content or new, never half of each) and bounded reads.
 
 The data go to a temporary file in the target's folder (so the rename stays on
 one file system), are flushed and ``fsync``-ed, and the temporary file is
@@ -6,7 +6,11 @@ renamed over the target with :func:`os.replace` (atomic on POSIX and Windows).
 On POSIX the folder is ``fsync``-ed too, so that the rename itself survives a
 power cut. A process killed at any point leaves the target untouched or
 complete; at worst a temporary file ``.NAME.XXXXXXXX.tmp`` remains, which
-:func:`remove_temporaries` deletes.
+:func:`remove_temporaries` deletes for the writer that owns the target.
+
+:func:`read_bounded` reads a file only when it is a regular file no larger
+than a limit: a FIFO, a device (``/dev/zero``) or a huge file is refused from
+its ``fstat``, before any byte is read, in constant memory.
 """
 
 from __future__ import annotations
@@ -15,9 +19,13 @@ import contextlib
 import os
 import re
 import secrets
+import stat
+from collections.abc import Iterable
 from pathlib import Path
 
-__all__ = ["TEMP_SUFFIX", "fsync_dir", "remove_temporaries", "write_atomic"]
+from .errors import FileFormatError
+
+__all__ = ["TEMP_SUFFIX", "fsync_dir", "read_bounded", "remove_temporaries", "write_atomic"]
 
 #: Suffix of the temporary files of :func:`write_atomic`.
 TEMP_SUFFIX = ".tmp"
@@ -83,23 +91,99 @@ def fsync_dir(folder: str | os.PathLike) -> None:
         os.close(fd)
 
 
-def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
+def remove_temporaries(
+    folder: str | os.PathLike, targets: Iterable[str] | None = None
+) -> list[Path]:
     """Delete the temporary files that :func:`write_atomic` left in ``folder`` when killed.
+
+    Only the caller knows whose temporaries are stale: pass ``targets`` so that
+    a writer removes the leftovers of its own files and never the temporary
+    file another process is writing right now (a figure beside a store).
 
     Parameters
     ----------
     folder : str or os.PathLike
         The folder to clean (not recursive).
+    targets : iterable of str, optional
+        Remove only the temporaries of these file names; all when ``None``
+        (a folder only one writer at a time writes to).
 
     Returns
     -------
     list of pathlib.Path
         The files removed.
     """
+    names = None if targets is None else {f".{name}." for name in targets}
     removed = []
     for entry in Path(folder).glob(f".*{TEMP_SUFFIX}"):
-        if _TEMP_NAME.fullmatch(entry.name) and entry.is_file():
+        mine = names is None or entry.name[: -len(TEMP_SUFFIX) - 8] in names
+        if mine and _TEMP_NAME.fullmatch(entry.name) and entry.is_file():
             with contextlib.suppress(OSError):
                 entry.unlink()
                 removed.append(entry)
     return removed
+
+
+def _kind(mode: int) -> str:
+    for test, name in (
+        (stat.S_ISDIR, "folder"),
+        (stat.S_ISFIFO, "FIFO (named pipe)"),
+        (stat.S_ISCHR, "character device"),
+        (stat.S_ISBLK, "block device"),
+        (stat.S_ISSOCK, "socket"),
+    ):
+        if test(mode):
+            return name
+    return "special file"  # pragma: no cover - every POSIX kind is named above
+
+
+def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") -> bytes:
+    """The bytes of ``path``, refused unless it is a regular file of at most ``max_bytes``.
+
+    The file is opened without blocking (a FIFO with no writer does not hang)
+    and checked with ``fstat`` before anything is read; a file that grows
+    past the limit while it is read is refused as well. Memory stays below
+    ``max_bytes`` plus one read buffer whatever the file is.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (symbolic links are followed).
+    max_bytes : int
+        The largest accepted size.
+    what : str
+        What the file is, for messages (``"the log"``).
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    FileFormatError
+        When ``path`` is not a regular file or is larger than ``max_bytes``.
+    OSError
+        When it cannot be opened or read (missing, no permission).
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    fd = os.open(path, flags)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise FileFormatError(
+                f"{path}: expected {what} as a regular file, got a {_kind(info.st_mode)}"
+            )
+        size = info.st_size
+        chunks, total = [], 0
+        while size <= max_bytes and (chunk := os.read(fd, min(1 << 20, max_bytes + 1 - total))):
+            chunks.append(chunk)
+            total += len(chunk)
+            size = max(size, total)  # a file that grows while it is read
+        if size > max_bytes:
+            raise FileFormatError(
+                f"{path}: expected {what} of at most {max_bytes} bytes, got {size} bytes"
+                f"{' or more' if size == total else ''}; refused"
+            )
+        return b"".join(chunks)
+    finally:
+        os.close(fd)

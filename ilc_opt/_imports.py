@@ -91,7 +91,7 @@ def import_object(reference: Any, key: str, folder: str | Path | None = None) ->
     with search_path(folder):
         try:
             module = importlib.import_module(module_name)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # user code: whatever it raises, even an exit
             where = "" if folder is None else f", searching {folder} first"
             raise ParameterError(
                 f"{key}: cannot import {module_name!r} for {reference!r}{where} "

@@ -16,35 +16,52 @@
     factor = 1.2                    # ‖e‖ > factor × the best so far counts as divergent
     shrink = 0.5                    # the step scale is multiplied by it at each divergence
     action = "fallback"             # or "stop"
+    [limits]                        # optional: the largest |value| a log may hold, per output
+    phi = 1.0                       # default: 1e6 × the reference's largest magnitude
 
 Paths are relative to the TOML file, and its folder is searched first when
 the factory (or a custom law's ``cost = "module:function"`` and
 ``constraints = "module:function"``) is imported, so the user's own module
-can sit next to it. Every problem (an unknown key, a factory that cannot be
-imported or returns something other than a discrete ``LinearModel``, a
-hyper-parameter the law does not take) raises an :class:`~ilc_opt.ILCError`
-whose one-line message names the file and the key.
+can sit next to it. The experiment keeps referring to that folder: every
+``step`` imports the modules from there again (and refuses them when they
+changed since ``init``, see :mod:`ilc_opt.experiment_setup`).
+
+Values are taken with the TOML type they are written in, never coerced:
+``dt``, the guard's ``factor`` and ``shrink``, the limits and a law's numeric
+hyper-parameters are numbers (``Q = "100"`` and ``Q = true`` are refused);
+the kind a hyper-parameter takes is read from the law's constructor (a
+boolean, string or table default or annotation; numbers or arrays of numbers
+otherwise). Every problem (an unknown key, a value of the wrong type, a
+factory that cannot be imported, raises, exits or returns something other
+than a discrete ``LinearModel``, a hyper-parameter the law does not take)
+raises an :class:`~ilc_opt.ILCError` whose one-line message names the file
+and the key.
 """
 
 from __future__ import annotations
 
 import datetime
+import inspect
+import math
 import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._checks import positive_float
+from ._atomic import read_bounded
 from ._imports import import_object, one_line, search_path
 from .errors import FileFormatError, ILCError, ModelError, ParameterError
 from .guard import DivergenceGuard
 from .laws.registry import CALLABLE_KEYS, LAWS, make_law
 from .linear import LinearModel
+from .store_checks import json_kind
 
 __all__ = ["ExperimentConfig", "read_config"]
 
-_TOP_KEYS = ("dt", "reference", "u0", "model", "law", "guard")
+#: Largest TOML file read (a configuration is a few hundred bytes).
+MAX_CONFIG_BYTES = 1 << 20
+_TOP_KEYS = ("dt", "reference", "u0", "model", "law", "guard", "limits")
 _MODEL_KEYS = ("factory", "kwargs")
 _GUARD_KEYS = ("factor", "shrink", "action")
 #: Hyper-parameters a bench experiment cannot set: signal constraints bound
@@ -82,6 +99,8 @@ class ExperimentConfig:
     guard : dict or None
         The ``[guard]`` table resolved (``factor``, ``shrink``, ``action``,
         defaults filled in), or ``None`` for no divergence guard.
+    limits : dict
+        The ``[limits]`` table: output name → largest accepted ``|y|`` in a log.
     """
 
     source: Path
@@ -94,6 +113,7 @@ class ExperimentConfig:
     law: str = ""
     hyper: dict[str, Any] = field(default_factory=dict)
     guard: dict[str, Any] | None = None
+    limits: dict[str, float] = field(default_factory=dict)
 
     def divergence_guard(self) -> DivergenceGuard | None:
         """The :class:`~ilc_opt.DivergenceGuard` of ``[guard]``, or ``None``."""
@@ -112,6 +132,7 @@ class ExperimentConfig:
             "law": self.law,
             "hyper": self.hyper,
             "guard": self.guard,
+            "limits": self.limits,
         }
 
     @classmethod
@@ -135,6 +156,7 @@ class ExperimentConfig:
                 law=str(data["law"]),
                 hyper=dict(data["hyper"]),
                 guard=None if data.get("guard") is None else dict(data["guard"]),
+                limits=dict(data.get("limits", {})),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"expected a saved experiment configuration ({exc!r})") from None
@@ -163,7 +185,7 @@ class ExperimentConfig:
         try:
             with search_path(self.folder):
                 model = factory(**self.kwargs)
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:  # the user's code: one line, whatever it raises
             raise ModelError(
                 f"{self.source}: [model] factory: {self.factory}(**kwargs) raised "
                 f"{type(exc).__name__}: {one_line(exc)}"
@@ -202,6 +224,11 @@ class ExperimentConfig:
                 return make_law(self.law, model, **hyper)
         except ILCError as exc:
             raise self._error(exc, "[law] ") from None
+        except (Exception, SystemExit) as exc:  # the user's code: one line, whatever it raises
+            raise ParameterError(
+                f"{self.source}: [law] building the law {self.law!r} raised "
+                f"{type(exc).__name__}: {one_line(exc)}"
+            ) from exc
 
 
 def _path(value: Any, key: str, folder: Path, source: Path) -> Path:
@@ -227,12 +254,81 @@ def _plain(value: Any, key: str, source: Path) -> None:
             _plain(v, f"{key}[{i}]", source)
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_numeric(value: Any) -> bool:
+    """A TOML number, or an array (of arrays ...) of numbers."""
+    if isinstance(value, list):
+        return bool(value) and all(_is_numeric(v) for v in value)
+    return _is_number(value)
+
+
+def _wrong_type(source: Path, key: str, expected: str, value: Any) -> ParameterError:
+    return ParameterError(
+        f"{source}: {key}: expected {expected}, got the {json_kind(value)} {value!r} "
+        f"(TOML values are not converted)"
+    )
+
+
+def _positive(value: Any, key: str, source: Path) -> float:
+    """A TOML number that is positive and finite (an integer or a float, not a string)."""
+    if not _is_number(value):
+        raise _wrong_type(source, key, "a positive number", value)
+    if not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"{source}: {key}: expected a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _hyper_kind(law: str, key: str) -> str:
+    """The TOML kind the hyper-parameter ``key`` of ``law`` takes, read from its constructor.
+
+    ``"string"`` for a reference ``"module:function"`` or a string default or
+    annotation, ``"boolean"`` and ``"table"`` likewise; ``"number"`` (a
+    number or an array of numbers) otherwise; ``""`` for a key the law does
+    not take (:func:`~ilc_opt.laws.make_law` names it).
+    """
+    if key in CALLABLE_KEYS.get(law, ()):
+        return "string"
+    param = inspect.signature(LAWS[law].__init__).parameters.get(key)
+    if param is None:
+        return ""
+    default, note = param.default, str(param.annotation)
+    if isinstance(default, bool) or note == "bool":
+        return "boolean"
+    if isinstance(default, str) or note == "str":
+        return "string"
+    if note.startswith(("dict", "Mapping")):
+        return "table"
+    return "number"
+
+
+_KINDS = {
+    "string": ("a string", lambda v: isinstance(v, str)),
+    "boolean": ("a boolean (true or false)", lambda v: isinstance(v, bool)),
+    "table": ("a table", lambda v: isinstance(v, dict)),
+    "number": ("a number or an array of numbers", _is_numeric),
+}
+
+
 def _unknown(table: dict[str, Any], allowed: tuple[str, ...], where: str, source: Path) -> None:
     for key in table:
         if key not in allowed:
             raise ParameterError(
                 f"{source}: {where}unknown key {key!r}; expected {', '.join(allowed)}"
             )
+
+
+def _load_toml(source: Path) -> dict[str, Any]:
+    """The parsed TOML file; a FIFO, a device or a file over 1 MiB is refused unread."""
+    try:
+        raw = read_bounded(source, MAX_CONFIG_BYTES, "a TOML configuration")
+        return tomllib.loads(raw.decode("utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"{source}: cannot read the config ({one_line(exc)})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise FileFormatError(f"{source}: expected TOML ({one_line(exc)})") from None
 
 
 def read_config(path: str | os.PathLike) -> ExperimentConfig:
@@ -254,28 +350,18 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
     Raises
     ------
     FileFormatError
-        When the file cannot be read or is not TOML.
+        When the file cannot be read (not a regular file, over 1 MiB) or is not TOML.
     ParameterError
         Naming the key, when a key is unknown, missing or of the wrong type.
     """
     source = Path(path).resolve()
-    try:
-        doc = tomllib.loads(source.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"{source}: cannot read the config ({one_line(exc)})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FileFormatError(f"{source}: expected TOML ({one_line(exc)})") from None
+    doc = _load_toml(source)
     folder = source.parent
     _unknown(doc, _TOP_KEYS, "", source)
     for key in ("dt", "reference", "model", "law"):
         if key not in doc:
             raise ParameterError(f"{source}: {key}: missing (expected keys {', '.join(_TOP_KEYS)})")
-    if isinstance(doc["dt"], bool):
-        raise ParameterError(f"{source}: dt: expected a positive number, got {doc['dt']!r}")
-    try:
-        dt = positive_float(doc["dt"], "dt")
-    except ParameterError as exc:
-        raise ParameterError(f"{source}: {exc}") from None
+    dt = _positive(doc["dt"], "dt", source)
     model, law = doc["model"], doc["law"]
     for key, table in (("model", model), ("law", law)):
         if not isinstance(table, dict):
@@ -301,6 +387,11 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
             )
     for key, value in hyper.items():
         _plain(value, f"[law] {key}", source)
+        kind = _hyper_kind(name, key)
+        if kind:
+            expected, test = _KINDS[kind]
+            if not test(value):
+                raise _wrong_type(source, f"[law] {key}", expected, value)
     guard = None if "guard" not in doc else _guard(doc["guard"], source)
     return ExperimentConfig(
         source=source,
@@ -313,7 +404,15 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
         law=name,
         hyper=hyper,
         guard=guard,
+        limits=_limits(doc.get("limits", {}), source),
     )
+
+
+def _limits(table: Any, source: Path) -> dict[str, float]:
+    """The ``[limits]`` table: output name → a positive number (names checked at init)."""
+    if not isinstance(table, dict):
+        raise ParameterError(f"{source}: limits: expected a table [limits], got {table!r}")
+    return {key: _positive(value, f"[limits] {key}", source) for key, value in table.items()}
 
 
 def _guard(table: Any, source: Path) -> dict[str, Any]:
@@ -321,6 +420,9 @@ def _guard(table: Any, source: Path) -> dict[str, Any]:
     if not isinstance(table, dict):
         raise ParameterError(f"{source}: guard: expected a table [guard], got {table!r}")
     _unknown(table, _GUARD_KEYS, "[guard] ", source)
+    for key in ("factor", "shrink"):
+        if key in table and not _is_number(table[key]):
+            raise _wrong_type(source, f"[guard] {key}", "a number", table[key])
     action = table.get("action", DivergenceGuard.action)
     if not isinstance(action, str):
         raise ParameterError(

@@ -14,10 +14,14 @@ A header row of channel names, then one row per sample (time-major rows)::
   any order; no other names. An optional column named ``time`` (seconds)
   may stand anywhere.
 - **Rows.** Exactly ``N`` rows, one per sample, one cell per header name.
-  Cells are decimal numbers (``-1.5``, ``2e-3``; surrounding spaces are
-  ignored). NaN, inf, empty and non-numeric cells, and blank lines between
+  Cells are decimal numbers in ASCII digits (``-1.5``, ``2e-3``; surrounding
+  spaces and tabs are ignored). NaN, inf, empty and non-numeric cells
+  (other digits, such as ``١٢`` or ``１``, included), and blank lines between
   rows, are refused; blank lines at the start and the end are ignored. The
   file is UTF-8 (a byte-order mark is accepted) and comma-separated.
+- **Size.** :func:`read_signals` reads regular files only (a FIFO or a
+  device is refused unread) and, when the number of samples is given, no
+  larger than :func:`max_csv_bytes` (:data:`CELL_BYTES` per cell).
 - **Time convention** (docs/conventions.md, paper eqs 18–20). With ``r`` the
   relative degree of the model and ``dt`` its sample time, row ``i``
   (``i = 0 ... N-1``, the first row after the header being ``i = 0``) is:
@@ -45,23 +49,52 @@ import csv
 import io
 import os
 import re
-from collections.abc import Sequence
+import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._atomic import write_atomic
+from ._atomic import read_bounded, write_atomic
 from ._checks import as_signal, positive_float
-from .errors import CSVFormatError, ParameterError
+from .errors import CSVFormatError, FileFormatError, ParameterError
 
-__all__ = ["TIME_COLUMN", "format_signals", "parse_signals", "read_signals", "write_signals"]
+__all__ = [
+    "CELL_BYTES",
+    "TIME_COLUMN",
+    "format_signals",
+    "max_csv_bytes",
+    "parse_signals",
+    "read_signals",
+    "write_signals",
+]
 
 #: Name of the optional time column, in seconds.
 TIME_COLUMN = "time"
+#: Bytes a cell may take, its separator included, in a file whose size is bounded
+#: (``repr`` of a float takes at most 24; loggers that pad or print more digits fit too).
+CELL_BYTES = 100
 
-_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
+_BLANKS = " \t"  # what surrounds a cell; not other Unicode spaces
+
+
+def max_csv_bytes(samples: int, columns: int) -> int:
+    """The largest size of a signal file of ``samples`` rows and ``columns`` cells per row.
+
+    ``64 KiB + samples · columns · CELL_BYTES``: the slack holds the header
+    and blank lines.
+
+    Parameters
+    ----------
+    samples : int
+        Rows after the header.
+    columns : int
+        Cells per row (the ``time`` column included).
+    """
+    return 65536 + int(samples) * int(columns) * CELL_BYTES
 
 
 def _fail(
@@ -95,6 +128,7 @@ def parse_signals(
     first_index: int = 0,
     time_tolerance: float = 0.01,
     source: str = "<csv>",
+    limits: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Parse CSV bytes in the layout of this module into a ``(channels, N)`` array.
 
@@ -118,6 +152,9 @@ def parse_signals(
         Largest accepted ``|t − (first_index + i)·dt|``, as a fraction of ``dt``.
     source : str
         The file's name, for messages.
+    limits : sequence of float, optional
+        Per channel (in the order of ``channels``), the largest accepted
+        ``|value|``; a cell beyond it is refused naming its row and column.
 
     Returns
     -------
@@ -126,7 +163,8 @@ def parse_signals(
     Raises
     ------
     CSVFormatError
-        When the content breaks the layout (see the module docstring).
+        When the content breaks the layout (see the module docstring) or a
+        value exceeds its limit.
     """
     channels = tuple(channels)
     first_index = _index(first_index)
@@ -149,7 +187,7 @@ def parse_signals(
     if not rows:
         raise _fail(source, "expected a header row of channel names, got an empty file")
     header_line, header = rows[0]
-    names = [name.strip() for name in header]
+    names = [name.strip(_BLANKS) for name in header]
     columns = _columns(names, channels, dt, source, header_line)
     body = rows[1:]
     if samples is not None and len(body) != samples:
@@ -165,21 +203,46 @@ def parse_signals(
                 source, f"expected {len(names)} cells (one per header name), got {len(row)}", line
             )
         for j, cell in enumerate(row):
-            values[j, i] = _number(cell.strip(), source, line, (names[j], j + 1))
+            values[j, i] = _number(cell.strip(_BLANKS), source, line, (names[j], j + 1))
     if TIME_COLUMN in names:
         j = names.index(TIME_COLUMN)
         expected = (first_index + np.arange(len(body))) * dt
-        off = np.flatnonzero(np.abs(values[j] - expected) > tol * dt)
-        if off.size:
-            i = int(off[0])
-            raise _fail(
-                source,
-                f"expected t = {expected[i]:.10g} s (sample {first_index + i} on the grid of "
-                f"dt = {dt:g} s, within {tol:g}·dt), got {values[j, i]:.10g}",
-                body[i][0],
-                (TIME_COLUMN, j + 1),
-            )
+        _first_bad(
+            np.abs(values[j] - expected) > tol * dt,
+            lambda i: (
+                f"expected t = {expected[i]:.10g} s (sample {first_index + i} on the grid "
+                f"of dt = {dt:g} s, within {tol:g}·dt), got {values[j, i]:.10g}"
+            ),
+            source,
+            body,
+            (TIME_COLUMN, j + 1),
+        )
+    for c, limit in enumerate(() if limits is None else limits):
+        j = columns[c]
+        _first_bad(
+            np.abs(values[j]) > limit,
+            lambda i, j=j, limit=limit: (
+                f"expected |{names[j]}| ≤ {limit:g} (its limit), got {values[j, i]:.6g}"
+            ),
+            source,
+            body,
+            (names[j], j + 1),
+        )
     return values[columns]
+
+
+def _first_bad(
+    bad: np.ndarray,
+    message: Callable[[int], str],
+    source: str,
+    body: list[tuple[int, list[str]]],
+    column: tuple[str, int],
+) -> None:
+    """Refuse the first sample ``i`` where ``bad`` holds, with ``message(i)``, at its row."""
+    off = np.flatnonzero(bad)
+    if off.size:
+        i = int(off[0])
+        raise _fail(source, message(i), body[i][0], column)
 
 
 def _columns(
@@ -239,6 +302,8 @@ def read_signals(
     dt: float | None = None,
     first_index: int = 0,
     time_tolerance: float = 0.01,
+    max_bytes: int | None = None,
+    limits: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Read a signal CSV file (layout in the module docstring) as ``(channels, N)``.
 
@@ -256,6 +321,12 @@ def read_signals(
         Time index of the first row (0 for inputs, ``r`` for outputs).
     time_tolerance : float
         Accepted deviation of the ``time`` column from the grid, a fraction of ``dt``.
+    max_bytes : int, optional
+        The largest file read; by default :func:`max_csv_bytes` of ``samples``
+        rows of the channels and a time column, unbounded when ``samples``
+        is ``None``.
+    limits : sequence of float, optional
+        Per channel, the largest accepted ``|value|`` (see :func:`parse_signals`).
 
     Returns
     -------
@@ -263,19 +334,27 @@ def read_signals(
 
     Raises
     ------
-    FileNotFoundError
-        When ``path`` does not exist.
+    OSError
+        When ``path`` cannot be opened (``FileNotFoundError`` when it does not exist).
     CSVFormatError
-        When the file is malformed.
+        When the file is malformed, not a regular file (a FIFO, a device) or
+        larger than ``max_bytes`` (refused before it is read).
     """
+    if max_bytes is None and samples is not None:
+        max_bytes = max_csv_bytes(samples, len(channels) + 1)
+    try:
+        data = read_bounded(path, sys.maxsize if max_bytes is None else max_bytes, "a CSV file")
+    except FileFormatError as exc:
+        raise CSVFormatError(*exc.args) from None
     return parse_signals(
-        Path(path).read_bytes(),
+        data,
         channels,
         samples,
         dt=dt,
         first_index=first_index,
         time_tolerance=time_tolerance,
         source=str(path),
+        limits=limits,
     )
 
 

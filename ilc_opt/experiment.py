@@ -7,14 +7,25 @@ the log of the latest trial, computes the next input with the law, and
 commits both; a bad log changes nothing, a failing law leaves the store at
 the last good trial with the error recorded.
 
+**What a step accepts.** The log must be a regular file no larger than its
+``N`` rows of the outputs can take (:func:`~ilc_opt.csvio.max_csv_bytes`),
+in the CSV layout, with every value within its channel's limit (the
+``[limits]`` table, by default ``1e6`` times the reference's largest
+magnitude) and a finite error norm; anything else is refused with the store
+unchanged. With ``trial=N`` (``ilc-opt step ... --trial N``) the step is
+refused unless the store waits for trial ``N``, so a log can never be filed
+under another trial than the one it was measured in.
+
 **The law across steps.** Each ``step`` is normally a fresh process, so the
-model and the law are rebuilt from the configuration every time. The model
-is checked against ``model_check.csv`` (its response to a seeded test input
-at init), so an edited factory cannot silently change the model of a
-running experiment. The laws hold no state between trials except caches and
-solver warm starts; a warm-started law (``laws.registry.WARM_STARTED``) is
-first passed the recorded trials again, so the rebuilt law computes what one
-kept alive by :func:`~ilc_opt.run_trials` would. What ``init`` checks is in
+model and the law are rebuilt from the configuration every time, importing
+the user's modules from their folder again. The model is checked against
+``model_check.csv`` (its response to a seeded test input at init), and the
+modules against their digests at init (:mod:`ilc_opt.experiment_setup`), so
+an edited factory or cost cannot silently change a running experiment.
+The laws hold no state between trials except caches and solver warm starts;
+a warm-started law (``laws.registry.WARM_STARTED``) is first passed the
+recorded trials again, so the rebuilt law computes what one kept alive by
+:func:`~ilc_opt.run_trials` would. What ``init`` checks is in
 :mod:`ilc_opt.experiment_setup`.
 
 **The divergence guard.** With a ``[guard]`` table in the TOML file, each
@@ -32,7 +43,6 @@ trial's input. Both are recorded in ``state.json`` (``guard.events``,
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,16 +50,18 @@ from typing import Any
 
 import numpy as np
 
+from ._atomic import read_bounded
 from ._checks import check_finite
 from ._imports import one_line
 from .config import ExperimentConfig, read_config
-from .csvio import format_signals, parse_signals
-from .errors import DimensionError, ExperimentError, FileFormatError, ILCError
-from .experiment_setup import CONFIG, CONFIG_FORMAT, check_model, initial_files
+from .csvio import format_signals, max_csv_bytes, parse_signals
+from .errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
+from .experiment_setup import CONFIG, CONFIG_FORMAT, changed_modules, check_model, initial_files
 from .laws.registry import WARM_STARTED
 from .linear import LinearModel
 from .runner import History
 from .store import STATE, Store, input_file, log_file, now, sha256
+from .store_checks import CONFIG_SCHEMA, check
 
 __all__ = ["Experiment", "StepResult"]
 
@@ -101,15 +113,19 @@ class Experiment:
     def __init__(self, path: str | os.PathLike) -> None:
         self.store = Store(path)
         self.path = self.store.path
-        meta = self.store.load_json(CONFIG, CONFIG_FORMAT, listed=True)
+        meta = self.store.load_json(CONFIG, CONFIG_FORMAT)
         try:
+            check(meta, CONFIG_SCHEMA)
+            if len(meta["log_limits"]) != len(meta["output_names"]):
+                raise ValueError("log_limits: expected one per output")
             self.config = ExperimentConfig.from_json(meta["config"])
-            self.samples = int(meta["samples"])
-            self.relative_degree = int(meta["relative_degree"])
-            self.input_names = tuple(meta["input_names"])
-            self.output_names = tuple(meta["output_names"])
-        except (KeyError, TypeError, ValueError) as exc:
+        except (FileFormatError, ValueError) as exc:
             raise FileFormatError(f"{self.path / CONFIG}: malformed ({one_line(exc)})") from None
+        self.samples = meta["samples"]
+        self.relative_degree = meta["relative_degree"]
+        self.input_names = tuple(meta["input_names"])
+        self.output_names = tuple(meta["output_names"])
+        self.log_limits = tuple(meta["log_limits"])
         self.dt = self.config.dt
 
     # -- reading ------------------------------------------------------------------
@@ -272,12 +288,19 @@ class Experiment:
         path = Path(path)
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise ExperimentError(f"{path}: exists and is not empty; init never overwrites it")
-        files = initial_files(read_config(config))
-        Store.create(path, files)
+        files, code = initial_files(read_config(config))
+        Store.create(path, files, code)
         return cls(path)
 
     # -- stepping -----------------------------------------------------------------
-    def step(self, measured: str | os.PathLike, *, force: bool = False) -> StepResult:
+    def step(
+        self,
+        measured: str | os.PathLike,
+        *,
+        force: bool = False,
+        trial: int | None = None,
+        accept_changed_code: bool = False,
+    ) -> StepResult:
         """Record the log of trial ``trials + 1``, compute the next input, commit.
 
         Parameters
@@ -288,6 +311,13 @@ class Experiment:
         force : bool
             Record a log identical to one already recorded (same bytes or
             same numbers), which is otherwise refused.
+        trial : int, optional
+            The trial the log was measured in; the step is refused unless it
+            is the one the store waits for (``trials + 1``).
+        accept_changed_code : bool
+            Run although a module of the user's folder changed since init
+            (or the last accepted change); the change is recorded in this
+            trial's log record (``changed_code``) and becomes the reference.
 
         Returns
         -------
@@ -296,33 +326,86 @@ class Experiment:
         Raises
         ------
         CSVFormatError
-            When the log is malformed; nothing in the store changes.
+            When the log is malformed or a value exceeds its limit; nothing
+            in the store changes.
         ExperimentError
-            When the log was recorded before (and not ``force``), cannot be
-            read, or another step holds the store; nothing changes.
+            When another step is running on the store, ``trial`` is not the
+            awaited one, a user module changed, the log was recorded before
+            (and not ``force``), cannot be read, is not a regular file, is
+            too large or has a non-finite error norm; nothing changes.
         ILCError
-            When the law fails (an infeasible QP, a solver failure): the
-            store stays at the last good trial, with the error and a copy of
-            the log recorded (:attr:`errors`).
+            When the law fails (an infeasible QP, a solver failure, an
+            exception in the user's code): the store stays at the last good
+            trial, with the error and a copy of the log recorded (:attr:`errors`).
         """
         with self.store.locked():
-            return self._step(Path(measured), force)
+            return self._step(Path(measured), force, trial, accept_changed_code)
 
-    def _step(self, measured: Path, force: bool) -> StepResult:
+    def _check_awaited(self, trial: int | None) -> None:
+        """Refuse a stopped experiment, and a log of another trial than the awaited one."""
         if self.stopped is not None:
             raise ExperimentError(
                 f"{self.path}: stopped by the divergence guard at trial "
                 f"{self.stopped['trial']} ({self.stopped['message']}); no input to run, start a "
                 f"new experiment (u0 = the best trial's input)"
             )
+        k = self.trials + 1
+        if trial is None or trial == k:
+            return
+        if trial < k:
+            source = self.logs[trial - 1]["source"] if trial >= 1 else None
+            done = (
+                f"trial {trial} is recorded already (from {source})" if source else "no such trial"
+            )
+            raise ExperimentError(
+                f"{self.path}: --trial {trial} refused: {done}; the store waits for trial {k} "
+                f"(input {self.next_input}); this log is not recorded"
+            )
+        raise ExperimentError(
+            f"{self.path}: --trial {trial} refused: the store waits for trial {k} (input "
+            f"{self.next_input}), trials {k}...{trial - 1} were never recorded; this log is not "
+            f"recorded"
+        )
+
+    def _check_code(self, accept: bool) -> list[dict[str, str]]:
+        """The user's modules changed since init (refused unless ``accept``)."""
+        changed = changed_modules(self.store.state["code"])
+        if changed and not accept:
+            first = changed[0]
+            what = "is gone" if first["sha256"] is None else "changed"
+            more = f" (and {len(changed) - 1} more)" if len(changed) > 1 else ""
+            raise ExperimentError(
+                f"{first['file']}: module {first['module']!r} {what} since init{more}; an "
+                f"experiment's law and model stay those of init: restore it, start a new "
+                f"experiment, or pass --accept-changed-code to run the new code (recorded)"
+            )
+        return changed
+
+    def _read_log(self, measured: Path) -> tuple[bytes, np.ndarray]:
+        """The log's bytes and outputs ``(p, N)``: bounded, well-formed, within the limits."""
+        size = max_csv_bytes(self.samples, len(self.output_names) + 1)
         try:
-            raw = measured.read_bytes()
+            raw = read_bounded(measured, size, "the log")
+        except FileFormatError as exc:
+            raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
         except OSError as exc:
             raise ExperimentError(f"{measured}: cannot read the log ({one_line(exc)})") from None
-        r, k = self.relative_degree, self.trials + 1
         y = parse_signals(
-            raw, self.output_names, self.samples, dt=self.dt, first_index=r, source=str(measured)
+            raw,
+            self.output_names,
+            self.samples,
+            dt=self.dt,
+            first_index=self.relative_degree,
+            source=str(measured),
+            limits=self.log_limits,
         )
+        return raw, y
+
+    def _step(self, measured: Path, force: bool, trial: int | None, accept: bool) -> StepResult:
+        self._check_awaited(trial)
+        changed = self._check_code(accept)
+        k = self.trials + 1
+        raw, y = self._read_log(measured)
         digest, data_digest = sha256(raw), sha256(np.ascontiguousarray(y).tobytes())
         for log in self.logs if not force else ():
             if digest == log["sha256"] or data_digest == log["data_sha256"]:
@@ -331,8 +414,14 @@ class Experiment:
                     f"refused, pass --force to record it as trial {k} anyway"
                 )
         reference, u = self.reference(), self.input(k)
-        norms = np.linalg.norm(reference - y, axis=1)
-        norm = float(np.linalg.norm(norms))
+        with np.errstate(over="ignore", invalid="ignore"):
+            norms = np.linalg.norm(reference - y, axis=1)
+            norm = float(np.linalg.norm(norms))
+        if not np.isfinite(norm):  # only with limits near the float range; never recorded
+            raise NonFiniteError(
+                f"{measured}: expected a finite error norm, got ‖e‖ = {norm}; this log is not "
+                f"recorded (lower the [limits] of the experiment)"
+            )
         guard, event, scale = self.config.divergence_guard(), None, self.step_scale
         base, u_base, y_base = k, u, y
         if guard is not None and self.trials > 0:
@@ -369,16 +458,18 @@ class Experiment:
                 check_finite(u_next, "next input")
                 if guard is not None:  # as run_trials: u_base + s (L(u_base) − u_base)
                     u_next = u_base + scale * (u_next - u_base)
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:  # the law, or the user's code in it
                 self._record_failure(k, exc, raw, measured)
+                message = (
+                    f"trial {k}: the law {self.law!r} failed ({type(exc).__name__}: "
+                    f"{one_line(exc)}); recorded in {self.path / STATE}, the store stays at "
+                    f"trial {k - 1}"
+                )
                 if isinstance(exc, ILCError):
-                    exc.args = (
-                        f"trial {k}: the law {self.law!r} failed ({type(exc).__name__}: "
-                        f"{one_line(exc)}); recorded in {self.path / STATE}, the store stays at "
-                        f"trial {k - 1}",
-                    )
-                raise
-        state = json.loads(json.dumps(self.store.state))
+                    exc.args = (message,)
+                    raise
+                raise ExperimentError(message) from exc
+        _, state = self.store.snapshot()
         state["trials"] = k
         state["logs"].append(
             {
@@ -390,8 +481,14 @@ class Experiment:
                 "channel_error_norms": norms.tolist(),
                 "recorded": now(),
                 "forced": bool(force),
+                **({"changed_code": changed} if changed else {}),
             }
         )
+        for entry in changed:  # accepted: the new code is the reference from now on
+            if entry["sha256"] is None:
+                del state["code"][entry["module"]]
+            else:
+                state["code"][entry["module"]] = {"file": entry["file"], "sha256": entry["sha256"]}
         files = {log_file(k): raw}
         state["files"][log_file(k)] = digest
         predicted = None
@@ -451,7 +548,7 @@ class Experiment:
         return law
 
     def _record_failure(self, k: int, exc: BaseException, raw: bytes, measured: Path) -> None:
-        state = json.loads(json.dumps(self.store.state))
+        _, state = self.store.snapshot()
         rel = f"failed/error_{len(state['errors']) + 1:04d}.csv"
         state["errors"].append(
             {

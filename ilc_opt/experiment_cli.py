@@ -2,15 +2,22 @@
 
 ::
 
-    ilc-opt init EXP --config experiment.toml  # checks it, writes EXP/inputs/trial_0001.csv
+    ilc-opt init EXP --config experiment.toml       # checks it, writes EXP/inputs/trial_0001.csv
     # run trial 1 on the bench with that input, log its outputs to measured.csv
-    ilc-opt step EXP measured.csv              # records trial 1, writes inputs/trial_0002.csv
-    ilc-opt status EXP                         # trial table and EXP/convergence.png
-    ilc-opt export EXP --out history.npz       # the whole history as one History file
+    ilc-opt step EXP measured.csv --trial 1         # records trial 1, writes inputs/trial_0002.csv
+    ilc-opt status EXP                              # trial table and EXP/convergence.png
+    ilc-opt export EXP --out history.npz            # the whole history as one History file
 
-Every refusal (a bad log, a repeated log, a failing law, a bad config) is one
-line on stderr with exit code 2, and changes nothing in the store but the
-record of a failed law (see :mod:`ilc_opt.experiment`).
+Every refusal (a bad log, a repeated log, a log of another trial than the
+awaited one, another step running, changed user code, a failing law, a bad
+config) is one line on stderr with exit code 2, and changes nothing in the
+store but the record of a failed law (see :mod:`ilc_opt.experiment`). ``step``
+takes the store's lock before anything else (before the numerical imports),
+without waiting: a second step started while one runs is refused at once.
+``init``, ``step`` and ``status`` end by printing the exact next command,
+``ilc-opt step EXP MEASURED.csv --trial N``. Ctrl-C exits with code 130 and
+one line saying where the store stands; a reader that closes the output
+(``| head -1``) does not change the exit code of a step that committed.
 
 With a ``[guard]`` table, ``step`` prints one line when a trial diverged. With
 ``action = "stop"`` that step records the trial, writes no next input and
@@ -23,16 +30,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import json
+import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
-
-from .cli import Command
+from .cli import Command, say
 from .errors import ExperimentError
-from .store import input_file
+from .store import STATE, exclusive, input_file
 
-__all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "status_table"]
+__all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 
 #: Exit code of ``ilc-opt step`` when the divergence guard stopped the experiment.
 STOPPED = 3
@@ -50,7 +57,41 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
 
 
 def _norm(value: float | None) -> str:
-    return "-" if value is None or not np.isfinite(value) else f"{value:.4e}"
+    import math
+
+    return "-" if value is None or not math.isfinite(value) else f"{value:.4e}"
+
+
+def next_command(path: Path, trial: int, log: str | Path = "MEASURED.csv") -> str:
+    """The exact command that records the log of ``trial`` in the store ``path``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The store.
+    trial : int
+        The trial the log is of.
+    log : str or pathlib.Path
+        The log file (a placeholder by default).
+    """
+    return f"ilc-opt step {shlex.quote(str(path))} {shlex.quote(str(log))} --trial {trial}"
+
+
+def _committed(path: Path) -> int | None:
+    """The trials ``state.json`` records now (read without checks, for a message), or None."""
+    try:
+        return int(json.loads((path / STATE).read_bytes())["trials"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _trial_number(text: str) -> int:
+    """``--trial N``: a positive number in ASCII digits."""
+    if not (text.isascii() and text.isdigit()) or int(text) < 1:
+        raise argparse.ArgumentTypeError(
+            f"expected a trial number 1, 2, ... in ASCII digits, got {text!r}"
+        )
+    return int(text)
 
 
 # -- init ---------------------------------------------------------------------------
@@ -62,14 +103,20 @@ def _init_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _init(args: argparse.Namespace) -> int:
-    from .experiment import Experiment
+    try:
+        from .experiment import Experiment
 
-    exp = Experiment.create(args.experiment, args.config)
-    print(
+        exp = Experiment.create(args.experiment, args.config)
+    except KeyboardInterrupt:
+        made = _committed(args.experiment) is not None
+        raise KeyboardInterrupt(
+            f"{args.experiment} was created (trial 0)" if made else "no store was created"
+        ) from None
+    say(
         f"created {exp.path}: law {exp.law}, {len(exp.output_names)} outputs "
-        f"({', '.join(exp.output_names)}) × {exp.samples} samples, dt = {exp.dt:g} s"
+        f"({', '.join(exp.output_names)}) × {exp.samples} samples, dt = {exp.dt:g} s",
+        f"next: run trial 1 with {exp.next_input}, then `{next_command(exp.path, 1)}`",
     )
-    print(f"run trial 1 with {exp.next_input}, then `ilc-opt step {exp.path} MEASURED.csv`")
     return 0
 
 
@@ -80,47 +127,88 @@ def _step_arguments(parser: argparse.ArgumentParser) -> None:
         "measured", type=Path, metavar="MEASURED.csv", help="the outputs logged in the last trial"
     )
     parser.add_argument(
+        "--trial",
+        type=_trial_number,
+        default=None,
+        metavar="N",
+        help="the trial the log was measured in: refused (exit 2) unless the store waits for it",
+    )
+    parser.add_argument(
         "--force", action="store_true", help="record a log identical to one recorded before"
     )
+    parser.add_argument(
+        "--accept-changed-code",
+        action="store_true",
+        help="run although a module of the experiment's folder changed since init (recorded "
+        "in the trial's record)",
+    )
     parser.description = (
-        "Record the log of the latest trial and write the next input. With a [guard] table "
+        "Record the log of the latest trial and write the next input. Only one step runs on a "
+        "store at a time; a second one is refused at once. With --trial N the log is recorded "
+        "only if the store waits for trial N. With a [guard] table "
         "in the TOML file, a trial whose error norm exceeds factor × the best so far is "
         "divergent: with action = 'fallback' the next input is computed from the best trial "
         "with the step scale multiplied by shrink; with action = 'stop' the trial is recorded, "
         "no next input is written, the exit code is 3, and later steps are refused (start a "
-        "new experiment, e.g. with u0 = the best trial's input). Refusals exit with code 2."
+        "new experiment, e.g. with u0 = the best trial's input). Refusals exit with code 2; "
+        "Ctrl-C with code 130."
+    )
+
+
+def _interrupted(args: argparse.Namespace, before: int | None) -> str:
+    """Where the store stands after Ctrl-C during a step (``state.json`` is the truth)."""
+    path, now = args.experiment, _committed(args.experiment)
+    if now is None:
+        return f"{path} could not be read"
+    if before is not None and now > before:
+        return f"trial {now} was recorded; next: `{next_command(path, now + 1)}`"
+    return (
+        f"{path} is unchanged at trial {now}, the log was not recorded; run "
+        f"`{next_command(path, now + 1, args.measured)}` again"
     )
 
 
 def _step(args: argparse.Namespace) -> int:
-    from .experiment import Experiment
+    before = None
+    try:
+        with exclusive(args.experiment):  # first: before the numerical imports, without waiting
+            before = _committed(args.experiment)
+            from .experiment import Experiment
 
-    exp = Experiment(args.experiment)
-    result = exp.step(args.measured, force=args.force)
+            exp = Experiment(args.experiment)
+            result = exp.step(
+                args.measured,
+                force=args.force,
+                trial=args.trial,
+                accept_changed_code=args.accept_changed_code,
+            )
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(_interrupted(args, before)) from None
     norms, k = result.error_norms, result.trial
     line = f"trial {k} recorded: ‖e‖ = {norms[-1]:.4e}"
     if k > 1:
         line += f", ×{norms[-1] / norms[-2]:.3g} of trial {k - 1}"
         line += f", ×{norms[-1] / norms[0]:.3g} of trial 1" if k > 2 else ""
-        best = int(np.argmin(norms)) + 1
+        best = int(norms.argmin()) + 1
         line += ", best so far" if best == k else f", trial {best} is best"
-    print(line)
     shown = range(max(1, k - 9), k + 1)
-    print("  ‖e‖ by trial: " + "  ".join(f"{j}: {norms[j - 1]:.4e}" for j in shown))
+    lines = [line, "  ‖e‖ by trial: " + "  ".join(f"{j}: {norms[j - 1]:.4e}" for j in shown)]
     event = result.guard_event
     if event is not None:
-        print(_guard_line(event))
+        lines.append(_guard_line(event))
     if result.stopped:
-        print(
+        say(
+            *lines,
             f"stopped: no next input written; `ilc-opt step` refuses from now on (start a new "
-            f"experiment, e.g. with u0 = {exp.path / input_file(event['best_trial'])})"
+            f"experiment, e.g. with u0 = {exp.path / input_file(event['best_trial'])})",
         )
         return STOPPED
     predicted = result.predicted_error_norm
-    print(
+    lines.append(
         f"next input (trial {k + 1}): {result.next_input}"
         + ("" if predicted is None else f"; {exp.law} predicts ‖e‖ = {predicted:.4e} on its model")
     )
+    say(*lines, f"next: run trial {k + 1} with it, then `{next_command(exp.path, k + 1)}`")
     return 0
 
 
@@ -152,8 +240,8 @@ def status_table(exp) -> str:
         A header line, one row per trial (total and per-channel ``‖e‖``, its
         ratio to the previous trial, the ``‖e‖`` the law predicted for it,
         the law's step and status), the divergence guard and its events, the
-        next input (or that the guard stopped the experiment) and the errors
-        recorded.
+        next input and the exact command that records its log (or that the
+        guard stopped the experiment) and the errors recorded.
     """
     lines = [
         f"{exp.path}: law {exp.law}, {len(exp.output_names)} outputs × {exp.samples} samples, "
@@ -181,7 +269,9 @@ def status_table(exp) -> str:
     if exp.stopped is not None:
         lines.append(f"stopped by the divergence guard at trial {exp.stopped['trial']}: no input")
     else:
-        lines.append(f"next input (trial {exp.trials + 1}, not yet recorded): {exp.next_input}")
+        k = exp.trials + 1
+        lines.append(f"next input (trial {k}, not yet recorded): {exp.next_input}")
+        lines.append(f"next: run trial {k} with it, then `{next_command(exp.path, k)}`")
     errors = exp.errors
     if errors:
         last = errors[-1]
@@ -202,12 +292,26 @@ def _status_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _reading(run):
+    """``run`` of a command that only reads the store: Ctrl-C says the store is unchanged."""
+
+    def guarded(args: argparse.Namespace) -> int:
+        try:
+            return run(args)
+        except KeyboardInterrupt:
+            raise KeyboardInterrupt(
+                f"{args.experiment} is unchanged ({args.command} only reads it)"
+            ) from None
+
+    return guarded
+
+
 def _status(args: argparse.Namespace) -> int:
     from ._atomic import write_atomic
     from .experiment import Experiment
 
     exp = Experiment(args.experiment)
-    print(status_table(exp))
+    say(status_table(exp))
     if exp.trials == 0:
         return 0
     from .plotting import _pyplot
@@ -222,7 +326,8 @@ def _status(args: argparse.Namespace) -> int:
     figure = args.figure or exp.path / "convergence.png"
     with _one_line_os_errors(figure):
         figure.parent.mkdir(parents=True, exist_ok=True)
-        print(f"wrote {write_atomic(figure, buffer.getvalue())}")
+        written = write_atomic(figure, buffer.getvalue())
+    say(f"wrote {written}")
     return 0
 
 
@@ -241,7 +346,7 @@ def _export(args: argparse.Namespace) -> int:
     out = args.out or exp.path / "history.npz"
     with _one_line_os_errors(out):
         path = exp.history().save(out)
-    print(f"wrote {path}: {exp.trials} trials (load it with ilc_opt.History.load)")
+    say(f"wrote {path}: {exp.trials} trials (load it with ilc_opt.History.load)")
     return 0
 
 
@@ -259,10 +364,10 @@ STEP = Command(
 STATUS = Command(
     help="print a bench experiment's trial table and write its convergence figure",
     add_arguments=_status_arguments,
-    run=_status,
+    run=_reading(_status),
 )
 EXPORT = Command(
     help="write a bench experiment's whole history as one History file",
     add_arguments=_export_arguments,
-    run=_export,
+    run=_reading(_export),
 )

@@ -1,32 +1,119 @@
-"""What ``ilc-opt init`` checks and writes, and the model check every ``step`` repeats.
+"""What ``ilc-opt init`` checks and records, and the checks every ``step`` repeats.
 
 At init the configuration's model is built, the reference and ``u0`` are read
 against its channel names and time grid, and the law is built and given one
 test update on the model (a gain out of range, a broken custom cost or bounds
-the first input violates show here, not after the first bench trial). The
-model's response to a seeded random input is stored as ``model_check.csv``;
-each step rebuilds the model from its factory and refuses it when that
-response changed, so an edited factory cannot silently change the model of a
-running experiment.
+the first input violates show here, not after the first bench trial).
+
+Two records keep a running experiment on the code it started with:
+
+- **The model.** Its response to a seeded random input is stored as
+  ``model_check.csv``; each step rebuilds the model from its factory and
+  refuses it when that response changed.
+- **The user's modules.** The experiment keeps referring to the user's source
+  folder (the TOML file's): each step imports the factory and a custom law's
+  callbacks from there again. Every module imported from that folder is
+  recorded at init with the SHA-256 of its file (``state.json``'s ``code``);
+  a step refuses to run when one of them changed (an edited ``costs.py``
+  would silently change the law mid-experiment), unless told to accept the
+  change (``--accept-changed-code``), which that trial's record keeps.
+
+The limits a log is checked against are resolved here too: per output, the
+``[limits]`` value, else :data:`DEFAULT_LIMIT_FACTOR` times the reference's
+largest magnitude (that factor alone for a zero reference).
 """
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from . import __version__
+from ._atomic import read_bounded
 from ._imports import one_line
-from .config import ExperimentConfig
-from .csvio import format_signals, read_signals
-from .errors import ILCError, ModelError
+from .config import MAX_CONFIG_BYTES, ExperimentConfig
+from .csvio import format_signals, max_csv_bytes, read_signals
+from .errors import ILCError, ModelError, ParameterError
 from .lifted import LiftedOperator
 from .linear import LinearModel
-from .store import dump_json, input_file, now
+from .store import dump_json, input_file, now, sha256
 
-__all__ = ["CONFIG", "CONFIG_FORMAT", "check_model", "initial_files", "probe"]
+__all__ = [
+    "CONFIG",
+    "CONFIG_FORMAT",
+    "DEFAULT_LIMIT_FACTOR",
+    "MAX_SAMPLES",
+    "changed_modules",
+    "check_model",
+    "initial_files",
+    "probe",
+    "user_modules",
+]
 
 CONFIG, CONFIG_FORMAT = "config.json", "ilc-opt-experiment-config"
+#: A log value beyond this times the reference's largest magnitude is refused by default.
+DEFAULT_LIMIT_FACTOR = 1e6
+#: The most samples a trial may have (a larger reference file is refused unread).
+MAX_SAMPLES = 1_000_000
 _PROBE_SEED = 20240611
+
+
+def user_modules(folder: Path) -> dict[str, dict[str, str]]:
+    """The imported modules whose file lies in ``folder`` (or below), with their digests.
+
+    Parameters
+    ----------
+    folder : pathlib.Path
+        The user's source folder (the TOML file's).
+
+    Returns
+    -------
+    dict
+        Module name → ``{"file": absolute path, "sha256": digest of its bytes}``.
+    """
+    root = folder.resolve()
+    found = {}
+    for name, module in sorted(sys.modules.items()):
+        file = getattr(module, "__file__", None)
+        if not file:
+            continue
+        path = Path(file).resolve()
+        if path.is_relative_to(root) and path.is_file():
+            found[name] = {"file": str(path), "sha256": sha256(path.read_bytes())}
+    return found
+
+
+def changed_modules(recorded: dict[str, dict[str, str]]) -> list[dict[str, Any]]:
+    """The recorded modules whose file changed or is gone: name, file, digest now (None if gone).
+
+    Parameters
+    ----------
+    recorded : dict
+        ``state.json``'s ``code`` (from :func:`user_modules`).
+    """
+    changed = []
+    for name, entry in recorded.items():
+        try:
+            digest: str | None = sha256(Path(entry["file"]).read_bytes())
+        except OSError:
+            digest = None
+        if digest != entry["sha256"]:
+            changed.append({"module": name, "file": entry["file"], "sha256": digest})
+    return changed
+
+
+def log_limits(cfg: ExperimentConfig, names: tuple[str, ...], reference: np.ndarray) -> list[float]:
+    """Per output, the largest ``|y|`` a log may hold (see the module docstring)."""
+    for key in cfg.limits:
+        if key not in names:
+            raise ParameterError(
+                f"{cfg.source}: [limits] {key}: unknown output; expected some of {list(names)}"
+            )
+    scale = float(np.max(np.abs(reference))) or 1.0
+    return [float(cfg.limits.get(n, DEFAULT_LIMIT_FACTOR * scale)) for n in names]
 
 
 def probe(model: LinearModel, N: int) -> np.ndarray:
@@ -43,8 +130,8 @@ def probe(model: LinearModel, N: int) -> np.ndarray:
     return LiftedOperator(model, N).matvec(u)
 
 
-def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
-    """Check everything ``init`` can check; the store's first files (name → bytes).
+def initial_files(cfg: ExperimentConfig) -> tuple[dict[str, bytes], dict[str, Any]]:
+    """Check everything ``init`` can check; the store's first files and the user's modules.
 
     Parameters
     ----------
@@ -53,14 +140,18 @@ def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
 
     Returns
     -------
-    dict of str to bytes
+    files : dict of str to bytes
         ``experiment.toml``, ``config.json``, ``reference.csv``,
         ``model_check.csv`` and ``inputs/trial_0001.csv``.
+    code : dict
+        The modules imported from the user's folder (:func:`user_modules`).
     """
     model = cfg.build_model()
     r, names_in, names_out = model.relative_degree, model.input_names, model.output_names
-    reference = read_signals(cfg.reference, names_out, dt=cfg.dt, first_index=r)
+    size = max_csv_bytes(MAX_SAMPLES, len(names_out) + 1)
+    reference = read_signals(cfg.reference, names_out, dt=cfg.dt, first_index=r, max_bytes=size)
     N = reference.shape[1]
+    limits = log_limits(cfg, tuple(names_out), reference)
     u0 = np.zeros((model.n_inputs, N))
     if cfg.u0 is not None:
         u0 = read_signals(cfg.u0, names_in, N, dt=cfg.dt, first_index=0)
@@ -72,6 +163,11 @@ def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
     except ILCError as exc:
         exc.args = (f"{cfg.source}: [law] a test update on the model failed: {one_line(exc)}",)
         raise
+    except (Exception, SystemExit) as exc:  # the user's code (a custom cost): one line
+        raise ParameterError(
+            f"{cfg.source}: [law] a test update on the model failed: {type(exc).__name__}: "
+            f"{one_line(exc)}"
+        ) from exc
     meta = {
         "format": CONFIG_FORMAT,
         "version": 1,
@@ -82,14 +178,16 @@ def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
         "relative_degree": r,
         "input_names": list(names_in),
         "output_names": list(names_out),
+        "log_limits": limits,
     }
-    return {
-        "experiment.toml": cfg.source.read_bytes(),
+    files = {
+        "experiment.toml": read_bounded(cfg.source, MAX_CONFIG_BYTES, "a TOML configuration"),
         CONFIG: dump_json(meta),
         "reference.csv": format_signals(reference, names_out, dt=cfg.dt, first_index=r),
         "model_check.csv": format_signals(probe(model, N), names_out, dt=cfg.dt, first_index=r),
         input_file(1): format_signals(u0, names_in, dt=cfg.dt),
     }
+    return files, user_modules(cfg.folder)
 
 
 def check_model(

@@ -1,4 +1,4 @@
-"""The on-disk layout of an experiment store and its crash-safe commits.
+"""The on-disk layout of an experiment store, its lock, its integrity checks and its commits.
 
 Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.csvio` layout)::
 
@@ -11,44 +11,64 @@ Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.csvio` layout)::
       measured/trial_NNNN.csv  the log of trial NNNN as given to step, byte for byte
       failed/error_NNNN.csv    the log of a step whose law failed, byte for byte
       state.json               the commit record: trials, checksums, updates, errors,
-                               and the divergence guard's step scale, events and stop
-      lock                     locked by a running step (POSIX ``flock``)
+                               the divergence guard's step scale, events and stop,
+                               the digests of the user's modules; sealed by its own digest
 
 **state.json is the truth.** It lists every file of the store that counts,
-with its SHA-256; a file it does not list (what an interrupted step had
-written before its commit, a temporary ``.NAME.XXXXXXXX.tmp``) is garbage,
-overwritten or deleted by the next commit. Every file is written atomically
-(:func:`~ilc_opt._atomic.write_atomic`: temporary file, fsync, rename,
-fsync of the folder) and a commit writes its new files first and
-``state.json`` last. A process killed at any point therefore leaves
-``state.json`` old (the store is in its last complete state) or new (the
-commit is complete). :meth:`Store.create` builds a store in a hidden sibling
-folder and renames it into place, so it is all or nothing. Opening a store
-checks every listed checksum, so a store changed outside ilc-opt is refused.
+with its SHA-256, and carries the SHA-256 of its own content (``digest``, over
+the canonical JSON of everything else), so an edit by hand anywhere in the
+store, ``state.json`` included, is refused with one line naming the file. A
+file it does not list (what an interrupted step had written before its
+commit, a temporary ``.NAME.XXXXXXXX.tmp``) is garbage, overwritten or
+deleted by the next commit. Every file is written atomically
+(:func:`~ilc_opt._atomic.write_atomic`: temporary file, fsync, rename, fsync
+of the folder) and a commit writes its new files first and ``state.json``
+last. A process killed at any point therefore leaves ``state.json`` old (the
+store is in its last complete state) or new (the commit is complete).
+
+**One step at a time.** A step holds an exclusive, non-blocking ``flock`` on
+the store folder itself (:func:`exclusive`), so there is no lock file a user
+could delete; the kernel releases it when the process ends, however it ends.
+Before its commit a step also checks that ``state.json`` is still the one it
+read, so a writer that ignored the lock cannot have its trial overwritten.
+
+**Creation.** :meth:`Store.create` builds a store in a hidden sibling folder
+``.EXP.init-XXXXXXXX``, locked while it is built, and renames it into place,
+so it is all or nothing; the staging folder of a killed init is removed by the
+next init or step of ``EXP`` (it is no longer locked).
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import datetime
 import hashlib
 import json
 import os
+import re
 import secrets
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ._atomic import fsync_dir, remove_temporaries, write_atomic
+from ._atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
 from ._imports import one_line
 from .errors import ExperimentError, FileFormatError
+from .store_checks import STATE_SCHEMA, check
 
-__all__ = ["Store", "sha256"]
+__all__ = ["Store", "exclusive", "sha256"]
 
-FORMAT, VERSION = "ilc-opt-experiment", 1
-STATE, LOCK = "state.json", "lock"
+FORMAT, VERSION = "ilc-opt-experiment", 2
+STATE = "state.json"
 FOLDERS = ("inputs", "measured", "failed")
+#: Largest file of a store that is read (signal files are far smaller).
+MAX_FILE_BYTES = 1 << 30
+#: Largest JSON file of a store that is read.
+MAX_JSON_BYTES = 1 << 26
+
+_HELD: dict[str, int] = {}  # store folder (real path) -> the fd whose flock this process holds
 
 
 def sha256(data: bytes) -> str:
@@ -62,8 +82,27 @@ def now() -> str:
 
 
 def dump_json(doc: dict[str, Any]) -> bytes:
-    """``doc`` as indented JSON bytes."""
-    return (json.dumps(doc, indent=1) + "\n").encode("utf-8")
+    """``doc`` as indented, standard JSON bytes (NaN and infinities refused)."""
+    return (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode("utf-8")
+
+
+def _refuse_constant(name: str) -> Any:
+    raise ValueError(f"non-standard JSON constant {name}")
+
+
+def parse_json(data: bytes, path: Path) -> Any:
+    """Standard JSON from ``data``; anything else is a one-line :class:`FileFormatError`."""
+    try:
+        return json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
+        raise FileFormatError(f"{path}: expected JSON ({one_line(exc)})") from None
+
+
+def state_digest(state: dict[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of ``state`` without its ``digest`` entry."""
+    body = {k: v for k, v in state.items() if k != "digest"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return sha256(text.encode("utf-8"))
 
 
 def input_file(trial: int) -> str:
@@ -76,72 +115,218 @@ def log_file(trial: int) -> str:
     return f"measured/trial_{trial:04d}.csv"
 
 
+def _flock(fd: int, blocking: bool) -> bool:
+    """Lock ``fd`` exclusively; False when another process holds it (non-blocking)."""
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+    except BlockingIOError:
+        return False
+    return True
+
+
+def _open_folder(path: Path) -> int:
+    return os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+
+
+@contextlib.contextmanager
+def exclusive(path: str | os.PathLike) -> Iterator[None]:
+    """Hold the lock of the store ``path``: a non-blocking ``flock`` on the folder itself.
+
+    Re-entrant within a process. Nothing is written, so a read-only store can
+    be locked; the lock disappears with the process that holds it.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The store folder.
+
+    Raises
+    ------
+    ExperimentError
+        ``another step is running on EXP`` when another process holds it, or
+        when the folder cannot be opened.
+    """
+    path = Path(path)
+    key = os.path.realpath(path)
+    if key in _HELD or os.name != "posix":  # re-entered; Windows: no flock
+        yield
+        return
+    try:
+        fd = _open_folder(path)
+    except (FileNotFoundError, NotADirectoryError):
+        raise ExperimentError(
+            f"{path}: expected an experiment store folder, found none; make one with "
+            f"`ilc-opt init {path} --config experiment.toml`"
+        ) from None
+    except OSError as exc:
+        raise ExperimentError(
+            f"{path}: cannot open the store to lock it ({one_line(exc)})"
+        ) from None
+    try:
+        try:
+            free = _flock(fd, blocking=False)
+        except OSError as exc:
+            raise ExperimentError(f"{path}: cannot lock the store ({one_line(exc)})") from None
+        if not free:
+            raise ExperimentError(f"another step is running on {path}; this one changed nothing")
+        _HELD[key] = fd
+        try:
+            yield
+        finally:
+            del _HELD[key]
+    finally:
+        os.close(fd)  # releases the flock
+
+
+def holds_lock(path: str | os.PathLike) -> bool:
+    """Whether this process holds the lock of the store ``path`` (always True off POSIX)."""
+    return os.name != "posix" or os.path.realpath(path) in _HELD
+
+
+def remove_stale_staging(parent: Path, name: str) -> list[Path]:
+    """Delete the staging folders ``.NAME.init-XXXXXXXX`` of killed inits of the store ``name``.
+
+    A staging folder is stale when nobody holds its lock (its init died); one
+    being built is locked and kept. Only folders of this user are touched.
+
+    Parameters
+    ----------
+    parent : pathlib.Path
+        The folder that holds (or will hold) the store.
+    name : str
+        The store folder's name.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The folders removed.
+    """
+    if os.name != "posix":  # pragma: no cover - no flock to tell stale from busy
+        return []
+    pattern = re.compile(rf"\.{re.escape(name)}\.init-[0-9a-f]{{8}}")
+    removed = []
+    with contextlib.suppress(OSError):
+        entries = [e for e in os.scandir(parent) if pattern.fullmatch(e.name)]
+        for entry in entries:
+            if not entry.is_dir(follow_symlinks=False) or entry.stat().st_uid != os.getuid():
+                continue
+            try:
+                fd = _open_folder(Path(entry.path))
+            except OSError:
+                continue
+            try:
+                if _flock(fd, blocking=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                    removed.append(Path(entry.path))
+            except OSError:
+                pass
+            finally:
+                os.close(fd)
+    return removed
+
+
+def _check_state(state: Any) -> None:
+    """Refuse a state whose entries have the wrong kinds or disagree with each other."""
+    check(state, STATE_SCHEMA)
+    k, files = state["trials"], state["files"]
+    for key in ("logs", "updates"):
+        if len(state[key]) != k:
+            raise ValueError(f"trials = {k} but {len(state[key])} {key}")
+        for i, entry in enumerate(state[key]):
+            if entry["trial"] != i + 1:
+                raise ValueError(f"{key}[{i}].trial: expected {i + 1}, got {entry['trial']}")
+    for i, update in enumerate(state["updates"]):
+        if not 1 <= update.get("base_trial", i + 1) <= i + 1:
+            raise ValueError(f"updates[{i}].base_trial: expected 1 ... {i + 1}")
+    stopped = state.get("stopped")
+    if stopped is not None and stopped["trial"] != k:
+        raise ValueError(f"stopped.trial: expected the last trial {k}, got {stopped['trial']}")
+    # a store the divergence guard stopped has no input after its last trial
+    needed = [input_file(j) for j in range(1, k + (1 if stopped is not None else 2))]
+    needed += [log_file(j) for j in range(1, k + 1)] + [e["log"] for e in state["errors"]]
+    lost = [rel for rel in needed if rel not in files]
+    if lost:
+        raise ValueError(f"{lost[0]} is not listed in files")
+    for event in state.get("guard", {}).get("events", []):
+        if not 1 <= event["best_trial"] < event["trial"] <= k:
+            raise ValueError(f"guard event of trial {event['trial']}: trials out of range")
+    for rel in files:
+        parts = Path(rel).parts
+        if Path(rel).is_absolute() or ".." in parts or not parts:
+            raise ValueError(f"files: {rel!r} is not a path inside the store")
+
+
 class Store:
     """An opened store: its state, verified files and commits.
 
     Parameters
     ----------
     path : str or os.PathLike
-        The store's folder; every file listed in ``state.json`` is checked.
+        The store's folder; ``state.json``'s digest and every file it lists
+        are checked.
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        if not (self.path / STATE).is_file():
+        self._raw, self.state = self._load_state()
+        for rel in self.state["files"]:
+            self.read(rel)
+
+    def _load_state(self) -> tuple[bytes, dict[str, Any]]:
+        path = self.path / STATE
+        try:
+            raw = read_bounded(path, MAX_JSON_BYTES, "an experiment state")
+        except FileNotFoundError:
             raise ExperimentError(
                 f"{self.path}: expected an experiment store (no {STATE}); make one with "
                 f"`ilc-opt init {self.path} --config experiment.toml`"
-            )
-        self.state = self.load_json(STATE, FORMAT)
-        try:
-            files, trials = dict(self.state["files"]), self.state["trials"]
-            lengths = {len(self.state["logs"]), len(self.state["updates"]), trials}
-            if not isinstance(trials, int) or trials < 0 or len(lengths) != 1:
-                raise ValueError(f"trials = {trials!r} but the logs or updates disagree")
-            if not isinstance(self.state["errors"], list):
-                raise ValueError("errors is not a list")
-            # a store the divergence guard stopped has no input after its last trial
-            stopped = self.state.get("stopped") is not None
-            needed = [input_file(k) for k in range(1, trials + (1 if stopped else 2))]
-            needed += [log_file(k) for k in range(1, trials + 1)]
-            lost = [rel for rel in needed if rel not in files]
-            if lost:
-                raise ValueError(f"{lost[0]} is not listed")
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(
-                f"{self.path / STATE}: expected an experiment state ({one_line(exc)})"
             ) from None
-        for rel in files:
-            self.read(rel)
+        except OSError as exc:
+            raise FileFormatError(f"{path}: cannot be read ({one_line(exc)})") from None
+        state = parse_json(raw, path)
+        if not isinstance(state, dict) or state.get("format") != FORMAT:
+            raise FileFormatError(f"{path}: expected an ilc-opt experiment state ({FORMAT!r})")
+        if state.get("version") != VERSION:
+            raise FileFormatError(
+                f"{path}: expected format version {VERSION}, got {state.get('version')!r} (a "
+                f"store of another ilc-opt version: use that version, or start a new experiment)"
+            )
+        if state.get("digest") != state_digest(state):
+            raise FileFormatError(
+                f"{path}: its digest differs from its content; the store was changed outside "
+                f"ilc-opt (restore {STATE} from a backup, or start a new experiment)"
+            )
+        try:
+            _check_state(state)
+        except ValueError as exc:
+            raise FileFormatError(
+                f"{path}: expected an experiment state ({one_line(exc)})"
+            ) from None
+        return raw, state
 
     @property
     def trials(self) -> int:
         """Number of trials committed."""
         return int(self.state["trials"])
 
-    def load_json(self, rel: str, fmt: str, *, listed: bool = False) -> dict[str, Any]:
-        """A JSON file of the store, checked to be of format ``fmt``.
+    def load_json(self, rel: str, fmt: str, version: int = 1) -> dict[str, Any]:
+        """A listed JSON file of the store, checked to be of format ``fmt``.
 
         Parameters
         ----------
         rel : str
-            Store-relative file name.
+            Store-relative file name (listed, so checked against its checksum).
         fmt : str
             The expected ``"format"`` entry.
-        listed : bool
-            Read it with :meth:`read` (checked against its checksum).
+        version : int
+            The expected ``"version"`` entry.
         """
         path = self.path / rel
-        try:
-            data = self.read(rel) if listed else path.read_bytes()
-        except OSError as exc:
-            raise FileFormatError(f"{path}: cannot be read ({one_line(exc)})") from None
-        try:
-            doc = json.loads(data.decode("utf-8"))
-        except ValueError as exc:
-            raise FileFormatError(f"{path}: expected JSON ({one_line(exc)})") from None
-        if not isinstance(doc, dict) or doc.get("format") != fmt or doc.get("version") != VERSION:
-            raise FileFormatError(f"{path}: expected format {fmt!r} version {VERSION}")
+        doc = parse_json(self.read(rel), path)
+        if not isinstance(doc, dict) or doc.get("format") != fmt or doc.get("version") != version:
+            raise FileFormatError(f"{path}: expected format {fmt!r} version {version}")
         return doc
 
     def read(self, rel: str) -> bytes:
@@ -155,7 +340,7 @@ class Store:
         path = self.path / rel
         digest = self.state["files"].get(rel)
         try:
-            data = path.read_bytes()
+            data = read_bounded(path, MAX_FILE_BYTES, "a store file")
         except OSError as exc:
             raise FileFormatError(
                 f"{path}: listed in {STATE} but cannot be read ({one_line(exc)})"
@@ -169,22 +354,25 @@ class Store:
 
     @contextlib.contextmanager
     def locked(self) -> Iterator[None]:
-        """Hold the store's lock (one step at a time) and reload its committed state."""
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - Windows: no lock
-            yield
-            return
-        with open(self.path / LOCK, "a+b") as fh:
+        """Hold the store's lock (see :func:`exclusive`) and reload its committed state.
+
+        The store is opened again unless ``state.json`` is still the one read
+        (no commit in between). Stale staging folders of this store's killed
+        inits are removed too.
+        """
+        with exclusive(self.path):
+            remove_stale_staging(self.path.resolve().parent, self.path.resolve().name)
             try:
-                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                same = read_bounded(self.path / STATE, MAX_JSON_BYTES) == self._raw
             except OSError:
-                raise ExperimentError(f"{self.path}: another ilc-opt step holds it") from None
-            try:
-                self.state = type(self)(self.path).state
-                yield
-            finally:
-                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+                same = False
+            if not same:
+                self._raw, self.state = type(self)(self.path).snapshot()
+            yield
+
+    def snapshot(self) -> tuple[bytes, dict[str, Any]]:
+        """``state.json`` as read (its bytes) and a deep copy of the state, for a commit."""
+        return self._raw, copy.deepcopy(self.state)
 
     def commit(self, state: dict[str, Any], files: dict[str, bytes]) -> None:
         """Write ``files`` (store-relative name → bytes), then ``state`` (the commit point).
@@ -195,23 +383,44 @@ class Store:
             The new state; it must list ``files`` with their checksums.
         files : dict of str to bytes
             The new files.
+
+        Raises
+        ------
+        ExperimentError
+            When this process does not hold the lock, ``state.json`` changed
+            since it was read, or a file cannot be written: the store stays
+            at its last complete state.
         """
+        if not holds_lock(self.path):
+            raise ExperimentError(f"{self.path}: a commit needs the store's lock; none held")
+        state = {**state, "format": FORMAT, "version": VERSION}
+        state["digest"] = state_digest(state)
+        _check_state(state)
+        data = dump_json(state)  # before any write: standard JSON or nothing
         try:
-            for folder in (*FOLDERS, "."):
+            if read_bounded(self.path / STATE, MAX_JSON_BYTES) != self._raw:
+                raise ExperimentError(
+                    f"{self.path / STATE}: changed while this step ran (another process wrote "
+                    f"the store, ignoring its lock); nothing recorded, run the step again"
+                )
+            for folder in FOLDERS:  # only a lock holder writes there: leftovers are stale
                 (self.path / folder).mkdir(exist_ok=True)
                 remove_temporaries(self.path / folder)
-            for rel, data in files.items():
-                write_atomic(self.path / rel, data)
-            write_atomic(self.path / STATE, dump_json(state))
+            remove_temporaries(self.path, targets=[STATE])
+            for rel, blob in files.items():
+                write_atomic(self.path / rel, blob)
+            write_atomic(self.path / STATE, data)
         except OSError as exc:
             raise ExperimentError(
                 f"{self.path}: could not write the store ({one_line(exc)}); it stays at trial "
                 f"{self.trials}"
             ) from exc
-        self.state = state
+        self._raw, self.state = data, state
 
     @classmethod
-    def create(cls, path: str | os.PathLike, files: dict[str, bytes]) -> Store:
+    def create(
+        cls, path: str | os.PathLike, files: dict[str, bytes], code: dict[str, Any]
+    ) -> Store:
         """Make a store holding ``files`` at trial 0, all or nothing.
 
         Parameters
@@ -220,21 +429,27 @@ class Store:
             The new folder; it must not exist, or be empty.
         files : dict of str to bytes
             Store-relative name → content; ``inputs/trial_0001.csv`` among them.
+        code : dict
+            The user's modules and their digests (``state.json``'s ``code``).
         """
         path = Path(path)
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
             raise ExperimentError(f"{path}: exists and is not empty; init never overwrites it")
         parent = path.resolve().parent
-        staging = parent / f".{path.name}.init-{secrets.token_hex(4)}"
         try:
             parent.mkdir(parents=True, exist_ok=True)
+            remove_stale_staging(parent, path.name)
+            staging = parent / f".{path.name}.init-{secrets.token_hex(4)}"
             os.mkdir(staging)
         except OSError as exc:
             raise ExperimentError(f"{path}: cannot create the store ({one_line(exc)})") from exc
+        fd = None
         try:
+            if os.name == "posix":  # locked while built: not stale, and the store's lock after
+                fd = _open_folder(staging)
+                _flock(fd, blocking=True)
             for folder in FOLDERS:
                 os.mkdir(staging / folder)
-            (staging / LOCK).touch()
             for rel, data in files.items():
                 write_atomic(staging / rel, data)
             state = {
@@ -243,20 +458,26 @@ class Store:
                 "created": now(),
                 "trials": 0,
                 "files": {rel: sha256(data) for rel, data in files.items()},
+                "code": code,
                 "logs": [],
                 "updates": [],
                 "errors": [],
             }
+            state["digest"] = state_digest(state)
+            _check_state(state)
             write_atomic(staging / STATE, dump_json(state))
             for folder in FOLDERS:
                 fsync_dir(staging / folder)
             if path.exists():
                 path.rmdir()  # empty, checked above
             os.rename(staging, path)
+            fsync_dir(parent)
         except BaseException as exc:
-            shutil.rmtree(staging, ignore_errors=True)
+            shutil.rmtree(staging, ignore_errors=True)  # gone once renamed into place
             if isinstance(exc, OSError):
                 raise ExperimentError(f"{path}: cannot create the store ({one_line(exc)})") from exc
             raise
-        fsync_dir(parent)
+        finally:
+            if fd is not None:
+                os.close(fd)
         return cls(path)
