@@ -273,11 +273,16 @@ def test_duplicate_log_refused_unless_forced(bench, capsys):
 
 def test_a_held_lock_refuses_a_second_step(bench, capsys):
     assert cli("init", bench.exp, "--config", bench.toml) == 0
-    with open(bench.exp / "lock", "a+b") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        assert cli("step", bench.exp, bench.trial()) == 2
-    assert "another ilc-opt step holds it" in one_error_line(capsys)
+    log = bench.trial()
+    fd = os.open(bench.exp, os.O_RDONLY)  # the lock is the store folder's own flock
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        assert cli("step", bench.exp, log) == 2
+    finally:
+        os.close(fd)
+    assert f"another step is running on {bench.exp}" in one_error_line(capsys)
     assert Experiment(bench.exp).trials == 0
+    assert cli("step", bench.exp, log) == 0  # released with its holder, nothing to clean up
 
 
 # -- a failing law: the store stays at the last good trial, the error recorded -----------------
@@ -335,29 +340,37 @@ def _reference_step(bench: Bench, log: Path, tmp: Path) -> dict[str, bytes]:
     return {k: v for k, v in listed(copy).items() if k != "state.json"}
 
 
-def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch):
+@pytest.mark.parametrize("stop", [Killed, KeyboardInterrupt], ids=["killed", "ctrl_c"])
+def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch, capsys, stop):
+    """Stopped at every open (writes, and the reads that check integrity), fsync, rename and
+    lock call: the store opens, at its last complete state or the new one, and Ctrl-C says
+    which in one line."""
     assert cli("init", bench.exp, "--config", bench.toml) == 0
     assert cli("step", bench.exp, bench.trial()) == 0
     log = bench.trial("trial2.csv")
     expected = _reference_step(bench, log, tmp_path)
     before, pristine = listed(bench.exp), snapshot(bench.exp)
-    calls: dict[str, int | None] = {"n": 0, "kill": None}
+    calls: dict[str, int | None] = {"n": 0, "kill": None, "commit": None}
     real = {name: getattr(os, name) for name in ("open", "replace", "fsync")}
+    real_flock = fcntl.flock
 
-    def killable(name):
+    def killable(call, name):
         def wrapper(*args, **kwargs):
             calls["n"] += 1
+            if name == "replace" and str(args[1]).endswith("state.json"):
+                calls["commit"] = calls["n"]
             if calls["n"] == calls["kill"]:
-                raise Killed(name)
-            return real[name](*args, **kwargs)
+                raise stop(name)
+            return call(*args, **kwargs)
 
         return wrapper
 
     def step(store: Path, kill_at: int | None) -> int | None:
         calls.update(n=0, kill=kill_at)
         with monkeypatch.context() as patch:
-            for name in real:
-                patch.setattr(os, name, killable(name))
+            for name, call in real.items():
+                patch.setattr(os, name, killable(call, name))
+            patch.setattr(fcntl, "flock", killable(real_flock, "flock"))
             try:
                 return cli("step", store, log)
             except Killed:
@@ -366,73 +379,85 @@ def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch):
     counted = tmp_path / "counted_store"
     shutil.copytree(bench.exp, counted)
     assert step(counted, None) == 0
-    total = calls["n"]
-    assert total >= 12  # per file: open, fsync, replace, open folder, fsync folder
+    total, commit = calls["n"], calls["commit"]
+    assert total >= 13  # the lock; per file: open, fsync, replace, open folder, fsync folder
+    capsys.readouterr()
     outcomes = []
     for at in range(1, total + 1):
-        assert step(bench.exp, at) is None
-        exp = Experiment(bench.exp)  # it opens: every listed checksum holds
+        code = step(bench.exp, at)
+        exp = Experiment(bench.exp)  # it opens: state.json's digest, every listed checksum
         outcomes.append(exp.trials)
-        if exp.trials == 1:  # killed before the commit: the last complete state
-            assert listed(bench.exp) == before, f"kill at call {at}"
+        if stop is KeyboardInterrupt:
+            assert code == 130
+            err = one_error_line(capsys)
+            state = "unchanged at trial 1" if exp.trials == 1 else "trial 2 was recorded"
+            assert err.startswith("ilc-opt step: interrupted (Ctrl-C); ") and state in err, err
+        else:
+            assert code is None
+        if exp.trials == 1:  # stopped before the commit: the last complete state
+            assert listed(bench.exp) == before, f"stopped at call {at}"
             assert cli("step", bench.exp, log) == 0  # repeatable, to the same result
-        else:  # killed after state.json's rename: the step is complete
+        else:  # stopped after state.json's rename: the step is complete
             assert cli("step", bench.exp, log) == 2  # and a repeat is a duplicate
         got = {k: v for k, v in listed(bench.exp).items() if k != "state.json"}
-        assert got == expected, f"kill at call {at}"
+        assert got == expected, f"stopped at call {at}"
         assert not list(bench.exp.rglob("*.tmp"))
         for rel in set(snapshot(bench.exp)) - set(pristine):  # back to trial 1
             (bench.exp / rel).unlink()
         for rel, data in pristine.items():
             (bench.exp / rel).write_bytes(data)
-    # old state until state.json's rename, then complete (its folder's fsync remains)
-    assert outcomes == [1] * (total - 2) + [2, 2], outcomes
+        capsys.readouterr()
+    # old state up to state.json's rename, then complete (its folder's open and fsync remain)
+    assert outcomes == [1] * commit + [2] * (total - commit) and total - commit == 2, outcomes
 
 
 KILLER = """
-import os, sys
-kill_at, count = int(sys.argv[1]), [0]
-real = os.fsync
-def fsync(fd):
-    real(fd)
+import fcntl, os, sys
+where, kill_at = sys.argv[1].split(":")
+count, module = [0], fcntl if where == "flock" else os
+real = getattr(module, where)
+def killer(*args):
+    real(*args)
     count[0] += 1
-    if count[0] == kill_at:
+    if count[0] == int(kill_at):
         os._exit(9)
-os.fsync = fsync
+setattr(module, where, killer)
 from ilc_opt.cli import main
 sys.exit(main(sys.argv[2:]))
 """
 
 
-def test_step_killed_by_os_exit_at_every_fsync(bench, tmp_path):
+def test_step_killed_by_os_exit_at_every_fsync_and_holding_the_lock(bench, tmp_path):
     assert cli("init", bench.exp, "--config", bench.toml) == 0
     assert cli("step", bench.exp, bench.trial()) == 0
     log = bench.trial("trial2.csv")
     expected = _reference_step(bench, log, tmp_path)
     before = listed(bench.exp)
     stores, runs = {}, {}
-    for at in range(1, 7):  # each write: its file's fsync, then its folder's; state.json last
-        stores[at] = tmp_path / f"killed_{at}"
-        shutil.copytree(bench.exp, stores[at])
-        runs[at] = subprocess.Popen(  # in parallel: each start-up costs a second or two
-            [sys.executable, "-c", KILLER, str(at), "step", str(stores[at]), str(log)],
+    # each write: its file's fsync, then its folder's; state.json last; and the lock just taken
+    points = [f"fsync:{at}" for at in range(1, 7)] + ["flock:1"]
+    for point in points:
+        stores[point] = tmp_path / f"killed_{point.replace(':', '_')}"
+        shutil.copytree(bench.exp, stores[point])
+        runs[point] = subprocess.Popen(  # in parallel: each start-up costs a second or two
+            [sys.executable, "-c", KILLER, point, "step", str(stores[point]), str(log)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
     outcomes = []
-    for at, run in runs.items():
+    for point, run in runs.items():
         _, err = run.communicate(timeout=120)
         assert run.returncode == 9, err
-        store = stores[at]
-        exp = Experiment(store)  # it opens: every listed checksum holds
+        store = stores[point]
+        exp = Experiment(store)  # it opens: state.json's digest and every listed checksum hold
         outcomes.append(exp.trials)
-        if exp.trials == 1:  # the last complete state, garbage aside; the step repeats
-            assert listed(store) == before
+        if exp.trials == 1:  # the last complete state, garbage aside; the step repeats (the
+            assert listed(store) == before  # dead process's lock went with it)
             assert cli("step", store, log) == 0
         got = {k: v for k, v in listed(store).items() if k != "state.json"}
         assert got == expected and not list(store.rglob("*.tmp"))
-    assert outcomes == [1, 1, 1, 1, 1, 2]  # committed by state.json's rename
+    assert outcomes == [1, 1, 1, 1, 1, 2, 1]  # committed by state.json's rename
 
 
 # -- init refuses bad configurations, naming the key ----------------------------------------
