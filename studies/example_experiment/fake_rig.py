@@ -5,7 +5,7 @@ outputs; this script does the same with the nonlinear Hummingbird model of
 ``rig.py`` (PID, rotor limits), optionally with measurement noise::
 
     python fake_rig.py EXP measured.csv            # one trial: writes measured.csv
-    python fake_rig.py EXP measured.csv --steps 5  # five rounds of trial + `ilc-opt step`
+    python fake_rig.py EXP measured.csv --steps 5  # five rounds of trial + `ilc-opt step --trial`
 
 The log has a ``time`` column and the outputs ``phi, theta, psi`` at
 ``t = dt ... N·dt`` (relative degree 1), as a data logger would write it.
@@ -59,8 +59,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for i in range(args.steps):
         seed = None if args.seed is None else args.seed + i
+        trial = Experiment(args.experiment).trials + 1  # the trial this log is of
         run_trial(args.experiment, args.out, args.noise, seed)
-        code = ilc_opt(["step", str(args.experiment), str(args.out)])
+        code = ilc_opt(["step", str(args.experiment), str(args.out), "--trial", str(trial)])
         if code:
             return code
     return 0
