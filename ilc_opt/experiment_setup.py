@@ -26,6 +26,7 @@ largest magnitude (that factor alone for a zero reference).
 from __future__ import annotations
 
 import sys
+import sysconfig
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,9 @@ _PROBE_SEED = 20240611
 def user_modules(folder: Path) -> dict[str, dict[str, str]]:
     """The imported modules whose file lies in ``folder`` (or below), with their digests.
 
+    Modules of the Python installation (a virtual environment inside the
+    folder included) are not the user's and are left out.
+
     Parameters
     ----------
     folder : pathlib.Path
@@ -75,12 +79,18 @@ def user_modules(folder: Path) -> dict[str, dict[str, str]]:
         Module name → ``{"file": absolute path, "sha256": digest of its bytes}``.
     """
     root = folder.resolve()
+    # an installation below the folder (a virtual environment in it) is not the user's code
+    installed = {Path(p).resolve() for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
+    installed |= {Path(p).resolve() for p in sysconfig.get_paths().values()}
+    installed = {p for p in installed if p != root and not root.is_relative_to(p)}
     found = {}
     for name, module in sorted(sys.modules.items()):
         file = getattr(module, "__file__", None)
         if not file:
             continue
         path = Path(file).resolve()
+        if any(path.is_relative_to(p) for p in installed):
+            continue
         if path.is_relative_to(root) and path.is_file():
             found[name] = {"file": str(path), "sha256": sha256(path.read_bytes())}
     return found

@@ -200,6 +200,11 @@ class SimulatedPlant:
     @property
     def jit(self) -> bool:
         """Whether trials run compiled to C (compiling now, once, if asked and not yet done)."""
+        self._trial_function()
+        return bool(self._jit)
+
+    def _trial_function(self) -> ca.Function:
+        """The trial, compiled on the first call when asked (a model needs no compiled trial)."""
         if self._jit is None:
             self._jit = False
             if self._want_jit:
@@ -208,7 +213,7 @@ class SimulatedPlant:
                         self._trial, self._jit = _compiled(self._trial, folder), True
                     except RuntimeError:  # no working compiler or headers: interpret
                         pass
-        return self._jit
+        return self._trial
 
     def run(self, u: Any) -> TrialData:
         """Run one trial with ILC signal ``u`` shaped ``(p, N)``.
@@ -230,13 +235,11 @@ class SimulatedPlant:
             ``x(1) ... x(N)``).
         """
         v = as_signal(u, self.n_inputs, self.N, "u")
-        self.jit  # noqa: B018 - compiles the trial on the first run
         n = self.model.n_states
         y0 = self.model.output(self.x0)
         X0 = np.concatenate([self.x0, self.pid.initial_state(y0)])
-        X, y, *logs = (
-            np.asarray(o).reshape(-1, self.N) for o in self._trial(X0, self.reference, v)
-        )
+        trial = self._trial_function()  # compiled on the first run
+        X, y, *logs = (np.asarray(o).reshape(-1, self.N) for o in trial(X0, self.reference, v))
         signals = dict(zip(self._signal_names, logs, strict=True))
         signals["x"] = X[:n]
         return TrialData(y=y, signals=signals)
