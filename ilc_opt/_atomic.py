@@ -25,7 +25,14 @@ from pathlib import Path
 
 from .errors import FileFormatError
 
-__all__ = ["TEMP_SUFFIX", "fsync_dir", "read_bounded", "remove_temporaries", "write_atomic"]
+__all__ = [
+    "TEMP_SUFFIX",
+    "check_regular",
+    "fsync_dir",
+    "read_bounded",
+    "remove_temporaries",
+    "write_atomic",
+]
 
 #: Suffix of the temporary files of :func:`write_atomic`.
 TEMP_SUFFIX = ".tmp"
@@ -137,6 +144,32 @@ def _kind(mode: int) -> str:
     return "special file"  # pragma: no cover - every POSIX kind is named above
 
 
+def _open_regular(path: str | os.PathLike, what: str) -> tuple[int, os.stat_result]:
+    """``path`` opened without blocking, refused (and closed) unless it is a regular file."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    fd = os.open(path, flags)
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise FileFormatError(
+            f"{path}: expected {what} as a regular file, got a {_kind(info.st_mode)}"
+        )
+    return fd, info
+
+
+def check_regular(path: str | os.PathLike, what: str = "file") -> None:
+    """Refuse ``path`` unless it is a regular file, without reading it (see :func:`read_bounded`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    what : str
+        What the file is, for messages.
+    """
+    os.close(_open_regular(path, what)[0])
+
+
 def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") -> bytes:
     """The bytes of ``path``, refused unless it is a regular file of at most ``max_bytes``.
 
@@ -165,14 +198,8 @@ def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") ->
     OSError
         When it cannot be opened or read (missing, no permission).
     """
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
-    fd = os.open(path, flags)
+    fd, info = _open_regular(path, what)
     try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise FileFormatError(
-                f"{path}: expected {what} as a regular file, got a {_kind(info.st_mode)}"
-            )
         size = info.st_size
         chunks, total = [], 0
         while size <= max_bytes and (chunk := os.read(fd, min(1 << 20, max_bytes + 1 - total))):

@@ -60,7 +60,7 @@ from .experiment_setup import CONFIG, CONFIG_FORMAT, changed_modules, check_mode
 from .laws.registry import WARM_STARTED
 from .linear import LinearModel
 from .runner import History
-from .store import STATE, Store, input_file, log_file, now, sha256
+from .store import STATE, Store, input_file, log_file, now, reading_log, sha256
 from .store_checks import CONFIG_SCHEMA, check
 
 __all__ = ["Experiment", "StepResult"]
@@ -384,12 +384,8 @@ class Experiment:
     def _read_log(self, measured: Path) -> tuple[bytes, np.ndarray]:
         """The log's bytes and outputs ``(p, N)``: bounded, well-formed, within the limits."""
         size = max_csv_bytes(self.samples, len(self.output_names) + 1)
-        try:
+        with reading_log(measured):
             raw = read_bounded(measured, size, "the log")
-        except FileFormatError as exc:
-            raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
-        except OSError as exc:
-            raise ExperimentError(f"{measured}: cannot read the log ({one_line(exc)})") from None
         y = parse_signals(
             raw,
             self.output_names,

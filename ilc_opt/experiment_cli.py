@@ -35,9 +35,10 @@ import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
+from ._atomic import check_regular
 from .cli import Command, say
 from .errors import ExperimentError
-from .store import STATE, exclusive, input_file
+from .store import STATE, exclusive, input_file, reading_log
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 
@@ -173,6 +174,8 @@ def _step(args: argparse.Namespace) -> int:
     try:
         with exclusive(args.experiment):  # first: before the numerical imports, without waiting
             before = _committed(args.experiment)
+            with reading_log(args.measured):  # a FIFO, /dev/zero: at once, before the imports
+                check_regular(args.measured, "the log")  # (its size: checked by the step)
             from .experiment import Experiment
 
             exp = Experiment(args.experiment)

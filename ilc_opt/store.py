@@ -58,7 +58,7 @@ from ._imports import one_line
 from .errors import ExperimentError, FileFormatError
 from .store_checks import STATE_SCHEMA, check
 
-__all__ = ["Store", "exclusive", "sha256"]
+__all__ = ["Store", "exclusive", "reading_log", "sha256"]
 
 FORMAT, VERSION = "ilc-opt-experiment", 2
 STATE = "state.json"
@@ -183,6 +183,23 @@ def exclusive(path: str | os.PathLike) -> Iterator[None]:
 def holds_lock(path: str | os.PathLike) -> bool:
     """Whether this process holds the lock of the store ``path`` (always True off POSIX)."""
     return os.name != "posix" or os.path.realpath(path) in _HELD
+
+
+@contextlib.contextmanager
+def reading_log(log: str | os.PathLike) -> Iterator[None]:
+    """Reading a step's log: a file that cannot be read or is refused is one line, nothing recorded.
+
+    Parameters
+    ----------
+    log : str or os.PathLike
+        The log, for messages.
+    """
+    try:
+        yield
+    except FileFormatError as exc:  # not a regular file, too large
+        raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
+    except OSError as exc:
+        raise ExperimentError(f"{log}: cannot read the log ({one_line(exc)})") from None
 
 
 def remove_stale_staging(parent: Path, name: str) -> list[Path]:
