@@ -105,6 +105,8 @@ def _init_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _init(args: argparse.Namespace) -> int:
     try:
+        with contextlib.suppress(OSError):  # a FIFO, /dev/zero: at once (the rest: read_config)
+            check_regular(args.config, "a TOML configuration")
         from .experiment import Experiment
 
         exp = Experiment.create(args.experiment, args.config)
