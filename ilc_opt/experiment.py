@@ -363,8 +363,7 @@ class Experiment:
             )
         raise ExperimentError(
             f"{self.path}: --trial {trial} refused: the store waits for trial {k} (input "
-            f"{self.next_input}), trials {k}...{trial - 1} were never recorded; this log is not "
-            f"recorded"
+            f"{self.next_input}) and trial {k} is not recorded yet; this log is not recorded"
         )
 
     def _check_code(self, accept: bool) -> list[dict[str, str]]:

@@ -31,6 +31,7 @@ import argparse
 import contextlib
 import io
 import json
+import math
 import shlex
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,8 +59,6 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
 
 
 def _norm(value: float | None) -> str:
-    import math
-
     return "-" if value is None or not math.isfinite(value) else f"{value:.4e}"
 
 

@@ -186,7 +186,7 @@ def test_trial_number_is_checked_and_the_next_command_printed(bench, capsys):
     before = snapshot(bench.exp)
     assert cli("step", bench.exp, m1, "--trial", 2) == 2
     err = one_error_line(capsys)
-    assert "--trial 2 refused: the store waits for trial 1" in err and "never recorded" in err
+    assert "--trial 2 refused: the store waits for trial 1" in err and "not recorded yet" in err
     assert snapshot(bench.exp) == before
     assert cli("step", bench.exp, m1, "--trial", 1) == 0
     assert command.format(2) in capsys.readouterr().out
