@@ -9,13 +9,55 @@ import numpy as np
 from .errors import DimensionError, NonFiniteError, ParameterError
 
 
+def real_array(value: object, name: str) -> np.ndarray:
+    """Return ``value`` as a float array, refusing what numpy would convert silently or obscurely.
+
+    ``None``, strings and complex numbers raise :class:`ParameterError` (numpy
+    would give NaN, a bare ``ValueError``, or drop the imaginary part with
+    only a warning); nested sequences of different lengths (a ragged array)
+    raise :class:`DimensionError`.
+    """
+    if value is None:
+        raise ParameterError(f"{name}: expected an array of real numbers, got None")
+    if isinstance(value, str | bytes):
+        raise ParameterError(f"{name}: expected an array of real numbers, got the string {value!r}")
+    try:
+        arr = np.asarray(value)
+    except ValueError:
+        raise DimensionError(
+            f"{name}: expected a rectangular array of numbers, got nested sequences of "
+            f"different lengths"
+        ) from None
+    if np.iscomplexobj(arr):
+        raise ParameterError(
+            f"{name}: expected real numbers, got a complex array (dtype {arr.dtype}); "
+            f"pass its real part (.real) if that is what is meant"
+        )
+    if arr.dtype.kind in "US":
+        raise ParameterError(
+            f"{name}: expected an array of real numbers, got text (e.g. {str(arr.flat[-1])!r})"
+        )
+    if arr.dtype.kind not in "biuf":
+        for x in arr.flat:
+            if isinstance(x, list | tuple | np.ndarray):
+                raise DimensionError(
+                    f"{name}: expected a rectangular array of numbers, got nested sequences "
+                    f"of different lengths"
+                )
+            if isinstance(x, complex | np.complexfloating):
+                raise ParameterError(f"{name}: expected real numbers, got the complex value {x!r}")
+            if not isinstance(x, bool | int | float | np.bool_ | np.integer | np.floating):
+                raise ParameterError(f"{name}: expected an array of real numbers, got {x!r}")
+    return arr.astype(float, copy=False)
+
+
 def as_signal(value: object, channels: int | None, samples: int | None, name: str) -> np.ndarray:
     """Return ``value`` as a finite float array shaped ``(channels, samples)``.
 
     A 1-D array is accepted when ``channels == 1``. ``None`` for a size means
     "any".
     """
-    arr = np.asarray(value, dtype=float)
+    arr = real_array(value, name)
     if arr.ndim == 1 and channels == 1:
         arr = arr[np.newaxis, :]
     if arr.ndim != 2:
@@ -35,7 +77,7 @@ def as_signal(value: object, channels: int | None, samples: int | None, name: st
 
 def as_vector(value: object, size: int, name: str) -> np.ndarray:
     """Return ``value`` as a finite float vector of length ``size``."""
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = real_array(value, name).reshape(-1)
     if arr.shape != (size,):
         raise DimensionError(f"{name}: expected {size} values, got shape {arr.shape}")
     check_finite(arr, name)
@@ -44,10 +86,60 @@ def as_vector(value: object, size: int, name: str) -> np.ndarray:
 
 def per_channel(value: object, channels: int, name: str) -> np.ndarray:
     """Broadcast a scalar or a length-``channels`` sequence to a vector."""
-    arr = np.asarray(value, dtype=float)
+    arr = real_array(value, name)
     if arr.ndim == 0:
         arr = np.full(channels, float(arr))
     return as_vector(arr, channels, name)
+
+
+def safe_norm(x: Any, axis: int | tuple[int, ...] | None = None) -> Any:
+    """Euclidean norm ``s ‖x / s‖`` with ``s = max |x|``, so that it cannot overflow.
+
+    ``np.linalg.norm`` squares the entries first: an error of ``1e200`` gives
+    ``inf``. Scaling by the largest magnitude keeps every finite input
+    finite (the result overflows only when the norm itself exceeds the
+    largest float).
+
+    Parameters
+    ----------
+    x : array_like
+        Real numbers.
+    axis : int or tuple of int, optional
+        Axes to reduce; all by default (then a ``float`` is returned).
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return 0.0 if axis is None else np.linalg.norm(x, axis=axis)
+    s = np.max(np.abs(x), axis=axis, keepdims=True)
+    safe = np.where((s > 0) & np.isfinite(s), s, 1.0)
+    out = np.linalg.norm(x / safe, axis=axis, keepdims=True) * safe
+    out = np.where(np.isfinite(s), out, s)
+    return float(out.reshape(())) if axis is None else np.squeeze(out, axis=axis)
+
+
+def relative_degrees(value: object, channels: int, name: str) -> tuple[int, ...]:
+    """A relative degree as one non-negative ``int`` per output channel.
+
+    ``value`` is one integer (every channel) or a sequence of ``channels`` integers.
+    """
+    items = value if isinstance(value, list | tuple | np.ndarray) else [value] * channels
+    if len(items) != channels:
+        raise DimensionError(
+            f"{name}: expected one relative degree per output ({channels}), got {len(items)}: "
+            f"{value!r}"
+        )
+    for r in items:
+        if isinstance(r, bool) or not isinstance(r, int | np.integer) or r < 0:
+            raise ParameterError(
+                f"{name}: expected non-negative integers (one per output or one for all), "
+                f"got {value!r}"
+            )
+    return tuple(int(r) for r in items)
+
+
+def compact_degrees(degrees: tuple[int, ...]) -> int | tuple[int, ...]:
+    """One ``int`` when every channel shares its relative degree, else the tuple."""
+    return degrees[0] if len(set(degrees)) == 1 else tuple(degrees)
 
 
 def check_finite(arr: np.ndarray, name: str) -> None:
@@ -88,12 +180,7 @@ def weight_matrix(
     A scalar must be positive; a matrix symmetric and positive definite
     (``definite``) or positive semi-definite.
     """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{name}: expected a positive number or a ({size}, {size}) matrix, got {value!r}"
-        ) from None
+    arr = real_array(value, name)
     if arr.ndim == 0:
         scalar = positive_float(float(arr), name)
         return scalar * np.eye(size), scalar

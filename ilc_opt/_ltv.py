@@ -1,13 +1,26 @@
-"""Lifted operators of time-varying models: ``G v``, ``Gᵀ w``, free response, dense ``G``.
+"""The shifted output map of a model, and the lifted operators built on it by sweeps.
 
-For ``x(t+1) = A_t x(t) + B_t u(t)``, ``y(t) = C_t x(t) + D_t u(t)`` the
-block ``(i, j)`` of ``G`` is the response ``h(r+i, j)`` at output sample
-``s = r + i`` to an impulse at input sample ``j``::
+Output channel ``i`` has its own delay ``r_i`` (``LinearModel.relative_degrees``)
+and is tracked on ``y_i(r_i) ... y_i(N-1+r_i)``. Because the Markov
+parameters of channel ``i`` before ``r_i`` vanish, sample ``k`` of that
+window is a function of ``x(k)`` and ``u(k)`` alone::
 
-    h(s, j) = C_s A_(s-1) ... A_(j+1) B_j   (s > j),     h(j, j) = D_j.
+    y_i(r_i + k) = C̃_k[i] x(k) + D̃_k[i] u(k),
 
-A trial of ``N`` samples reads the matrices of samples ``0 ... N-1+r``, so
-the model must hold at least ``N + r`` of them.
+    C̃_k[i] = C_(k+r_i)[i] A_(k+r_i-1) ... A_(k+1) A_k,
+    D̃_k[i] = C_(k+r_i)[i] A_(k+r_i-1) ... A_(k+1) B_k      (r_i ≥ 1),
+    C̃_k[i] = C_k[i],  D̃_k[i] = D_k[i]                      (r_i = 0).
+
+(for a constant model ``C̃[i] = c_i A^(r_i)``, ``D̃[i] = c_i A^(r_i-1) B``). So
+every relative degree, scalar or per channel, is the relative-degree-0
+system ``(A_k, B_k, C̃_k, D̃_k)`` on the input samples: the lifted ``G`` is
+lower block triangular with ``D̃_k`` (the *decoupling matrix*) on its block
+diagonal and block ``(i, j)`` equal to ``C̃_i A_(i-1) ... A_(j+1) B_j``
+below it. :func:`shifted_output` gives ``(C̃, D̃)``; the QP, the Riccati
+sweeps and the lifted operators all read it, so there is one definition of
+the time convention.
+
+A time-varying model must hold the matrices of samples ``0 ... N-1+max r_i``.
 """
 
 from __future__ import annotations
@@ -19,7 +32,8 @@ from .errors import DimensionError
 from .linear import LinearModel
 
 
-def _horizon(model: LinearModel, N: int, r: int) -> int:
+def _horizon(model: LinearModel, N: int) -> int:
+    r = max(model.relative_degrees)
     need = N + r
     if model.horizon < need:
         raise DimensionError(
@@ -29,93 +43,124 @@ def _horizon(model: LinearModel, N: int, r: int) -> int:
     return need
 
 
-def dense(model: LinearModel, N: int, r: int) -> np.ndarray:
-    """The dense lifted ``G`` (``(N p, N m)``), one output sample at a time."""
-    T = _horizon(model, N, r)
-    A, B, C, D = model.matrices(T)
+def shifted_output(model: LinearModel, N: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(C̃, D̃)`` with ``y_i(r_i + k) = C̃_k[i] x(k) + D̃_k[i] u(k)`` (module docstring).
+
+    Parameters
+    ----------
+    model : LinearModel
+        A discrete model.
+    N : int, optional
+        Samples per trial. ``None`` for a constant model: the constant
+        ``(p, n)`` and ``(p, m)`` matrices.
+
+    Returns
+    -------
+    Ct, Dt : ndarray
+        Shapes ``(N, p, n)`` and ``(N, p, m)`` (read-only broadcast views for a
+        constant model), or ``(p, n)``, ``(p, m)`` when ``N`` is ``None``.
+    """
+    degrees = model.relative_degrees
+    n, m, p = model.n_states, model.n_inputs, model.n_outputs
+    if not model.is_time_varying:
+        A, B, C, D = model.A, model.B, model.C, model.D
+        Ct, Dt = np.empty((p, n)), np.empty((p, m))
+        for i, r in enumerate(degrees):
+            row = C[i] @ np.linalg.matrix_power(A, r - 1) if r else C[i]
+            Ct[i], Dt[i] = (row @ A, row @ B) if r else (C[i], D[i])
+        if N is None:
+            return Ct, Dt
+        return np.broadcast_to(Ct, (N, p, n)), np.broadcast_to(Dt, (N, p, m))
+    if N is None:
+        raise DimensionError("shifted_output: a time-varying model needs the trial length N")
+    A, B, C, D = model.matrices(_horizon(model, N))
+    Ct, Dt = np.empty((N, p, n)), np.empty((N, p, m))
+    for r in set(degrees):
+        rows = [i for i, ri in enumerate(degrees) if ri == r]
+        if r == 0:
+            Ct[:, rows], Dt[:, rows] = C[:N, rows], D[:N, rows]
+            continue
+        P = C[r : r + N][:, rows]  # C_(k+r), then times A_(k+r-1) ... A_(k+1)
+        for s in range(r - 1, 0, -1):
+            P = np.einsum("kqn,knj->kqj", P, A[s : s + N])
+        Ct[:, rows] = np.einsum("kqn,knj->kqj", P, A[:N])
+        Dt[:, rows] = np.einsum("kqn,knm->kqm", P, B[:N])
+    return Ct, Dt
+
+
+def _per_sample(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``M_k x(k)`` for every column ``k`` (``M`` constant ``(a, b)`` or stacked ``(N, a, b)``)."""
+    return M @ x if M.ndim == 2 else np.einsum("kab,bk->ak", M, x)
+
+
+def dense(model: LinearModel, N: int) -> np.ndarray:
+    """The dense lifted ``G`` (``(N p, N m)``) of a time-varying model, one row block at a time."""
+    A, B = model.matrices(N)[:2]
+    Ct, Dt = shifted_output(model, N)
     n, m, p = model.n_states, model.n_inputs, model.n_outputs
     G = np.zeros((N, p, N, m))
-    psi = np.zeros((0, n, m))  # psi[j] = A_(s-1) ... A_(j+1) B_j for j < s
-    for s in range(N + r):
-        i = s - r
-        if i >= 0:
-            cols = min(s, N)
-            if cols:
-                G[i, :, :cols, :] = np.einsum("pn,jnm->pjm", C[s], psi[:cols])
-            if s < N:
-                G[i, :, s, :] += D[s]
-        psi = np.concatenate([np.einsum("ab,jbm->jam", A[s], psi), B[s][None]], axis=0)
+    psi = np.zeros((0, n, m))  # psi[j] = A_(i-1) ... A_(j+1) B_j for j < i
+    for i in range(N):
+        if i:
+            G[i, :, :i, :] = np.einsum("pn,jnm->pjm", Ct[i], psi)
+        G[i, :, i, :] = Dt[i]
+        psi = np.concatenate([np.einsum("ab,jbm->jam", A[i], psi), B[i][None]], axis=0)
     return G.reshape(N * p, N * m)
 
 
-class TimeVaryingLifted:
-    """Forward and adjoint sweeps of a time-varying model over ``N`` samples."""
+class SweepLifted:
+    """``G v``, ``Gᵀ w`` and the free response of a model by a forward and an adjoint sweep.
 
-    def __init__(self, model: LinearModel, N: int, r: int) -> None:
-        self.model, self.N, self.r = model, N, r
-        T = _horizon(model, N, r)
-        A, B, C, D = model.matrices(T)
-        self._C, self._D = C, D
-        self.steps = S = max(N + r - 1, N)  # states x(1) ... x(S)
-        self._forward = StateSweep(A[:S], B[:S], S)
-        if len(A) < S + 1:  # r = 0: sample S is never seen (λ(S) = 0, w̃(S) = 0)
-            A = np.concatenate([A, np.zeros((1, *A.shape[1:]))])
-            C = np.concatenate([C, np.zeros((1, *C.shape[1:]))])
-        # λ(j) = A_(j+1)ᵀ λ(j+1) + C_(j+1)ᵀ w̃(j+1), run for j = S-1 down to 0.
-        idx = np.arange(S, 0, -1)
-        self._adjoint = StateSweep(A[idx].transpose(0, 2, 1), C[idx].transpose(0, 2, 1), S)
+    The relative-degree-0 system ``(A_k, B_k, C̃_k, D̃_k)`` of the module
+    docstring, over ``N`` samples: ``y(k) = C̃_k x(k) + D̃_k v(k)`` from
+    ``x(0)``; the adjoint runs ``μ(j) = A_(j+1)ᵀ μ(j+1) + C̃_(j+1)ᵀ w(j+1)``
+    from ``μ(N-1) = 0`` down to ``j = 0`` and ``(Gᵀ w)(j) = D̃_jᵀ w(j) + B_jᵀ μ(j)``.
+    Both are compiled CasADi sweeps (:class:`~ilc_opt._sweep.StateSweep`),
+    with the matrices compiled in (constant model) or fed per sample.
+    """
 
-    def _outputs(self, x_all: np.ndarray, v: np.ndarray | None) -> np.ndarray:
-        """``y(r) ... y(N-1+r)`` from states ``x(0) ... x(S)`` (and inputs if ``r = 0``)."""
-        N, r = self.N, self.r
-        y = np.einsum("tpn,nt->pt", self._C[r : r + N], x_all[:, r : r + N])
-        if r == 0 and v is not None:
-            y = y + np.einsum("tpm,mt->pt", self._D[:N], v)
-        return y
+    def __init__(self, model: LinearModel, N: int) -> None:
+        self.model, self.N = model, N
+        if model.is_time_varying:
+            self._A, self._B = model.matrices(N)[:2]
+            self._Ct, self._Dt = shifted_output(model, N)
+        else:
+            self._A, self._B = model.A, model.B
+            self._Ct, self._Dt = shifted_output(model)
+        self._sweeps: tuple[StateSweep, StateSweep] | None = None
 
-    def _states(self, x0: np.ndarray, v: np.ndarray) -> np.ndarray:
-        padded = np.zeros((self.model.n_inputs, self.steps))
-        padded[:, : self.N] = v
-        X = self._forward(x0, padded)
-        return np.concatenate([x0[:, None], X], axis=1)
+    def _compiled(self) -> tuple[StateSweep, StateSweep]:
+        # Built on first use (the FFT path of a constant model needs them only for
+        # free responses).
+        if self._sweeps is None:
+            A, Ct, N = self._A, self._Ct, self.N
+            if A.ndim == 2:
+                adjoint = StateSweep(A.T, Ct.T, N)
+            else:  # step s of the reversed sweep uses A_(N-1-s)ᵀ and C̃_(N-1-s)ᵀ
+                adjoint = StateSweep(A[::-1].transpose(0, 2, 1), Ct[::-1].transpose(0, 2, 1), N)
+            self._sweeps = (StateSweep(A, self._B, N), adjoint)
+        return self._sweeps
+
+    def _before(self, x0: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """States ``x(0) ... x(N-1)`` from ``x0`` under input ``v``."""
+        X = self._compiled()[0](x0, v)  # x(1) ... x(N)
+        return np.concatenate([x0[:, None], X[:, :-1]], axis=1)
 
     def matvec(self, v: np.ndarray) -> np.ndarray:
         """``G v`` for ``v`` shaped ``(m, N)``."""
-        return self._outputs(self._states(np.zeros(self.model.n_states), v), v)
+        x = self._before(np.zeros(self.model.n_states), v)
+        return _per_sample(self._Ct, x) + _per_sample(self._Dt, v)
 
     def free_response(self, x0: np.ndarray) -> np.ndarray:
-        """The response to ``x0`` with zero input."""
-        return self._outputs(self._states(x0, np.zeros((self.model.n_inputs, self.N))), None)
+        """The shifted outputs from ``x0`` with zero input."""
+        x = self._before(x0, np.zeros((self.model.n_inputs, self.N)))
+        return _per_sample(self._Ct, x)
 
     def rmatvec(self, w: np.ndarray) -> np.ndarray:
-        """``Gᵀ w`` for ``w`` shaped ``(p, N)`` on the output samples."""
-        N, r, S = self.N, self.r, self.steps
-        p = self.model.n_outputs
-        wt = np.zeros((p, S + 1))  # w̃(s) = w(s - r) at s = r ... N-1+r
-        wt[:, r : r + N] = w
-        lam_rev = self._adjoint(np.zeros(self.model.n_states), wt[:, S:0:-1])
-        lam = lam_rev[:, ::-1]  # λ(0) ... λ(S-1)
-        B = self.model.matrices(N)[1]
-        out = np.einsum("tnm,nt->mt", B, lam[:, :N])
-        if r == 0:
-            out = out + np.einsum("tpm,pt->mt", self._D[:N], w)
-        return out
-
-
-def output_factors(model: LinearModel, N: int) -> tuple[np.ndarray, np.ndarray | None]:
-    """Per-sample maps from the states to the shifted outputs.
-
-    For ``r ≥ 1``: ``M_i = C_(r+i) A_(r+i-1) ... A_(i+1)`` with
-    ``y(r+i) = M_i x(i+1)`` (the inputs ``u(i+1) ... u(r+i-1)`` do not reach
-    ``y(r+i)`` because ``h_1 ... h_(r-1)`` vanish); returns ``(M, None)``.
-    For ``r = 0``: ``(C_i, D_i)`` with ``y(i) = C_i x(i) + D_i u(i)``. Each is
-    stacked ``(N, rows, cols)``; a constant model gives broadcast views.
-    """
-    r = model.relative_degree
-    A, _, C, D = model.matrices(N + r)
-    if r == 0:
-        return C[:N], D[:N]
-    M = C[r : r + N]
-    for k in range(1, r):
-        M = np.einsum("ipn,ink->ipk", M, A[r - k : r - k + N])
-    return M, None
+        """``Gᵀ w`` for ``w`` shaped ``(p, N)`` on the shifted output samples."""
+        n, N = self.model.n_states, self.N
+        V = self._compiled()[1](np.zeros(n), w[:, ::-1])  # V[:, s] = μ(N-2-s)
+        mu = np.concatenate([V[:, N - 2 :: -1] if N > 1 else V[:, :0], np.zeros((n, 1))], axis=1)
+        Bt = self._B.T if self._B.ndim == 2 else self._B.transpose(0, 2, 1)
+        Dt = self._Dt.T if self._Dt.ndim == 2 else self._Dt.transpose(0, 2, 1)
+        return _per_sample(Bt, mu) + _per_sample(Dt, w)

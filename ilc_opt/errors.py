@@ -13,6 +13,7 @@ __all__ = [
     "ExperimentError",
     "FileFormatError",
     "ILCError",
+    "ILCWarning",
     "InfeasibleError",
     "ModelError",
     "NonFiniteError",
@@ -64,3 +65,7 @@ class SolverError(ILCError, RuntimeError):
 
 class InfeasibleError(SolverError):
     """The constraints of an optimisation problem cannot all hold."""
+
+
+class ILCWarning(UserWarning):
+    """A warning from ilc-opt: something runs as asked, but a guarantee is weaker than usual."""

@@ -9,34 +9,36 @@ time and ``h_r = C A^(r-1) B`` on its block diagonal (eq 20)::
          [  ...                   ],
          [h_(r+N-1), ...,      h_r]]
 
+With several outputs each channel ``i`` has its own delay ``r_i``
+(:attr:`LinearModel.relative_degrees`) and is tracked on
+``y_i(r_i) ... y_i(N-1+r_i)``: row ``i`` of block ``g_k`` is row ``i`` of
+``h_(r_i+k)``, and the block diagonal ``g_0`` is the decoupling matrix
+(docs/conventions.md).
+
 Lifted vectors stack time-major, ``[y(r); y(r+1); ...] = Y.T.reshape(-1)``.
 :func:`lifted_matrix` builds the dense ``G`` (O(N²) memory, for small ``N``
 and tests); :class:`LiftedOperator` applies ``G`` and ``Gᵀ`` by a forward and a
-time-reversed simulation in O(N) time and memory.
+time-reversed simulation in O(N) time and memory, or by FFT.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.fft
-import scipy.optimize
 import scipy.sparse.linalg
 
-from . import _ltv
+from . import _ltv, _norm
 from ._checks import as_signal, as_vector, positive_int
-from ._sweep import StateSweep
 from .errors import DimensionError, ModelError, ParameterError
-from .linear import LinearModel
+from .linear import LinearModel, require_model
 
-__all__ = ["LiftedOperator", "from_lifted", "lifted_matrix", "to_lifted"]
+__all__ = ["LiftedOperator", "from_lifted", "lifted_matrix", "shifted_markov", "to_lifted"]
 
-# Largest lifted dimension for which the spectral norm is taken from a dense SVD.
-_DENSE_NORM_MAX = 800
 # Trial length from which constant models use the FFT convolution (measured: faster
 # than the compiled sweeps from a few hundred samples on for n ≈ 10).
 _FFT_MIN = 64
-# Smallest lifted dimension for which a stable constant model's H∞ norm stands in for σ̄(G).
-_HINF_MIN = 2_400
 
 
 def to_lifted(signal: np.ndarray) -> np.ndarray:
@@ -81,12 +83,54 @@ def from_lifted(vector: np.ndarray, channels: int) -> np.ndarray:
     return vector.reshape(-1, channels).T
 
 
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or ``None``."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def shifted_markov(model: LinearModel, N: int) -> np.ndarray:
+    """The blocks ``g_k`` of a constant model's ``G``: row ``i`` is that of ``h_(r_i+k)``.
+
+    Parameters
+    ----------
+    model : LinearModel
+        A discrete, time-invariant model with output delays ``r_i``
+        (:attr:`~ilc_opt.LinearModel.relative_degrees`).
+    N : int
+        Blocks wanted, ``g_0 ... g_(N-1)``.
+
+    Returns
+    -------
+    ndarray, shape (N, p, m)
+        ``g_0`` is the decoupling matrix (the block diagonal of ``G``).
+    """
+    degrees = model.relative_degrees
+    h = model.markov_parameters(N + max(degrees))
+    if len(set(degrees)) == 1:
+        return h[degrees[0] :]
+    g = np.empty((N, model.n_outputs, model.n_inputs))
+    for i, r in enumerate(degrees):
+        g[:, i] = h[r : r + N, i]
+    return g
+
+
 def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     """The dense lifted matrix ``G`` of paper eq 20, shape ``(N p, N m)``.
 
-    Block ``(i, j)`` is ``h_(r+i-j)`` for ``i >= j`` and zero above the
-    diagonal, where ``h_k`` are the Markov parameters of ``model`` and ``r``
-    its relative degree (the time convention of docs/conventions.md).
+    Block ``(i, j)`` is ``g_(i-j)`` for ``i >= j`` and zero above the
+    diagonal, where row ``c`` of ``g_k`` is row ``c`` of the Markov parameter
+    ``h_(r_c+k)`` and ``r_c`` the delay of output ``c`` (the time convention
+    of docs/conventions.md; :func:`shifted_markov`).
 
     Parameters
     ----------
@@ -102,19 +146,29 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
 
     Raises
     ------
+    ParameterError
+        When ``model`` is ``None``, or ``G`` would not fit in the memory
+        available (use :class:`LiftedOperator`, which needs O(N)).
     ModelError
         When ``model`` is continuous.
     """
-    model._require_discrete("lifted_matrix")
+    model = require_model(model, "lifted_matrix")
     N = positive_int(N, "N")
-    r = model.relative_degree
-    if model.is_time_varying:
-        return _ltv.dense(model, N, r)
     p, m = model.n_outputs, model.n_inputs
-    h = model.markov_parameters(r + N)
-    lag = np.arange(N)[:, None] - np.arange(N)[None, :]
-    blocks = np.where((lag >= 0)[:, :, None, None], h[r + np.clip(lag, 0, None)], 0.0)
-    return blocks.transpose(0, 2, 1, 3).reshape(N * p, N * m)
+    need, free = 8 * (N * p) * (N * m), _available_memory()
+    if free is not None and need > free:
+        raise ParameterError(
+            f"lifted_matrix: G for N={N} ({N * p} × {N * m}) needs {need / 2**30:.3g} GiB, "
+            f"more than the {free / 2**30:.3g} GiB of memory available; use LiftedOperator "
+            f"(G v and Gᵀ w in O(N) memory) instead"
+        )
+    if model.is_time_varying:
+        return _ltv.dense(model, N)
+    g = shifted_markov(model, N)
+    # Block (i, j) is g[i - j]: windows over [0 ... 0, g_0 ... g_(N-1)] reversed in time.
+    padded = np.concatenate([np.zeros((N - 1, p, m)), g])[::-1]
+    windows = np.lib.stride_tricks.sliding_window_view(padded, N, axis=0)  # (N, p, m, N)
+    return np.ascontiguousarray(windows[::-1].transpose(0, 1, 3, 2)).reshape(N * p, N * m)
 
 
 class _Convolution:
@@ -143,13 +197,16 @@ class LiftedOperator:
 
     - ``"sweep"``: ``G @ v`` is a forward simulation from rest and ``Gᵀ @ w``
       the adjoint simulation run backwards in time, both compiled CasADi
-      sweeps, O(N) time and memory; the only choice for time-varying models;
+      sweeps of the shifted-output system (:mod:`ilc_opt._ltv`), O(N) time
+      and memory; the only choice for time-varying models;
     - ``"fft"`` (constant models): ``G`` is a block Toeplitz convolution
-      with the Markov parameters ``h_r ... h_(N-1+r)``, applied by FFT in
-      O(N log N) time and O(N p m) memory. Faster for long trials, where the
-      sweeps' per-sample interpreter cost dominates.
+      with the blocks ``g_0 ... g_(N-1)`` (:func:`shifted_markov`), applied
+      by FFT in O(N log N) time and O(N p m) memory. Faster for long trials,
+      where the sweeps' per-sample interpreter cost dominates.
 
     ``"auto"`` takes ``"fft"`` for constant models from ``N = _FFT_MIN`` on.
+    Output channel ``i`` is on the samples ``y_i(r_i) ... y_i(N-1+r_i)``
+    (:attr:`relative_degrees`).
 
     Parameters
     ----------
@@ -162,11 +219,11 @@ class LiftedOperator:
     """
 
     def __init__(self, model: LinearModel, N: int, method: str = "auto") -> None:
-        model._require_discrete("LiftedOperator")
-        self.model = model
+        self.model = model = require_model(model, "LiftedOperator")
         self.N = positive_int(N, "N")
-        self.r = r = model.relative_degree
-        self._norm: float | None = None
+        self.relative_degrees = model.relative_degrees
+        self._norm: float | None = None  # a value set here is used as given
+        self._bound: _norm.NormBound | None = None
         if method not in ("auto", "sweep", "fft"):
             raise ParameterError(f"method: expected 'auto', 'sweep' or 'fft', got {method!r}")
         if method == "fft" and model.is_time_varying:
@@ -174,34 +231,8 @@ class LiftedOperator:
         if method == "auto":
             method = "fft" if not model.is_time_varying and self.N >= _FFT_MIN else "sweep"
         self.method = method
-        self._ltv = _ltv.TimeVaryingLifted(model, self.N, r) if model.is_time_varying else None
-        self._fft = (
-            _Convolution(model.markov_parameters(r + self.N)[r:], self.N)
-            if method == "fft"
-            else None
-        )
-        if self._ltv is not None:
-            return
-        A, C = model.A, model.C
-        # Output map onto the shifted samples: y(r+i) = C A^(r-1) x(i+1), because
-        # the Markov parameters h_1 ... h_(r-1) vanish (see module docstring).
-        self._Cr = C @ np.linalg.matrix_power(A, r - 1) if r >= 1 else C
-        self._sweeps: tuple[StateSweep, StateSweep] | None = None
-
-    @property
-    def _forward(self) -> StateSweep:
-        return self._compiled()[0]
-
-    @property
-    def _adjoint(self) -> StateSweep:
-        return self._compiled()[1]
-
-    def _compiled(self) -> tuple[StateSweep, StateSweep]:
-        # Built on first use: the FFT path needs them only for free responses.
-        if self._sweeps is None:
-            A, B = self.model.A, self.model.B
-            self._sweeps = (StateSweep(A, B, self.N), StateSweep(A.T, self._Cr.T, self.N))
-        return self._sweeps
+        self._sweeps = _ltv.SweepLifted(model, self.N)
+        self._fft = _Convolution(shifted_markov(model, self.N), self.N) if method == "fft" else None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -219,22 +250,14 @@ class LiftedOperator:
         Returns
         -------
         ndarray, shape (p, N)
-            The response from rest on the output samples ``y(r) ... y(N-1+r)``.
+            The response from rest; row ``i`` on the samples
+            ``y_i(r_i) ... y_i(N-1+r_i)``.
         """
         v = as_signal(v, self.model.n_inputs, self.N, "v")
-        if self._ltv is not None:
-            return self._ltv.matvec(v)
-        if self._fft is not None:
-            return self._fft.apply(v)
-        n = self.model.n_states
-        X = self._forward(np.zeros(n), v)  # x(1) ... x(N)
-        if self.r >= 1:
-            return self._Cr @ X
-        x = np.concatenate([np.zeros((n, 1)), X[:, :-1]], axis=1)  # x(0) ... x(N-1)
-        return self.model.C @ x + self.model.D @ v
+        return self._fft.apply(v) if self._fft is not None else self._sweeps.matvec(v)
 
     def free_response(self, x0: np.ndarray) -> np.ndarray:
-        """Outputs ``y(r) ... y(N-1+r)`` from initial state ``x0`` with zero input.
+        """Outputs ``y_i(r_i) ... y_i(N-1+r_i)`` from initial state ``x0`` with zero input.
 
         Parameters
         ----------
@@ -246,25 +269,19 @@ class LiftedOperator:
         ndarray, shape (p, N)
             The free response on the output samples of the time convention.
         """
-        n = self.model.n_states
-        x0 = as_vector(x0, n, "x0")
-        if self._ltv is not None:
-            return self._ltv.free_response(x0)
-        X = self._forward(x0, np.zeros((self.model.n_inputs, self.N)))
-        if self.r >= 1:
-            return self._Cr @ X
-        return self.model.C @ np.concatenate([x0[:, None], X[:, :-1]], axis=1)
+        return self._sweeps.free_response(as_vector(x0, self.model.n_states, "x0"))
 
     def rmatvec(self, w: np.ndarray) -> np.ndarray:
         """``Gᵀ w`` for an output signal ``w`` shaped ``(p, N)``; returns ``(m, N)``.
 
-        The adjoint recursion ``λ(i) = Aᵀ λ(i+1) + (C A^(r-1))ᵀ w(i)`` runs from
-        ``i = N-1`` down to 0 and ``(Gᵀ w)(j) = Bᵀ λ(j)``.
+        The adjoint recursion ``μ(j) = Aᵀ μ(j+1) + C̃ᵀ w(j+1)`` runs from
+        ``j = N-1`` down to 0 and ``(Gᵀ w)(j) = D̃ᵀ w(j) + Bᵀ μ(j)``, with
+        ``(C̃, D̃)`` the shifted output map (:func:`ilc_opt._ltv.shifted_output`).
 
         Parameters
         ----------
         w : array_like, shape (p, N)
-            An output-side signal on the samples ``y(r) ... y(N-1+r)`` (1-D
+            An output-side signal on the samples of the time convention (1-D
             when ``p = 1``), e.g. the error ``e``.
 
         Returns
@@ -273,101 +290,53 @@ class LiftedOperator:
             ``Gᵀ w`` as an input signal.
         """
         w = as_signal(w, self.model.n_outputs, self.N, "w")
-        if self._ltv is not None:
-            return self._ltv.rmatvec(w)
         if self._fft is not None:
             return self._fft.apply_transposed(w)
-        n = self.model.n_states
-        lam = self._adjoint(np.zeros(n), w[:, ::-1])[:, ::-1]
-        if self.r >= 1:
-            return self.model.B.T @ lam
-        # r = 0: (Gᵀw)(j) = Dᵀ w(j) + Bᵀ μ(j) with μ(j) = λ(j+1), μ(N-1) = 0.
-        mu = np.concatenate([lam[:, 1:], np.zeros((n, 1))], axis=1)
-        return self.model.D.T @ w + self.model.B.T @ mu
+        return self._sweeps.rmatvec(w)
+
+    def _lifted_matvec(self, x: np.ndarray) -> np.ndarray:
+        return to_lifted(self.matvec(from_lifted(x, self.model.n_inputs)))
+
+    def _lifted_rmatvec(self, x: np.ndarray) -> np.ndarray:
+        return to_lifted(self.rmatvec(from_lifted(x, self.model.n_outputs)))
 
     def as_linear_operator(self) -> scipy.sparse.linalg.LinearOperator:
         """A SciPy ``LinearOperator`` acting on lifted (time-major) vectors."""
-        m, p = self.model.n_inputs, self.model.n_outputs
         return scipy.sparse.linalg.LinearOperator(
-            self.shape,
-            matvec=lambda x: to_lifted(self.matvec(from_lifted(x, m))),
-            rmatvec=lambda x: to_lifted(self.rmatvec(from_lifted(x, p))),
-            dtype=float,
+            self.shape, matvec=self._lifted_matvec, rmatvec=self._lifted_rmatvec, dtype=float
         )
 
-    def norm(self) -> float:
-        """The largest singular value ``σ̄(G)`` (computed once, then cached).
+    def _circulant_bound(self) -> float:
+        """``max_k σ̄(ĝ_k)`` over a DFT of length ``L ≥ 2N − 1`` of the blocks (constant models)."""
+        if self._fft is not None:  # its DFT has length next_fast_len(2N - 1)
+            return _norm.circulant_bound(self._fft._gf)
+        g = shifted_markov(self.model, self.N)
+        return _norm.circulant_bound(scipy.fft.rfft(g, n=2 * self.N - 1, axis=0))
 
-        - small lifted sizes: a dense SVD (exact);
-        - larger ones: ARPACK (``svds``) on the matrix-free operator, so no
-          ``N × N`` matrix is formed;
-        - long trials of a stable constant model (lifted size above
-          ``_HINF_MIN``): the H∞ norm ``max_ω σ̄(G(e^{jω}))`` from a frequency
-          sweep refined around its peak. It bounds ``σ̄(G)`` from above and
-          the gap vanishes as ``N`` grows (the lifted Toeplitz operator tends
-          to the system's Laurent operator), while ARPACK slows down on the
-          clustered top of the spectrum of a long trial. The default gain
-          ``1/σ̄²`` is then conservative by that gap.
+    def norm_bound(self) -> _norm.NormBound:
+        """``σ̄(G)`` certified from both sides, computed once, then cached.
+
+        ``value`` is never below the largest singular value of this ``G`` and
+        at most 10 % above it (:func:`ilc_opt._norm.certified_norm`): a dense SVD
+        for small lifted sizes, otherwise Lanczos for a proven lower bound
+        and, for the upper one, the block-circulant embedding of ``G`` (one
+        FFT) or the finite-horizon bounded-real Riccati test.
+
+        Returns
+        -------
+        NormBound
+            ``value``, ``lower``, ``method`` and the work done.
         """
-        if self._norm is None:
-            if max(self.shape) <= _DENSE_NORM_MAX:
-                G = lifted_matrix(self.model, self.N)
-                self._norm = float(np.linalg.norm(G, 2))
-            elif (
-                max(self.shape) > _HINF_MIN
-                and not self.model.is_time_varying
-                and (np.max(np.abs(np.linalg.eigvals(self.model.A))) < 1.0)
-            ):
-                self._norm = hinf_norm(self.model)
-            else:
-                s = scipy.sparse.linalg.svds(
-                    self.as_linear_operator(),
-                    k=1,
-                    which="LM",
-                    return_singular_vectors=False,
-                    v0=np.ones(min(self.shape)),  # deterministic start
-                )
-                self._norm = float(s[0])
-        return self._norm
+        if self._norm is not None and (self._bound is None or self._bound.value != self._norm):
+            self._bound = _norm.NormBound(self._norm, 0.0, "given")
+        if self._bound is None:
+            self._bound = _norm.certified_norm(self)
+            self._norm = self._bound.value
+        return self._bound
 
+    def norm(self) -> float:
+        """The certified ``σ̄(G)`` the laws use: never below the true one, at most 10 % above.
 
-def hinf_norm(model: LinearModel, grid: int = 2048) -> float:
-    """``max_ω σ̄(C (e^{jω} I − A)⁻¹ B + D)`` of a stable constant discrete model.
-
-    A sweep over ``grid`` frequencies in ``[0, π]``, then a bounded scalar
-    search around the best one. The relative degree only multiplies the
-    frequency response by ``e^{jωr}``, so this is also the norm of the
-    shifted lifted system.
-
-    Parameters
-    ----------
-    model : LinearModel
-        Discrete, constant, with every eigenvalue of ``A`` inside the unit circle.
-    grid : int
-        Frequencies of the initial sweep.
-    """
-    model._require_discrete("hinf_norm")
-    model._require_lti("hinf_norm")
-    A, B, C, D = model.A, model.B, model.C, model.D
-    lam, V = np.linalg.eig(A)
-    VB, CV = np.linalg.solve(V, B), C @ V
-
-    def gain(w: float) -> float:
-        H = (CV / (np.exp(1j * w) - lam)) @ VB + D
-        return float(np.linalg.norm(H, 2))
-
-    if np.linalg.cond(V) > 1e8:  # defective: solve instead of diagonalising
-
-        def gain(w: float) -> float:
-            n = A.shape[0]
-            H = C @ np.linalg.solve(np.exp(1j * w) * np.eye(n) - A, B) + D
-            return float(np.linalg.norm(H, 2))
-
-    ws = np.linspace(0.0, np.pi, grid)
-    vals = np.array([gain(w) for w in ws])
-    k = int(np.argmax(vals))
-    lo, hi = ws[max(k - 1, 0)], ws[min(k + 1, grid - 1)]
-    best = scipy.optimize.minimize_scalar(
-        lambda w: -gain(w), bounds=(lo, hi), method="bounded", options={"xatol": 1e-12}
-    )
-    return max(float(vals[k]), -float(best.fun))
+        See :meth:`norm_bound` for how it is obtained.
+        """
+        return self.norm_bound().value

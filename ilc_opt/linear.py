@@ -14,11 +14,24 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ._checks import as_signal, as_vector, check_finite, positive_float, positive_int
+from ._checks import (
+    as_signal,
+    as_vector,
+    check_finite,
+    compact_degrees,
+    positive_float,
+    positive_int,
+    real_array,
+    relative_degrees,
+)
 from ._sweep import StateSweep
-from .errors import DimensionError, ModelError
+from .errors import DimensionError, ModelError, ParameterError
 
-__all__ = ["LinearModel"]
+__all__ = ["LinearModel", "require_model"]
+
+#: A row of a Markov parameter counts as zero below this fraction of the largest
+#: row of the same output among ``h_0 ... h_n`` (see ``LinearModel.relative_degrees``).
+RELATIVE_DEGREE_TOL = 1e-8
 
 
 def _time_varying(A: np.ndarray, B: Any, C: Any, D: Any) -> tuple[np.ndarray, ...]:
@@ -28,7 +41,7 @@ def _time_varying(A: np.ndarray, B: Any, C: Any, D: Any) -> tuple[np.ndarray, ..
         raise DimensionError(f"A: expected per-sample square matrices (T, n, n), got {A.shape}")
 
     def stack(M: Any, rows: int | None, cols: int | None, name: str) -> np.ndarray:
-        M = np.asarray(M, dtype=float)
+        M = real_array(M, name)
         if M.ndim == 2:
             M = np.broadcast_to(M, (T, *M.shape)).copy()
         if M.ndim != 3 or M.shape[0] != T:
@@ -67,6 +80,12 @@ class LinearModel:
         Sample time in seconds; ``None`` (the default) for a continuous model.
     state_names, input_names, output_names : sequence of str, optional
         Channel names; default ``x0, x1, ...``, ``u0, ...``, ``y0, ...``.
+    relative_degree : int or sequence of int, optional
+        The delay of each output channel (one integer for all), for users who
+        know better than the detection of :attr:`relative_degrees` (e.g. a
+        tiny first Markov parameter that is rounding). Trusted as given: the
+        Markov parameters of channel ``i`` before its delay are taken as zero.
+        Only for discrete models, at most ``n`` per channel.
 
     Examples
     --------
@@ -86,8 +105,9 @@ class LinearModel:
         state_names: Sequence[str] | None = None,
         input_names: Sequence[str] | None = None,
         output_names: Sequence[str] | None = None,
+        relative_degree: int | Sequence[int] | None = None,
     ) -> None:
-        A = np.asarray(A, dtype=float)
+        A = real_array(A, "A")
         if A.ndim == 3:
             A, B, C, D = _time_varying(A, B, C, D)
             n, m, p = A.shape[1], B.shape[2], C.shape[1]
@@ -96,30 +116,33 @@ class LinearModel:
             n = A.shape[0]
             if A.shape != (n, n):
                 raise DimensionError(f"A: expected a square matrix, got shape {A.shape}")
-            B = np.asarray(B, dtype=float)
+            B = real_array(B, "B")
             if B.ndim == 1 and B.size == n:
                 B = B.reshape(n, 1)
             if B.ndim != 2 or B.shape[0] != n:
                 raise DimensionError(f"B: expected {n} rows (the states), got shape {B.shape}")
-            C = np.atleast_2d(np.asarray(C, dtype=float))
+            C = np.atleast_2d(real_array(C, "C"))
             if C.ndim != 2 or C.shape[1] != n:
                 raise DimensionError(f"C: expected {n} columns (the states), got shape {C.shape}")
             m, p = B.shape[1], C.shape[0]
-            D = np.zeros((p, m)) if D is None else np.asarray(D, dtype=float)
+            D = np.zeros((p, m)) if D is None else real_array(D, "D")
             if D.ndim == 0 and p == m == 1:
                 D = D.reshape(1, 1)
             if D.shape != (p, m):
                 raise DimensionError(f"D: expected shape ({p}, {m}), got {D.shape}")
         for name, mat in (("A", A), ("B", B), ("C", C), ("D", D)):
             check_finite(mat, name)
-        self._A, self._B, self._C, self._D = A, B, C, D
-        for mat in (A, B, C, D):
+        # Own copies, read-only: the model is immutable and the caller's arrays stay writable.
+        self._A, self._B, self._C, self._D = (np.array(M, dtype=float) for M in (A, B, C, D))
+        for mat in self._mats():
             mat.setflags(write=False)
         self._dt = None if dt is None else positive_float(dt, "dt")
         self.state_names = _names(state_names, n, "x", "state_names")
         self.input_names = _names(input_names, m, "u", "input_names")
         self.output_names = _names(output_names, p, "y", "output_names")
-        self._relative_degree: int | None = None
+        self._relative_degrees: tuple[int, ...] | None = None
+        if relative_degree is not None:
+            self._relative_degrees = self._given_degrees(relative_degree)
         self._sweeps: dict[int, StateSweep] = {}
 
     # -- matrices and sizes -------------------------------------------------
@@ -323,56 +346,81 @@ class LinearModel:
         return out
 
     @property
-    def relative_degree(self) -> int:
-        """Relative degree ``r``: the index of the first non-zero Markov parameter.
+    def relative_degrees(self) -> tuple[int, ...]:
+        """The delay ``r_i`` of each output channel: output ``i`` is tracked on ``y_i(r_i) ...``.
 
-        ``r = 0`` when ``D ≠ 0``, otherwise the smallest ``k ≥ 1`` with
-        ``C A^(k-1) B ≠ 0`` (docs/conventions.md, time index). A parameter counts as zero
-        when its norm is below ``1e-10 · ‖C‖ ‖A‖^(k-1) ‖B‖``, which separates
-        structural zeros (e.g. ``CB = 0`` of a forward-Euler double integrator)
-        from rounding. For several channels this is the smallest delay over
-        all input/output pairs. Raises :class:`ModelError` when the first
-        ``n + 1`` parameters all vanish (then every one does, by
-        Cayley–Hamilton, and no input moves any output).
+        ``r_i`` is the index of the first Markov parameter whose row ``i`` is
+        non-zero (``h_0 = D``, ``h_k = C A^(k-1) B``); docs/conventions.md, time
+        index. Row ``i`` of ``h_k`` counts as zero when its norm is at most
+        ``RELATIVE_DEGREE_TOL = 1e-8`` times the largest norm of row ``i`` among
+        ``h_0 ... h_n``. The test reads the Markov parameters only, so it does
+        not change under a change of state coordinates ``(T A T⁻¹, T B, C T⁻¹)``
+        or a rescaling of the output, and a feedthrough ``D`` at rounding level
+        (``1e-18`` against Markov parameters of order one) is not taken for
+        ``r = 0``. By Cayley–Hamilton, a channel whose first ``n + 1`` rows all
+        vanish never moves: :class:`ModelError`, naming the channel.
 
         A time-varying model has Markov parameters
-        ``h_k(t) = C_(t+k) A_(t+k-1) ... A_(t+1) B_t``; ``r`` is the smallest
-        ``k`` for which some ``h_k(t)`` is non-zero, with norms taken as the
-        largest over ``t``.
-        """
-        if self._relative_degree is None:
-            n = self.n_states
-            h = (
-                self.markov_parameters(n + 2)
-                if not self.is_time_varying
-                else self._ltv_markov(n + 2)
-            )
-            A, B, C, D = (M.reshape(-1, *M.shape[-2:]) for M in self._mats())
-            normA = max(max(np.linalg.norm(a, 2) for a in A), 1.0)
-            scale_cb = max(np.linalg.norm(c, 2) for c in C) * max(np.linalg.norm(b, 2) for b in B)
-            normD = max(np.linalg.norm(d, 2) for d in D)
-            for k in range(n + 2):
-                scale = normD if k == 0 else scale_cb * normA ** (k - 1)
-                if scale > 0 and np.linalg.norm(h[k], 2) > 1e-10 * scale:
-                    self._relative_degree = k
-                    break
-            else:
-                raise ModelError(
-                    "relative_degree: every Markov parameter is zero, so the inputs "
-                    "cannot move the outputs"
-                )
-        return self._relative_degree
+        ``h_k(t) = C_(t+k) A_(t+k-1) ... A_(t+1) B_t``; their row norms are taken
+        as the largest over ``t``.
 
-    def _ltv_markov(self, count: int) -> np.ndarray:
-        """``max_t |h_k(t)|`` as a ``(count, 1, 1)`` array of norms (time-varying only)."""
+        The ``relative_degree=`` argument of the constructor overrides the
+        detection.
+        """
+        if self._relative_degrees is None:
+            self._relative_degrees = self._detect_degrees()
+        return self._relative_degrees
+
+    @property
+    def relative_degree(self) -> int | tuple[int, ...]:
+        """The relative degree: one ``int`` when every output shares it, else per output.
+
+        For a single output, or outputs with equal delays, this is the classical
+        relative degree ``r`` (the index of the first non-zero Markov
+        parameter); otherwise the tuple :attr:`relative_degrees`.
+        """
+        return compact_degrees(self.relative_degrees)
+
+    def _given_degrees(self, value: Any) -> tuple[int, ...]:
+        degrees = relative_degrees(value, self.n_outputs, "relative_degree")
+        if not self.is_discrete:
+            raise ModelError("relative_degree: only a discrete model has one (give dt)")
+        top = self.n_states if not self.is_time_varying else self.horizon - 1
+        if max(degrees) > top:
+            raise ParameterError(
+                f"relative_degree: expected at most {top} per output (a channel whose first "
+                f"Markov parameters up to h_{top} vanish never moves), got {value!r}"
+            )
+        return degrees
+
+    def _detect_degrees(self) -> tuple[int, ...]:
+        count = self.n_states + 1
+        rows = (
+            np.linalg.norm(self.markov_parameters(count), axis=2)
+            if not self.is_time_varying
+            else self._ltv_markov_rows(count)
+        )  # (count, p): ‖row i of h_k‖
+        scale = rows.max(axis=0)
+        nonzero = rows > RELATIVE_DEGREE_TOL * scale
+        dead = [i for i in range(self.n_outputs) if not scale[i] > 0 or not nonzero[:, i].any()]
+        if dead:
+            names = ", ".join(f"{self.output_names[i]} (output {i})" for i in dead)
+            raise ModelError(
+                f"relative_degree: every Markov parameter row of {names} is zero, so no "
+                f"input moves it (pass relative_degree= to the model to give it a delay anyway)"
+            )
+        return tuple(int(np.argmax(nonzero[:, i])) for i in range(self.n_outputs))
+
+    def _ltv_markov_rows(self, count: int) -> np.ndarray:
+        """``max_t ‖row i of h_k(t)‖`` as a ``(count, p)`` array (time-varying only)."""
         A, B, C, D = self._mats()
         T = self.horizon
-        out = np.zeros((count, 1, 1))
-        out[0] = max(np.linalg.norm(d, 2) for d in D)
+        out = np.zeros((count, self.n_outputs))
+        out[0] = np.linalg.norm(D, axis=2).max(axis=0)
         P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
         for k in range(1, min(count, T)):
             h = np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
-            out[k] = max(np.linalg.norm(x, 2) for x in h) if len(h) else 0.0
+            out[k] = np.linalg.norm(h, axis=2).max(axis=0) if len(h) else 0.0
             P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
         return out
 
@@ -420,3 +468,21 @@ class LinearModel:
                 f"{what}: expected a discrete model, got a continuous one (dt=None); "
                 f"call discretize(dt) first"
             )
+
+
+def require_model(value: Any, what: str) -> LinearModel:
+    """``value`` if it is a discrete :class:`LinearModel`, else a clear error naming ``what``.
+
+    Raises
+    ------
+    ParameterError
+        When ``value`` is ``None``.
+    ModelError
+        When it is something else than a :class:`LinearModel`, or a continuous one.
+    """
+    if value is None:
+        raise ParameterError(f"{what}: expected a discrete LinearModel, got None")
+    if not isinstance(value, LinearModel):
+        raise ModelError(f"{what}: expected a LinearModel, got {type(value).__name__}")
+    value._require_discrete(what)
+    return value

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ._ltv import output_factors
+from ._ltv import shifted_output
 from .errors import InfeasibleError, ModelError, SolverError
 from .linear import LinearModel
 
@@ -97,16 +97,16 @@ class SparsePrediction:
         raise ModelError("SparsePrediction: the model was not registered at construction")
 
     def output_map(self, model: LinearModel) -> sp.csr_matrix:
-        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid)."""
+        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid).
+
+        Output ``c`` on its samples ``y_c(r_c + k) = C̃_k[c] x(k) + D̃_k[c] Δu(k)``
+        (:func:`~ilc_opt._ltv.shifted_output`), with ``x(k)`` stored in block ``k-1``.
+        """
         i = self._index(model)
         N, n = self.N, model.n_states
-        M, D = output_factors(model, N)
-        if D is None:  # r ≥ 1: y(r+i) = M_i x(i+1), the stored state block i
-            on_x, on_u = _diagonal(M), None
-        else:  # r = 0: y(i) = C_i x(i) + D_i Δu(i), x(i) stored in block i-1
-            on_x = _subdiagonal(M[1:], N, *M.shape[1:])
-            on_u = _diagonal(D)
-        return self._assemble(i, on_x, on_u, N * model.n_outputs, n)
+        Ct, Dt = shifted_output(model, N)
+        on_x = _subdiagonal(Ct[1:], N, *Ct.shape[1:])
+        return self._assemble(i, on_x, _diagonal(Dt), N * model.n_outputs, n)
 
     def _assemble(self, i: int, on_x, on_u, rows: int, n: int) -> sp.csr_matrix:
         left = on_u if on_u is not None else sp.csr_matrix((rows, self.m * self.N))

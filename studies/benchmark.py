@@ -171,6 +171,7 @@ def _law_case(spec: dict) -> dict:
     if spec["impl"] == "ours":
         u, e, y, s = np.zeros((3, N)), d["e0"], d["y0"], d["s0"]
         seq = {k: [] for k in "UEYSO"}
+        steps = []
         times = []
         rss0 = _rss_mb()
         for k in range(R + 1):
@@ -183,6 +184,7 @@ def _law_case(spec: dict) -> dict:
             times.append(time.perf_counter() - start)
             for key, val in zip("UEYSO", (u, e, y, s, res.u), strict=True):
                 seq[key].append(val)
+            steps.append(np.nan if res.step is None else res.step)
             # The next trial on the linear models: G Δu by the law's own operator (no
             # memory of the harness's own), G_s Δu (relative degree 0) by a simulation.
             du = res.u - u
@@ -191,6 +193,7 @@ def _law_case(spec: dict) -> dict:
         out["peak_rss_mb"], out["peak_rss_delta_mb"] = _rss_mb(), _rss_mb() - rss0
         out["info"] = {"step": res.step, "method": res.info.get("method"), "status": res.status}
         arrays = {k: np.array(v) for k, v in seq.items()}
+        arrays["steps"] = np.array(steps)
         if law == "constrained_norm_optimal" and spec.get("check"):
             tight = _ours(law, model, rotors, TIGHT).update(
                 arrays["U"][0], d["e0"], d["y0"], {"u_total": d["s0"]}
@@ -212,7 +215,7 @@ def _law_case(spec: dict) -> dict:
             outs.append(obj.update(*args)[0])
             times.append(time.perf_counter() - start)
         out["peak_rss_mb"], out["peak_rss_delta_mb"] = _rss_mb(), _rss_mb() - rss0
-        arrays = {"O": np.array(outs)}
+        arrays = {"O": np.array(outs), "beta": np.array(getattr(obj, "beta", np.nan))}
         if "tight" in seq:
             check = obj.exact_on_active_set(seq["tight"], seq["E"][0], seq["S"][0])
             arrays["exact"] = check.pop("x").reshape(N, 3).T
@@ -326,8 +329,14 @@ def _rel(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
 def _compare(law: str, ours: dict, dense: dict) -> dict:
     o, dd = np.load(ours["arrays"]), np.load(dense["arrays"])
     U, mine, theirs = o["U"], o["O"], dd["O"]
-    diff = max(_rel(mine[k], theirs[k], theirs[k] - U[k]) for k in range(len(theirs)))
     out = {"ratio_trial": None, "ratio_first": dense["first_s"] / ours["first_s"]}
+    if law == "gradient":
+        # Same direction Gᵀe, different gains by design: ours 1/σ̄² with a certified
+        # σ̄ (never below the true one), the baseline's from ARPACK's estimate.
+        ratio = o["steps"][: len(theirs)] / float(dd["beta"])
+        theirs = U[: len(theirs)] + ratio[:, None, None] * (theirs - U[: len(theirs)])
+        out["gain_ratio"] = float(ratio[0])
+    diff = max(_rel(mine[k], theirs[k], theirs[k] - U[k]) for k in range(len(theirs)))
     if ours.get("trial_s") and dense.get("trial_s"):
         out["ratio_trial"] = dense["trial_s"] / ours["trial_s"]
     if law != "constrained_norm_optimal":

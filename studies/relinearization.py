@@ -37,15 +37,22 @@ __all__ = ["COMMAND", "run_relinearization"]
 def _laws(plant, setup: PaperSetup) -> dict:
     Q, R = setup.Q, setup.R
     model, total = plant.linear_model(), plant.linear_model(output="u_total")
+    # Along a trial where rotors sit at their limits the actuator's Jacobian loses rank,
+    # so the relinearised G is singular at those samples (the torques a saturated rotor
+    # cannot give): known and intended here, the norm-optimal weight R keeps the step
+    # well posed. Allowed with a warning.
+    singular = {"allow_singular": True}
 
     def constrained(m, along):
         return ConstrainedNormOptimalILC(
-            m, Q, R, constraints=[rotor_speed_limits(along("u_total"))]
+            m, Q, R, constraints=[rotor_speed_limits(along("u_total"))], **singular
         )
 
     return {
         "norm_optimal": NormOptimalILC(model, Q, R),
-        "norm_optimal_relinearized": RelinearizedLaw(plant, lambda m: NormOptimalILC(m, Q, R)),
+        "norm_optimal_relinearized": RelinearizedLaw(
+            plant, lambda m: NormOptimalILC(m, Q, R, **singular)
+        ),
         "constrained_norm_optimal": ConstrainedNormOptimalILC(
             model, Q, R, constraints=[rotor_speed_limits(total)]
         ),

@@ -1,4 +1,4 @@
-"""The FFT path of the lifted operator and the H∞ bound on σ̄(G) for long trials."""
+"""The FFT path of the lifted operator."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import pytest
 
 import ilc_opt as io
 from ilc_opt import lifted_matrix, to_lifted
-from ilc_opt.lifted import hinf_norm
 
 
 @pytest.mark.parametrize("r", [0, 1, 2])
@@ -40,19 +39,3 @@ def test_markov_parameters_by_doubling_equal_a_plain_loop(make_model):
         AkB = A @ AkB
     np.testing.assert_allclose(model.markov_parameters(37), np.array(loop), atol=1e-12)
     np.testing.assert_allclose(model.markov_parameters(1), D[None], atol=0)
-
-
-def test_hinf_norm_bounds_sigma_and_is_approached_by_long_trials(make_model):
-    """σ̄(G_N) increases with N towards the H∞ norm and never exceeds it."""
-    model = make_model(n=4, m=2, p=2)
-    h = hinf_norm(model)
-    sig = [np.linalg.norm(lifted_matrix(model, N), 2) for N in (10, 50, 400)]
-    assert sig[0] <= sig[1] <= sig[2] <= h * (1 + 1e-9)
-    assert (h - sig[2]) / h < 1e-3
-    # independent check of the H∞ value: a fine direct frequency sweep
-    w = np.linspace(0, np.pi, 20001)
-    direct = max(
-        np.linalg.norm(model.C @ np.linalg.solve(np.exp(1j * x) * np.eye(4) - model.A, model.B), 2)
-        for x in w
-    )
-    assert direct <= h * (1 + 1e-9) and h <= direct * (1 + 1e-4)

@@ -59,7 +59,9 @@ def test_gradient_monotone_just_below_the_bound(setup, rng):
     model, _, smax, U = setup
     beta = 0.99 * 2 / smax**2
     law = GradientILC(model, beta)
-    assert law.step_bound(N) == pytest.approx(2 / smax**2, rel=1e-12)
+    # The certified σ̄ of a dense SVD: the exact one plus a 1e-9 margin for rounding.
+    assert law.step_bound(N) == pytest.approx(2 / smax**2, rel=1e-8)
+    assert law.step_bound(N) < 2 / smax**2
     norms, _ = run_law(LinearPlant(model), law, top_mode_error(U, rng), 60)
     assert np.all(np.diff(norms) < 0)
     # The top mode contracts by |1 - β σ̄²| = 0.98 per trial, the slowest rate.
@@ -100,12 +102,14 @@ def test_gradient_step_outside_range_raises(setup):
 def test_gradient_default_step_and_dense_update(setup, rng):
     model, G, smax, _ = setup
     law = GradientILC(model)
-    assert law.gain(N) == pytest.approx(1 / smax**2, rel=1e-12)
+    assert law.gain(N) == pytest.approx(1 / smax**2, rel=1e-8)
     u, e = rng.standard_normal((2, N)), rng.standard_normal((2, N))
     res = law.update(u, e)
     assert isinstance(res, UpdateResult) and res.status == "ok"
-    assert res.step == pytest.approx(1 / smax**2, rel=1e-12)
-    beta = 1 / smax**2
+    assert res.step == pytest.approx(1 / smax**2, rel=1e-8)
+    assert res.info["sigma_method"] == "dense SVD"
+    assert res.info["sigma_lower"] <= smax * (1 + 1e-12) <= res.info["sigma_max"]
+    beta = res.step
     expected = to_lifted(u) + beta * G.T @ to_lifted(e)
     np.testing.assert_allclose(to_lifted(res.u), expected, rtol=1e-10, atol=1e-12)
     predicted = np.linalg.norm(to_lifted(e) - beta * G @ (G.T @ to_lifted(e)))

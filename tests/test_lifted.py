@@ -111,19 +111,22 @@ def test_scipy_linear_operator(system, rng):
 
 def test_norm_dense_path(system):
     model, _ = system
-    G = lifted_matrix(model, N)
-    assert LiftedOperator(model, N).norm() == pytest.approx(np.linalg.norm(G, 2), rel=1e-12)
+    exact = np.linalg.norm(lifted_matrix(model, N), 2)
+    bound = LiftedOperator(model, N).norm_bound()
+    assert bound.method == "dense SVD"
+    assert exact <= bound.value <= exact * (1 + 2e-9)
 
 
-def test_norm_svds_path(system, monkeypatch):
+def test_norm_matrix_free_path(system, monkeypatch):
     model, _ = system
-    G = lifted_matrix(model, N)
-    monkeypatch.setattr(ilc_opt.lifted, "_DENSE_NORM_MAX", 10)
+    exact = np.linalg.norm(lifted_matrix(model, N), 2)
+    monkeypatch.setattr(ilc_opt._norm, "DENSE_NORM_MAX", 10)
     # Forming the dense matrix on this path would defeat its purpose.
     monkeypatch.setattr(
         ilc_opt.lifted, "lifted_matrix", lambda *a: pytest.fail("dense G was formed")
     )
-    assert LiftedOperator(model, N).norm() == pytest.approx(np.linalg.norm(G, 2), rel=1e-8)
+    bound = LiftedOperator(model, N).norm_bound()
+    assert bound.lower <= exact * (1 + 1e-12) and exact <= bound.value <= 1.1 * exact
 
 
 def test_free_response_is_the_shifted_simulation(system, rng, shifted):
@@ -186,11 +189,12 @@ def test_norm_at_bench_size_uses_the_matrix_free_path(hb_model, hb_pid):
     plant = SimulatedPlant(hb_model, hb_pid, np.zeros((3, bench_N)))
     model = plant.linear_model()
     op = LiftedOperator(model, bench_N)
-    assert max(op.shape) > ilc_opt.lifted._DENSE_NORM_MAX
+    assert max(op.shape) > ilc_opt._norm.DENSE_NORM_MAX
     G = lifted_matrix(model, bench_N)
     axes = [G[i::3, i::3] for i in range(3)]
     off = G.copy()
     for i in range(3):
         off[i::3, i::3] = 0
     assert np.abs(off).max() < 1e-12 * np.abs(G).max()
-    assert op.norm() == pytest.approx(max(np.linalg.norm(a, 2) for a in axes), rel=1e-8)
+    exact = max(np.linalg.norm(a, 2) for a in axes)
+    assert exact <= op.norm() <= 1.1 * exact

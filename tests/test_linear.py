@@ -101,15 +101,22 @@ def test_relative_degree_zero_with_feedthrough():
     assert disc.relative_degree == 0
 
 
-def test_relative_degree_mimo_is_smallest_delay(make_model):
+def test_relative_degree_mimo_per_channel(make_model):
     assert make_model(5, 3, 2, relative_degree=0).relative_degree == 0
     assert make_model(5, 3, 2, relative_degree=1).relative_degree == 1
     assert make_model(5, 3, 2, relative_degree=2).relative_degree == 2
-    # One channel with CB ≠ 0 and one with CB = 0: the loop delay is 1.
-    A = np.diag([0.5, 0.4, 0.3])
+    assert make_model(5, 3, 2, relative_degree=2).relative_degrees == (2, 2)
+    # Output 0 reads x0 (driven directly: r = 1), output 1 reads x1, which only
+    # x0 drives (r = 2): one delay per channel, and the tuple where they differ.
+    A = np.array([[0.5, 0.0, 0.0], [1.0, 0.4, 0.0], [0.0, 0.0, 0.3]])
     B = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
     C = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    assert LinearModel(A, B, C, dt=1.0).relative_degree == 1
+    model = LinearModel(A, B, C, dt=1.0)
+    assert model.relative_degrees == (1, 2) and model.relative_degree == (1, 2)
+    # An output that no input reaches is named.
+    C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    with pytest.raises(ModelError, match=r"y1 \(output 1\)"):
+        LinearModel(A, B, C, dt=1.0).relative_degrees
 
 
 def test_relative_degree_of_an_unreachable_output_raises():

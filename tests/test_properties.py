@@ -4,12 +4,14 @@ theorems of the laws hold for every system, weight and admissible gain drawn."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ilc_opt as io
 
 N = 25
+pytestmark = pytest.mark.filterwarnings("ignore::ilc_opt.errors.ILCWarning")
 
 
 def stable_system(seed: int, n: int, m: int, p: int) -> io.LinearModel:
@@ -38,7 +40,10 @@ systems = st.builds(
 def test_norm_optimal_is_monotone_for_any_positive_weights(model, q, r, seed):
     """‖e_{k+1}‖ ≤ ‖e_k‖ on the model, for every q, r > 0 (Amann, Owens, Rogers 1996)."""
     ref = np.random.default_rng(seed).standard_normal((model.n_outputs, N))
-    hist = io.run_trials(io.LinearPlant(model), io.NormOptimalILC(model, q, r), ref, 4)
+    # Random systems may have fewer states than outputs, so a singular G: the
+    # theorem holds for those too.
+    law = io.NormOptimalILC(model, q, r, allow_singular=True)
+    hist = io.run_trials(io.LinearPlant(model), law, ref, 4)
     assert np.all(np.diff(hist.error_norms) <= 1e-12 * hist.error_norms[0])
 
 
@@ -48,5 +53,6 @@ def test_gradient_is_monotone_below_the_step_bound(model, fraction, seed):
     """‖e_{k+1}‖ ≤ ‖e_k‖ for every 0 < β < 2/σ̄(G)² (correction 3 to the paper)."""
     ref = np.random.default_rng(seed).standard_normal((model.n_outputs, N))
     beta = fraction * 2.0 / io.LiftedOperator(model, N).norm() ** 2
-    hist = io.run_trials(io.LinearPlant(model), io.GradientILC(model, beta), ref, 4)
+    law = io.GradientILC(model, beta, allow_singular=True)
+    hist = io.run_trials(io.LinearPlant(model), law, ref, 4)
     assert np.all(np.diff(hist.error_norms) <= 1e-12 * hist.error_norms[0])

@@ -68,7 +68,8 @@ def test_trajectory_is_the_dense_gradient_recursion(run, shifted):
     hist, plant, _, reference = run
     model = plant.model
     G = lifted_matrix(model, N)
-    beta = 1 / np.linalg.norm(G, 2) ** 2
+    beta = hist.steps[0]  # 1/σ̄² with the certified σ̄: the exact one within 1e-9
+    assert beta == pytest.approx(1 / np.linalg.norm(G, 2) ** 2, rel=1e-8)
     # e_1 = r − (free response + offset); then e_{k+1} = (I − β G Gᵀ) e_k.
     free = shifted(model, 1, np.zeros((2, N)), plant.x0) + plant.offset
     e = to_lifted(reference - free)

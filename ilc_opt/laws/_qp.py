@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._checks import safe_norm
 from ..constraints import ConstraintSet, SignalConstraint
 from ..linear import LinearModel
 from ..qp import OSQPWorkspace, QPResult, SparsePrediction, solve_qp
-from .base import LiftedLaw, UpdateResult, timed
+from .base import LiftedLaw, UpdateResult, finite_result, timed
 
 #: OSQP settings used unless the user passes ``solver_settings``. Measured on the
 #: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
@@ -51,8 +52,9 @@ class QPLaw(LiftedLaw):
         constraints: Sequence[SignalConstraint] = (),
         solver: str = "osqp",
         solver_settings: dict[str, Any] | None = None,
+        allow_singular: bool = False,
     ) -> None:
-        super().__init__(model)
+        super().__init__(model, allow_singular=allow_singular)
         self.constraint_set = ConstraintSet(
             model,
             u_min=u_min,
@@ -158,14 +160,15 @@ class QPLaw(LiftedLaw):
         du = pred.input_part(result.x)
         op = self.operator(N)
         predicted = e - op.matvec(du)
-        return UpdateResult(
+        update = UpdateResult(
             u=u + du,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
+            predicted_error_norm=safe_norm(predicted),
             status=result.status,
             solve_time=timed(start),
             info={"qp": result, **extra},
             step=extra.get("step"),
         )
+        return finite_result(update, self)
 
 
 def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:

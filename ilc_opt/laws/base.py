@@ -9,17 +9,19 @@ holds.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import as_signal
-from ..errors import DimensionError, ModelError
+from .._checks import as_signal, real_array
+from .._ltv import shifted_output
+from ..errors import DimensionError, ILCWarning, ModelError, NonFiniteError
 from ..lifted import LiftedOperator
-from ..linear import LinearModel
+from ..linear import RELATIVE_DEGREE_TOL, LinearModel, require_model
 
-__all__ = ["LiftedLaw", "UpdateLaw", "UpdateResult"]
+__all__ = ["LiftedLaw", "UpdateLaw", "UpdateResult", "check_decoupling", "finite_result"]
 
 
 @dataclass(frozen=True)
@@ -89,22 +91,108 @@ class UpdateLaw(Protocol):
         ...
 
 
+def check_decoupling(model: LinearModel, who: str, allow_singular: bool) -> None:
+    """Refuse a model whose outputs cannot be steered independently at their own delays.
+
+    The decoupling matrix ``D̃`` (row ``i``: row ``i`` of the Markov parameter
+    ``h_(r_i)`` at output ``i``'s delay; per sample for a time-varying model)
+    is the block diagonal of the lifted ``G``. With at most as many outputs as
+    inputs, a rank below ``p`` means a combination ``zᵀ y`` of outputs
+    (``zᵀ D̃ = 0``) that no input moves at its first sample: ``G`` is singular
+    and that part of the error never decreases. The rank is taken on ``D̃``
+    with unit rows (so output units do not matter), singular values at most
+    ``1e-8`` of the largest counting as zero. With more outputs than inputs
+    not every output can be tracked anyway and nothing is checked.
+
+    Raises
+    ------
+    ModelError
+        Naming the outputs involved, unless ``allow_singular`` is true (then
+        an :class:`~ilc_opt.ILCWarning` is issued instead).
+    """
+    p, m = model.n_outputs, model.n_inputs
+    if p > m:
+        return
+    if model.is_time_varying:
+        samples = model.horizon - max(model.relative_degrees)
+        if samples < 1:
+            return  # no trial fits the model; the operator says so when one is run
+        Dt = shifted_output(model, samples)[1]
+    else:
+        Dt = shifted_output(model)[1][None]
+    rows = np.linalg.norm(Dt, axis=2, keepdims=True)
+    U, s, _ = np.linalg.svd(Dt / np.where(rows > 0, rows, 1.0))
+    worst = int(np.argmin(s[:, -1] / np.maximum(s[:, 0], np.finfo(float).tiny)))
+    null = s[worst] <= RELATIVE_DEGREE_TOL * s[worst, 0]
+    if not null.any():
+        return
+    z = U[worst][:, : len(s[worst])][:, null]  # left null vectors, (p, k)
+    involved = [i for i in range(p) if np.abs(z[i]).max() > 1e-6 or rows[worst, i, 0] == 0]
+    names = ", ".join(f"{model.output_names[i]} (output {i})" for i in involved)
+    where = f" at sample {worst}" if model.is_time_varying else ""
+    message = (
+        f"{who}: the outputs {names} cannot be steered independently: the rows of "
+        f"their Markov parameters at their relative degrees "
+        f"{tuple(model.relative_degrees[i] for i in involved)} are linearly dependent"
+        f"{where} (decoupling matrix of rank {int((~null).sum())} < {p}), so the lifted G "
+        f"is singular and part of their error can never decrease. Check the relative "
+        f"degrees (LinearModel(..., relative_degree=...)) or pass allow_singular=True"
+    )
+    if not allow_singular:
+        raise ModelError(message)
+    warnings.warn(message.replace(" or pass allow_singular=True", ""), ILCWarning, stacklevel=4)
+
+
+def finite_result(result: UpdateResult, law: Any) -> UpdateResult:
+    """``result``, after checking that the next input and the diagnostics are finite.
+
+    Raises
+    ------
+    NonFiniteError
+        Naming the law, when the next input holds NaN or inf (the caller,
+        e.g. :func:`~ilc_opt.run_trials`, adds the trial).
+    """
+    name = f"{type(law).__name__} ({getattr(law, 'name', '?')})"
+    u = real_array(result.u, f"{name}: the next input")
+    bad = ~np.isfinite(u)
+    if bad.any():
+        where = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise NonFiniteError(
+            f"{name}: expected a finite next input, got {u[where]} at index {where} "
+            f"({int(bad.sum())} of {u.size} values); the error it was given may be too "
+            f"large for the model (largest |e| overflows the arithmetic) or hold NaN"
+        )
+    for key in ("step", "predicted_error_norm"):
+        value = getattr(result, key)
+        if value is not None and not np.isfinite(value):
+            raise NonFiniteError(f"{name}: expected a finite {key}, got {value}")
+    return result
+
+
 class LiftedLaw:
     """Base of the laws that act through the lifted operator ``G`` of a model.
 
     Holds the model, builds one :class:`~ilc_opt.LiftedOperator` per trial
     length (kept for later trials), and checks the shapes of ``u`` and ``e``.
+    At construction the model's decoupling matrix is checked
+    (:func:`check_decoupling`).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete model the law trusts.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently (a
+        rank-deficient decoupling matrix) with a warning, instead of raising
+        :class:`~ilc_opt.ModelError`.
     """
 
     name = "lifted"
 
-    def __init__(self, model: LinearModel) -> None:
-        if not isinstance(model, LinearModel):
-            raise ModelError(
-                f"{type(self).__name__}: expected a LinearModel, got {type(model).__name__}"
-            )
-        model._require_discrete(type(self).__name__)
-        self.model = model
+    def __init__(self, model: LinearModel, *, allow_singular: bool = False) -> None:
+        self.model = require_model(model, type(self).__name__)
+        self.allow_singular = bool(allow_singular)
+        check_decoupling(self.model, type(self).__name__, self.allow_singular)
         self._operators: dict[int, LiftedOperator] = {}
 
     def operator(self, N: int) -> LiftedOperator:
@@ -125,7 +213,7 @@ class LiftedLaw:
         return self._operators[N]
 
     def _signals(self, u: Any, e: Any) -> tuple[np.ndarray, np.ndarray, LiftedOperator]:
-        e = np.asarray(e, dtype=float)
+        e = real_array(e, "e")
         if e.ndim != 2:
             raise DimensionError(f"e: expected shape (p, N), got {e.shape}")
         N = e.shape[1]

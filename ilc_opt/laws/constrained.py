@@ -61,6 +61,9 @@ class ConstrainedNormOptimalILC(QPLaw):
     solver_settings : dict, optional
         Solver keyword arguments; for OSQP they update
         :data:`~ilc_opt.laws._qp.OSQP_DEFAULTS`.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
 
     Raises
     ------
@@ -86,6 +89,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         constraints: Sequence[SignalConstraint] = (),
         solver: str = "osqp",
         solver_settings: dict[str, Any] | None = None,
+        allow_singular: bool = False,
     ) -> None:
         super().__init__(
             model,
@@ -97,6 +101,7 @@ class ConstrainedNormOptimalILC(QPLaw):
             constraints=constraints,
             solver=solver,
             solver_settings=solver_settings,
+            allow_singular=allow_singular,
         )
         self.Q, _ = weight_matrix(Q, model.n_outputs, "Q", definite=False)
         self.R, _ = weight_matrix(R, model.n_inputs, "R", definite=True)

@@ -11,12 +11,13 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
-from .._checks import positive_int
+from .._checks import positive_int, safe_norm
+from .._ltv import shifted_output
 from ..errors import InfeasibleError, ModelError, SolverError
 from ..linear import LinearModel
 from ..qp import QPResult, solve_qp
 from ._qp import OSQP_DEFAULTS
-from .base import LiftedLaw, UpdateResult, timed
+from .base import LiftedLaw, UpdateResult, finite_result, timed
 
 __all__ = ["CustomCostILC"]
 
@@ -123,7 +124,8 @@ class CustomCostILC(LiftedLaw):
     decision variables next to ``u``, tied by the dynamics as equality
     constraints: ``x(0) = 0``, ``x(i+1) = A x(i) + B (u(i) − u_k(i))``, and
     the predicted outputs are ``y(r+i) = C A^(r−1) x(i+1)`` for relative
-    degree ``r ≥ 1`` (``y(i) = C x(i) + D Δu(i)`` for ``r = 0``). Every
+    degree ``r ≥ 1`` (``y(i) = C x(i) + D Δu(i)`` for ``r = 0``; each output
+    with its own delay, through :func:`~ilc_opt._ltv.shifted_output`). Every
     matrix then has O(N) non-zeros for costs that are sums over samples.
 
     **QP or NLP.** The problem is posed with :class:`casadi.Opti`, which also
@@ -169,6 +171,9 @@ class CustomCostILC(LiftedLaw):
     nlp_options : dict, optional
         Options of ``casadi.nlpsol`` for the NLP path (e.g. ``{"ipopt.tol":
         1e-10}``); they update :data:`NLP_DEFAULTS`.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
 
     Raises
     ------
@@ -193,8 +198,9 @@ class CustomCostILC(LiftedLaw):
         solver: str = "osqp",
         solver_settings: dict[str, Any] | None = None,
         nlp_options: dict[str, Any] | None = None,
+        allow_singular: bool = False,
     ) -> None:
-        super().__init__(model)
+        super().__init__(model, allow_singular=allow_singular)
         if not callable(cost):
             raise ModelError(
                 f"cost: expected a callable cost(e, u, u_prev), got {type(cost).__name__}"
@@ -272,17 +278,20 @@ class CustomCostILC(LiftedLaw):
         du = u_next - u
         self._warm[N] = (du, X)
         predicted = e - op.matvec(du)
-        return UpdateResult(
-            u=u_next,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
-            status=status,
-            solve_time=timed(start),
-            info={
-                "kind": problem.kind,
-                "objective": objective,
-                "build_time": problem.build_time if built else 0.0,
-                **extra,
-            },
+        return finite_result(
+            UpdateResult(
+                u=u_next,
+                predicted_error_norm=safe_norm(predicted),
+                status=status,
+                solve_time=timed(start),
+                info={
+                    "kind": problem.kind,
+                    "objective": objective,
+                    "build_time": problem.build_time if built else 0.0,
+                    **extra,
+                },
+            ),
+            self,
         )
 
     # -- building -------------------------------------------------------------
@@ -296,21 +305,18 @@ class CustomCostILC(LiftedLaw):
     def _build(self, N: int, e_now: np.ndarray | None, u_now: np.ndarray | None) -> _Problem:
         start = time.perf_counter()
         model = self.model
-        n, m, p, r = model.n_states, model.n_inputs, model.n_outputs, model.relative_degree
+        n, m, p = model.n_states, model.n_inputs, model.n_outputs
         opti = ca.Opti()
         u = opti.variable(m, N)
         X = opti.variable(n, N)  # x(1) ... x(N)
         e_k = opti.parameter(p, N)
         u_prev = opti.parameter(m, N)
         du = u - u_prev
-        A, B, C = ca.DM(model.A), ca.DM(model.B), ca.DM(model.C)
+        A, B = ca.DM(model.A), ca.DM(model.B)
         X_before = ca.horzcat(ca.DM.zeros(n, 1), X[:, : N - 1])  # x(0) ... x(N-1)
         opti.subject_to(ca.vec(X - ca.mtimes(A, X_before) - ca.mtimes(B, du)) == 0)
-        if r >= 1:
-            Cr = ca.DM(model.C @ np.linalg.matrix_power(model.A, r - 1))
-            y = ca.mtimes(Cr, X)
-        else:
-            y = ca.mtimes(C, X_before) + ca.mtimes(ca.DM(model.D), du)
+        Ct, Dt = shifted_output(model)  # y_c(r_c + i) = C̃[c] x(i) + D̃[c] Δu(i)
+        y = ca.mtimes(ca.DM(Ct), X_before) + ca.mtimes(ca.DM(Dt), du)
         e = e_k - y
         decision = ca.vertcat(ca.vec(u), ca.vec(X))
         opti.minimize(self._cost_expression(e, u, u_prev, decision))

@@ -7,12 +7,13 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import safe_norm
 from ..errors import ParameterError, StepSizeError
 from ..lifted import LiftedOperator
 from ..linear import LinearModel
-from .base import LiftedLaw, UpdateResult, timed
+from .base import LiftedLaw, UpdateResult, finite_result, timed
 
-__all__ = ["GradientILC", "checked_gain", "parse_beta"]
+__all__ = ["GradientILC", "checked_gain", "describe_bounds", "parse_beta"]
 
 
 def parse_beta(beta: float | None) -> float | None:
@@ -25,6 +26,8 @@ def parse_beta(beta: float | None) -> float | None:
     """
     if beta is None:
         return None
+    if isinstance(beta, bool | str | bytes):
+        raise ParameterError(f"beta: expected a number or None, got {beta!r}")
     try:
         value = float(beta)
     except (TypeError, ValueError):
@@ -35,23 +38,36 @@ def parse_beta(beta: float | None) -> float | None:
 
 
 def checked_gain(op: LiftedOperator, beta: float | None, allow_divergent: bool) -> float:
-    """``beta``, or ``1/σ̄(G)²`` when it is ``None``, checked against ``(0, 2/σ̄(G)²)``.
+    """``beta``, or ``1/σ̄²`` when it is ``None``, checked against ``(0, 2/σ̄²)``.
+
+    ``σ̄`` is the certified bound of :meth:`~ilc_opt.LiftedOperator.norm`
+    (never below ``σ̄(G)``, at most 10 % above), so the default and every
+    accepted gain are below ``2/σ̄(G)²``: monotone convergence on the model
+    is guaranteed, not estimated. A gain between ``2/σ̄_bound²`` and the
+    (unknown) exact ``2/σ̄(G)²`` is refused although it may converge.
 
     Raises
     ------
     StepSizeError
         When ``beta`` is outside the range and ``allow_divergent`` is false.
     """
+    bound = op.norm_bound()
     if beta is None:
-        return 1.0 / op.norm() ** 2
-    bound = 2.0 / op.norm() ** 2
-    if not allow_divergent and not 0.0 < beta < bound:
+        return 1.0 / bound.value**2
+    limit = 2.0 / bound.value**2
+    if not allow_divergent and not 0.0 < beta < limit:
         raise StepSizeError(
-            f"beta: expected 0 < beta < 2/σ̄(G)² = {bound:.6g} for N={op.N} "
-            f"(monotone convergence), got {beta:.6g}; pass allow_divergent=True "
+            f"beta: expected 0 < beta < 2/σ̄(G)² = {limit:.6g} for N={op.N} "
+            f"(monotone convergence; {bound}), got {beta:.6g}; pass allow_divergent=True "
             f"to run it anyway"
         )
     return beta
+
+
+def describe_bounds(law: LiftedLaw) -> str:
+    """The certified ``σ̄`` of every trial length the law has met, for its ``repr``."""
+    done = [f"N={N}: {op._bound}" for N, op in sorted(law._operators.items()) if op._bound]
+    return "; ".join(done) if done else "σ̄(G) not computed yet"
 
 
 class GradientILC(LiftedLaw):
@@ -67,30 +83,47 @@ class GradientILC(LiftedLaw):
     model : LinearModel
         The discrete model the law trusts (ILC signal to outputs).
     beta : float, optional
-        Learning gain. Default ``1 / σ̄(G)²``, computed for each trial length.
+        Learning gain. Default ``1 / σ̄²``, computed for each trial length.
     allow_divergent : bool
-        Accept a ``beta`` outside ``(0, 2/σ̄(G)²)`` instead of raising
+        Accept a ``beta`` outside ``(0, 2/σ̄²)`` instead of raising
         :class:`~ilc_opt.StepSizeError`.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
 
     Notes
     -----
-    ``σ̄(G)`` depends on ``N``, so ``beta`` is checked at each update (σ̄ is
-    computed once per ``N``); :meth:`step_bound` gives the bound for a trial
-    length. Each update costs one
-    adjoint and one forward simulation (for the predicted error), O(N).
+    ``σ̄`` is the certified bound of :meth:`~ilc_opt.LiftedOperator.norm_bound`:
+    never below the largest singular value of ``G`` for the trial length in
+    use and at most 10 % above it, so the default gain is within a factor
+    ``1/1.21`` of ``1/σ̄(G)²`` and every accepted gain converges
+    monotonically on the model. It depends on ``N`` and is computed once per
+    ``N`` (its value and method are in every :class:`UpdateResult`'s
+    ``info`` and in ``repr``); :meth:`step_bound` gives ``2/σ̄²`` for a trial
+    length. Each update costs one adjoint and one forward simulation (for the
+    predicted error), O(N).
     """
 
     name = "gradient"
 
     def __init__(
-        self, model: LinearModel, beta: float | None = None, *, allow_divergent: bool = False
+        self,
+        model: LinearModel,
+        beta: float | None = None,
+        *,
+        allow_divergent: bool = False,
+        allow_singular: bool = False,
     ) -> None:
-        super().__init__(model)
+        super().__init__(model, allow_singular=allow_singular)
         self.beta = parse_beta(beta)
         self.allow_divergent = bool(allow_divergent)
 
+    def __repr__(self) -> str:
+        beta = "1/σ̄²" if self.beta is None else f"{self.beta:g}"
+        return f"GradientILC({self.model!r}, beta={beta}; {describe_bounds(self)})"
+
     def step_bound(self, N: int) -> float:
-        """``2 / σ̄(G)²`` for trials of ``N`` samples: the supremum of convergent gains.
+        """``2 / σ̄²`` for trials of ``N`` samples: gains below it converge monotonically.
 
         Parameters
         ----------
@@ -100,7 +133,9 @@ class GradientILC(LiftedLaw):
         Returns
         -------
         float
-            The bound; ``σ̄(G)`` is computed once per ``N``.
+            The bound with the certified ``σ̄`` (never below ``σ̄(G)``), so at
+            most the supremum ``2/σ̄(G)²`` of convergent gains and at least
+            ``1/1.21`` of it; computed once per ``N``.
         """
         return 2.0 / self.operator(N).norm() ** 2
 
@@ -115,12 +150,12 @@ class GradientILC(LiftedLaw):
         Returns
         -------
         float
-            ``beta``, or ``1 / σ̄(G)²`` when ``beta`` is ``None``.
+            ``beta``, or ``1 / σ̄²`` when ``beta`` is ``None``.
 
         Raises
         ------
         StepSizeError
-            When ``beta`` is outside ``(0, 2/σ̄(G)²)`` for this ``N`` and
+            When ``beta`` is outside ``(0, 2/σ̄²)`` for this ``N`` and
             ``allow_divergent`` is false.
         """
         return checked_gain(self.operator(N), self.beta, self.allow_divergent)
@@ -140,7 +175,7 @@ class GradientILC(LiftedLaw):
             The last trial's input.
         e : array_like, shape (p, N)
             Its tracking error ``reference − y`` on the output samples of the
-            time convention (``y(r) ... y(N-1+r)``).
+            time convention (``y_i(r_i) ... y_i(N-1+r_i)``).
         y : array_like, shape (p, N), optional
             Its measured outputs; ignored (the step depends on ``e`` only).
         signals : dict of str to ndarray, optional
@@ -149,22 +184,28 @@ class GradientILC(LiftedLaw):
         Returns
         -------
         UpdateResult
-            The next input, the gain ``β`` as ``step`` and the predicted
-            error norm.
+            The next input, the gain ``β`` as ``step``, the predicted error
+            norm, and in ``info`` the certified ``σ̄`` (``"sigma_max"``), its
+            proven lower bound (``"sigma_lower"``) and how it was obtained
+            (``"sigma_method"``).
 
         Raises
         ------
         StepSizeError
             See :meth:`gain`.
+        NonFiniteError
+            When the next input is not finite.
         """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         beta = self.gain(op.N)
         direction = op.rmatvec(e)
         predicted = e - beta * op.matvec(direction)
-        return UpdateResult(
+        result = UpdateResult(
             u=u + beta * direction,
             step=beta,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
+            predicted_error_norm=safe_norm(predicted),
             solve_time=timed(start),
+            info=op.norm_bound().info(),
         )
+        return finite_result(result, self)

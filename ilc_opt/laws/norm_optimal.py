@@ -10,13 +10,13 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from .._checks import positive_int, weight_matrix
-from .._ltv import output_factors
+from .._checks import positive_int, safe_norm, weight_matrix
+from .._ltv import shifted_output
 from .._sweep import _SX_MAX_STATES, columns
 from ..errors import ParameterError, SolverError
 from ..lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from ..linear import LinearModel
-from .base import LiftedLaw, UpdateResult, timed
+from .base import LiftedLaw, UpdateResult, finite_result, timed
 
 __all__ = ["NormOptimalILC"]
 
@@ -81,6 +81,9 @@ class NormOptimalILC(LiftedLaw):
         time-domain form (see Notes). ``"auto"``: ``"lifted"`` when
         ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``. Both give the same
         ``Δu`` up to rounding.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
 
     Notes
     -----
@@ -91,7 +94,8 @@ class NormOptimalILC(LiftedLaw):
       each trial is then one triangular solve pair, O(N² m²).
     - ``"riccati"``: O(N) time and memory, no ``N × N`` matrix. With
       ``C̃ = C A^r``, ``D̃ = C A^(r−1) B`` for relative degree ``r ≥ 1``
-      (``C̃ = C``, ``D̃ = D`` for ``r = 0``), the outputs are
+      (``C̃ = C``, ``D̃ = D`` for ``r = 0``; row by row with each output's
+      own delay ``r_c``), the outputs are
       ``y(r+i) = C̃ x(i) + D̃ Δu(i)`` with ``x(0) = 0``,
       ``x(i+1) = A x(i) + B Δu(i)``, so ``J`` is a finite-horizon LQ
       tracking cost with a cross term. A trial-independent Riccati sweep,
@@ -126,8 +130,16 @@ class NormOptimalILC(LiftedLaw):
 
     name = "norm_optimal"
 
-    def __init__(self, model: LinearModel, Q: Any, R: Any, *, method: str = "auto") -> None:
-        super().__init__(model)
+    def __init__(
+        self,
+        model: LinearModel,
+        Q: Any,
+        R: Any,
+        *,
+        method: str = "auto",
+        allow_singular: bool = False,
+    ) -> None:
+        super().__init__(model, allow_singular=allow_singular)
         if not isinstance(method, str) or method not in _METHODS:
             raise ParameterError(
                 f"method: expected one of {', '.join(map(repr, _METHODS))}, got {method!r}"
@@ -236,12 +248,13 @@ class NormOptimalILC(LiftedLaw):
         du = self._lifted_step(e, op) if method == "lifted" else self._riccati_step(e, op)
         predicted = e - op.matvec(du)
         cost = float(np.sum(predicted * (self._Q @ predicted)) + np.sum(du * (self._R @ du)))
-        return UpdateResult(
+        result = UpdateResult(
             u=u + du,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
+            predicted_error_norm=safe_norm(predicted),
             solve_time=timed(start),
             info={"method": method, "cost": cost},
         )
+        return finite_result(result, self)
 
     # -- lifted form ----------------------------------------------------------
     def _lifted_factor(self, N: int) -> _LiftedFactor:
@@ -267,18 +280,12 @@ class NormOptimalILC(LiftedLaw):
 
     # -- causal (Riccati) form ------------------------------------------------
     def _shifted_output(self, N: int) -> tuple[np.ndarray, ...]:
-        """Per-sample ``(A, B, C̃, D̃)`` with ``y(r+i) = C̃_i x(i) + D̃_i Δu(i)``.
+        """Per-sample ``(A, B, C̃, D̃)`` with ``y_c(r_c+i) = C̃_i[c] x(i) + D̃_i[c] Δu(i)``.
 
-        ``C̃_i = C_(r+i) A_(r+i-1) ... A_(i+1) A_i`` and ``D̃_i`` the same with
-        ``B_i`` last (``C_i``, ``D_i`` when ``r = 0``): the inputs between ``i``
-        and ``r+i`` do not reach ``y(r+i)`` because ``h_1 ... h_(r-1)`` vanish.
-        Each is stacked ``(N, rows, cols)`` (broadcast views for a constant model).
+        Each output ``c`` on its own samples (:func:`~ilc_opt._ltv.shifted_output`),
+        stacked ``(N, rows, cols)`` (broadcast views for a constant model).
         """
-        A, B = self.model.matrices(N)[:2]
-        M, D = output_factors(self.model, N)
-        if D is not None:  # r = 0
-            return A, B, M, D
-        return A, B, M @ A, M @ B
+        return (*self.model.matrices(N)[:2], *shifted_output(self.model, N))
 
     def _riccati_sweeps(self, N: int) -> _RiccatiSweeps:
         if N in self._riccati:

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ParameterError
+from .._checks import positive_float, safe_norm
 from ..linear import LinearModel
-from .base import LiftedLaw, UpdateResult, timed
+from .base import LiftedLaw, UpdateResult, finite_result, timed
 
 __all__ = ["OptimalGainGradientILC"]
 
@@ -37,15 +37,22 @@ class OptimalGainGradientILC(LiftedLaw):
     w : float
         Weight on ``β²`` in eq 31, ``w > 0`` (keeps the step bounded as
         ``e_k → 0``).
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
+
+    Notes
+    -----
+    The gain is evaluated with ``e_k`` scaled by its largest magnitude ``s``,
+    ``β_k = ‖Gᵀ ê‖² / (‖G Gᵀ ê‖² + w / s²)`` with ``ê = e_k / s``, so that
+    errors up to the largest float give a finite gain instead of ``inf / inf``.
     """
 
     name = "optimal_gain"
 
-    def __init__(self, model: LinearModel, w: float) -> None:
-        super().__init__(model)
-        w = float(w)
-        if not (np.isfinite(w) and w > 0):
-            raise ParameterError(f"w: expected a positive number, got {w}")
+    def __init__(self, model: LinearModel, w: float, *, allow_singular: bool = False) -> None:
+        super().__init__(model, allow_singular=allow_singular)
+        w = positive_float(w, "w")
         self.w = w
 
     def update(
@@ -77,13 +84,16 @@ class OptimalGainGradientILC(LiftedLaw):
         """
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
-        g = op.rmatvec(e)  # Gᵀ e
-        Gg = op.matvec(g)  # G Gᵀ e
-        beta = float(np.sum(g * g) / (np.sum(Gg * Gg) + self.w))
-        predicted = e - beta * Gg  # eq 30
-        return UpdateResult(
-            u=u + beta * g,
+        s = float(np.max(np.abs(e)))
+        scale = s if s > 0 else 1.0
+        g = op.rmatvec(e / scale)  # Gᵀ ê, ê = e / s
+        Gg = op.matvec(g)  # G Gᵀ ê
+        beta = float(np.sum(g * g) / (np.sum(Gg * Gg) + self.w / scale**2))
+        predicted = e - (beta * scale) * Gg  # eq 30
+        result = UpdateResult(
+            u=u + (beta * scale) * g,
             step=beta,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
+            predicted_error_norm=safe_norm(predicted),
             solve_time=timed(start),
         )
+        return finite_result(result, self)

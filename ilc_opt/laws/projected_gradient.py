@@ -9,10 +9,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .._checks import safe_norm
 from ..constraints import SignalConstraint
 from ..linear import LinearModel
 from ._qp import QPLaw
-from .base import UpdateResult, timed
+from .base import UpdateResult, finite_result, timed
 from .gradient import checked_gain, parse_beta
 
 __all__ = ["ProjectedGradientILC"]
@@ -39,6 +40,9 @@ class ProjectedGradientILC(QPLaw):
         As for :class:`~ilc_opt.ConstrainedNormOptimalILC`.
     allow_divergent : bool
         Accept a ``beta`` outside ``(0, 2/σ̄(G)²)``.
+    allow_singular : bool
+        Accept a model whose outputs cannot be steered independently
+        (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
     solver : str
         Any installed qpsolvers backend; OSQP by default.
     solver_settings : dict, optional
@@ -62,6 +66,7 @@ class ProjectedGradientILC(QPLaw):
         allow_divergent: bool = False,
         solver: str = "osqp",
         solver_settings: dict[str, Any] | None = None,
+        allow_singular: bool = False,
     ) -> None:
         super().__init__(
             model,
@@ -73,6 +78,7 @@ class ProjectedGradientILC(QPLaw):
             constraints=constraints,
             solver=solver,
             solver_settings=solver_settings,
+            allow_singular=allow_singular,
         )
         self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
 
@@ -127,19 +133,22 @@ class ProjectedGradientILC(QPLaw):
         step = beta * op.rmatvec(e)
         if self.constraint_set.empty:  # nothing to project onto: the gradient step
             predicted = e - op.matvec(step)
-            return UpdateResult(
+            plain = UpdateResult(
                 u=u + step,
                 step=beta,
-                predicted_error_norm=float(np.linalg.norm(predicted)),
+                predicted_error_norm=safe_norm(predicted),
                 status="unconstrained",
                 solve_time=timed(start),
-                info={"unprojected": u + step},
+                info={"unprojected": u + step, **op.norm_bound().info()},
             )
+            return finite_result(plain, self)
         pred = self.prepared(op.N)[0]
         mN = u.size
         n_free = pred.size - mN
         P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
         q = np.concatenate([-2 * step.T.reshape(-1), np.zeros(n_free)])
-        result = self._solve(u, e, y, signals, (P, q), start, {"step": beta})
+        result = self._solve(
+            u, e, y, signals, (P, q), start, {"step": beta, **op.norm_bound().info()}
+        )
         result.info["unprojected"] = u + step
         return result

@@ -9,7 +9,7 @@ import numpy as np
 
 from .._checks import as_signal, check_finite
 from ..errors import DimensionError
-from .base import UpdateResult, timed
+from .base import UpdateResult, finite_result, timed
 
 __all__ = ["PTypeILC"]
 
@@ -74,11 +74,11 @@ class PTypeILC:
         e = as_signal(e, None, None, "e")
         if self.gain.ndim == 0:
             u = as_signal(u, e.shape[0], e.shape[1], "u")
-            return UpdateResult(u=u + self.gain * e, solve_time=timed(start))
+            return finite_result(UpdateResult(u=u + self.gain * e, solve_time=timed(start)), self)
         m, p = self.gain.shape
         if e.shape[0] != p:
             raise DimensionError(
                 f"gain: an ({m}, {p}) gain needs errors with {p} channels, got {e.shape[0]}"
             )
         u = as_signal(u, m, e.shape[1], "u")
-        return UpdateResult(u=u + self.gain @ e, solve_time=timed(start))
+        return finite_result(UpdateResult(u=u + self.gain @ e, solve_time=timed(start)), self)

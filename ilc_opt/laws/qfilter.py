@@ -8,7 +8,7 @@ import numpy as np
 
 from .._checks import positive_float, positive_int
 from ..errors import ParameterError
-from .base import UpdateLaw, UpdateResult
+from .base import UpdateLaw, UpdateResult, finite_result
 
 __all__ = ["QFiltered"]
 
@@ -98,7 +98,7 @@ class QFiltered:
         """
         res = self.law.update(u, e, y=y, signals=signals)
         info = {**res.info, "unfiltered": res.u}
-        return UpdateResult(
+        result = UpdateResult(
             u=self.filter(np.asarray(res.u, dtype=float)),
             step=res.step,
             predicted_error_norm=None,  # the model's prediction was for the unfiltered input
@@ -106,3 +106,4 @@ class QFiltered:
             solve_time=res.solve_time,
             info=info,
         )
+        return finite_result(result, self)

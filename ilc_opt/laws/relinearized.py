@@ -11,7 +11,7 @@ import numpy as np
 
 from ..errors import DimensionError, ModelError
 from ..linear import LinearModel
-from .base import UpdateLaw, UpdateResult, timed
+from .base import UpdateLaw, UpdateResult, finite_result, timed
 
 __all__ = ["RelinearizedLaw"]
 
@@ -94,6 +94,6 @@ class RelinearizedLaw:
             law = self.make_law(model)
         self.last_law = law
         setup = timed(start)
-        result = law.update(u, e, y=y, signals=signals)
+        result = finite_result(law.update(u, e, y=y, signals=signals), self)
         result.info["setup_time"] = setup
         return result
