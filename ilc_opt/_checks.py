@@ -112,7 +112,8 @@ def safe_norm(x: Any, axis: int | tuple[int, ...] | None = None) -> Any:
         return 0.0 if axis is None else np.linalg.norm(x, axis=axis)
     s = np.max(np.abs(x), axis=axis, keepdims=True)
     safe = np.where((s > 0) & np.isfinite(s), s, 1.0)
-    out = np.linalg.norm(x / safe, axis=axis, keepdims=True) * safe
+    y = x / safe
+    out = np.sqrt(np.sum(y * y, axis=axis, keepdims=True)) * safe  # a reduction, not BLAS
     out = np.where(np.isfinite(s), out, s)
     return float(out.reshape(())) if axis is None else np.squeeze(out, axis=axis)
 

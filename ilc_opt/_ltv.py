@@ -153,6 +153,8 @@ class SweepLifted:
 
     def free_response(self, x0: np.ndarray) -> np.ndarray:
         """The shifted outputs from ``x0`` with zero input."""
+        if not np.any(x0):
+            return np.zeros((self.model.n_outputs, self.N))
         x = self._before(x0, np.zeros((self.model.n_inputs, self.N)))
         return _per_sample(self._Ct, x)
 

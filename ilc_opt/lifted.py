@@ -34,7 +34,16 @@ from ._checks import as_signal, as_vector, positive_int
 from .errors import DimensionError, ModelError, ParameterError
 from .linear import LinearModel, require_model
 
-__all__ = ["LiftedOperator", "from_lifted", "lifted_matrix", "shifted_markov", "to_lifted"]
+__all__ = [
+    "LiftedOperator",
+    "NormBound",
+    "from_lifted",
+    "lifted_matrix",
+    "shifted_markov",
+    "to_lifted",
+]
+
+NormBound = _norm.NormBound
 
 # Trial length from which constant models use the FFT convolution (measured: faster
 # than the compiled sweeps from a few hundred samples on for n ≈ 10).

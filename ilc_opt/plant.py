@@ -21,7 +21,7 @@ from ._checks import as_signal, as_vector, positive_int
 from .errors import DimensionError, ModelError
 from .feedback import PID, IlcInput, LoopOutput, closed_loop, ilc_signal_names
 from .lifted import LiftedOperator
-from .linear import LinearModel
+from .linear import LinearModel, require_model
 from .model import Model
 
 __all__ = ["LinearPlant", "Plant", "SimulatedPlant", "TrialData"]
@@ -47,12 +47,14 @@ class TrialData:
 class Plant(Protocol):
     """Anything that runs a trial: ``run(u)`` with ``u`` shaped ``(m, N)``.
 
-    ``relative_degree`` says which samples ``run`` reports: ``y(r) ... y(N-1+r)``.
+    ``relative_degree`` says which samples ``run`` reports: ``y(r) ... y(N-1+r)``;
+    a sequence of one delay per output when they differ (output ``i`` on
+    ``y_i(r_i) ... y_i(N-1+r_i)``).
     """
 
     n_inputs: int
     n_outputs: int
-    relative_degree: int
+    relative_degree: int | tuple[int, ...]
 
     def run(self, u: np.ndarray) -> TrialData:
         """Run one trial with ILC input ``u`` and return its outputs and logs.
@@ -348,8 +350,8 @@ class LinearPlant:
     """
 
     def __init__(self, model: LinearModel, offset: Any = None, x0: Any = None) -> None:
-        model._require_discrete("LinearPlant")
-        self.model, self.dt = model, model.dt
+        self.model = model = require_model(model, "LinearPlant")
+        self.dt = model.dt
         self.n_inputs, self.n_outputs = model.n_inputs, model.n_outputs
         self.input_names, self.output_names = model.input_names, model.output_names
         self.offset = None if offset is None else as_signal(offset, model.n_outputs, None, "offset")
@@ -357,8 +359,8 @@ class LinearPlant:
         self._operators: dict[int, LiftedOperator] = {}
 
     @property
-    def relative_degree(self) -> int:
-        """``r`` of the model: :meth:`run` reports ``y(r) ... y(N-1+r)``."""
+    def relative_degree(self) -> int | tuple[int, ...]:
+        """``r`` of the model: :meth:`run` reports ``y(r) ... y(N-1+r)`` (per output)."""
         return self.model.relative_degree
 
     def operator(self, N: int) -> LiftedOperator:

@@ -105,8 +105,8 @@ def plot_tracking(
             layout="constrained",
         )
         axes = axes[:, 0]
-    t_axis = history.time()
     for ax, i in zip(axes, idx, strict=True):
+        t_axis = history.time(channel=i)
         ax.plot(t_axis, history.reference[i], "k--", lw=1, label="reference")
         for trial in trials:
             ax.plot(t_axis, history.outputs[int(trial) - 1, i], lw=1, label=f"trial {trial}")

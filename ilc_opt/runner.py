@@ -11,8 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import as_signal, check_finite, positive_int
-from .errors import DimensionError, FileFormatError, ILCError, NonFiniteError
+from ._checks import (
+    as_signal,
+    check_finite,
+    compact_degrees,
+    positive_int,
+    relative_degrees,
+    safe_norm,
+)
+from .errors import DimensionError, FileFormatError, ILCError, NonFiniteError, ParameterError
 from .guard import DivergenceGuard
 from .laws.base import UpdateLaw
 from .plant import Plant
@@ -55,8 +62,10 @@ class History:
         it (NaN after the last trial, or where a law reports none).
     dt : float or None
         Sample time, for time axes.
-    relative_degree : int
-        ``r`` of the plant: the outputs are ``y(r) ... y(N-1+r)``.
+    relative_degree : int or tuple of int
+        ``r`` of the plant: the outputs are ``y(r) ... y(N-1+r)``; one delay
+        per output channel where they differ (output ``i`` on
+        ``y_i(r_i) ... y_i(N-1+r_i)``, :attr:`relative_degrees`).
     input_names, output_names : tuple of str
     law : str
         The law's ``name``.
@@ -73,7 +82,7 @@ class History:
     predicted_error_norms: np.ndarray | None = None
     update_times: np.ndarray | None = None
     dt: float | None = None
-    relative_degree: int = 1
+    relative_degree: int | tuple[int, ...] = 1
     input_names: tuple[str, ...] = ()
     output_names: tuple[str, ...] = ()
     law: str = ""
@@ -89,6 +98,15 @@ class History:
             self.output_names = tuple(f"y{i}" for i in range(self.outputs.shape[1]))
         if not self.input_names:
             self.input_names = tuple(f"u{i}" for i in range(self.inputs.shape[1]))
+        p = self.outputs.shape[1]
+        self.relative_degree = compact_degrees(
+            relative_degrees(self.relative_degree, p, "relative_degree")
+        )
+
+    @property
+    def relative_degrees(self) -> tuple[int, ...]:
+        """The delay ``r_i`` of each output channel, ``(p,)``."""
+        return relative_degrees(self.relative_degree, self.outputs.shape[1], "relative_degree")
 
     @property
     def trials(self) -> int:
@@ -97,18 +115,50 @@ class History:
 
     @property
     def error_norms(self) -> np.ndarray:
-        """2-norm of each trial's whole error (all channels and samples), ``(trials,)``."""
-        return np.linalg.norm(self.errors.reshape(self.trials, -1), axis=1)
+        """2-norm of each trial's whole error (all channels and samples), ``(trials,)``.
+
+        Computed without overflow (finite for every finite error).
+        """
+        return safe_norm(self.errors.reshape(self.trials, -1), axis=1)
 
     @property
     def channel_error_norms(self) -> np.ndarray:
-        """2-norm of each channel's error per trial, ``(trials, p)``."""
-        return np.linalg.norm(self.errors, axis=2)
+        """2-norm of each channel's error per trial, ``(trials, p)`` (without overflow)."""
+        return safe_norm(self.errors, axis=2)
 
-    def time(self) -> np.ndarray:
-        """Times of the output samples ``y(r) ... y(N-1+r)`` (indices if ``dt`` is None)."""
+    def time(self, channel: int | None = None) -> np.ndarray:
+        """Times of the output samples ``y_i(r_i) ... y_i(N-1+r_i)`` (indices if ``dt`` is None).
+
+        Parameters
+        ----------
+        channel : int, optional
+            The output channel ``i``. May be left out when every channel has
+            the same relative degree.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+
+        Raises
+        ------
+        DimensionError
+            When ``channel`` is left out but the channels' delays differ, or
+            it is not a channel index.
+        """
+        degrees = self.relative_degrees
+        if channel is None:
+            if len(set(degrees)) > 1:
+                raise DimensionError(
+                    f"time: the outputs have different relative degrees {degrees}, so "
+                    f"different sample times; pass channel="
+                )
+            channel = 0
+        if isinstance(channel, bool) or not isinstance(channel, int | np.integer):
+            raise DimensionError(f"channel: expected an output index, got {channel!r}")
+        if not 0 <= channel < len(degrees):
+            raise DimensionError(f"channel: expected 0 ... {len(degrees) - 1}, got {channel}")
         N = self.outputs.shape[2]
-        return (np.arange(N) + self.relative_degree) * (self.dt if self.dt is not None else 1.0)
+        return (np.arange(N) + degrees[channel]) * (self.dt if self.dt is not None else 1.0)
 
     # -- plots ----------------------------------------------------------------
     def plot_convergence(self, *, baseline: Any = None, channels: bool = False, ax: Any = None):
@@ -166,7 +216,11 @@ class History:
             "format": _FORMAT,
             "version": _VERSION,
             "dt": self.dt,
-            "relative_degree": self.relative_degree,
+            "relative_degree": (
+                self.relative_degree
+                if isinstance(self.relative_degree, int)
+                else list(self.relative_degree)
+            ),
             "input_names": list(self.input_names),
             "output_names": list(self.output_names),
             "law": self.law,
@@ -262,12 +316,24 @@ class History:
             **{k: arrays[k] for k in _ARRAYS},
             signals=signals,
             dt=meta["dt"],
-            relative_degree=int(meta.get("relative_degree", 1)),
+            relative_degree=_stored_degree(path, meta.get("relative_degree", 1)),
             input_names=tuple(meta["input_names"]),
             output_names=tuple(meta["output_names"]),
             law=meta["law"],
             metadata=meta["metadata"],
         )
+
+
+def _stored_degree(path: Any, value: Any) -> int | tuple[int, ...]:
+    """The relative degree of a History file: an integer, or a list of one per output."""
+    if isinstance(value, list) and value and all(type(r) is int and r >= 0 for r in value):
+        return tuple(value)
+    if type(value) is int and value >= 0:
+        return value
+    raise FileFormatError(
+        f"{path}: expected relative_degree to be a non-negative integer or a list of them, "
+        f"got {value!r}"
+    )
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -323,8 +389,12 @@ def run_trials(
 
     Raises
     ------
+    ParameterError
+        When ``plant`` or ``law`` is ``None`` or lacks ``run`` / ``update``.
     DimensionError
-        When the reference, ``u0`` or the law's model do not fit the plant.
+        When the reference, ``u0`` or the law's model do not fit the plant
+        (sizes, or the relative degree of each output: the samples the plant
+        reports).
     NonFiniteError
         When a trial's outputs or a law's next input hold NaN or inf; the
         run stops there instead of learning from it.
@@ -334,12 +404,30 @@ def run_trials(
         carries the trials so far as ``error.history`` (saved to
         ``save_to`` if given).
     """
+    if plant is None or not callable(getattr(plant, "run", None)):
+        raise ParameterError(
+            f"plant: expected a Plant (an object with run(u), n_inputs and n_outputs), "
+            f"got {plant!r}"
+        )
+    if law is None or not callable(getattr(law, "update", None)):
+        raise ParameterError(
+            f"law: expected an update law (an object with update(u, e, y, signals)), got {law!r}"
+        )
     trials = positive_int(trials, "trials")
     model = getattr(law, "model", None)
     if model is not None and (model.n_inputs, model.n_outputs) != (plant.n_inputs, plant.n_outputs):
         raise DimensionError(
             f"run_trials: the law's model has {model.n_inputs} inputs and {model.n_outputs} "
             f"outputs, but the plant has {plant.n_inputs} inputs and {plant.n_outputs} outputs"
+        )
+    delays = relative_degrees(
+        getattr(plant, "relative_degree", 1), plant.n_outputs, "plant.relative_degree"
+    )
+    if model is not None and model.relative_degrees != delays:
+        raise DimensionError(
+            f"run_trials: the plant reports its outputs on the samples of relative degrees "
+            f"{delays} (output i on y_i(r_i) ... y_i(N-1+r_i)), but the law's model has "
+            f"{model.relative_degrees}: its G would be shifted against the measurements"
         )
     reference = as_signal(reference, plant.n_outputs, None, "reference")
     N = reference.shape[1]
@@ -377,7 +465,7 @@ def run_trials(
         if k == trials:
             break
         base = (u, reference - y, y, data.signals)
-        norm = float(np.linalg.norm(base[1]))
+        norm = safe_norm(base[1])
         if guard is not None and best is not None and norm > guard.factor * best[0]:
             events.append(k)
             if guard.action == "stop":
@@ -420,7 +508,7 @@ def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
         predicted_error_norms=predicted,
         update_times=times,
         dt=getattr(plant, "dt", None),
-        relative_degree=int(getattr(plant, "relative_degree", 1)),
+        relative_degree=getattr(plant, "relative_degree", 1),
         input_names=tuple(getattr(plant, "input_names", ())),
         output_names=tuple(getattr(plant, "output_names", ())),
         law=getattr(law, "name", type(law).__name__),

@@ -12,6 +12,7 @@ from ilc_opt import (
     ModelError,
     NonFiniteError,
     ParameterError,
+    lifted_matrix,
 )
 
 H = 0.02  # s
@@ -255,3 +256,86 @@ def test_one_dimensional_b_is_a_column():
     model = LinearModel(np.eye(2), [0.0, 1.0], [[1.0, 0.0]], dt=1.0)
     assert model.B.shape == (2, 1)
     np.testing.assert_array_equal(model.B[:, 0], [0.0, 1.0])
+
+
+# -- relative degree: invariant, relative threshold, override ------------------------------
+def test_rounding_level_feedthrough_is_not_relative_degree_zero():
+    """Issue: D = 1e-18 on a plant of relative degree 2 was taken as r = 0 (cond 8.5e19)."""
+    A, B, C = [[1.0, 1.0], [0.0, 1.0]], [[0.0], [1.0]], [[1.0, 0.0]]
+    model = LinearModel(A, B, C, [[1e-18]], dt=1.0)
+    assert model.relative_degree == 2
+    assert np.linalg.cond(lifted_matrix(model, 20)) < 1e6
+
+
+def test_badly_scaled_model_keeps_its_relative_degree():
+    """Issue: valid but badly scaled coordinates raised "every Markov parameter is zero"."""
+    model = LinearModel([[0.5, 2e4], [5e-7, 0.5]], [[1], [0]], [[0, 1]], dt=1.0)
+    assert model.relative_degree == 2
+    # the same system in the coordinates T = diag(1, 2e4)
+    rescaled = LinearModel([[0.5, 1.0], [1e-2, 0.5]], [[1], [0]], [[0, 5e-5]], dt=1.0)
+    assert rescaled.relative_degree == 2
+    np.testing.assert_allclose(model.markov_parameters(6), rescaled.markov_parameters(6))
+
+
+def structured_model(rng, degrees, n=6, m=2):
+    """A random stable model whose output i has relative degree degrees[i]: a chain of
+    states x0 → x1 → ... with the inputs entering x0 (and D for r = 0)."""
+    A = np.diag(rng.uniform(0.2, 0.8, n)) + np.diag(rng.uniform(0.5, 1.5, n - 1), -1)
+    B = np.zeros((n, m))
+    B[0] = rng.uniform(0.5, 1.5, m)
+    C = np.zeros((len(degrees), n))
+    D = np.zeros((len(degrees), m))
+    for i, r in enumerate(degrees):
+        if r == 0:
+            D[i] = rng.uniform(0.5, 1.5, m)
+        else:
+            C[i, r - 1] = rng.uniform(0.5, 1.5)
+    return LinearModel(A, B, C, D, dt=0.1)
+
+
+@pytest.mark.parametrize("degrees", [(1,), (2,), (3,), (0, 2), (1, 3), (2, 1, 0)])
+def test_relative_degree_is_invariant_under_state_transformations(rng, degrees):
+    """T A T⁻¹, T B, C T⁻¹ with condition numbers up to 1e10.
+
+    T = S Q with Q random orthogonal and S a diagonal of powers of two spread over
+    ten decades (T⁻¹ = Qᵀ S⁻¹): scaling by powers of two commutes with rounding, so
+    the transformed model's Markov parameters, computed in its own badly scaled
+    coordinates, are those of a rounding-level perturbation of the model, and every
+    κ(T) is a fair test. A dense T = Q₁ S Q₂ rounds T A T⁻¹ at eps κ(T)² in the
+    original coordinates (a different model once that reaches the 1e-8 threshold),
+    so it is a fair test only up to κ ≈ 1e4; both are checked.
+    """
+    model = structured_model(rng, degrees)
+    assert model.relative_degrees == degrees
+    n = model.n_states
+    for kappa in (1e2, 1e4, 1e7, 1e10):
+        Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        exps = rng.permutation(np.round(np.linspace(0, np.log2(kappa), n)))
+        transforms = [(np.diag(2.0**exps) @ Q, Q.T @ np.diag(2.0**-exps))]
+        if kappa <= 1e4:
+            Q2, _ = np.linalg.qr(rng.standard_normal((n, n)))
+            T = Q @ np.diag(np.logspace(0, np.log10(kappa), n)) @ Q2
+            transforms.append((T, np.linalg.inv(T)))
+        for T, Ti in transforms:
+            assert np.linalg.cond(T) == pytest.approx(kappa, rel=0.5)
+            moved = LinearModel(T @ model.A @ Ti, T @ model.B, model.C @ Ti, model.D, dt=0.1)
+            assert moved.relative_degrees == degrees, (kappa, np.linalg.cond(T))
+            # the old test, ‖h_k‖ against 1e-10 ‖C‖ ‖A‖^(k-1) ‖B‖, is not invariant:
+            # the norms of the transformed matrices grow with κ.
+
+
+def test_relative_degree_override():
+    A = np.diag([0.5, 0.4, 0.3]) + np.diag([1.0, 1.0], -1)
+    model = LinearModel(A, [[1.0], [0], [0]], [[1e-6, 0, 1.0]], dt=1.0)
+    assert model.relative_degree == 1  # a small CB, but above the relative threshold
+    trusted = LinearModel(A, [[1.0], [0], [0]], [[1e-6, 0, 1.0]], dt=1.0, relative_degree=3)
+    assert trusted.relative_degree == 3 and trusted.relative_degrees == (3,)
+    with pytest.raises(ParameterError, match="at most 3"):
+        LinearModel(A, [[1.0], [0], [0]], [[0, 0, 1.0]], dt=1.0, relative_degree=4)
+    with pytest.raises(DimensionError, match="one relative degree per output"):
+        LinearModel(A, [[1.0], [0], [0]], [[0, 0, 1.0]], dt=1.0, relative_degree=(1, 2))
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ParameterError, match="relative_degree"):
+            LinearModel(A, [[1.0], [0], [0]], [[0, 0, 1.0]], dt=1.0, relative_degree=bad)
+    with pytest.raises(ModelError, match="discrete"):
+        LinearModel(A, [[1.0], [0], [0]], [[0, 0, 1.0]], relative_degree=1)

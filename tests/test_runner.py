@@ -287,6 +287,8 @@ def test_run_trials_validation(square_model):
             run_trials(plant, law, np.zeros((2, N)), trials)
 
     class ShortPlant(CountingPlant):
+        relative_degree = 1  # the samples of the law's model
+
         def run(self, u):
             return TrialData(y=np.zeros((2, N - 1)))
 

@@ -127,15 +127,25 @@ def check_decoupling(model: LinearModel, who: str, allow_singular: bool) -> None
     if not null.any():
         return
     z = U[worst][:, : len(s[worst])][:, null]  # left null vectors, (p, k)
-    involved = [i for i in range(p) if np.abs(z[i]).max() > 1e-6 or rows[worst, i, 0] == 0]
-    names = ", ".join(f"{model.output_names[i]} (output {i})" for i in involved)
+    zero = [i for i in range(p) if rows[worst, i, 0] == 0]
+    tied = [i for i in range(p) if np.abs(z[i]).max() > 1e-6 and i not in zero]
+    label = lambda i: f"{model.output_names[i]} (output {i}, r={model.relative_degrees[i]})"  # noqa: E731
+    parts = []
+    if zero:
+        parts.append(
+            f"{', '.join(map(label, zero))}: no input moves it at its relative degree "
+            f"(a zero row of the Markov parameter there)"
+        )
+    if tied:
+        parts.append(
+            f"{', '.join(map(label, tied))}: the rows of their Markov parameters at their "
+            f"relative degrees are linearly dependent"
+        )
     where = f" at sample {worst}" if model.is_time_varying else ""
     message = (
-        f"{who}: the outputs {names} cannot be steered independently: the rows of "
-        f"their Markov parameters at their relative degrees "
-        f"{tuple(model.relative_degrees[i] for i in involved)} are linearly dependent"
-        f"{where} (decoupling matrix of rank {int((~null).sum())} < {p}), so the lifted G "
-        f"is singular and part of their error can never decrease. Check the relative "
+        f"{who}: not every output can be steered independently{where}: {'; '.join(parts)} "
+        f"(decoupling matrix of rank {int((~null).sum())} < {p} outputs), so the lifted G "
+        f"is singular and part of the error can never decrease. Check the relative "
         f"degrees (LinearModel(..., relative_degree=...)) or pass allow_singular=True"
     )
     if not allow_singular:

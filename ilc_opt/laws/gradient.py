@@ -199,10 +199,12 @@ class GradientILC(LiftedLaw):
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         beta = self.gain(op.N)
-        direction = op.rmatvec(e)
-        predicted = e - beta * op.matvec(direction)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: refused below
+            direction = op.rmatvec(e)
+            predicted = e - beta * op.matvec(direction)
+            u_next = u + beta * direction
         result = UpdateResult(
-            u=u + beta * direction,
+            u=u_next,
             step=beta,
             predicted_error_norm=safe_norm(predicted),
             solve_time=timed(start),

@@ -88,10 +88,12 @@ class OptimalGainGradientILC(LiftedLaw):
         scale = s if s > 0 else 1.0
         g = op.rmatvec(e / scale)  # Gᵀ ê, ê = e / s
         Gg = op.matvec(g)  # G Gᵀ ê
-        beta = float(np.sum(g * g) / (np.sum(Gg * Gg) + self.w / scale**2))
-        predicted = e - (beta * scale) * Gg  # eq 30
+        beta = float(np.sum(g * g) / (np.sum(Gg * Gg) + self.w / scale / scale))
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: refused below
+            predicted = e - (beta * scale) * Gg  # eq 30
+            u_next = u + (beta * scale) * g
         result = UpdateResult(
-            u=u + (beta * scale) * g,
+            u=u_next,
             step=beta,
             predicted_error_norm=safe_norm(predicted),
             solve_time=timed(start),
