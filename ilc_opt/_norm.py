@@ -46,8 +46,9 @@ from .errors import SolverError
 if TYPE_CHECKING:
     from .lifted import LiftedOperator
 
-#: Largest lifted dimension whose σ̄ is taken from a dense SVD (measured: a dense SVD
-#: costs about the same as the Lanczos path at this size, and is exact).
+#: Largest lifted dimension whose σ̄ is taken from a dense SVD (exact). Measured with one
+#: BLAS thread: 1.7 ms at this size against 0.5-4.7 ms for the matrix-free path, 12 ms
+#: against 0.6 ms at 320.
 DENSE_NORM_MAX = 160
 #: The certified ``value`` is at most this factor above ``σ̄`` (the issue's 10 %).
 TIGHTNESS = 1.1
@@ -98,13 +99,18 @@ class NormBound:
 class _Lanczos:
     """Golub–Kahan–Lanczos bidiagonalisation of ``G`` with full reorthogonalisation."""
 
-    def __init__(self, op: LiftedOperator, steps: int, seed: int = 0) -> None:
+    def __init__(
+        self, op: LiftedOperator, steps: int, start: np.ndarray | None = None, seed: int = 0
+    ) -> None:
         self.op = op
         rows, cols = op.shape
         self.V = np.empty((steps + 1, cols))
         self.U = np.empty((steps, rows))
         self.alpha, self.beta = np.zeros(steps), np.zeros(steps + 1)
         v = np.random.default_rng(seed).standard_normal(cols)
+        v /= np.linalg.norm(v)
+        if start is not None and np.linalg.norm(start) > 0:  # a guess, plus every direction
+            v = start / np.linalg.norm(start) + 0.1 * v
         self.V[0] = v / np.linalg.norm(v)
         self.k = 0  # steps done
         self.sigma, self.residual, self.exhausted = 0.0, np.inf, False
@@ -156,6 +162,22 @@ def circulant_bound(gf: np.ndarray) -> float:
     low = float(np.sqrt(np.sum(np.abs(gf) ** 2, axis=1)).max())
     cand = gf[fro > low]
     return max(low, float(np.linalg.norm(cand, 2, axis=(1, 2)).max()) if len(cand) else low)
+
+
+def circulant_start(gf: np.ndarray, L: int, N: int) -> np.ndarray:
+    """A guess of the top right singular vector of ``G``: the sinusoid at the peak bin.
+
+    For a trial long against the impulse response the top singular vectors
+    of ``G`` are close to ``Re(v e^(jω t))`` at the frequency ``ω = 2πk/L`` of
+    the largest ``σ̄(ĝ_k)`` and its top right singular vector ``v``; Lanczos
+    started there needs one or two steps where a random start needs several.
+    Returned as a lifted (time-major) vector of ``N m`` values.
+    """
+    fro = np.sum(np.abs(gf) ** 2, axis=(1, 2))  # σ̄² ≤ fro ≤ min(p, m) σ̄² per bin
+    cand = np.flatnonzero(fro >= fro.max() / min(gf.shape[1:]))
+    k = int(cand[np.argmax(np.linalg.norm(gf[cand], 2, axis=(1, 2)))])
+    v = np.linalg.svd(gf[k])[2][0].conj()
+    return np.real(np.outer(np.exp(2j * np.pi * k * np.arange(N) / L), v)).reshape(-1)
 
 
 def bounded_real(op: LiftedOperator, gamma: float) -> bool:
@@ -231,9 +253,9 @@ def certified_norm(op: LiftedOperator) -> NormBound:
     if max(op.shape) <= DENSE_NORM_MAX:
         s = float(np.linalg.norm(lifted_matrix(op.model, op.N), 2))
         return NormBound(s * (1 + ROUNDING), s, "dense SVD", seconds=time.perf_counter() - start)
-    upper = op._circulant_bound() if not op.model.is_time_varying else np.inf
+    upper, guess = op._circulant_bound() if not op.model.is_time_varying else (np.inf, None)
     steps = int(min(60, max(2, LANCZOS_MEMORY // (8 * sum(op.shape)))))
-    lan = _Lanczos(op, steps)
+    lan = _Lanczos(op, steps, guess)
     while True:
         lan.step()
         if upper <= TIGHTNESS * lan.sigma or lan.converged:

@@ -315,12 +315,15 @@ class LiftedOperator:
             self.shape, matvec=self._lifted_matvec, rmatvec=self._lifted_rmatvec, dtype=float
         )
 
-    def _circulant_bound(self) -> float:
-        """``max_k σ̄(ĝ_k)`` over a DFT of length ``L ≥ 2N − 1`` of the blocks (constant models)."""
+    def _circulant_bound(self) -> tuple[float, np.ndarray]:
+        """``max_k σ̄(ĝ_k)`` over a DFT of length ``L ≥ 2N − 1`` of the blocks (constant
+        models), and the sinusoid at the peak bin as a Lanczos start."""
         if self._fft is not None:  # its DFT has length next_fast_len(2N - 1)
-            return _norm.circulant_bound(self._fft._gf)
-        g = shifted_markov(self.model, self.N)
-        return _norm.circulant_bound(scipy.fft.rfft(g, n=2 * self.N - 1, axis=0))
+            gf, L = self._fft._gf, self._fft.L
+        else:
+            L = 2 * self.N - 1
+            gf = scipy.fft.rfft(shifted_markov(self.model, self.N), n=L, axis=0)
+        return _norm.circulant_bound(gf), _norm.circulant_start(gf, L, self.N)
 
     def norm_bound(self) -> _norm.NormBound:
         """``σ̄(G)`` certified from both sides, computed once, then cached.

@@ -183,7 +183,7 @@ def test_circulant_bound_is_an_upper_bound(make_model):
     for seed, N in enumerate((70, 97, 256)):
         model = make_model(5, 3, 2, relative_degree=seed % 3, radius=0.97)
         op = io.LiftedOperator(model, N)
-        assert op._circulant_bound() >= dense_norm(model, N) * (1 - 1e-12)
+        assert op._circulant_bound()[0] >= dense_norm(model, N) * (1 - 1e-12)
     # a single bin's σ̄ against numpy's SVD of that bin
     gf = np.random.default_rng(1).standard_normal((5, 3, 2)) * (1 + 1j)
     assert circulant_bound(gf) == pytest.approx(np.linalg.norm(gf, 2, axis=(1, 2)).max())
