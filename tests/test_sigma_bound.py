@@ -202,6 +202,9 @@ def test_bound_is_reported_with_its_method(rng):
     }
     assert res.step == pytest.approx(1 / bound.value**2)
     assert "N=300" in repr(law) and bound.method in repr(law)
+    projected = io.ProjectedGradientILC(model)
+    projected.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
+    assert "N=300" in repr(projected) and bound.method in repr(projected)
     assert law.step_bound(300) == pytest.approx(2 / bound.value**2)
 
 

@@ -14,7 +14,7 @@ from ..constraints import SignalConstraint
 from ..linear import LinearModel
 from ._qp import QPLaw
 from .base import UpdateResult, finite_result, timed
-from .gradient import checked_gain, parse_beta
+from .gradient import checked_gain, describe_bounds, parse_beta
 
 __all__ = ["ProjectedGradientILC"]
 
@@ -81,6 +81,10 @@ class ProjectedGradientILC(QPLaw):
             allow_singular=allow_singular,
         )
         self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
+
+    def __repr__(self) -> str:
+        beta = "1/σ̄²" if self.beta is None else f"{self.beta:g}"
+        return f"ProjectedGradientILC({self.model!r}, beta={beta}; {describe_bounds(self)})"
 
     def update(
         self,
