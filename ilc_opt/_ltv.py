@@ -166,3 +166,35 @@ class SweepLifted:
         Bt = self._B.T if self._B.ndim == 2 else self._B.transpose(0, 2, 1)
         Dt = self._Dt.T if self._Dt.ndim == 2 else self._Dt.transpose(0, 2, 1)
         return _per_sample(Bt, mu) + _per_sample(Dt, w)
+
+
+def output_clock(degrees: tuple[int, ...], N: int) -> tuple[int, int]:
+    """``(first, rows)``: the samples ``y(first) ... y(first + rows - 1)`` that hold every
+    output's window ``y_i(r_i) ... y_i(N-1+r_i)`` on one clock (``first = min r_i``).
+
+    A bench logs all outputs at the same instants, so an output file holds this
+    span, ``N`` rows when every channel has the same delay and ``N + max r − min r``
+    otherwise; :func:`channel_windows` picks each channel's samples from it.
+    """
+    return min(degrees), N + max(degrees) - min(degrees)
+
+
+def channel_windows(Y: np.ndarray, degrees: tuple[int, ...]) -> np.ndarray:
+    """Each output's window ``y_i(r_i) ... y_i(N-1+r_i)`` from ``Y`` on the clock of
+    :func:`output_clock` (``(p, N + max r − min r)``), as a ``(p, N)`` signal."""
+    first, spread = min(degrees), max(degrees) - min(degrees)
+    N = Y.shape[1] - spread
+    if N < 1:
+        raise DimensionError(
+            f"outputs: expected more than {spread} samples (relative degrees {degrees}), "
+            f"got {Y.shape[1]}"
+        )
+    return np.stack([Y[i, r - first : r - first + N] for i, r in enumerate(degrees)])
+
+
+def clock_response(model: LinearModel, u: np.ndarray) -> np.ndarray:
+    """The response from rest to ``u(0) ... u(N-1)`` (zero after) on the clock of
+    :func:`output_clock`; its :func:`channel_windows` are ``G u``."""
+    first, rows = output_clock(model.relative_degrees, u.shape[1])
+    padded = np.concatenate([u, np.zeros((u.shape[0], first + rows - u.shape[1]))], axis=1)
+    return model.simulate(padded)[1][:, first:]

@@ -30,6 +30,12 @@ A header row of channel names, then one row per sample (time-major rows)::
 
   A ``time`` column must match these times to within ``time_tolerance·dt``.
 
+  When the outputs have different relative degrees ``r_i``, the bench
+  workflow's output files hold every output on one clock, rows
+  ``y(min r_i) ... y(N-1+max r_i)`` (``first_index = min r_i``, ``N + max r_i
+  − min r_i`` rows), as a logger samples them; output ``i`` is then tracked
+  on its own rows ``y_i(r_i) ... y_i(N-1+r_i)`` (docs/conventions.md).
+
 A malformed file raises :class:`~ilc_opt.CSVFormatError` whose message names
 the file and, where there is one, the row (the line number in the file, the
 header being row 1) and the column (its name and 1-based position).

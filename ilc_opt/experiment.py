@@ -40,8 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import check_finite
+from ._checks import check_finite, compact_degrees, relative_degrees, safe_norm
 from ._imports import one_line
+from ._ltv import channel_windows, output_clock
 from .config import ExperimentConfig, read_config
 from .csvio import format_signals, parse_signals
 from .errors import DimensionError, ExperimentError, FileFormatError, ILCError
@@ -105,9 +106,12 @@ class Experiment:
         try:
             self.config = ExperimentConfig.from_json(meta["config"])
             self.samples = int(meta["samples"])
-            self.relative_degree = int(meta["relative_degree"])
             self.input_names = tuple(meta["input_names"])
             self.output_names = tuple(meta["output_names"])
+            self.relative_degrees = relative_degrees(
+                meta["relative_degree"], len(self.output_names), "relative_degree"
+            )
+            self.relative_degree = compact_degrees(self.relative_degrees)
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"{self.path / CONFIG}: malformed ({one_line(exc)})") from None
         self.dt = self.config.dt
@@ -169,9 +173,20 @@ class Experiment:
             source=str(self.path / rel),
         )
 
+    def _outputs(self, data: bytes, source: str, windows: bool = True) -> np.ndarray:
+        """An output file: every output on one clock, then each one's own window ``(p, N)``."""
+        first, rows = output_clock(self.relative_degrees, self.samples)
+        Y = parse_signals(
+            data, self.output_names, rows, dt=self.dt, first_index=first, source=source
+        )
+        return channel_windows(Y, self.relative_degrees) if windows else Y
+
+    def _read_outputs(self, rel: str, windows: bool = True) -> np.ndarray:
+        return self._outputs(self.store.read(rel), str(self.path / rel), windows)
+
     def reference(self) -> np.ndarray:
-        """The reference, ``(p, N)``."""
-        return self._read("reference.csv", self.output_names, self.relative_degree)
+        """The reference, ``(p, N)``: output ``i`` on its samples ``y_i(r_i) ... y_i(N-1+r_i)``."""
+        return self._read_outputs("reference.csv")
 
     def input(self, trial: int) -> np.ndarray:
         """The input of ``trial``, ``(m, N)``.
@@ -191,7 +206,7 @@ class Experiment:
         trial : int
             1-based trial number, up to ``trials``.
         """
-        return self._read(log_file(trial), self.output_names, self.relative_degree)
+        return self._read_outputs(log_file(trial))
 
     def history(self) -> History:
         """Every recorded trial as a :class:`~ilc_opt.History` (trials ≥ 1).
@@ -319,10 +334,8 @@ class Experiment:
             raw = measured.read_bytes()
         except OSError as exc:
             raise ExperimentError(f"{measured}: cannot read the log ({one_line(exc)})") from None
-        r, k = self.relative_degree, self.trials + 1
-        y = parse_signals(
-            raw, self.output_names, self.samples, dt=self.dt, first_index=r, source=str(measured)
-        )
+        k = self.trials + 1
+        y = self._outputs(raw, str(measured))
         digest, data_digest = sha256(raw), sha256(np.ascontiguousarray(y).tobytes())
         for log in self.logs if not force else ():
             if digest == log["sha256"] or data_digest == log["data_sha256"]:
@@ -331,8 +344,8 @@ class Experiment:
                     f"refused, pass --force to record it as trial {k} anyway"
                 )
         reference, u = self.reference(), self.input(k)
-        norms = np.linalg.norm(reference - y, axis=1)
-        norm = float(np.linalg.norm(norms))
+        norms = safe_norm(reference - y, axis=1)
+        norm = safe_norm(norms)
         guard, event, scale = self.config.divergence_guard(), None, self.step_scale
         base, u_base, y_base = k, u, y
         if guard is not None and self.trials > 0:
@@ -435,7 +448,7 @@ class Experiment:
     def _model(self) -> LinearModel:
         """The model rebuilt from its factory, refused if it is not the model of init."""
         names = (self.input_names, self.output_names, self.relative_degree)
-        stored = self._read("model_check.csv", self.output_names, self.relative_degree)
+        stored = self._read_outputs("model_check.csv", windows=False)
         return check_model(self.config.build_model(), self.config, names, stored)
 
     def _warmed(self, law: Any, model: LinearModel, reference: np.ndarray) -> Any:

@@ -8,6 +8,11 @@ model's response to a seeded random input is stored as ``model_check.csv``;
 each step rebuilds the model from its factory and refuses it when that
 response changed, so an edited factory cannot silently change the model of a
 running experiment.
+
+Output files (the reference, the logs, ``model_check.csv``) hold every output
+on one clock, ``y(min r_i) ... y(N-1+max r_i)``: ``N`` rows when the outputs
+share their relative degree, a few more when they do not; each output is
+tracked on its own window of them (:func:`~ilc_opt._ltv.output_clock`).
 """
 
 from __future__ import annotations
@@ -16,10 +21,10 @@ import numpy as np
 
 from . import __version__
 from ._imports import one_line
+from ._ltv import channel_windows, clock_response
 from .config import ExperimentConfig
 from .csvio import format_signals, read_signals
 from .errors import ILCError, ModelError
-from .lifted import LiftedOperator
 from .linear import LinearModel
 from .store import dump_json, input_file, now
 
@@ -30,7 +35,10 @@ _PROBE_SEED = 20240611
 
 
 def probe(model: LinearModel, N: int) -> np.ndarray:
-    """The model's response from rest to a seeded random input, ``(p, N)``: its fingerprint.
+    """The model's response from rest to a seeded random input of ``N`` samples: its fingerprint.
+
+    On the clock of the output files, ``(p, N + max r_i − min r_i)``; ``G u`` when
+    the outputs share one relative degree.
 
     Parameters
     ----------
@@ -40,7 +48,7 @@ def probe(model: LinearModel, N: int) -> np.ndarray:
         Samples per trial.
     """
     u = np.random.default_rng(_PROBE_SEED).standard_normal((model.n_inputs, N))
-    return LiftedOperator(model, N).matvec(u)
+    return clock_response(model, u)
 
 
 def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
@@ -59,7 +67,9 @@ def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
     """
     model = cfg.build_model()
     r, names_in, names_out = model.relative_degree, model.input_names, model.output_names
-    reference = read_signals(cfg.reference, names_out, dt=cfg.dt, first_index=r)
+    first = min(model.relative_degrees)
+    on_clock = read_signals(cfg.reference, names_out, dt=cfg.dt, first_index=first)
+    reference = channel_windows(on_clock, model.relative_degrees)
     N = reference.shape[1]
     u0 = np.zeros((model.n_inputs, N))
     if cfg.u0 is not None:
@@ -79,15 +89,15 @@ def initial_files(cfg: ExperimentConfig) -> dict[str, bytes]:
         "ilc_opt_version": __version__,
         "config": cfg.to_json(),
         "samples": N,
-        "relative_degree": r,
+        "relative_degree": r if isinstance(r, int) else list(r),
         "input_names": list(names_in),
         "output_names": list(names_out),
     }
     return {
         "experiment.toml": cfg.source.read_bytes(),
         CONFIG: dump_json(meta),
-        "reference.csv": format_signals(reference, names_out, dt=cfg.dt, first_index=r),
-        "model_check.csv": format_signals(probe(model, N), names_out, dt=cfg.dt, first_index=r),
+        "reference.csv": format_signals(on_clock, names_out, dt=cfg.dt, first_index=first),
+        "model_check.csv": format_signals(probe(model, N), names_out, dt=cfg.dt, first_index=first),
         input_file(1): format_signals(u0, names_in, dt=cfg.dt),
     }
 
@@ -128,7 +138,8 @@ def check_model(
             f"{list(names[0])}, outputs {list(names[1])}, relative degree {names[2]}), got "
             f"{list(got[0])}, {list(got[1])}, {got[2]}"
         )
-    now_ = probe(model, stored.shape[1])
+    spread = max(model.relative_degrees) - min(model.relative_degrees)
+    now_ = probe(model, stored.shape[1] - spread)
     change = float(np.linalg.norm(now_ - stored) / max(float(np.linalg.norm(stored)), 1e-300))
     if change > 1e-8:
         raise ModelError(
