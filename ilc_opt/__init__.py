@@ -27,6 +27,7 @@ _EXPORTS = {
     "ExperimentError": "errors",
     "FileFormatError": "errors",
     "ILCError": "errors",
+    "ILCWarning": "errors",
     "InfeasibleError": "errors",
     "ModelError": "errors",
     "NonFiniteError": "errors",

@@ -51,8 +51,9 @@ from typing import Any
 import numpy as np
 
 from ._atomic import read_bounded
-from ._checks import check_finite
+from ._checks import check_finite, compact_degrees, relative_degrees, safe_norm
 from ._imports import one_line
+from ._ltv import channel_windows, output_clock
 from .config import ExperimentConfig, read_config
 from .csvio import format_signals, max_csv_bytes, parse_signals
 from .errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
@@ -119,10 +120,13 @@ class Experiment:
             if len(meta["log_limits"]) != len(meta["output_names"]):
                 raise ValueError("log_limits: expected one per output")
             self.config = ExperimentConfig.from_json(meta["config"])
+            self.relative_degrees = relative_degrees(
+                meta["relative_degree"], len(meta["output_names"]), "relative_degree"
+            )
         except (FileFormatError, ValueError) as exc:
             raise FileFormatError(f"{self.path / CONFIG}: malformed ({one_line(exc)})") from None
         self.samples = meta["samples"]
-        self.relative_degree = meta["relative_degree"]
+        self.relative_degree = compact_degrees(self.relative_degrees)
         self.input_names = tuple(meta["input_names"])
         self.output_names = tuple(meta["output_names"])
         self.log_limits = tuple(meta["log_limits"])
@@ -185,9 +189,28 @@ class Experiment:
             source=str(self.path / rel),
         )
 
+    def _outputs(
+        self, data: bytes, source: str, windows: bool = True, limits: Any = None
+    ) -> np.ndarray:
+        """An output file: every output on one clock, then each one's own window ``(p, N)``."""
+        first, rows = output_clock(self.relative_degrees, self.samples)
+        Y = parse_signals(
+            data,
+            self.output_names,
+            rows,
+            dt=self.dt,
+            first_index=first,
+            source=source,
+            limits=limits,
+        )
+        return channel_windows(Y, self.relative_degrees) if windows else Y
+
+    def _read_outputs(self, rel: str, windows: bool = True) -> np.ndarray:
+        return self._outputs(self.store.read(rel), str(self.path / rel), windows)
+
     def reference(self) -> np.ndarray:
-        """The reference, ``(p, N)``."""
-        return self._read("reference.csv", self.output_names, self.relative_degree)
+        """The reference, ``(p, N)``: output ``i`` on its samples ``y_i(r_i) ... y_i(N-1+r_i)``."""
+        return self._read_outputs("reference.csv")
 
     def input(self, trial: int) -> np.ndarray:
         """The input of ``trial``, ``(m, N)``.
@@ -207,7 +230,7 @@ class Experiment:
         trial : int
             1-based trial number, up to ``trials``.
         """
-        return self._read(log_file(trial), self.output_names, self.relative_degree)
+        return self._read_outputs(log_file(trial))
 
     def history(self) -> History:
         """Every recorded trial as a :class:`~ilc_opt.History` (trials ≥ 1).
@@ -382,19 +405,11 @@ class Experiment:
 
     def _read_log(self, measured: Path) -> tuple[bytes, np.ndarray]:
         """The log's bytes and outputs ``(p, N)``: bounded, well-formed, within the limits."""
-        size = max_csv_bytes(self.samples, len(self.output_names) + 1)
+        rows = output_clock(self.relative_degrees, self.samples)[1]
+        size = max_csv_bytes(rows, len(self.output_names) + 1)
         with reading_log(measured):
             raw = read_bounded(measured, size, "the log")
-        y = parse_signals(
-            raw,
-            self.output_names,
-            self.samples,
-            dt=self.dt,
-            first_index=self.relative_degree,
-            source=str(measured),
-            limits=self.log_limits,
-        )
-        return raw, y
+        return raw, self._outputs(raw, str(measured), limits=self.log_limits)
 
     def _step(self, measured: Path, force: bool, trial: int | None, accept: bool) -> StepResult:
         self._check_awaited(trial)
@@ -409,9 +424,8 @@ class Experiment:
                     f"refused, pass --force to record it as trial {k} anyway"
                 )
         reference, u = self.reference(), self.input(k)
-        with np.errstate(over="ignore", invalid="ignore"):
-            norms = np.linalg.norm(reference - y, axis=1)
-            norm = float(np.linalg.norm(norms))
+        norms = safe_norm(reference - y, axis=1)
+        norm = safe_norm(norms)
         if not np.isfinite(norm):  # only with limits near the float range; never recorded
             raise NonFiniteError(
                 f"{measured}: expected a finite error norm, got ‖e‖ = {norm}; this log is not "
@@ -527,7 +541,7 @@ class Experiment:
     def _model(self) -> LinearModel:
         """The model rebuilt from its factory, refused if it is not the model of init."""
         names = (self.input_names, self.output_names, self.relative_degree)
-        stored = self._read("model_check.csv", self.output_names, self.relative_degree)
+        stored = self._read_outputs("model_check.csv", windows=False)
         return check_model(self.config.build_model(), self.config, names, stored)
 
     def _warmed(self, law: Any, model: LinearModel, reference: np.ndarray) -> Any:

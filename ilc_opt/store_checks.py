@@ -165,7 +165,13 @@ STATE_SCHEMA = {
 #: ``config.json`` (see :mod:`ilc_opt.experiment_setup`).
 CONFIG_SCHEMA = {
     "samples": _leaf("a positive integer", lambda v: type(v) is int and v > 0),
-    "relative_degree": COUNT,
+    "relative_degree": _leaf(
+        "a non-negative integer, or one per output",
+        lambda v: (
+            COUNT(v) is None
+            or (isinstance(v, list) and bool(v) and all(COUNT(r) is None for r in v))
+        ),
+    ),
     "input_names": [NAME],
     "output_names": [NAME],
     "log_limits": [_leaf("a positive number", lambda v: _is_number(v) and v > 0)],

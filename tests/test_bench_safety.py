@@ -214,7 +214,7 @@ def strict_json(path: Path):
 
 
 def test_huge_finite_values_are_refused_and_json_stays_standard(bench, capsys):
-    bench.write(NORM_OPTIMAL, "[limits]\ny_a = 1e300")
+    bench.write(NORM_OPTIMAL, "[limits]\ny_a = 1.7e308")
     assert cli("init", bench.exp, "--config", bench.toml) == 0
     assert cli("step", bench.exp, bench.trial("m1.csv")) == 0
     capsys.readouterr()
@@ -225,15 +225,17 @@ def test_huge_finite_values_are_refused_and_json_stays_standard(bench, capsys):
     assert cli("step", bench.exp, edit_cell(good, bench.folder / "b.csv", 5, 3, "1e200")) == 2
     err = one_error_line(capsys)
     assert f"row 5, column 3 ('y_b'): expected |y_b| ≤ {bound:g}" in err and "got 1e+200" in err
-    # within y_a's own limit, but ‖e‖ overflows: refused too, never written as Infinity
-    assert cli("step", bench.exp, edit_cell(good, bench.folder / "a.csv", 5, 2, "1e200")) == 2
+    # each value within y_a's own limit, but ‖e‖ (computed without overflow) exceeds the
+    # largest float: refused too, never written as Infinity
+    huge = edit_cell(good, bench.folder / "a.csv", 5, 2, "1.6e308")
+    assert cli("step", bench.exp, edit_cell(huge, huge, 6, 2, "1.6e308")) == 2
     assert "expected a finite error norm, got ‖e‖ = inf" in one_error_line(capsys)
     assert snapshot(bench.exp) == before
     assert cli("step", bench.exp, good) == 0
     for path in bench.exp.glob("*.json"):
         strict_json(path)
     meta = strict_json(bench.exp / "config.json")
-    assert meta["log_limits"] == [1e300, bound]
+    assert meta["log_limits"] == [1.7e308, bound]
 
 
 # -- 4: every store file, state.json included, is checked ------------------------------------

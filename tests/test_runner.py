@@ -68,7 +68,8 @@ def test_trajectory_is_the_dense_gradient_recursion(run, shifted):
     hist, plant, _, reference = run
     model = plant.model
     G = lifted_matrix(model, N)
-    beta = 1 / np.linalg.norm(G, 2) ** 2
+    beta = hist.steps[0]  # 1/σ̄² with the certified σ̄: the exact one within 1e-9
+    assert beta == pytest.approx(1 / np.linalg.norm(G, 2) ** 2, rel=1e-8)
     # e_1 = r − (free response + offset); then e_{k+1} = (I − β G Gᵀ) e_k.
     free = shifted(model, 1, np.zeros((2, N)), plant.x0) + plant.offset
     e = to_lifted(reference - free)
@@ -286,6 +287,8 @@ def test_run_trials_validation(square_model):
             run_trials(plant, law, np.zeros((2, N)), trials)
 
     class ShortPlant(CountingPlant):
+        relative_degree = 1  # the samples of the law's model
+
         def run(self, u):
             return TrialData(y=np.zeros((2, N - 1)))
 
