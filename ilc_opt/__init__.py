@@ -42,6 +42,7 @@ from .lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from .linear import LinearModel
 from .model import Model, Trajectory
 from .plant import LinearPlant, Plant, SimulatedPlant, TrialData
+from .prediction import NonlinearPrediction
 from .runner import History, run_trials
 
 __all__ = [
@@ -65,6 +66,7 @@ __all__ = [
     "Model",
     "ModelError",
     "NonFiniteError",
+    "NonlinearPrediction",
     "NormOptimalILC",
     "OptimalGainGradientILC",
     "PTypeILC",

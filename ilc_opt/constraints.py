@@ -9,7 +9,7 @@ measured: ``s_{k+1} = s_k + G_s Δu``. So model error in the free response
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -43,7 +43,16 @@ def _bound(value: Any, rows: int, N: int, name: str, fill: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SignalConstraint:
-    """Bounds ``lower ≤ T s + c ≤ upper`` on a logged signal ``s`` of the plant.
+    """Bounds ``lower ≤ T s + c ≤ upper`` (and a rate limit) on a logged signal ``s``.
+
+    With ``v(t) = T s(t) + c``, the constraint is, at every sample ``t`` of the
+    next trial::
+
+        lower ≤ v(t) ≤ upper,     |φ(v(t+1)) − φ(v(t))| ≤ rate(t),
+
+    with ``φ`` the identity unless ``rate_of`` gives another (elementwise)
+    function, e.g. ``φ(v) = sqrt(v)`` for a slew limit on rotor speeds when
+    ``v`` holds their squares.
 
     Parameters
     ----------
@@ -51,9 +60,12 @@ class SignalConstraint:
         Name of the logged signal (a key of the plant's ``TrialData.signals``),
         shaped ``(q, N)``, e.g. ``"u_total"``.
     model : LinearModel
-        Discrete model from the ILC signal to ``s``, on the lifted grid of
-        its relative degree (``r = 0`` for a signal logged with each input
-        sample, like ``u_total``).
+        Discrete model from the ILC signal to ``s``. Column ``i`` of the logged
+        signal must be the sample ``s(r_s + i)``, where ``r_s`` is this model's
+        own relative degree (``r = 0`` for a signal logged with each input
+        sample, like ``u_total``; the outputs of the law's model may have
+        another), because the prediction ``s_k + G_s Δu`` uses the lifted
+        ``G_s`` of this model on that grid.
     lower, upper : float, array_like or None
         Bounds on ``T s + c``: a scalar, one value per row or ``(rows, N)``.
     matrix : array_like, optional
@@ -62,6 +74,16 @@ class SignalConstraint:
         ``c``, shape ``(rows,)``; zero by default.
     label : str
         A name for messages.
+    rate : float or array_like, optional
+        Bound on ``|φ(v(t+1)) − φ(v(t))|``, non-negative: a scalar, one value
+        per row or ``(rows, N-1)``.
+    rate_of : callable, optional
+        ``rate_of(v) -> (φ(v), φ'(v))``, both ``(rows, N)``, elementwise. The
+        QP takes the rate limit linearised at the prediction ``v̄`` about
+        which it is posed, ``φ(v) ≈ φ(v̄) + φ'(v̄) (v − v̄)`` (the last trial,
+        or the current iterate of a :class:`~ilc_opt.NonlinearPrediction`,
+        where it converges to the exact limit); ``None`` is ``φ(v) = v``,
+        which is linear.
     """
 
     signal: str
@@ -71,6 +93,13 @@ class SignalConstraint:
     matrix: Any = None
     offset: Any = None
     label: str = ""
+    rate: Any = None
+    rate_of: Any = None
+
+    @property
+    def name(self) -> str:
+        """``label`` or, without one, ``signal``: the name used in messages."""
+        return self.label or self.signal
 
     def transform(self) -> tuple[np.ndarray, np.ndarray]:
         """``(T, c)`` with defaults filled in and shapes checked."""
@@ -78,17 +107,63 @@ class SignalConstraint:
         T = np.eye(q) if self.matrix is None else np.atleast_2d(np.asarray(self.matrix, float))
         if T.shape[1] != q:
             raise DimensionError(
-                f"{self.label or self.signal}: matrix must have {q} columns (the signal's "
+                f"{self.name}: matrix must have {q} columns (the signal's "
                 f"channels), got shape {T.shape}"
             )
         c = np.zeros(T.shape[0]) if self.offset is None else np.asarray(self.offset, float)
         if c.shape != (T.shape[0],):
             raise DimensionError(
-                f"{self.label or self.signal}: offset must have {T.shape[0]} values, got {c.shape}"
+                f"{self.name}: offset must have {T.shape[0]} values, got {c.shape}"
             )
         check_finite(T, "matrix")
         check_finite(c, "offset")
         return T, c
+
+    def rate_bound(self, N: int) -> np.ndarray | None:
+        """The rate bound ``(rows, N-1)`` for trials of ``N`` samples; ``None`` without one.
+
+        Parameters
+        ----------
+        N : int
+            Samples per trial.
+
+        Raises
+        ------
+        ParameterError
+            When it is negative or NaN.
+        DimensionError
+            When it has the wrong shape.
+        """
+        if self.rate is None:
+            return None
+        rows = self.transform()[0].shape[0]
+        bound = _bound(self.rate, rows, N - 1, f"{self.name}.rate", np.inf)
+        if np.any(bound < 0):
+            raise ParameterError(f"{self.name}.rate: expected non-negative bounds, got {self.rate}")
+        return bound
+
+    def rated(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(φ(v), φ'(v))`` at the constrained rows ``v`` (identity without ``rate_of``).
+
+        Parameters
+        ----------
+        values : ndarray, shape (rows, N)
+            ``v = T s + c``.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``φ(v)`` and ``φ'(v)``, each ``(rows, N)``.
+        """
+        if self.rate_of is None:
+            return values, np.ones_like(values)
+        phi, slope = (np.asarray(a, dtype=float) for a in self.rate_of(values))
+        if phi.shape != values.shape or slope.shape != values.shape:
+            raise DimensionError(
+                f"{self.name}.rate_of: expected two arrays of shape {values.shape}, got "
+                f"{phi.shape} and {slope.shape}"
+            )
+        return phi, slope
 
 
 class ConstraintSet:
@@ -106,7 +181,7 @@ class ConstraintSet:
     y_min, y_max : float or array_like, optional
         Bounds on the predicted outputs ``y_k + G Δu``.
     constraints : sequence of SignalConstraint
-        Bounds on other logged signals of the closed loop.
+        Bounds (and rate limits) on other logged signals of the closed loop.
     """
 
     def __init__(
@@ -130,7 +205,7 @@ class ConstraintSet:
             same_dt = c.model.dt is not None and np.isclose(c.model.dt, model.dt, rtol=1e-9, atol=0)
             if c.model.n_inputs != model.n_inputs or not same_dt:
                 raise DimensionError(
-                    f"{c.label or c.signal}: its model takes {c.model.n_inputs} inputs at "
+                    f"{c.name}: its model takes {c.model.n_inputs} inputs at "
                     f"dt={c.model.dt}, the law's takes {model.n_inputs} at dt={model.dt}"
                 )
             c.transform()
@@ -142,6 +217,70 @@ class ConstraintSet:
             all(v is None for v in (self.u_min, self.u_max, self.du_max, self.y_min, self.y_max))
             and not self.constraints
         )
+
+    @property
+    def bounds_outputs(self) -> bool:
+        """``True`` when ``y_min`` or ``y_max`` is given."""
+        return self.y_min is not None or self.y_max is not None
+
+    def with_models(
+        self, model: LinearModel, signal_models: Sequence[LinearModel]
+    ) -> ConstraintSet:
+        """The same bounds on other models: ``model`` for the outputs, one per constraint.
+
+        Used to pose the constraints on a linearisation along a predicted trial
+        (:class:`~ilc_opt.NonlinearPrediction`).
+
+        Parameters
+        ----------
+        model : LinearModel
+            Replaces the law's model (for the output bounds).
+        signal_models : sequence of LinearModel
+            One per :class:`SignalConstraint`, in order, replacing its model.
+
+        Returns
+        -------
+        ConstraintSet
+        """
+        if len(signal_models) != len(self.constraints):
+            raise DimensionError(
+                f"with_models: expected {len(self.constraints)} signal models, "
+                f"got {len(signal_models)}"
+            )
+        return ConstraintSet(
+            model,
+            u_min=self.u_min,
+            u_max=self.u_max,
+            du_max=self.du_max,
+            y_min=self.y_min,
+            y_max=self.y_max,
+            constraints=[
+                replace(c, model=m) for c, m in zip(self.constraints, signal_models, strict=True)
+            ],
+        )
+
+    def check_signals(self, logged: Sequence[str] | None) -> None:
+        """Refuse a constraint on a signal the plant does not log.
+
+        Parameters
+        ----------
+        logged : sequence of str or None
+            The names the plant logs (``plant.signal_names``); ``None`` when
+            the plant does not say, and nothing is checked.
+
+        Raises
+        ------
+        DimensionError
+            Naming the constraint, its signal and the logged names.
+        """
+        if logged is None:
+            return
+        for c in self.constraints:
+            if c.signal not in logged:
+                raise DimensionError(
+                    f"{c.name}: constrains signal {c.signal!r}, but the plant logs only "
+                    f"{sorted(logged)}"
+                )
 
     def _pairs(self, N: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
         m, p = self.model.n_inputs, self.model.n_outputs
@@ -159,12 +298,11 @@ class ConstraintSet:
         ]
         for c in self.constraints:
             rows = c.transform()[0].shape[0]
-            name = c.label or c.signal
             out.append(
                 (
-                    name,
-                    _bound(c.lower, rows, N, f"{name}.lower", -np.inf),
-                    _bound(c.upper, rows, N, f"{name}.upper", np.inf),
+                    c.name,
+                    _bound(c.lower, rows, N, f"{c.name}.lower", -np.inf),
+                    _bound(c.upper, rows, N, f"{c.name}.upper", np.inf),
                 )
             )
         if self.du_max is not None and np.any(_bound(self.du_max, m, N - 1, "du_max", 0) < 0):
@@ -216,13 +354,13 @@ class ConstraintSet:
 
     def models(self) -> list[LinearModel]:
         """The models whose predictions the constraints need (for :class:`SparsePrediction`)."""
-        out = [self.model] if self.y_min is not None or self.y_max is not None else []
+        out = [self.model] if self.bounds_outputs else []
         return out + [c.model for c in self.constraints]
 
     def structure(self, pred: SparsePrediction) -> tuple:
         """Trial-independent rows: the rate differences and one map per bounded signal.
 
-        Build it once per trial length and pass it to :meth:`rows`.
+        Build it once per trial length (and model) and pass it to :meth:`rows`.
 
         Parameters
         ----------
@@ -233,20 +371,42 @@ class ConstraintSet:
         Returns
         -------
         tuple
-            ``(diff, maps)``: ``diff``, sparse ``((N-1) m, N m)``, takes the
-            time-major ``Δu`` to its sample-to-sample differences; ``maps``
-            holds one sparse matrix on ``z`` per signal, the outputs first
-            (``M z = G Δu``, or ``None`` when they are not bounded), then one
-            per :class:`SignalConstraint` (``(I_N ⊗ T) G_s Δu``).
+            ``(diff, maps, steps)``: ``diff``, sparse ``((N-1) m, N m)``,
+            takes the time-major ``Δu`` to its sample-to-sample differences;
+            ``maps`` holds one sparse matrix on ``z`` per signal, the outputs
+            first (``M z = G Δu``, or ``None`` when they are not bounded),
+            then one per :class:`SignalConstraint` (``(I_N ⊗ T) G_s Δu``);
+            ``steps`` one per constraint, the time difference of its rows
+            (``None`` without a rate limit).
         """
         N, m = pred.N, self.model.n_inputs
-        diff = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
-        bounded_y = self.y_min is not None or self.y_max is not None
-        maps = [pred.output_map(self.model) if bounded_y else None]
+        step = sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N)
+        diff = sp.kron(step, sp.eye(m), format="csr")
+        maps = [pred.output_map(self.model) if self.bounds_outputs else None]
+        steps = []
         for c in self.constraints:
             T, _ = c.transform()
             maps.append(sp.kron(sp.eye(N), T, format="csr") @ pred.output_map(c.model))
-        return diff, maps
+            rows = T.shape[0]
+            steps.append(None if c.rate is None else sp.kron(step, sp.eye(rows), format="csr"))
+        return diff, maps, steps
+
+    def values(self, c: SignalConstraint, signal: np.ndarray) -> np.ndarray:
+        """``T s + c`` of a constraint for a signal ``(q, N)``: the constrained rows.
+
+        Parameters
+        ----------
+        c : SignalConstraint
+            The constraint.
+        signal : ndarray, shape (q, N)
+            Its signal.
+
+        Returns
+        -------
+        ndarray, shape (rows, N)
+        """
+        T, off = c.transform()
+        return T @ signal + off[:, None]
 
     def rows(
         self,
@@ -255,6 +415,7 @@ class ConstraintSet:
         u: np.ndarray,
         y: np.ndarray | None,
         signals: dict[str, np.ndarray] | None,
+        margins: dict[int, np.ndarray] | None = None,
     ) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray, np.ndarray]:
         """``(G, h, lb, ub)`` for ``G z ≤ h`` and ``lb ≤ Δu ≤ ub`` at the current trial.
 
@@ -268,15 +429,22 @@ class ConstraintSet:
         structure : tuple
             What :meth:`structure` returned for ``pred``.
         u : ndarray, shape (m, N)
-            The last trial's input ``u_k``; the bounds act on ``u_k + Δu``.
+            The input about which the QP is posed (the last trial's ``u_k``);
+            the bounds act on ``u + Δu``.
         y : ndarray, shape (p, N) or None
-            The last trial's measured outputs ``y_k``, from which the output
-            bounds predict ``y_k + G Δu``. Required when ``y_min`` or ``y_max``
-            bounds anything, ignored otherwise.
+            The outputs at ``u`` (measured, or predicted), from which the
+            output bounds predict ``y + G Δu``. Required when ``y_min`` or
+            ``y_max`` bounds anything, ignored otherwise.
         signals : dict of str to ndarray or None
-            The last trial's logged signals, each ``(k, N)``; every
-            :class:`SignalConstraint` predicts from ``signals[c.signal]``.
-            Required when there are signal constraints, ignored otherwise.
+            The signals at ``u``, each ``(k, N)``; every
+            :class:`SignalConstraint` predicts from ``signals[c.signal]``
+            and linearises a ``rate_of`` there. Required when there are
+            signal constraints, ignored otherwise.
+        margins : dict of int to ndarray, optional
+            Tightening: key 0 shrinks the output bounds, key ``i ≥ 1`` those
+            of constraint ``i − 1``, each by its values (per row, or
+            ``(rows, N)``) from both sides; a margin is capped at 45 % of the
+            band it shrinks, so the band never closes.
 
         Returns
         -------
@@ -286,7 +454,7 @@ class ConstraintSet:
         h : ndarray or None
             Their right-hand sides; ``None`` with ``G``.
         lb, ub : ndarray, shape (pred.size,)
-            Box bounds on ``z``: ``u_min − u_k`` and ``u_max − u_k`` on the
+            Box bounds on ``z``: ``u_min − u`` and ``u_max − u`` on the
             ``Δu`` part (time-major), ``∓inf`` on the states.
 
         Raises
@@ -299,38 +467,43 @@ class ConstraintSet:
         """
         N, m = pred.N, self.model.n_inputs
         pairs = self._pairs(N)
-        diff, maps = structure
+        diff, maps, steps = structure
         lb = np.full(pred.size, -np.inf)
         ub = np.full(pred.size, np.inf)
         _, ulo, uhi = pairs[0]
         lb[: m * N] = (ulo - u).T.reshape(-1)
         ub[: m * N] = (uhi - u).T.reshape(-1)
+        pad = lambda M: sp.hstack(  # noqa: E731 - a map on Δu, widened to z
+            [M, sp.csr_matrix((M.shape[0], pred.size - m * N))], format="csr"
+        )
         blocks: list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = []
         if self.du_max is not None:
             rate = _bound(self.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
             du_k = diff @ u.T.reshape(-1)
-            blocks.append(
-                (
-                    sp.hstack(
-                        [diff, sp.csr_matrix((diff.shape[0], pred.size - m * N))], format="csr"
-                    ),
-                    -rate - du_k,
-                    rate - du_k,
-                )
-            )
-        for (name, lo, hi), M, c in zip(pairs[1:], maps, (None, *self.constraints), strict=True):
-            if M is None or (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
+            blocks.append((pad(diff), -rate - du_k, rate - du_k))
+        margins = margins or {}
+        for i, ((name, lo, hi), M) in enumerate(zip(pairs[1:], maps, strict=True)):
+            c = None if i == 0 else self.constraints[i - 1]
+            if M is None:
                 continue
             if c is None:
                 if y is None:
                     raise DimensionError(f"{name}: needs the measured outputs y of the last trial")
                 now = as_signal(y, self.model.n_outputs, N, "y")
-                base = now.T.reshape(-1)
             else:
-                now = self._signal(c, signals, N)
-                T, off = c.transform()
-                base = (T @ now + off[:, None]).T.reshape(-1)
-            blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
+                now = self.values(c, self._signal(c, signals, N))
+            if i in margins:
+                lo, hi = _tightened(lo, hi, margins[i])
+            if not (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
+                base = now.T.reshape(-1)
+                blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
+            rate = None if c is None else c.rate_bound(N)
+            if rate is not None:
+                phi, slope = c.rated(now)
+                change = np.diff(phi, axis=1).T.reshape(-1)
+                bound = rate.T.reshape(-1)
+                R = steps[i - 1] @ sp.diags(slope.T.reshape(-1)) @ M
+                blocks.append((sp.csr_matrix(R), -bound - change, bound - change))
         if not blocks:
             return None, None, lb, ub
         G_rows, h_rows = [], []
@@ -340,13 +513,99 @@ class ConstraintSet:
             h_rows += [hi[up], -lo[down]]
         return sp.vstack(G_rows, format="csr"), np.concatenate(h_rows), lb, ub
 
+    def violation(
+        self, y: np.ndarray | None, signals: dict[str, np.ndarray] | None
+    ) -> dict[str, float]:
+        """How far predicted outputs and signals pass their bounds and rate limits.
+
+        Each value is the largest violation of that signal's rows (in their
+        units), divided by the width of the band (``upper − lower``; 1 where
+        either side is infinite); a rate limit's violation is
+        ``|Δ_t φ(v)| − rate`` at the same prediction, relative to the band
+        of ``φ`` (``φ(upper) − φ(lower)``). Zero or negative: every bound holds.
+
+        Parameters
+        ----------
+        y : ndarray (p, N) or None
+            Predicted outputs (needed when they are bounded).
+        signals : dict of str to ndarray or None
+            Predicted signals (needed for the signal constraints).
+
+        Returns
+        -------
+        dict of str to float
+            ``"y"`` (when bounded) and one entry per constraint name.
+        """
+        out: dict[str, float] = {}
+        for i, c in enumerate((None, *self.constraints)):
+            if c is None:
+                if not self.bounds_outputs or y is None:
+                    continue
+                name, v = "y", np.asarray(y, dtype=float)
+            else:
+                if not signals or c.signal not in signals:
+                    continue
+                N = np.shape(signals[c.signal])[-1]
+                name, v = c.name, self.values(c, self._signal(c, signals, N))
+            _, lo, hi = self._pairs(v.shape[1])[i + 1]
+            width = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+            width = np.where(width > 0, width, 1.0)
+            worst = float(np.max(np.maximum(lo - v, v - hi) / width))
+            rate = None if c is None else c.rate_bound(v.shape[1])
+            if rate is not None:
+                phi, _ = c.rated(v)
+                band = c.rated(hi)[0] - c.rated(lo)[0] if np.all(np.isfinite(width)) else None
+                band = np.ones_like(phi) if band is None else np.where(band > 0, band, 1.0)
+                over = (np.abs(np.diff(phi, axis=1)) - rate) / band[:, 1:]
+                worst = max(worst, float(np.max(over)))
+            out[name] = worst
+        return out
+
+    def disagreement(
+        self,
+        y_a: np.ndarray | None,
+        s_a: dict[str, np.ndarray],
+        y_b: np.ndarray | None,
+        s_b: dict[str, np.ndarray],
+    ) -> float:
+        """Largest difference of the bounded rows between two predictions, relative to the band.
+
+        The rows are the outputs (when bounded) and ``T s + c`` of every
+        constraint; each difference is divided by the width of its band
+        (``upper − lower``; 1 where either side is infinite).
+
+        Parameters
+        ----------
+        y_a, y_b : ndarray (p, N) or None
+            Outputs of the two predictions.
+        s_a, s_b : dict of str to ndarray
+            Their constrained signals.
+
+        Returns
+        -------
+        float
+        """
+        worst = 0.0
+        for i, c in enumerate((None, *self.constraints)):
+            if c is None:
+                if not self.bounds_outputs or y_a is None or y_b is None:
+                    continue
+                diff = np.asarray(y_a) - np.asarray(y_b)
+            else:
+                T, _ = c.transform()
+                diff = T @ (np.asarray(s_a[c.signal]) - np.asarray(s_b[c.signal]))
+            _, lo, hi = self._pairs(diff.shape[1])[i + 1]
+            width = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+            width = np.where(width > 0, width, 1.0)
+            worst = max(worst, float(np.max(np.abs(diff) / width)))
+        return worst
+
     @staticmethod
     def _signal(c: SignalConstraint, signals: dict[str, np.ndarray] | None, N: int) -> np.ndarray:
         if not signals or c.signal not in signals:
             have = sorted(signals) if signals else []
             raise DimensionError(
-                f"{c.label or c.signal}: expected the plant to log signal {c.signal!r}, "
-                f"it logs {have}"
+                f"{c.name}: expected the plant to log signal {c.signal!r}, it logs {have}"
             )
         s = np.asarray(signals[c.signal], dtype=float)
         if s.shape != (c.model.n_outputs, N):
@@ -354,3 +613,12 @@ class ConstraintSet:
                 f"{c.signal}: expected shape {(c.model.n_outputs, N)}, got {s.shape}"
             )
         return s
+
+
+def _tightened(lo: np.ndarray, hi: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[lo + d, hi − d]`` with ``d = min(margin, 0.45 (hi − lo))`` (finite bands only)."""
+    d = np.broadcast_to(np.asarray(margin, dtype=float).reshape(lo.shape[0], -1), lo.shape)
+    d = np.maximum(d, 0.0)
+    band = hi - lo
+    d = np.where(np.isfinite(band), np.minimum(d, 0.45 * band), d)
+    return lo + d, hi - d

@@ -46,6 +46,13 @@ def _time_varying(A: np.ndarray, B: Any, C: Any, D: Any) -> tuple[np.ndarray, ..
     return A, B, C, D
 
 
+def _largest_norm(stack: np.ndarray) -> float:
+    """``max_t ‖M_t‖₂`` over a stack ``(T, rows, cols)``, in one vectorised call."""
+    if stack.shape[-1] == 0 or stack.shape[-2] == 0:
+        return 0.0
+    return float(np.max(np.linalg.norm(stack, 2, axis=(-2, -1))))
+
+
 def _names(names: Sequence[str] | None, size: int, prefix: str, what: str) -> tuple[str, ...]:
     if names is None:
         return tuple(f"{prefix}{i}" for i in range(size))
@@ -348,9 +355,9 @@ class LinearModel:
                 else self._ltv_markov(n + 2)
             )
             A, B, C, D = (M.reshape(-1, *M.shape[-2:]) for M in self._mats())
-            normA = max(max(np.linalg.norm(a, 2) for a in A), 1.0)
-            scale_cb = max(np.linalg.norm(c, 2) for c in C) * max(np.linalg.norm(b, 2) for b in B)
-            normD = max(np.linalg.norm(d, 2) for d in D)
+            normA = max(_largest_norm(A), 1.0)
+            scale_cb = _largest_norm(C) * _largest_norm(B)
+            normD = _largest_norm(D)
             for k in range(n + 2):
                 scale = normD if k == 0 else scale_cb * normA ** (k - 1)
                 if scale > 0 and np.linalg.norm(h[k], 2) > 1e-10 * scale:
@@ -368,11 +375,11 @@ class LinearModel:
         A, B, C, D = self._mats()
         T = self.horizon
         out = np.zeros((count, 1, 1))
-        out[0] = max(np.linalg.norm(d, 2) for d in D)
+        out[0] = _largest_norm(D)
         P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
         for k in range(1, min(count, T)):
             h = np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
-            out[k] = max(np.linalg.norm(x, 2) for x in h) if len(h) else 0.0
+            out[k] = _largest_norm(h) if len(h) else 0.0
             P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
         return out
 

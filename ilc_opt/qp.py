@@ -4,7 +4,9 @@
 of each model over the trial become QP variables tied to ``Δu`` by the
 dynamics as equality constraints, so every matrix has O(N) non-zeros.
 :func:`solve_qp` solves through `qpsolvers <https://qpsolvers.github.io>`_
-(OSQP by default) and turns every failure into an :class:`~ilc_opt.ILCError`;
+(PIQP by default, :data:`DEFAULT_SOLVER`) and turns every failure into a typed
+:class:`~ilc_opt.ILCError` (infeasibility decided by a feasibility LP, whichever
+backend ran);
 :class:`OSQPWorkspace` keeps one OSQP problem across trials (set up once,
 then only the vectors change).
 """
@@ -24,13 +26,28 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._ltv import output_factors
-from .errors import InfeasibleError, ModelError, SolverError
+from .errors import InfeasibleError, ModelError, ParameterError, SolverError
 from .linear import LinearModel
 
-__all__ = ["OSQPWorkspace", "QPResult", "SparsePrediction", "solve_qp"]
+__all__ = [
+    "DEFAULT_SOLVER",
+    "OSQP_DEFAULTS",
+    "PIQP_DEFAULTS",
+    "OSQPWorkspace",
+    "QPResult",
+    "SparsePrediction",
+    "check_solver",
+    "infeasibility",
+    "solve_qp",
+    "solver_settings",
+]
 
 #: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
-SOLVER_EXTRAS = {"osqp": "ilc-opt (osqp is a dependency)", "clarabel": "ilc-opt[solvers]"}
+SOLVER_EXTRAS = {
+    "osqp": "ilc-opt (osqp is a dependency)",
+    "piqp": "ilc-opt (piqp is a dependency)",
+    "clarabel": "ilc-opt[solvers]",
+}
 
 
 def _diagonal(blocks: np.ndarray) -> sp.csr_matrix:
@@ -74,6 +91,7 @@ class SparsePrediction:
         self._models: list[LinearModel] = []  # one per state block
         self._offsets: list[int] = []
         self._blocks: list[tuple[LinearModel, int]] = []  # every model given -> its block
+        self._maps: list[tuple[LinearModel, sp.csr_matrix]] = []
         self.size = n_inputs * N
         for model in models:
             if any(model is known for known, _ in self._blocks):
@@ -97,7 +115,20 @@ class SparsePrediction:
         raise ModelError("SparsePrediction: the model was not registered at construction")
 
     def output_map(self, model: LinearModel) -> sp.csr_matrix:
-        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid)."""
+        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid).
+
+        The grid is the model's own: row block ``i`` is ``y(r + i)`` with ``r``
+        the model's relative degree, whatever the other registered models'.
+        Built once per model and kept.
+        """
+        for known, M in self._maps:
+            if known is model:
+                return M
+        M = self._output_map(model)
+        self._maps.append((model, M))
+        return M
+
+    def _output_map(self, model: LinearModel) -> sp.csr_matrix:
         i = self._index(model)
         N, n = self.N, model.n_states
         M, D = output_factors(model, N)
@@ -163,6 +194,134 @@ class QPResult:
     duals: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+#: The backend of every QP-based law unless ``solver=`` names another. PIQP
+#: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
+#: programming solver", IEEE CDC 2023) is a sparse interior-point method: on
+#: ``ilc-opt bench-qp`` it solved every case of the random battery and the two
+#: cases OSQP fails on, to about 1e-9 of the reference objective, and was the
+#: fastest of the three backends measured (see CHANGELOG.md for the numbers).
+DEFAULT_SOLVER = "piqp"
+
+#: OSQP settings used unless the user passes ``solver_settings``. Measured on the
+#: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
+#: tolerances (1e-6 here) leave the update 19 % from the optimum although the
+#: solver reports "solved", because the cost is very flat in some directions;
+#: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
+#: 2.5× the time. Even so OSQP stops without a solution on some feasible
+#: problems (``ilc-opt bench-qp``), which is why it is not the default.
+OSQP_DEFAULTS = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "max_iter": 100_000,
+    "polishing": True,
+    "polish_refine_iter": 30,
+}
+
+#: PIQP settings used unless the user passes ``solver_settings``: PIQP's own
+#: defaults stop at a duality gap of 1e-8, which left a box-constrained
+#: projection 4e-7 from the exact clip (a relative 4e-6 at the bound); a gap
+#: of 1e-10 reaches 4e-9 for one or two more interior-point iterations.
+PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
+
+#: Settings renamed in osqp 1.0, refused with the new name.
+_OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
+
+
+def _setting_names(solver: str) -> set[str] | None:
+    """The settings a backend accepts, or ``None`` where it cannot be asked."""
+    common = {"verbose"}
+    if solver == "osqp":
+        import osqp
+
+        names = {k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_")}
+        return names | common | {"solver_type", "cg_preconditioner"}
+    if solver == "piqp":
+        import piqp
+
+        settings = piqp.SparseSolver().settings
+        return {k for k in dir(settings) if not k.startswith("_")} | common | {"backend"}
+    if solver == "clarabel":
+        import clarabel
+
+        settings = clarabel.DefaultSettings()
+        return {k for k in dir(settings) if not k.startswith("_")} - {"default"} | common
+    return None
+
+
+def check_solver(solver: Any) -> str:
+    """Refuse a backend name that qpsolvers does not know or that is not installed.
+
+    Parameters
+    ----------
+    solver : str
+        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``.
+
+    Returns
+    -------
+    str
+        ``solver``.
+
+    Raises
+    ------
+    ParameterError
+        When qpsolvers has no backend of that name.
+    SolverError
+        When the backend exists but is not installed (the message names the
+        package to install).
+    """
+    import qpsolvers
+    import qpsolvers.solvers
+
+    installed = sorted(qpsolvers.available_solvers)
+    if not isinstance(solver, str) or not hasattr(qpsolvers.solvers, f"{solver}_solve_problem"):
+        raise ParameterError(
+            f"solver: expected a qpsolvers backend name (installed: {installed}), got {solver!r}"
+        )
+    if solver not in installed:
+        extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
+        raise SolverError(
+            f"solver: {solver!r} is not installed; install {extra}. Installed: {installed}"
+        )
+    return solver
+
+
+def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
+    """The backend's defaults updated by ``settings``, every key checked.
+
+    OSQP starts from :data:`OSQP_DEFAULTS`, PIQP from :data:`PIQP_DEFAULTS`,
+    the other backends from their own defaults. Keys a backend does not know
+    are refused here rather than ignored (qpsolvers passes PIQP's unknown
+    settings over in silence).
+
+    Raises
+    ------
+    ParameterError
+        When ``settings`` is not a dict or holds a key the backend does not
+        accept (osqp 0.6 names such as ``polish`` are refused with their osqp 1.x
+        name).
+    """
+    check_solver(solver)
+    if settings is not None and not isinstance(settings, dict):
+        raise ParameterError(f"solver_settings: expected a dict, got {type(settings).__name__}")
+    settings = dict(settings or {})
+    if solver == "osqp":
+        old = sorted(set(settings) & set(_OSQP_RENAMED))
+        if old:
+            new = [_OSQP_RENAMED[k] for k in old]
+            raise ParameterError(
+                f"solver_settings: osqp 1.x renamed {old} to {new}; pass the new names"
+            )
+    known = _setting_names(solver)
+    if known is not None:
+        unknown = sorted(set(settings) - known)
+        if unknown:
+            raise ParameterError(
+                f"solver_settings: {solver} has no settings {unknown}; it accepts {sorted(known)}"
+            )
+    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS}.get(solver, {})
+    return {**defaults, **settings}
+
+
 def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
     """Rows of ``M x (≤ or =) rhs`` divided by their largest entry (same solution set)."""
     if M is None or rhs is None or M.shape[0] == 0:
@@ -211,11 +370,83 @@ def _quiet_c_stdout(active: bool):
 
 
 def _status(solution: Any) -> str:
-    info = (solution.extras or {}).get("info")
+    extras = solution.extras or {}
+    info = extras.get("info")
     status = getattr(info, "status", None)
+    if status is None:
+        status = extras.get("status")  # clarabel
     if status is not None:
         return str(status)
     return "solved" if solution.found else "not solved"
+
+
+#: Least relative violation, in the feasibility LP of :func:`infeasibility`, that
+#: counts as "the constraints cannot all hold".
+INFEASIBLE_TOL = 1e-7
+
+
+def infeasibility(
+    G: sp.spmatrix | None,
+    h: np.ndarray | None,
+    A: sp.spmatrix | None,
+    b: np.ndarray | None,
+    lb: np.ndarray | None,
+    ub: np.ndarray | None,
+    n: int,
+) -> float:
+    """The least relative violation ``s`` with which the constraints can hold.
+
+    Solves the linear program ``min s`` s.t. ``G x − s (1 + |h|) ≤ h``,
+    ``A x = b``, ``lb ≤ x ≤ ub``, ``s ≥ 0`` by HiGHS (``scipy.optimize.linprog``),
+    whatever QP backend failed: ``s = 0`` when a feasible point exists. Rows
+    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does).
+
+    Returns
+    -------
+    float
+        ``s`` (``inf`` when even the equalities and box cannot hold).
+    """
+    from scipy.optimize import linprog
+
+    k = 0 if G is None or h is None else h.size
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    A_ub = b_ub = A_eq = b_eq = None
+    if k:
+        slack = sp.csr_matrix(-(1 + np.abs(h))[:, None])
+        A_ub = sp.hstack([sp.csr_matrix(G), slack], format="csr")
+        b_ub = h
+    if A is not None and b is not None and b.size:
+        A_eq = sp.hstack([sp.csr_matrix(A), sp.csr_matrix((b.size, 1))], format="csr")
+        b_eq = b
+    lo = np.full(n, -np.inf) if lb is None else lb
+    hi = np.full(n, np.inf) if ub is None else ub
+    bounds = np.column_stack([np.append(lo, 0.0), np.append(hi, np.inf)])
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status == 2:  # the equalities and box alone cannot hold
+        return float("inf")
+    if res.status != 0:
+        return float("nan")
+    return float(res.x[-1])
+
+
+def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverError:
+    """The typed error for a solve that ended without a solution.
+
+    Whatever the backend said, a feasibility LP (:func:`infeasibility`)
+    decides: :class:`InfeasibleError` when no point meets the constraints,
+    :class:`SolverError` (with the backend's status) when one does.
+    """
+    gap = infeasibility(data["G"], data["h"], data["A"], data["b"], data["lb"], data["ub"], n)
+    if gap > INFEASIBLE_TOL:
+        return InfeasibleError(
+            f"{solver}: the constraints cannot all hold (status: {status}; the least "
+            f"relative violation with which they can is {gap:.3g})"
+        )
+    return SolverError(
+        f"{solver}: no solution (status: {status}), although the constraints can hold; "
+        f"try another solver= or its solver_settings"
+    )
 
 
 def solve_qp(
@@ -228,7 +459,7 @@ def solve_qp(
     b: np.ndarray | None = None,
     lb: np.ndarray | None = None,
     ub: np.ndarray | None = None,
-    solver: str = "osqp",
+    solver: str = DEFAULT_SOLVER,
     initvals: np.ndarray | None = None,
     **settings: Any,
 ) -> QPResult:
@@ -251,11 +482,13 @@ def solve_qp(
     lb, ub : ndarray (n,), optional
         Bounds; ``±inf`` where a variable is free.
     solver : str
-        A qpsolvers backend that is installed (``qpsolvers.available_solvers``).
+        A qpsolvers backend that is installed (``qpsolvers.available_solvers``);
+        :data:`DEFAULT_SOLVER` by default.
     initvals : ndarray (n,), optional
-        Warm start.
+        Warm start (backends that take one).
     **settings
-        Passed to the solver (e.g. OSQP's ``eps_abs``, ``max_iter``).
+        Passed to the solver as they are (e.g. OSQP's ``eps_abs``); see
+        :func:`solver_settings` for checked defaults.
 
     Returns
     -------
@@ -265,31 +498,24 @@ def solve_qp(
     Raises
     ------
     InfeasibleError
-        The solver proved the constraints cannot all hold.
+        No point meets the constraints (decided by a feasibility LP whatever
+        the backend reported, see :func:`infeasibility`).
     SolverError
-        The solver stopped without a solution (its status is in the message),
-        or the backend is not installed (the message names the extra).
+        The solver stopped without a solution although the constraints can
+        hold (its status is in the message), or the backend is not installed
+        (the message names the extra).
+    ParameterError
+        When ``solver`` is not a qpsolvers backend.
     """
     import qpsolvers
 
-    if solver not in qpsolvers.available_solvers:
-        extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
-        raise SolverError(
-            f"solver: {solver!r} is not installed; install {extra}. Installed: "
-            f"{sorted(qpsolvers.available_solvers)}"
-        )
+    check_solver(solver)
     start = time.perf_counter()
     P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
-    problem = qpsolvers.Problem(
-        sp.csc_matrix(P),
-        q,
-        None if G is None else sp.csc_matrix(G),
-        h,
-        None if A is None else sp.csc_matrix(A),
-        b,
-        lb,
-        ub,
-    )
+    G = None if G is None else sp.csc_matrix(G)
+    A = None if A is None else sp.csc_matrix(A)
+    problem = qpsolvers.Problem(sp.csc_matrix(P), q, G, h, A, b, lb, ub)
+    data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
     with warnings.catch_warnings(), _quiet_c_stdout(solver == "osqp"):
         warnings.simplefilter("ignore")  # the status is reported below, as an error
         try:
@@ -300,9 +526,7 @@ def solve_qp(
             raise SolverError(f"{solver}: {exc}") from exc
     status = _status(solution)
     if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
-        if "infeasible" in status.lower() and "dual" not in status.lower():
-            raise InfeasibleError(f"{solver}: the constraints cannot all hold (status: {status})")
-        raise SolverError(f"{solver}: no solution (status: {status})")
+        raise _failed(solver, status, data, q.size)
     x = np.asarray(solution.x, dtype=float)
     elapsed = time.perf_counter() - start
     P, q = P * scale, q * scale
@@ -342,7 +566,7 @@ class OSQPWorkspace:
     Parameters
     ----------
     **settings
-        OSQP settings (e.g. ``eps_abs``, ``max_iter``, ``polish``).
+        OSQP settings (e.g. ``eps_abs``, ``max_iter``, ``polishing``).
     """
 
     def __init__(self, **settings: Any) -> None:
@@ -403,9 +627,8 @@ class OSQPWorkspace:
         status = str(res.info.status)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(res.x)):
             self._solver = self._P = self._A = None  # start afresh next time
-            if "infeasible" in status.lower() and "dual" not in status.lower():
-                raise InfeasibleError(f"osqp: the constraints cannot all hold (status: {status})")
-            raise SolverError(f"osqp: no solution (status: {status})")
+            data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
+            raise _failed("osqp", status, data, n)
         x = np.array(res.x, dtype=float)
         m = 0 if G is None or h is None else h.size
         meq = 0 if A is None or b is None else b.size

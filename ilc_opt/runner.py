@@ -324,7 +324,8 @@ def run_trials(
     Raises
     ------
     DimensionError
-        When the reference, ``u0`` or the law's model do not fit the plant.
+        When the reference, ``u0`` or the law's model do not fit the plant, or
+        the law constrains a signal the plant does not log (before any trial).
     NonFiniteError
         When a trial's outputs or a law's next input hold NaN or inf; the
         run stops there instead of learning from it.
@@ -346,6 +347,8 @@ def run_trials(
     u = np.zeros((plant.n_inputs, N)) if u0 is None else as_signal(u0, plant.n_inputs, N, "u0")
     if hasattr(law, "check_initial"):
         law.check_initial(u)  # constraint sets that cannot be met: before any trial
+    if hasattr(law, "check_plant"):
+        law.check_plant(plant)  # constraints on signals the plant does not log: the same
     inputs, outputs, logs, updates = [], [], [], []
     best, scale, events, scales, stopped = None, 1.0, [], [], None
 

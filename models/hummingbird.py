@@ -30,6 +30,7 @@ from ilc_opt._checks import as_signal
 
 __all__ = [
     "HummingbirdParams",
+    "RotorSpeed",
     "attitude_model",
     "mixer_matrix",
     "rotor_actuator",
@@ -253,6 +254,33 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
     return Model(x, u, rhs, x[:3], output_names=names[:3], name="hummingbird-3dof")
 
 
+class RotorSpeed:
+    """``φ(Ω²) = Ω``: the rotor speed from its square, for a slew limit on ``Ω``.
+
+    The slew limit ``|Ωi(t+1) − Ωi(t)| ≤ slew`` is a rate limit on
+    ``φ(v) = sqrt(v)`` of the constrained rows ``v = Ω²``
+    (``SignalConstraint.rate_of``); the QP takes it linearised at the
+    prediction about which it is posed, ``φ'(v) = 1 / (2 sqrt(v))``, exact
+    once a :class:`ilc_opt.NonlinearPrediction` has converged. Speeds below
+    ``floor`` (reverse-thrust demands, ``v < floor²``) are taken as ``floor``.
+
+    Parameters
+    ----------
+    floor : float
+        Least speed, rad/s (the lower speed limit).
+    """
+
+    def __init__(self, floor: float) -> None:
+        self.floor = float(floor)
+
+    def __call__(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        omega = np.sqrt(np.maximum(values, self.floor**2))
+        return omega, 0.5 / omega
+
+    def __repr__(self) -> str:
+        return f"RotorSpeed(floor={self.floor:g} rad/s)"
+
+
 def rotor_speed_limits(
     total_input_model: LinearModel,
     params: HummingbirdParams | None = None,
@@ -260,15 +288,19 @@ def rotor_speed_limits(
     omega_min: float | None = None,
     omega_max: float | None = None,
     margin: float = 0.0,
+    slew: float | None = None,
     signal: str = "u_total",
 ) -> SignalConstraint:
-    """Rotor-speed limits ``Ω_min ≤ Ωi(t) ≤ Ω_max`` as linear constraints for the QP laws.
+    """Rotor-speed limits ``Ω_min ≤ Ωi(t) ≤ Ω_max`` (and a slew limit) for the QP laws.
 
     By the corrected eq 14 the squared rotor speeds are affine in the total
     torques at the held thrust, ``Ω² = M⁻¹[T; τ] = c + T τ``, so the limits
     ``Ω_min² ≤ c + T τ_total ≤ Ω_max²`` are linear in the total torque
     command (PID plus feedforward). The prediction of the next trial's total
-    torque starts from the logged ``u_total`` of the last trial.
+    torque starts from the logged ``u_total`` of the last trial. With
+    ``slew``, ``|Ωi(t+1) − Ωi(t)| ≤ slew`` too (a rate limit on
+    :class:`RotorSpeed` of the rows), so that the commands are ones a rotor
+    can follow.
 
     Parameters
     ----------
@@ -283,6 +315,9 @@ def rotor_speed_limits(
         Fraction of the speed range ``[omega_min, omega_max]`` kept free at
         each end, in ``[0, 0.5)``: the learned command then leaves the PID and
         the model error some authority before the rotors clip.
+    slew : float, optional
+        Largest change of each rotor's commanded speed from one sample to the
+        next, rad/s per sample (positive); none by default.
     signal : str
         The logged signal holding the total torques.
     """
@@ -295,6 +330,8 @@ def rotor_speed_limits(
         )
     if not 0 <= margin < 0.5:
         raise ParameterError(f"rotor_speed_limits: expected 0 <= margin < 0.5, got {margin}")
+    if slew is not None and not (np.isfinite(slew) and slew > 0):
+        raise ParameterError(f"rotor_speed_limits: expected slew > 0 rad/s, got {slew!r}")
     lo, hi = lo + margin * (hi - lo), hi - margin * (hi - lo)
     Minv = np.linalg.inv(mixer_matrix(params))
     return SignalConstraint(
@@ -305,4 +342,6 @@ def rotor_speed_limits(
         matrix=Minv[:, 1:],
         offset=Minv[:, 0] * params.thrust,
         label="rotor speeds squared",
+        rate=slew,
+        rate_of=None if slew is None else RotorSpeed(max(lo, 1.0)),
     )

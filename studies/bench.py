@@ -22,7 +22,13 @@ ILC look good):
   ``Q = 100``, ``R = 1e-4`` (rad and N·m); P-type with half the deadbeat gain
   on the first Markov parameter, ``L = 0.5 h₁⁻¹``;
 - the constrained laws bound the commanded rotor speeds to the Hummingbird's
-  limits (no margin unless ``rotor_margin`` says so).
+  limits (no margin unless ``rotor_margin`` says so) and their slew to
+  ``rotor_slew = 150`` rad/s per 0.02 s sample (a motor that goes from
+  hover to full speed in about 0.06 s; not a measured AscTec figure, a study
+  parameter), and predict the next trial with the nonlinear bench model
+  (:class:`~ilc_opt.NonlinearPrediction`, ``nonlinear_prediction``); the
+  model is the simulated bench itself, as it would be a model of the rig on a
+  real bench.
 
 Trial 1 runs with zero ILC input, so it *is* the PID baseline.
 """
@@ -40,6 +46,7 @@ from ilc_opt import (
     ConstrainedNormOptimalILC,
     GradientILC,
     History,
+    NonlinearPrediction,
     NormOptimalILC,
     OptimalGainGradientILC,
     ParameterError,
@@ -86,6 +93,8 @@ class PaperSetup:
     R: float = 1e-4
     p_type_fraction: float = 0.5
     rotor_margin: float = 0.0
+    rotor_slew: float | None = 150.0
+    nonlinear_prediction: bool = True
 
     @property
     def N(self) -> int:
@@ -116,21 +125,35 @@ class PaperSetup:
         )
 
 
-def bench(setup: PaperSetup, reference: np.ndarray) -> SimulatedPlant:
-    """The simulated bench: nonlinear model, PID, rotor limits clipped, ILC as feedforward."""
+def bench(setup: PaperSetup, reference: np.ndarray, *, clip: bool = True) -> SimulatedPlant:
+    """The simulated bench: nonlinear model, PID, rotor limits clipped, ILC as feedforward.
+
+    ``clip=False`` gives the same bench with rotors that follow any command:
+    the model the constrained laws predict with. Where the commands stay
+    within the limits (what those laws aim at) its trials are the bench's;
+    outside, its linearisation still says how the command moves the rotors,
+    where a clipped rotor's would say "not at all" and mislead the next
+    sequential QP.
+    """
     params = HummingbirdParams()
     return SimulatedPlant(
         attitude_model(params),
         setup.pid(params),
         reference,
-        actuator=rotor_actuator(params, clip=True),
+        actuator=rotor_actuator(params, clip=clip),
     )
 
 
 def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
     """The law ``name`` (a key of :data:`LAW_NAMES`) for ``plant``, with the setup's values."""
     model = plant.linear_model()
-    rotors = rotor_speed_limits(plant.linear_model(output="u_total"), margin=setup.rotor_margin)
+    rotors = rotor_speed_limits(
+        plant.linear_model(output="u_total"), margin=setup.rotor_margin, slew=setup.rotor_slew
+    )
+    nonlinear = {}
+    if setup.nonlinear_prediction:
+        predictor = bench(setup, plant.reference, clip=False)
+        nonlinear["prediction"] = NonlinearPrediction(predictor)
     factories: dict[str, Callable[[], object]] = {
         "gradient": lambda: GradientILC(model),
         "optimal_gain": lambda: OptimalGainGradientILC(model, setup.w),
@@ -139,9 +162,9 @@ def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
         ),
         "norm_optimal": lambda: NormOptimalILC(model, setup.Q, setup.R),
         "constrained_norm_optimal": lambda: ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, constraints=[rotors]
+            model, setup.Q, setup.R, constraints=[rotors], **nonlinear
         ),
-        "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors]),
+        "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors], **nonlinear),
         "custom": lambda: _custom_law(setup, model),
     }
     if name not in factories:
@@ -211,6 +234,12 @@ def commanded_rotor_speeds(history: History) -> np.ndarray:
     """Rotor speeds the total torque command asks for, ``(trials, 4, N)`` (before clipping;
     a demand for reverse thrust is negative, see ``rotor_speeds``)."""
     return np.stack([rotor_speeds(u) for u in history.signals["u_total"]])
+
+
+def rotor_slew(history: History) -> np.ndarray:
+    """Per trial, the largest ``|Ωi(t+1) − Ωi(t)|`` of the commanded rotor speeds, rad/s."""
+    w = commanded_rotor_speeds(history)
+    return np.abs(np.diff(w, axis=2)).max(axis=(1, 2))
 
 
 def check_claims(
@@ -286,7 +315,13 @@ def _floats(values: np.ndarray) -> list[float | None]:
 def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = None) -> dict:
     """The JSON document written to ``results.json`` by every bench study."""
     setup = result.setup
-    doc: dict = {"dt": setup.dt, "N": setup.N, "setup": asdict(setup), "trajectories": {}}
+    doc: dict = {
+        "dt": setup.dt,
+        "N": setup.N,
+        "setup": asdict(setup),
+        "rotor_slew_limit": setup.rotor_slew,
+        "trajectories": {},
+    }
     for traj, pid in result.pid.items():
         names = pid.output_names
         entry = {
@@ -304,6 +339,7 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "predicted_error_norms": _floats(hist.predicted_error_norms),
                 "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
                 "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
+                "rotor_slew_max": rotor_slew(hist).tolist(),
                 "saturated_samples": saturated_samples(hist).tolist(),
             }
         entry["claims"] = check_claims(result, traj, laws_for_claims)

@@ -45,9 +45,14 @@ __all__ = ["COMMAND", "LAWS", "hinf_bound", "run_benchmark"]
 LAWS = ("gradient", "optimal_gain", "norm_optimal", "constrained_norm_optimal")
 SIZES = (400, 2000, 10_000, 100_000)
 DT = 0.02
-#: Settings of the untimed check solve of the constrained law: tight enough that OSQP
-#: finds the active set and polishing succeeds, with refinement to full accuracy.
-TIGHT = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 1_000_000, "polish_refine_iter": 30}
+#: Settings of the untimed check solve of the constrained law (PIQP, the default
+#: backend): tight enough to find the active set to full accuracy.
+TIGHT = {
+    "eps_abs": 1e-10,
+    "eps_rel": 1e-10,
+    "eps_duality_gap_abs": 1e-12,
+    "eps_duality_gap_rel": 1e-12,
+}
 # Exponents used to predict a case's time from the previous size (skip when over budget).
 _GROWTH = {
     ("ours", "first"): 1,

@@ -12,7 +12,7 @@ import ilc_opt as io
 from ilc_opt import lifted_matrix, to_lifted
 from ilc_opt.laws.gradient import GradientILC
 
-SOLVERS = ["osqp"] + (["clarabel"] if importlib.util.find_spec("clarabel") else [])
+SOLVERS = ["piqp", "osqp"] + (["clarabel"] if importlib.util.find_spec("clarabel") else [])
 N = 25
 
 
@@ -186,20 +186,41 @@ def test_infeasible_qp_ends_the_run_with_the_history_saved(system, tmp_path):
 
 
 def test_solver_failures_are_errors_not_none(system):
+    """A solve stopped early is a SolverError that says the constraints can hold."""
     model, e = system
     u = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(
-        model, 1, 1e-3, u_min=-0.01, u_max=0.01, solver_settings={"max_iter": 2, "polish": False}
-    )
-    with pytest.raises(io.SolverError, match="status"):
-        law.update(u, e)
+    for solver in SOLVERS:
+        law = io.ConstrainedNormOptimalILC(
+            model,
+            1,
+            1e-3,
+            u_min=-0.01,
+            u_max=0.01,
+            solver=solver,
+            solver_settings={"max_iter": 2},
+        )
+        with pytest.raises(io.SolverError, match="status.*can hold") as info:
+            law.update(u, e)
+        assert not isinstance(info.value, io.InfeasibleError)
+
+
+def test_unknown_solvers_and_settings_are_refused_at_construction(system):
+    model, _ = system
+    with pytest.raises(io.ParameterError, match="qpsolvers backend"):
+        io.ConstrainedNormOptimalILC(model, 1, 1, solver="no_such_solver")
     with pytest.raises(io.SolverError, match="not installed"):
-        io.ConstrainedNormOptimalILC(model, 1, 1, solver="no_such_solver").update(u, e)
+        io.ProjectedGradientILC(model, solver="qpswift")  # a qpsolvers backend, not installed
+    with pytest.raises(io.ParameterError, match="polishing"):  # the osqp 0.6 name
+        io.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp", solver_settings={"polish": True})
+    with pytest.raises(io.ParameterError, match="no settings"):  # qpsolvers would drop it
+        io.ConstrainedNormOptimalILC(model, 1, 1, solver_settings={"eps_absolute": 1e-9})
+    law = io.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp")
+    assert law.solver_settings["polishing"] is True and "polish" not in law.solver_settings
 
 
 def test_warm_start_reuses_the_previous_solution(system):
     model, e = system
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-0.3, u_max=0.3)
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-0.3, u_max=0.3, solver="osqp")
     u = np.zeros((2, N))
     first = law.update(u, e)
     np.testing.assert_array_equal(law._warm[N], first.info["qp"].x)
@@ -213,9 +234,9 @@ def test_sparse_qp_has_linear_size(make_model):
     law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, u_min=-1, u_max=1, du_max=1)
     sizes = []
     for n_samples in (100, 200):
-        P, _ = law._hessian(n_samples)
-        _, _, Aeq, M = law.prepared(n_samples)
-        sizes.append(P.nnz + Aeq.nnz + M.nnz)
+        posed = law.prepared(n_samples)
+        P, _, _ = law._hessian(posed)
+        sizes.append(P.nnz + posed.dynamics.nnz + posed.M.nnz)
     assert sizes[1] < 2.2 * sizes[0]
 
 

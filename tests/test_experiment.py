@@ -552,7 +552,7 @@ def test_law_registry_matches_compare_and_checks_hyper_parameters(bench):
     from ilc_opt.studies.bench import LAW_NAMES
 
     assert tuple(LAWS) == LAW_NAMES
-    assert law_parameters("norm_optimal") == ("Q", "R", "method")
+    assert law_parameters("norm_optimal") == ("Q", "R", "S", "alpha", "method")
     with pytest.raises(ValueError, match="name: expected one of"):
         make_law("fancy", bench.model)
     with pytest.raises(ValueError, match=r"^beta: the law 'norm_optimal'.*takes no"):

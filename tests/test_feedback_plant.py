@@ -385,7 +385,7 @@ def test_linear_plant_is_g_u_plus_free_response_plus_offset(make_model, rng, shi
     u = rng.standard_normal((3, N))
     run = plant.run(u)
     np.testing.assert_allclose(run.y, shifted(model, 2, u, x0) + offset, rtol=1e-10, atol=1e-12)
-    np.testing.assert_array_equal(run.signals["u_total"], u)
+    assert run.signals == {} and plant.signal_names == ()  # it logs only signals it has
     # Without offset and initial state: pure G u, any N.
     bare = LinearPlant(model)
     np.testing.assert_allclose(

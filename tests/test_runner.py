@@ -33,7 +33,8 @@ def run(square_model, rng):
     """A gradient-ILC run on a LinearPlant with offset and initial state, plus its inputs."""
     x0 = rng.standard_normal(4)
     offset = rng.standard_normal((2, N))
-    plant = LinearPlant(square_model, offset=offset, x0=x0)
+    identity = LinearModel(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.eye(2), 0.1)
+    plant = LinearPlant(square_model, offset=offset, x0=x0, signals={"u_self": identity})
     reference = rng.standard_normal((2, N))
     law = GradientILC(square_model)
     hist = run_trials(plant, law, reference, TRIALS)
@@ -51,8 +52,8 @@ def test_history_shapes_and_first_trial(run):
     np.testing.assert_allclose(hist.errors, reference[None] - hist.outputs, rtol=1e-15)
     assert hist.law == "gradient"
     assert hist.dt == plant.dt
-    assert hist.signals["u_total"].shape == (TRIALS, 2, N)
-    np.testing.assert_array_equal(hist.signals["u_total"], hist.inputs)
+    assert hist.signals["u_self"].shape == (TRIALS, 2, N)
+    np.testing.assert_allclose(hist.signals["u_self"], hist.inputs, rtol=1e-15, atol=1e-15)
 
 
 def test_error_norms(run):

@@ -1,40 +1,102 @@
-"""Shared machinery of the QP-based laws: constraint set, sparse QP per trial, warm start."""
+"""Shared machinery of the QP-based laws: constraint set, sparse QP per trial, SQP, tightening."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ..constraints import ConstraintSet, SignalConstraint
+from ..errors import ParameterError
 from ..linear import LinearModel
-from ..qp import OSQPWorkspace, QPResult, SparsePrediction, solve_qp
+from ..prediction import NonlinearPrediction
+from ..qp import (
+    DEFAULT_SOLVER,
+    OSQP_DEFAULTS,
+    OSQPWorkspace,
+    QPResult,
+    SparsePrediction,
+    solve_qp,
+    solver_settings,
+)
 from .base import LiftedLaw, UpdateResult, timed
 
-#: OSQP settings used unless the user passes ``solver_settings``. Measured on the
-#: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
-#: tolerances (1e-6 here) leave the update 19 % from the optimum although the
-#: solver reports "solved", because the cost is very flat in some directions;
-#: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
-#: 2.5× the time. Tighter still (1e-8 without polishing) often ends "solved
-#: inaccurate".
-OSQP_DEFAULTS = {
-    "eps_abs": 1e-7,
-    "eps_rel": 1e-7,
-    "max_iter": 100_000,
-    "polish": True,
-    "polish_refine_iter": 30,
-}
+__all__ = ["OSQP_DEFAULTS", "QPLaw", "block_diag_weight"]
+
+#: Feasibility tolerance (relative to a bound's band) and iteration limit when
+#: a nonlinear rate limit (``SignalConstraint.rate_of``) is linearised again at
+#: the linear model's prediction (no :class:`~ilc_opt.NonlinearPrediction`).
+RATE_TOL, RATE_ITERATIONS = 1e-7, 10
+
+#: First proximal weight of a sequential QP, relative to the curvature of the
+#: objective in the input (``QPLaw._curvature``): measured on the Hummingbird
+#: step with a rotor slew limit, where undamped iterates cycled between two
+#: active sets and a weight of about 6e-4 of ``q σ̄(G)²`` made them converge.
+PROX_START = 1e-4
+
+
+@dataclass(frozen=True)
+class Posed:
+    """One QP of an update, posed about the input ``u`` (the QP's variable is ``u' − u``).
+
+    Attributes
+    ----------
+    pred : SparsePrediction
+        The QP variables ``z = [δ; X_1; ...]`` with ``δ = u' − u``.
+    constraints : ConstraintSet
+        The constraints, on the models the QP predicts with.
+    structure : tuple
+        :meth:`ConstraintSet.structure` of ``pred``.
+    dynamics : scipy.sparse.csr_matrix
+        Equality rows tying the states in ``z`` to ``δ``.
+    M : scipy.sparse.csr_matrix or None
+        ``M z``: the change of the outputs, when the objective needs it.
+    u, y, e : ndarray
+        Input, outputs (``None`` when not given) and error at the point of the QP.
+    signals : dict of str to ndarray
+        The constrained signals at that point.
+    cached : bool
+        ``True`` for the law's own model (matrices kept across trials).
+    """
+
+    pred: SparsePrediction
+    constraints: ConstraintSet
+    structure: tuple
+    dynamics: sp.csr_matrix
+    M: sp.csr_matrix | None
+    u: np.ndarray
+    y: np.ndarray | None
+    e: np.ndarray
+    signals: dict[str, np.ndarray]
+    cached: bool
 
 
 class QPLaw(LiftedLaw):
-    """Base of the laws that solve one sparse QP per trial.
+    """Base of the laws that solve one sparse QP (or a short sequence of them) per trial.
 
-    Subclasses build the objective ``(P, q)`` from :meth:`prepared` and pass it
-    to :meth:`_solve`; :attr:`_needs_outputs` says whether the objective needs
+    Subclasses build the objective with :meth:`_objective` and call
+    :meth:`_solve`; :attr:`_needs_outputs` says whether the objective needs
     the sparse prediction of the law's own outputs.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The law's model.
+    u_min, u_max, du_max, y_min, y_max, constraints
+        The constraint set (:class:`~ilc_opt.ConstraintSet`).
+    solver : str
+        A qpsolvers backend; checked here (:func:`~ilc_opt.qp.check_solver`).
+    solver_settings : dict, optional
+        Checked against the backend's settings (:func:`~ilc_opt.qp.solver_settings`).
+    prediction : NonlinearPrediction, optional
+        Predict the next trial with a nonlinear model (sequential QPs).
+    tighten : bool
+        Shrink the output and signal bounds by the prediction error measured
+        on the last trial (see :meth:`margins`).
     """
 
     _needs_outputs = True
@@ -49,8 +111,10 @@ class QPLaw(LiftedLaw):
         y_min: Any = None,
         y_max: Any = None,
         constraints: Sequence[SignalConstraint] = (),
-        solver: str = "osqp",
+        solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
+        prediction: NonlinearPrediction | None = None,
+        tighten: bool = False,
     ) -> None:
         super().__init__(model)
         self.constraint_set = ConstraintSet(
@@ -62,14 +126,25 @@ class QPLaw(LiftedLaw):
             y_max=y_max,
             constraints=constraints,
         )
+        self.solver_settings = _settings(solver, solver_settings)
         self.solver = solver
-        defaults = OSQP_DEFAULTS if solver == "osqp" else {}
-        self.solver_settings = {**defaults, **(solver_settings or {})}
-        self._qp: dict[int, tuple] = {}
+        if prediction is not None:
+            if not isinstance(prediction, NonlinearPrediction):
+                raise ParameterError(
+                    f"prediction: expected a NonlinearPrediction or None, got {prediction!r}"
+                )
+            signals = tuple(c.signal for c in self.constraint_set.constraints)
+            prediction.check(signals, model.n_inputs, model.n_outputs)
+        self.prediction = prediction
+        if not isinstance(tighten, bool):
+            raise ParameterError(f"tighten: expected True or False, got {tighten!r}")
+        self.tighten = tighten
+        self._qp: dict[int, Posed] = {}
         self._warm: dict[int, np.ndarray] = {}
         # With OSQP: one workspace per trial length, set up on the first trial and
         # then only updated (q, l, u), keeping its factorisation and warm start.
         self._osqp: dict[int, OSQPWorkspace] = {}
+        self._last: tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]] | None = None
 
     def check_initial(self, u0: np.ndarray) -> None:
         """Refuse a first input that violates the input bounds (before any trial).
@@ -91,10 +166,27 @@ class QPLaw(LiftedLaw):
         """
         self.constraint_set.check_initial(np.asarray(u0, dtype=float))
 
-    def prepared(self, N: int) -> tuple:
-        """Per trial length: prediction, constraint structure, dynamics, output map.
+    def check_plant(self, plant: Any) -> None:
+        """Refuse, before any trial, constraints on signals ``plant`` does not log.
 
-        Built on first use for each ``N`` and kept for later trials.
+        :func:`~ilc_opt.run_trials` calls it with its plant. A plant that has no
+        ``signal_names`` is not checked (the first update then names what is
+        missing).
+
+        Parameters
+        ----------
+        plant : Plant
+            The plant the law will learn on.
+
+        Raises
+        ------
+        DimensionError
+            Naming the signal and the plant's logged signals.
+        """
+        self.constraint_set.check_signals(getattr(plant, "signal_names", None))
+
+    def prepared(self, N: int) -> Posed:
+        """The QP of the law's own model for trials of ``N`` samples (built once per ``N``).
 
         Parameters
         ----------
@@ -103,26 +195,66 @@ class QPLaw(LiftedLaw):
 
         Returns
         -------
-        pred : SparsePrediction
-            The QP variables ``z = [Δu; X_1; ...]`` of one trial.
-        structure : tuple
-            The trial-independent constraint rows of
-            :meth:`ConstraintSet.structure <ilc_opt.ConstraintSet.structure>`.
-        dynamics : scipy.sparse.csr_matrix
-            The equality rows tying the states in ``z`` to ``Δu``
-            (``dynamics @ z = 0``); zero rows when no model is registered.
-        M : scipy.sparse.csr_matrix or None
-            ``M z = G Δu``, the lifted outputs of the law's model, shape
-            ``(N p, z.size)``; ``None`` when the objective does not need
-            them.
+        Posed
+            Variables, constraint structure, dynamics and output map (``M``,
+            ``None`` when the objective does not need it), posed about no
+            trial yet (``u``, ``y``, ``e`` and ``signals`` empty).
         """
         if N not in self._qp:
-            models = ([self.model] if self._needs_outputs else []) + self.constraint_set.models()
+            cs = self.constraint_set
+            models = ([self.model] if self._needs_outputs else []) + cs.models()
             pred = SparsePrediction(self.model.n_inputs, N, models)
             M = pred.output_map(self.model) if self._needs_outputs else None
-            structure = self.constraint_set.structure(pred)
-            self._qp[N] = (pred, structure, pred.dynamics(), M)
+            empty = np.zeros((0, N))
+            self._qp[N] = Posed(
+                pred, cs, cs.structure(pred), pred.dynamics(), M, empty, None, empty, {}, True
+            )
         return self._qp[N]
+
+    # -- to be provided by the laws ---------------------------------------------
+    def _objective(
+        self, posed: Posed, u_k: np.ndarray, target: Any
+    ) -> tuple[sp.spmatrix, np.ndarray]:
+        """``(P, q)`` of ``½ zᵀ P z + qᵀ z`` for the QP ``posed`` (``u_k``: the last trial)."""
+        raise NotImplementedError
+
+    # -- the update ---------------------------------------------------------------
+    def margins(
+        self, u: np.ndarray, y: np.ndarray | None, signals: dict[str, np.ndarray] | None
+    ) -> dict[int, np.ndarray]:
+        """Adaptive tightening: how far the last trial was from what this law predicted.
+
+        When the trial just measured ran the input this law returned last, the
+        margin of each bounded signal row is ``max_t |T (s_measured − s_predicted)|``
+        (outputs: ``max_t |y − ŷ|``), and the next QP shrinks the row's bounds by
+        it from both sides (at most 45 % of the band). Otherwise (first update,
+        or the runner applied another input) there is no margin.
+
+        Parameters
+        ----------
+        u, y, signals
+            The trial just measured.
+
+        Returns
+        -------
+        dict of int to ndarray
+            As :meth:`ConstraintSet.rows` takes it (0: outputs, ``i``:
+            constraint ``i − 1``); empty when there is nothing to compare.
+        """
+        last = self._last
+        if last is None or last[0].shape != u.shape:
+            return {}
+        if not np.allclose(last[0], u, rtol=1e-12, atol=1e-12 * (1 + np.abs(u).max())):
+            return {}
+        _, y_pred, s_pred = last
+        cs, out = self.constraint_set, {}
+        if cs.bounds_outputs and y is not None and y_pred is not None:
+            out[0] = np.max(np.abs(np.asarray(y) - y_pred), axis=1)
+        for i, c in enumerate(cs.constraints, 1):
+            if signals and c.signal in signals and c.signal in s_pred:
+                diff = cs.values(c, np.asarray(signals[c.signal])) - cs.values(c, s_pred[c.signal])
+                out[i] = np.max(np.abs(diff), axis=1)
+        return out
 
     def _solve(
         self,
@@ -130,15 +262,59 @@ class QPLaw(LiftedLaw):
         e: np.ndarray,
         y: Any,
         signals: Any,
-        objective: tuple[sp.spmatrix, np.ndarray],
+        target: Any,
         start: float,
         extra: dict[str, Any],
+        alpha: float = 1.0,
     ) -> UpdateResult:
-        """Solve ``min ½ zᵀ P z + qᵀ z`` under the constraints and return the update."""
+        """Solve this trial's QP (or SQP) and return ``u + α (u* − u)``."""
         N = e.shape[1]
-        pred, structure, Aeq, _ = self.prepared(N)
-        P, q = objective
-        G, h, lb, ub = self.constraint_set.rows(pred, structure, u, y, signals)
+        y = None if y is None else np.asarray(y, dtype=float)
+        cs = self.constraint_set
+        own = {c.signal: cs._signal(c, signals, N) for c in cs.constraints}
+        margins = self.margins(u, y, signals) if self.tighten else {}
+        if self.prediction is None:
+            u_star, qp, report, at_star = self._linear(u, e, y, own, target, margins)
+        else:
+            u_star, qp, report, at_star = self._sequential(u, e, y, own, target, margins)
+        u_next = u + alpha * (u_star - u)
+        predicted_y, predicted_s, predicted_e = self._predict(u, e, y, own, u_next, alpha, at_star)
+        self._last = (u_next, predicted_y, predicted_s)
+        status = qp.status if report.get("converged", True) else f"{qp.status}; SQP not converged"
+        info = {
+            "qp": qp,
+            "prediction": report,
+            "predicted_outputs": predicted_y,
+            "predicted_signals": predicted_s,
+            "margins": margins,
+            **extra,
+        }
+        return UpdateResult(
+            u=u_next,
+            predicted_error_norm=float(np.linalg.norm(predicted_e)),
+            status=status,
+            solve_time=timed(start),
+            info=info,
+            step=extra.get("step"),
+        )
+
+    def _curvature(self, N: int) -> float:
+        """A scale of the objective's curvature in the input, for the proximal term."""
+        return 1.0
+
+    def _qp_solve(
+        self, posed: Posed, u_k: np.ndarray, target: Any, margins: dict, rho: float = 0.0
+    ) -> tuple[np.ndarray, QPResult]:
+        N = posed.pred.N
+        P, q = self._objective(posed, u_k, target)
+        if rho > 0:  # + ρ ‖δ‖² on the input part of z
+            on_input = np.zeros(P.shape[0])
+            on_input[: posed.u.size] = 2 * rho
+            P = P + sp.diags(on_input)
+        G, h, lb, ub = posed.constraints.rows(
+            posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins
+        )
+        Aeq = posed.dynamics
         data = {
             "G": G,
             "h": h,
@@ -148,24 +324,161 @@ class QPLaw(LiftedLaw):
             "ub": ub,
             "initvals": self._warm.get(N),
         }
-        if self.solver == "osqp":
+        if self.solver == "osqp" and posed.cached:
             if N not in self._osqp:
                 self._osqp[N] = OSQPWorkspace(**self.solver_settings)
-            result: QPResult = self._osqp[N].solve(P, q, **data)
+            result = self._osqp[N].solve(P, q, **data)
         else:
             result = solve_qp(P, q, solver=self.solver, **data, **self.solver_settings)
         self._warm[N] = result.x
-        du = pred.input_part(result.x)
+        return result.x, result
+
+    def _changes(self, posed: Posed, z: np.ndarray) -> tuple[np.ndarray | None, dict]:
+        """The QP's own (linear) prediction of outputs and signals at its solution ``z``."""
+        pred, cs, N = posed.pred, posed.constraints, posed.pred.N
+        y = None
+        if posed.y is not None and (cs.bounds_outputs or posed.M is not None):
+            M = posed.M if posed.M is not None else pred.output_map(cs.model)
+            y = posed.y + (M @ z).reshape(N, -1).T
+        signals = {}
+        for c in cs.constraints:
+            change = (pred.output_map(c.model) @ z).reshape(N, -1).T
+            signals[c.signal] = posed.signals[c.signal] + change
+        return y, signals
+
+    def _linear(self, u, e, y, signals, target, margins):
+        """One QP on the law's model; repeated only to linearise a ``rate_of`` again."""
+        N = e.shape[1]
+        base = self.prepared(N)
+        cs = self.constraint_set
+        rates = any(c.rate is not None and c.rate_of is not None for c in cs.constraints)
+        tol = RATE_TOL
         op = self.operator(N)
-        predicted = e - op.matvec(du)
-        return UpdateResult(
-            u=u + du,
-            predicted_error_norm=float(np.linalg.norm(predicted)),
-            status=result.status,
-            solve_time=timed(start),
-            info={"qp": result, **extra},
-            step=extra.get("step"),
-        )
+        posed = replace(base, u=u, y=y, e=e, signals=signals)
+        history = []
+        for _ in range(RATE_ITERATIONS if rates else 1):
+            z, qp = self._qp_solve(posed, u, target, margins)
+            du = posed.pred.input_part(z)
+            y_lin, s_lin = self._changes(posed, z)
+            if not rates:
+                return posed.u + du, qp, {"kind": "linear", "iterations": 1}, (y_lin, s_lin)
+            worst = max(cs.violation(y_lin, s_lin).values(), default=0.0)
+            history.append(worst)
+            u_new = posed.u + du
+            if worst <= tol:
+                break
+            e_new = e - op.matvec(u_new - u)
+            posed = replace(posed, u=u_new, y=y_lin, e=e_new, signals=s_lin)
+        converged = bool(history[-1] <= tol)
+        report = {
+            "kind": "linear",
+            "iterations": len(history),
+            "violation": history,
+            "converged": converged,
+        }
+        if not converged:
+            _warn(f"rate limits linearised {len(history)} times, still off by {history[-1]:.3g}")
+        return u_new, qp, report, (y_lin, s_lin)
+
+    def _sequential(self, u, e, y, signals, target, margins):
+        """Sequential QPs along the nonlinear prediction (see :class:`NonlinearPrediction`)."""
+        pr = self.prediction
+        cs0 = self.constraint_set
+        N, m = e.shape[1], self.model.n_inputs
+        names = sorted({c.signal for c in cs0.constraints})
+        need_y = self._needs_outputs or cs0.bounds_outputs
+        sim_k = pr.simulate(u)
+        u_bar, sim = u, sim_k
+        mismatch, violation, proximal = [], [], []
+        qp, rho, scale = None, 0.0, self._curvature(N)
+        for j in range(pr.max_iterations):
+            ymodel = pr.along(sim, "y") if need_y else self.model
+            along = {name: pr.along(sim, name) for name in names}
+            cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.constraints])
+            models = ([ymodel] if self._needs_outputs else []) + cs.models()
+            pred = SparsePrediction(m, N, models)
+            shift_y = sim.y - sim_k.y
+            posed = Posed(
+                pred,
+                cs,
+                cs.structure(pred),
+                pred.dynamics(),
+                pred.output_map(ymodel) if self._needs_outputs else None,
+                u_bar,
+                None if y is None else y + shift_y,
+                e - shift_y,
+                {n: signals[n] + sim.signals[n] - sim_k.signals[n] for n in names},
+                False,
+            )
+            z, qp = self._qp_solve(posed, u, target, margins, rho)
+            proximal.append(rho)
+            u_new = u_bar + pred.input_part(z)
+            y_lin, s_lin = self._changes(posed, z)
+            sim = pr.simulate(u_new)
+            y_nl = None if y is None else y + sim.y - sim_k.y
+            s_nl = {n: signals[n] + sim.signals[n] - sim_k.signals[n] for n in names}
+            gap = cs0.disagreement(y_lin, s_lin, y_nl, s_nl)
+            if self._needs_outputs and y_lin is not None and y_nl is not None:
+                # The cost's prediction too: the outputs, relative to the error's size.
+                size = max(float(np.abs(e).max()), np.finfo(float).tiny)
+                gap = max(gap, float(np.abs(y_lin - y_nl).max()) / size)
+            mismatch.append(gap)
+            violation.append(max(cs0.violation(y_nl, s_nl).values(), default=0.0))
+            u_bar = u_new
+            merit = max(mismatch[-1], violation[-1])
+            if merit <= pr.tol:
+                break
+            # Damping: a proximal term ρ ‖δ‖² once an iterate no longer cuts the
+            # merit by 10 % (the iterates can cycle between active sets), ×4 each
+            # time it fails, halved while the iterates converge. It vanishes at a fixed point (δ = 0), so it
+            # does not move the solution.
+            if j and merit > 0.9 * max(mismatch[-2], violation[-2]):
+                rho = PROX_START * scale if rho == 0 else 4 * rho
+            else:
+                rho = rho / 2 if rho > PROX_START * scale / 100 else 0.0
+        converged = bool(mismatch[-1] <= pr.tol and violation[-1] <= pr.tol)
+        if not converged:
+            _warn(
+                f"the sequential QPs did not converge in {pr.max_iterations} iterations "
+                f"(prediction mismatch {mismatch[-1]:.3g}, violation {violation[-1]:.3g}, "
+                f"relative to the bounds' bands; tol {pr.tol:g}): the bounds may not hold"
+            )
+        report = {
+            "kind": "nonlinear",
+            "iterations": len(mismatch),
+            "mismatch": mismatch,
+            "violation": violation,
+            "proximal": proximal,
+            "converged": converged,
+        }
+        return u_bar, qp, report, (sim_k, sim)
+
+    def _predict(self, u, e, y, signals, u_next, alpha, at_star):
+        """Outputs, signals and error the law predicts for the next trial at ``u_next``.
+
+        ``at_star`` is what the solve left at its solution ``u*``: the linear
+        prediction ``(y, signals)`` (exact at ``u + α (u* − u)`` by linearity), or
+        the simulated trials at ``u_k`` and ``u*`` (simulated again when ``α ≠ 1``).
+        """
+        if self.prediction is not None:
+            sim_k, sim = at_star
+            if alpha != 1.0:
+                sim = self.prediction.simulate(u_next)
+            shift = sim.y - sim_k.y
+            s = {n: signals[n] + sim.signals[n] - sim_k.signals[n] for n in signals}
+            return (None if y is None else y + shift), s, e - shift
+        _, s_star = at_star
+        change = self.operator(e.shape[1]).matvec(u_next - u)
+        s = {n: signals[n] + alpha * (s_star[n] - signals[n]) for n in signals}
+        return (None if y is None else y + change), s, e - change
+
+
+def _settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
+    return solver_settings(solver, settings)
+
+
+def _warn(message: str) -> None:
+    warnings.warn(f"constrained law: {message}", UserWarning, stacklevel=4)
 
 
 def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:

@@ -1,4 +1,4 @@
-"""Norm-optimal ILC under linear constraints: one sparse QP per trial (OSQP via qpsolvers)."""
+"""Norm-optimal ILC under linear constraints: one sparse QP per trial (PIQP via qpsolvers)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ import scipy.sparse as sp
 from .._checks import weight_matrix
 from ..constraints import SignalConstraint
 from ..linear import LinearModel
-from ._qp import QPLaw, block_diag_weight
+from ..prediction import NonlinearPrediction
+from ..qp import DEFAULT_SOLVER
+from ._qp import Posed, QPLaw, block_diag_weight
 from .base import UpdateResult
+from .norm_optimal import relaxation
 
 __all__ = ["ConstrainedNormOptimalILC"]
 
@@ -21,24 +24,41 @@ __all__ = ["ConstrainedNormOptimalILC"]
 class ConstrainedNormOptimalILC(QPLaw):
     """Norm-optimal ILC with constraints on the next trial::
 
-        min_Δu  ‖e_k − G Δu‖²_Q + ‖Δu‖²_R
+        min_Δu  ‖e_k − G Δu‖²_Q + ‖Δu‖²_R + ‖u_k + Δu‖²_S + ‖D (u_k + Δu)‖²_W
         s.t.    u_min ≤ u_k + Δu ≤ u_max,   |Δ_t (u_k + Δu)| ≤ du_max,
                 y_min ≤ y_k + G Δu ≤ y_max,
-                lower ≤ T (s_k + G_s Δu) + c ≤ upper   (each SignalConstraint)
+                lower ≤ T (s_k + G_s Δu) + c ≤ upper,  |Δ_t (T s + c)| ≤ rate
+                (each SignalConstraint),
 
-    Without active constraints this is :class:`~ilc_opt.NormOptimalILC`.
+        u_{k+1} = u_k + α Δu*,
+
+    where ``D`` takes first differences in time (``D u`` is
+    ``u(t+1) − u(t)``), so ``W`` weights the next input's sample-to-sample
+    change (a smoothness weight), and ``S`` its size (Norrlöf's
+    optimisation-based ILC, "An adaptive iterative learning control
+    algorithm with experiments on an industrial robot", IEEE Trans. Robotics
+    and Automation 18(2), 2002). Without ``S``, ``W``, active constraints and
+    with ``α = 1`` this is :class:`~ilc_opt.NormOptimalILC`.
+
     Every prediction starts from the last measured trial (``y_k``, ``s_k``),
-    so model error in the free response does not accumulate. The constraints
-    hold on the model's prediction of the next trial; under model error the
-    measured signals can pass the bounds by the prediction error (on the
-    Hummingbird step, rotor commands passed a limit by up to 318 rad/s in the
-    second trial, shrinking as learning went on): tighten the bounds by a
-    margin where that matters. The QP is sparse:
-    the states of each model over the trial are variables, tied to ``Δu`` by
-    the dynamics as equality constraints (O(N) non-zeros, no dense ``G``), and
-    the solver is warm-started from the previous trial's solution. On the
-    model, the cost ``‖e‖²_Q`` decreases monotonically whenever ``u_k`` is
-    feasible, since ``Δu = 0`` is.
+    so model error in the free response does not accumulate. **Where the
+    bounds hold.** With the linear model alone they hold on the model's
+    prediction of the next trial; under model error the measured signals can
+    pass them by the prediction error (on the Hummingbird step the hover
+    model let commanded rotor speeds pass a limit by up to 318 rad/s in the
+    second trial). ``prediction=NonlinearPrediction(plant)`` predicts with the
+    nonlinear model instead (sequential QPs, see
+    :class:`~ilc_opt.NonlinearPrediction`): then the bounds hold on the
+    nonlinear model's prediction to its tolerance, which is the plant in a
+    simulation study. For a plant with a linear model only, ``tighten=True``
+    shrinks each bound by the prediction error measured on the last trial
+    (see :meth:`~ilc_opt.laws._qp.QPLaw.margins`).
+
+    The QP is sparse: the states of each model over the trial are
+    variables, tied to ``Δu`` by the dynamics as equality constraints (O(N)
+    non-zeros, no dense ``G``). On the model, the cost decreases
+    monotonically whenever ``u_k`` is feasible, since ``Δu = 0`` is, and
+    ``u_k + α Δu*`` is feasible for ``0 < α ≤ 1`` (the set is convex).
 
     Parameters
     ----------
@@ -46,6 +66,14 @@ class ConstrainedNormOptimalILC(QPLaw):
         The discrete model the law trusts (ILC signal to outputs).
     Q, R : float or array_like
         Weights: positive scalars or per-sample ``(p, p)`` / ``(m, m)`` matrices.
+    S : float or array_like, optional
+        Weight on the next input itself, ``‖u_{k+1}‖²_S``: a positive scalar
+        or a positive semi-definite ``(m, m)`` matrix.
+    smoothness : float or array_like, optional
+        ``W``, the weight on the next input's change from one sample to the
+        next: a positive scalar or a positive semi-definite ``(m, m)`` matrix.
+    alpha : float
+        Relaxation ``α`` in ``(0, 1]``: the step taken towards the optimum.
     u_min, u_max : float or array_like, optional
         Bounds on the next input: scalar, per channel or ``(m, N)``.
     du_max : float or array_like, optional
@@ -54,16 +82,23 @@ class ConstrainedNormOptimalILC(QPLaw):
     y_min, y_max : float or array_like, optional
         Bounds on the predicted outputs.
     constraints : sequence of SignalConstraint
-        Bounds on other logged signals (e.g. rotor speeds squared through
-        ``u_total``; see ``ilc_opt.models.hummingbird.rotor_speed_limits``).
+        Bounds and rate limits on other logged signals (e.g. rotor speeds
+        through ``u_total``; see ``ilc_opt.models.hummingbird.rotor_speed_limits``).
     solver : str
-        Any installed qpsolvers backend; ``"osqp"`` (a dependency) by default.
+        Any installed qpsolvers backend; ``"piqp"`` (a dependency) by default,
+        refused here when unknown or not installed.
     solver_settings : dict, optional
-        Solver keyword arguments; for OSQP they update
-        :data:`~ilc_opt.laws._qp.OSQP_DEFAULTS`.
+        Solver keyword arguments, checked against the backend's; for OSQP they
+        update :data:`~ilc_opt.qp.OSQP_DEFAULTS`.
+    prediction : NonlinearPrediction, optional
+        Predict the next trial with a nonlinear model (sequential QPs).
+    tighten : bool
+        Adaptive tightening of the output and signal bounds (off by default).
 
     Raises
     ------
+    ParameterError
+        When a weight, ``alpha``, ``solver`` or a setting is invalid.
     InfeasibleError
         (from :meth:`update`) when the constraints cannot all hold.
     SolverError
@@ -78,14 +113,19 @@ class ConstrainedNormOptimalILC(QPLaw):
         Q: Any,
         R: Any,
         *,
+        S: Any = None,
+        smoothness: Any = None,
+        alpha: float = 1.0,
         u_min: Any = None,
         u_max: Any = None,
         du_max: Any = None,
         y_min: Any = None,
         y_max: Any = None,
         constraints: Sequence[SignalConstraint] = (),
-        solver: str = "osqp",
+        solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
+        prediction: NonlinearPrediction | None = None,
+        tighten: bool = False,
     ) -> None:
         super().__init__(
             model,
@@ -97,25 +137,68 @@ class ConstrainedNormOptimalILC(QPLaw):
             constraints=constraints,
             solver=solver,
             solver_settings=solver_settings,
+            prediction=prediction,
+            tighten=tighten,
         )
+        m = model.n_inputs
         self.Q, _ = weight_matrix(Q, model.n_outputs, "Q", definite=False)
-        self.R, _ = weight_matrix(R, model.n_inputs, "R", definite=True)
-        self._hessians: dict[int, tuple[sp.csc_matrix, sp.csr_matrix]] = {}
+        self.R, _ = weight_matrix(R, m, "R", definite=True)
+        optional = lambda v, name: (  # noqa: E731
+            None if v is None else weight_matrix(v, m, name, definite=False)[0]
+        )
+        self.S, self.W = optional(S, "S"), optional(smoothness, "smoothness")
+        self.alpha = relaxation(alpha)
+        self._hessians: dict[int, tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix]] = {}
 
-    def _hessian(self, N: int) -> tuple[sp.csc_matrix, sp.csr_matrix]:
-        """``P = 2 (Mᵀ Q̄ M + R̄)`` and ``Mᵀ Q̄`` for trials of ``N`` samples (built once)."""
-        if N not in self._hessians:
-            pred, _, _, M = self.prepared(N)
-            MtQ = (M.T @ block_diag_weight(self.Q, N)).tocsr()
-            mN = self.model.n_inputs * N
-            Rbar = sp.block_diag(
-                [
-                    block_diag_weight(self.R, N),
-                    sp.csr_matrix((pred.size - mN, pred.size - mN)),
-                ]
-            )
-            self._hessians[N] = ((2 * (MtQ @ M + Rbar)).tocsc(), MtQ)
-        return self._hessians[N]
+    def _curvature(self, N: int) -> float:
+        """``λmax(Q) σ̄(G)² + λmax(R + S)``: the scale of the cost's curvature in ``Δu``."""
+        weight = self.R if self.S is None else self.R + self.S
+        q = float(np.linalg.eigvalsh(self.Q)[-1])
+        return q * self.operator(N).norm() ** 2 + float(np.linalg.eigvalsh(weight)[-1])
+
+    def _input_weight(self, N: int) -> sp.csr_matrix:
+        """``R̄ + S̄ + Dᵀ W̄ D`` on the time-major input change (``mN × mN``)."""
+        m = self.model.n_inputs
+        W = block_diag_weight(self.R, N)
+        if self.S is not None:
+            W = W + block_diag_weight(self.S, N)
+        if self.W is not None and N > 1:
+            D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
+            W = W + D.T @ block_diag_weight(self.W, N - 1) @ D
+        return sp.csr_matrix(W)
+
+    def _hessian(self, posed: Posed) -> tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix]:
+        """``P = 2 (Mᵀ Q̄ M + E W_u Eᵀ)``, ``Mᵀ Q̄`` and ``W_u`` (kept for the law's model)."""
+        N = posed.pred.N
+        if posed.cached and N in self._hessians:
+            return self._hessians[N]
+        M, size = posed.M, posed.pred.size
+        MtQ = (M.T @ block_diag_weight(self.Q, N)).tocsr()
+        W_u = self._input_weight(N)
+        free = size - W_u.shape[0]
+        P = (2 * (MtQ @ M + sp.block_diag([W_u, sp.csr_matrix((free, free))]))).tocsc()
+        if posed.cached:
+            self._hessians[N] = (P, MtQ, W_u)
+        return P, MtQ, W_u
+
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: Any):
+        """The cost on ``z = [δ; states]`` with ``δ = u − ū`` for the QP posed about ``ū``.
+
+        With ``e_b`` the error predicted at ``ū``::
+
+            ‖e_b − M z‖²_Q + ‖ū − u_k + δ‖²_R + ‖ū + δ‖²_S + ‖D (ū + δ)‖²_W,
+
+        so ``q = −2 Mᵀ Q̄ e_b + 2 E (R̄ (ū − u_k) + (S̄ + Dᵀ W̄ D) ū)``.
+        """
+        P, MtQ, W_u = self._hessian(posed)
+        N, m = posed.pred.N, self.model.n_inputs
+        lift = lambda s: s.T.reshape(-1)  # noqa: E731
+        u_bar = lift(posed.u)
+        linear = block_diag_weight(self.R, N) @ (u_bar - lift(u_k))
+        linear = linear + (W_u - block_diag_weight(self.R, N)) @ u_bar
+        q = -2 * (MtQ @ lift(posed.e))
+        q[: m * N] += 2 * linear
+        return P, q
 
     def update(
         self,
@@ -124,7 +207,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """Solve this trial's QP; ``info["qp"]`` holds the solver's result.
+        """Solve this trial's QP (or sequence of QPs); ``info["qp"]`` holds the solver's result.
 
         Parameters
         ----------
@@ -135,8 +218,8 @@ class ConstrainedNormOptimalILC(QPLaw):
             time convention (``y(r) ... y(N-1+r)``).
         y : array_like, shape (p, N), optional
             Its measured outputs ``y_k``: the output bounds constrain
-            ``y_k + G Δu``. Required when ``y_min`` or ``y_max`` is given,
-            ignored otherwise.
+            ``y_k + G Δu``. Required when ``y_min`` or ``y_max`` is given (or
+            with a ``prediction``), ignored otherwise.
         signals : dict of str to ndarray, optional
             The plant's logged signals, each ``(k, N)``: every
             :class:`~ilc_opt.SignalConstraint` bounds the prediction from
@@ -146,8 +229,12 @@ class ConstrainedNormOptimalILC(QPLaw):
         Returns
         -------
         UpdateResult
-            ``u_k + Δu``, the predicted error norm ``‖e − G Δu‖``, the
-            solver status and, in ``info["qp"]``, the solver's result.
+            ``u_k + α Δu*``, the predicted error norm, the solver status and,
+            in ``info``: ``"qp"`` (the solver's result of the last QP),
+            ``"prediction"`` (kind, iterations and, for a nonlinear
+            prediction, the mismatch and violation per iteration),
+            ``"predicted_outputs"`` and ``"predicted_signals"`` (the next
+            trial as the law predicts it) and ``"margins"`` (tightening).
 
         Raises
         ------
@@ -159,7 +246,5 @@ class ConstrainedNormOptimalILC(QPLaw):
             When ``y`` or a constrained signal is needed but missing.
         """
         start = time.perf_counter()
-        u, e, op = self._signals(u, e)
-        P, MtQ = self._hessian(op.N)
-        q = -2 * (MtQ @ e.T.reshape(-1))
-        return self._solve(u, e, y, signals, (P, q), start, {})
+        u, e, _ = self._signals(u, e)
+        return self._solve(u, e, y, signals, None, start, {}, self.alpha)

@@ -18,12 +18,32 @@ from ..lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from ..linear import LinearModel
 from .base import LiftedLaw, UpdateResult, timed
 
-__all__ = ["NormOptimalILC"]
+__all__ = ["NormOptimalILC", "relaxation"]
 
 _METHODS = ("auto", "lifted", "riccati")
 
 #: ``method="auto"`` uses the dense lifted solve while ``N · max(m, p)`` is at most this.
 _AUTO_LIFTED_MAX = 600
+
+
+def relaxation(alpha: Any) -> float:
+    """The relaxation ``α`` of ``u_{k+1} = u_k + α Δu*``, checked to lie in ``(0, 1]``.
+
+    ``α = 1`` is the full norm-optimal step. A smaller ``α`` trades speed for
+    robustness to model error; on the model, every ``α`` in ``(0, 1]`` keeps
+    the error decreasing (``J`` is convex and ``Δu = 0`` is admissible), and
+    for the constrained law keeps ``u_{k+1}`` feasible (a convex set holds the
+    segment from ``u_k`` to the optimum).
+    """
+    if isinstance(alpha, bool):
+        raise ParameterError(f"alpha: expected a number in (0, 1], got {alpha!r}")
+    try:
+        value = float(alpha)
+    except (TypeError, ValueError):
+        raise ParameterError(f"alpha: expected a number in (0, 1], got {alpha!r}") from None
+    if not (0 < value <= 1):
+        raise ParameterError(f"alpha: expected a number in (0, 1], got {alpha!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -50,21 +70,30 @@ class _RiccatiSweeps:
 class NormOptimalILC(LiftedLaw):
     """Norm-optimal ILC: each input minimises the next error plus the input change.
 
-    The next input ``u_{k+1} = u_k + Δu`` minimises, on the model
-    ``e_{k+1} = e_k − G Δu`` (Amann, Owens and Rogers 1996)::
+    The next input ``u_{k+1} = u_k + α Δu*`` steps towards the minimiser
+    ``Δu*`` of, on the model ``e_{k+1} = e_k − G Δu`` (Amann, Owens and Rogers
+    1996)::
 
-        J(Δu) = ‖e_{k+1}‖²_Q + ‖Δu‖²_R
-              = Σ_t e_{k+1}(t)ᵀ Q e_{k+1}(t) + Δu(t)ᵀ R Δu(t),
+        J(Δu) = ‖e_{k+1}‖²_Q + ‖Δu‖²_R + ‖u_k + Δu‖²_S
+              = Σ_t e_{k+1}(t)ᵀ Q e_{k+1}(t) + Δu(t)ᵀ R Δu(t) + u_{k+1}(t)ᵀ S u_{k+1}(t),
 
-    whose minimiser is, with ``Q̄ = I_N ⊗ Q`` and ``R̄ = I_N ⊗ R``::
+    whose minimiser is, with ``Q̄ = I_N ⊗ Q``, ``R̄ = I_N ⊗ R``, ``S̄ = I_N ⊗ S``::
 
-        Δu = (Gᵀ Q̄ G + R̄)⁻¹ Gᵀ Q̄ e_k.
+        Δu* = (Gᵀ Q̄ G + R̄ + S̄)⁻¹ (Gᵀ Q̄ e_k − S̄ u_k).
 
-    **Convergence.** ``Δu = 0`` is admissible, so on the model
-    ``‖e_{k+1}‖²_Q + ‖Δu‖²_R ≤ ‖e_k‖²_Q``: the error decreases monotonically
+    ``S`` (default none) weights the input itself, as in Norrlöf's
+    optimisation-based ILC (Norrlöf, "An adaptive iterative learning control
+    algorithm with experiments on an industrial robot", IEEE Trans. Robotics
+    and Automation 18(2), 2002): the error then converges to a non-zero
+    balance of tracking and effort instead of to zero. ``α`` (default 1) is a
+    relaxation of the step.
+
+    **Convergence.** Without ``S``, ``Δu = 0`` is admissible, so on the model
+    ``‖e_{k+1}‖²_Q + ‖Δu*‖²_R ≤ ‖e_k‖²_Q``: the error decreases monotonically
     in the ``Q``-norm for any positive weights and any ``N``, with no step
-    size to tune. For ``Q = q I``, ``R = r I`` and the SVD ``G = U Σ Vᵀ``,
-    ``e_{k+1} = U diag(1 / (1 + σᵢ² q / r)) Uᵀ e_k`` (see :meth:`contraction`).
+    size to tune, and so it does for ``u_k + α Δu*`` (``J`` is convex). For
+    ``Q = q I``, ``R = r I`` and the SVD ``G = U Σ Vᵀ``,
+    ``e_{k+1} = U diag(1 − α σᵢ² q / (σᵢ² q + r)) Uᵀ e_k`` (see :meth:`contraction`).
 
     Parameters
     ----------
@@ -76,6 +105,11 @@ class NormOptimalILC(LiftedLaw):
     R : float or array_like, shape (m, m)
         Weight on the input change per sample: a positive scalar or a
         symmetric positive definite matrix.
+    S : float or array_like, shape (m, m), optional
+        Weight on the next input itself: a positive scalar or a symmetric
+        positive semi-definite matrix.
+    alpha : float
+        Relaxation in ``(0, 1]`` (:func:`relaxation`); default 1.
     method : {"auto", "lifted", "riccati"}
         ``"lifted"``: the dense solve above. ``"riccati"``: the causal
         time-domain form (see Notes). ``"auto"``: ``"lifted"`` when
@@ -87,7 +121,7 @@ class NormOptimalILC(LiftedLaw):
     Costs, for ``n`` states and trials of ``N`` samples:
 
     - ``"lifted"``: builds the dense ``G`` and Cholesky-factors
-      ``Gᵀ Q̄ G + R̄`` once per ``N`` (O(N² m p) memory, O(N³ m³) time);
+      ``Gᵀ Q̄ G + R̄ + S̄`` once per ``N`` (O(N² m p) memory, O(N³ m³) time);
       each trial is then one triangular solve pair, O(N² m²).
     - ``"riccati"``: O(N) time and memory, no ``N × N`` matrix. With
       ``C̃ = C A^r``, ``D̃ = C A^(r−1) B`` for relative degree ``r ≥ 1``
@@ -98,7 +132,7 @@ class NormOptimalILC(LiftedLaw):
       run once per ``N`` (a Python loop over the samples, O(N n³)), gives,
       from ``P(N) = 0``::
 
-          Ruu(i) = R + D̃ᵀ Q D̃ + Bᵀ P(i+1) B
+          Ruu(i) = R + S + D̃ᵀ Q D̃ + Bᵀ P(i+1) B
           Sxu(i) = C̃ᵀ Q D̃ + Aᵀ P(i+1) B
           K(i)   = Ruu(i)⁻¹ Sxu(i)ᵀ
           P(i)   = C̃ᵀ Q C̃ + Aᵀ P(i+1) A − Sxu(i) Ruu(i)⁻¹ Sxu(i)ᵀ.
@@ -106,7 +140,7 @@ class NormOptimalILC(LiftedLaw):
       Each trial then runs two compiled CasADi sweeps, O(N n (n + m + p)):
       backwards from ``ξ(N) = 0``::
 
-          g(i) = D̃ᵀ Q e_k(i) + Bᵀ ξ(i+1),     k(i) = Ruu(i)⁻¹ g(i)
+          g(i) = D̃ᵀ Q e_k(i) − S u_k(i) + Bᵀ ξ(i+1),     k(i) = Ruu(i)⁻¹ g(i)
           ξ(i) = Aᵀ ξ(i+1) + C̃ᵀ Q e_k(i) − K(i)ᵀ g(i)
                = (A − B K(i))ᵀ ξ(i+1) + (C̃ − D̃ K(i))ᵀ Q e_k(i),
 
@@ -126,7 +160,16 @@ class NormOptimalILC(LiftedLaw):
 
     name = "norm_optimal"
 
-    def __init__(self, model: LinearModel, Q: Any, R: Any, *, method: str = "auto") -> None:
+    def __init__(
+        self,
+        model: LinearModel,
+        Q: Any,
+        R: Any,
+        *,
+        S: Any = None,
+        alpha: float = 1.0,
+        method: str = "auto",
+    ) -> None:
         super().__init__(model)
         if not isinstance(method, str) or method not in _METHODS:
             raise ParameterError(
@@ -135,11 +178,18 @@ class NormOptimalILC(LiftedLaw):
         self.method = method
         self._Q, self._q = weight_matrix(Q, model.n_outputs, "Q", definite=False)
         self._R, self._r = weight_matrix(R, model.n_inputs, "R", definite=True)
+        self._S = None if S is None else weight_matrix(S, model.n_inputs, "S", definite=False)[0]
+        self.alpha = relaxation(alpha)
         self._lifted: dict[int, _LiftedFactor] = {}
         self._riccati: dict[int, _RiccatiSweeps] = {}
 
     Q = property(lambda self: self._Q, doc="Error weight per sample, ``(p, p)``.")
     R = property(lambda self: self._R, doc="Input-change weight per sample, ``(m, m)``.")
+    S = property(lambda self: self._S, doc="Input weight per sample, ``(m, m)``, or ``None``.")
+
+    def _input_weight(self) -> np.ndarray:
+        """``R + S``: the weight on ``Δu`` per sample once ``‖u_k + Δu‖²_S`` is expanded."""
+        return self._R if self._S is None else self._R + self._S
 
     def method_for(self, N: int) -> str:
         """The implementation used for trials of ``N`` samples: ``"lifted"`` or ``"riccati"``.
@@ -162,7 +212,7 @@ class NormOptimalILC(LiftedLaw):
         return "lifted" if size <= _AUTO_LIFTED_MAX else "riccati"
 
     def contraction(self, N: int) -> np.ndarray:
-        """Predicted error contraction per singular value of ``G``: ``1 / (1 + σᵢ² q / r)``.
+        """Predicted error contraction per singular value of ``G``: ``1 − α σᵢ² q / (σᵢ² q + r)``.
 
         For scalar weights ``Q = q I``, ``R = r I`` the error component along
         the ``i``-th left singular vector of ``G`` is multiplied by this factor
@@ -184,7 +234,8 @@ class NormOptimalILC(LiftedLaw):
         Raises
         ------
         ParameterError
-            When ``Q`` or ``R`` was given as a matrix.
+            When ``Q`` or ``R`` was given as a matrix, or ``S`` is given (the
+            error then depends on the input, not on the error alone).
         """
         N = positive_int(N, "N")
         if self._q is None or self._r is None:
@@ -192,9 +243,14 @@ class NormOptimalILC(LiftedLaw):
                 "contraction: expected scalar weights Q = q and R = r, got a matrix weight; "
                 "the per-singular-value factors hold only for Q = q I, R = r I"
             )
+        if self._S is not None:
+            raise ParameterError(
+                "contraction: with an input weight S the next error depends on u_k too; "
+                "there is no per-singular-value factor"
+            )
         G = self._lifted[N].G if N in self._lifted else lifted_matrix(self.model, N)
         sigma = np.linalg.svd(G, compute_uv=False)
-        return 1.0 / (1.0 + sigma**2 * self._q / self._r)
+        return 1.0 - self.alpha * sigma**2 * self._q / (sigma**2 * self._q + self._r)
 
     def update(
         self,
@@ -203,7 +259,7 @@ class NormOptimalILC(LiftedLaw):
         y: Any = None,
         signals: dict[str, np.ndarray] | None = None,
     ) -> UpdateResult:
-        """``u + Δu`` with ``Δu`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R``.
+        """``u + α Δu*`` with ``Δu*`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S``.
 
         Parameters
         ----------
@@ -220,9 +276,9 @@ class NormOptimalILC(LiftedLaw):
         Returns
         -------
         UpdateResult
-            ``u + Δu``, the predicted ``‖e − G Δu‖`` (2-norm) and, in
+            ``u + α Δu*``, the predicted ``‖e − α G Δu*‖`` (2-norm) and, in
             ``info``, the implementation used (``"method"``) and the minimal
-            cost ``J`` (``"cost"``).
+            cost ``J(Δu*)`` (``"cost"``).
 
         Raises
         ------
@@ -233,9 +289,14 @@ class NormOptimalILC(LiftedLaw):
         start = time.perf_counter()
         u, e, op = self._signals(u, e)
         method = self.method_for(op.N)
-        du = self._lifted_step(e, op) if method == "lifted" else self._riccati_step(e, op)
-        predicted = e - op.matvec(du)
-        cost = float(np.sum(predicted * (self._Q @ predicted)) + np.sum(du * (self._R @ du)))
+        step = self._lifted_step if method == "lifted" else self._riccati_step
+        du = step(e, u, op)
+        at_optimum = e - op.matvec(du)
+        cost = float(np.sum(at_optimum * (self._Q @ at_optimum)) + np.sum(du * (self._R @ du)))
+        if self._S is not None:
+            cost += float(np.sum((u + du) * (self._S @ (u + du))))
+        du = self.alpha * du
+        predicted = e - op.matvec(du) if self.alpha != 1.0 else at_optimum
         return UpdateResult(
             u=u + du,
             predicted_error_norm=float(np.linalg.norm(predicted)),
@@ -249,20 +310,22 @@ class NormOptimalILC(LiftedLaw):
             p, m = self.model.n_outputs, self.model.n_inputs
             G = lifted_matrix(self.model, N)
             QG = np.einsum("ab,ibj->iaj", self._Q, G.reshape(N, p, N * m)).reshape(N * p, N * m)
-            H = G.T @ QG + np.kron(np.eye(N), self._R)
+            H = G.T @ QG + np.kron(np.eye(N), self._input_weight())
             try:
                 factor = scipy.linalg.cho_factor(0.5 * (H + H.T))
             except np.linalg.LinAlgError as exc:
                 raise SolverError(
-                    f"NormOptimalILC: expected GᵀQ̄G + R̄ to be positive definite for N={N}, "
+                    f"NormOptimalILC: expected GᵀQ̄G + R̄ + S̄ to be positive definite for N={N}, "
                     f"but its Cholesky factorisation failed ({exc})"
                 ) from None
             self._lifted[N] = _LiftedFactor(G=G, factor=factor)
         return self._lifted[N]
 
-    def _lifted_step(self, e: np.ndarray, op: LiftedOperator) -> np.ndarray:
+    def _lifted_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> np.ndarray:
         lifted = self._lifted_factor(op.N)
         rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
+        if self._S is not None:
+            rhs = rhs - to_lifted(self._S @ u)  # − S̄ u_k
         return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs)
 
     # -- causal (Riccati) form ------------------------------------------------
@@ -284,7 +347,7 @@ class NormOptimalILC(LiftedLaw):
         if N in self._riccati:
             return self._riccati[N]
         A, B, Ct, Dt = self._shifted_output(N)
-        Q, R = self._Q, self._R
+        Q, R = self._Q, self._input_weight()
         n, m = self.model.n_states, self.model.n_inputs
         # Trial-independent backward Riccati sweep: a Python loop over the N
         # samples, run once per trial length (O(N n³)), never per trial. For a
@@ -356,7 +419,8 @@ class NormOptimalILC(LiftedLaw):
         """The per-trial feedforward (backward) and state (forward) sweeps as ``mapaccum``.
 
         A constant model's matrices are compiled in; a time-varying model's
-        are further inputs, one data column per sample.
+        are further inputs, one data column per sample. With an input weight
+        ``S`` the backward sweep takes ``S u_k(i)`` as a further input after ``e``.
         """
         n, m, p = self.model.n_states, self.model.n_inputs, self.model.n_outputs
         sym = ca.SX if n <= _SX_MAX_STATES else ca.MX
@@ -374,6 +438,10 @@ class NormOptimalILC(LiftedLaw):
             CtQ, DtQ = ca.DM(Ct.T @ self._Q), ca.DM(Dt.T @ self._Q)
             back_in, back_data = [xi, e, Kv, Rv], False
         g = ca.mtimes(DtQ, e) + ca.mtimes(BT, xi)
+        if self._S is not None:
+            w = sym.sym("Su", m)
+            back_in.insert(2, w)
+            g = g - w
         xi_prev = ca.mtimes(AT, xi) + ca.mtimes(CtQ, e) - ca.mtimes(K.T, g)
         back = ca.Function("feedforward_step", back_in, [xi_prev, ca.mtimes(Rinv, g)])
         x = sym.sym("x", n)
@@ -387,12 +455,18 @@ class NormOptimalILC(LiftedLaw):
             fwd = ca.Function("state_step", [x, Kv, kff], [nxt, du])
         return back.mapaccum("feedforward_sweep", N), fwd.mapaccum("state_sweep", N)
 
-    def _riccati_step(self, e: np.ndarray, op: LiftedOperator) -> np.ndarray:
+    def _riccati_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> np.ndarray:
         N, n, m = op.N, self.model.n_states, self.model.n_inputs
         sweeps = self._riccati_sweeps(N)
         zero = ca.DM.zeros(n)
+        extra = () if self._S is None else (ca.DM((self._S @ u)[:, ::-1]),)
         _, k_rev = sweeps.backward(
-            zero, ca.DM(e[:, ::-1]), sweeps.K_rev, sweeps.Ruu_inv_rev, *sweeps.backward_data_rev
+            zero,
+            ca.DM(e[:, ::-1]),
+            *extra,
+            sweeps.K_rev,
+            sweeps.Ruu_inv_rev,
+            *sweeps.backward_data_rev,
         )
         k = np.asarray(k_rev).reshape(m, N)[:, ::-1]
         _, du = sweeps.forward(zero, sweeps.K, ca.DM(np.ascontiguousarray(k)), *sweeps.forward_data)

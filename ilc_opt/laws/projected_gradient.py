@@ -11,7 +11,9 @@ import scipy.sparse as sp
 
 from ..constraints import SignalConstraint
 from ..linear import LinearModel
-from ._qp import QPLaw
+from ..prediction import NonlinearPrediction
+from ..qp import DEFAULT_SOLVER
+from ._qp import Posed, QPLaw
 from .base import UpdateResult, timed
 from .gradient import checked_gain, parse_beta
 
@@ -27,6 +29,13 @@ class ProjectedGradientILC(QPLaw):
     holds the solution, projected gradient descent with
     ``0 < β < 2/σ̄(G)²`` decreases ``½‖e‖²`` on the model monotonically.
 
+    As for :class:`~ilc_opt.ConstrainedNormOptimalILC`, the bounds hold on
+    the prediction of the next trial: the linear model's, or with
+    ``prediction=NonlinearPrediction(plant)`` the nonlinear model's (then
+    ``C`` is the set of inputs whose simulated trial keeps the bounds, and
+    the projection a short sequence of QPs); ``tighten=True`` shrinks the
+    bounds by the last trial's prediction error.
+
     Parameters
     ----------
     model : LinearModel
@@ -40,9 +49,13 @@ class ProjectedGradientILC(QPLaw):
     allow_divergent : bool
         Accept a ``beta`` outside ``(0, 2/σ̄(G)²)``.
     solver : str
-        Any installed qpsolvers backend; OSQP by default.
+        Any installed qpsolvers backend; PIQP by default.
     solver_settings : dict, optional
-        Keyword arguments passed to the solver.
+        Keyword arguments passed to the solver, checked against the backend's.
+    prediction : NonlinearPrediction, optional
+        Predict the next trial with a nonlinear model (sequential QPs).
+    tighten : bool
+        Adaptive tightening of the output and signal bounds (off by default).
     """
 
     name = "projected_gradient"
@@ -60,8 +73,10 @@ class ProjectedGradientILC(QPLaw):
         y_min: Any = None,
         y_max: Any = None,
         allow_divergent: bool = False,
-        solver: str = "osqp",
+        solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
+        prediction: NonlinearPrediction | None = None,
+        tighten: bool = False,
     ) -> None:
         super().__init__(
             model,
@@ -73,6 +88,8 @@ class ProjectedGradientILC(QPLaw):
             constraints=constraints,
             solver=solver,
             solver_settings=solver_settings,
+            prediction=prediction,
+            tighten=tighten,
         )
         self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
 
@@ -135,11 +152,14 @@ class ProjectedGradientILC(QPLaw):
                 solve_time=timed(start),
                 info={"unprojected": u + step},
             )
-        pred = self.prepared(op.N)[0]
-        mN = u.size
-        n_free = pred.size - mN
-        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
-        q = np.concatenate([-2 * step.T.reshape(-1), np.zeros(n_free)])
-        result = self._solve(u, e, y, signals, (P, q), start, {"step": beta})
+        result = self._solve(u, e, y, signals, u + step, start, {"step": beta})
         result.info["unprojected"] = u + step
         return result
+
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray):
+        """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``."""
+        mN = posed.u.size
+        n_free = posed.pred.size - mN
+        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
+        q = np.concatenate([2 * (posed.u - target).T.reshape(-1), np.zeros(n_free)])
+        return P, q
