@@ -199,7 +199,7 @@ def test_solver_failures_are_errors_not_none(system):
             solver=solver,
             solver_settings={"max_iter": 2},
         )
-        with pytest.raises(io.SolverError, match="status.*can hold") as info:
+        with pytest.raises(io.SolverError, match=r"status.*can hold") as info:
             law.update(u, e)
         assert not isinstance(info.value, io.InfeasibleError)
 

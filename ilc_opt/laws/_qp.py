@@ -430,8 +430,8 @@ class QPLaw(LiftedLaw):
                 break
             # Damping: a proximal term ρ ‖δ‖² once an iterate no longer cuts the
             # merit by 10 % (the iterates can cycle between active sets), ×4 each
-            # time it fails, halved while the iterates converge. It vanishes at a fixed point (δ = 0), so it
-            # does not move the solution.
+            # time it fails, halved while the iterates converge. It vanishes at a
+            # fixed point (δ = 0), so it does not move the solution.
             if j and merit > 0.9 * max(mismatch[-2], violation[-2]):
                 rho = PROX_START * scale if rho == 0 else 4 * rho
             else:
