@@ -600,6 +600,42 @@ class ConstraintSet:
             worst = max(worst, float(np.max(np.abs(diff) / width)))
         return worst
 
+    def linearization_error(self, base: dict[str, np.ndarray], new: dict[str, np.ndarray]) -> float:
+        """How far a ``rate_of`` linearised at ``base`` is from the exact one at ``new``.
+
+        For each constraint with ``rate_of``, the largest
+        ``|Δ_t (φ(v̄) + φ'(v̄) (v − v̄)) − Δ_t φ(v)|`` with ``v̄`` the rows at
+        ``base`` and ``v`` those at ``new``, relative to the band of ``φ`` as in
+        :meth:`violation`; 0 without such constraints. A QP posed about
+        ``base`` whose solution is ``new`` solved the exact rate limit when
+        this is 0.
+
+        Parameters
+        ----------
+        base, new : dict of str to ndarray
+            Signals at the linearisation point and at the solution.
+
+        Returns
+        -------
+        float
+        """
+        worst = 0.0
+        for i, c in enumerate(self.constraints, 1):
+            if c.rate is None or c.rate_of is None:
+                continue
+            N = np.shape(new[c.signal])[-1]
+            vb = self.values(c, self._signal(c, base, N))
+            v = self.values(c, self._signal(c, new, N))
+            phi_b, slope = c.rated(vb)
+            phi, _ = c.rated(v)
+            lin = phi_b + slope * (v - vb)
+            _, lo, hi = self._pairs(N)[i + 1]
+            band = c.rated(hi)[0] - c.rated(lo)[0] if np.all(np.isfinite(hi - lo)) else None
+            band = np.ones_like(phi) if band is None else np.where(band > 0, band, 1.0)
+            gap = np.abs(np.diff(lin - phi, axis=1)) / band[:, 1:]
+            worst = max(worst, float(np.max(gap)))
+        return worst
+
     @staticmethod
     def _signal(c: SignalConstraint, signals: dict[str, np.ndarray] | None, N: int) -> np.ndarray:
         if not signals or c.signal not in signals:

@@ -30,6 +30,7 @@ from .errors import InfeasibleError, ModelError, ParameterError, SolverError
 from .linear import LinearModel
 
 __all__ = [
+    "CLARABEL_DEFAULTS",
     "DEFAULT_SOLVER",
     "OSQP_DEFAULTS",
     "PIQP_DEFAULTS",
@@ -223,6 +224,11 @@ OSQP_DEFAULTS = {
 #: of 1e-10 reaches 4e-9 for one or two more interior-point iterations.
 PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
+#: Clarabel settings used unless the user passes ``solver_settings``: at its
+#: defaults (gaps of 1e-8) Clarabel returned costs up to 3e-5 (relative) above
+#: the optimum on ``ilc-opt bench-qp``'s battery while reporting "Solved".
+CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+
 #: Settings renamed in osqp 1.0, refused with the new name.
 _OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
 
@@ -289,9 +295,9 @@ def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, A
     """The backend's defaults updated by ``settings``, every key checked.
 
     OSQP starts from :data:`OSQP_DEFAULTS`, PIQP from :data:`PIQP_DEFAULTS`,
-    the other backends from their own defaults. Keys a backend does not know
-    are refused here rather than ignored (qpsolvers passes PIQP's unknown
-    settings over in silence).
+    Clarabel from :data:`CLARABEL_DEFAULTS`, other backends from their own.
+    Keys a backend does not know are refused here rather than ignored
+    (qpsolvers passes PIQP's unknown settings over in silence).
 
     Raises
     ------
@@ -318,7 +324,8 @@ def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, A
             raise ParameterError(
                 f"solver_settings: {solver} has no settings {unknown}; it accepts {sorted(known)}"
             )
-    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS}.get(solver, {})
+    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS, "clarabel": CLARABEL_DEFAULTS}
+    defaults = defaults.get(solver, {})
     return {**defaults, **settings}
 
 

@@ -250,3 +250,107 @@ def test_bad_constraint_data_is_refused(system):
         law.update(u, e, y=np.zeros((N, 2)))  # transposed
     with pytest.raises(io.DimensionError, match="u0"):
         law.check_initial(np.zeros(N))
+
+
+# -- weights, relaxation, rate limits, tightening, logged signals ------------------------
+def test_input_weight_smoothness_and_relaxation_without_active_constraints(system, rng):
+    """u + α Δu*, Δu* = (GᵀQG + R + S + DᵀWD)⁻¹ (GᵀQ e − (S + DᵀWD) u), by numpy."""
+    model, e = system
+    u = rng.standard_normal((2, N))
+    q, r, s, w, alpha = 2.0, 0.1, 0.3, 0.7, 0.5
+    G = lifted_matrix(model, N)
+    D = np.kron(np.eye(N - 1, N, k=1) - np.eye(N - 1, N), np.eye(2))
+    W = s * np.eye(2 * N) + w * D.T @ D
+    du = np.linalg.solve(
+        q * G.T @ G + r * np.eye(2 * N) + W, q * G.T @ to_lifted(e) - W @ to_lifted(u)
+    )
+    want = u + alpha * du.reshape(N, 2).T
+    law = io.ConstrainedNormOptimalILC(model, q, r, S=s, smoothness=w, alpha=alpha, u_max=1e3)
+    np.testing.assert_allclose(law.update(u, e).u, want, rtol=1e-6, atol=1e-7)
+
+
+def identity_signal(model):
+    """``s = u`` (relative degree 0), for constraints on the input through a signal."""
+    m = model.n_inputs
+    return io.LinearModel(np.zeros((1, 1)), np.zeros((1, m)), np.zeros((m, 1)), np.eye(m), model.dt)
+
+
+def test_signal_rate_limit_is_optimal_by_kkt(system):
+    """|Δ_t (T s)| ≤ rate with s = u: feasible, active and stationary with λ ≥ 0."""
+    model, e = system
+    q, r, rate = 1.0, 0.05, 0.08
+    T = np.array([[1.0, -0.5]])
+    cons = io.SignalConstraint("s", identity_signal(model), matrix=T, rate=rate)
+    u = np.zeros((2, N))
+    law = io.ConstrainedNormOptimalILC(model, q, r, constraints=[cons])
+    x = to_lifted(law.update(u, e, signals={"s": u}).u)
+    _, H, g = dense_problem(model, e, q, r)
+    D = np.kron(np.eye(N - 1, N, k=1) - np.eye(N - 1, N), T)
+    rows = np.vstack([D, -D])
+    res, slack = kkt_residual(H, g, x, rows, rate * np.ones(2 * (N - 1)))
+    assert slack.min() > -1e-7 and (slack < 1e-6).sum() > 0
+    assert res < 1e-5 * np.linalg.norm(g)
+
+
+def test_a_nonlinear_rate_limit_is_met_exactly_on_the_linear_prediction(system):
+    """Rate limit on φ(v) = v³ (rate_of): linearised and re-solved until the limit on
+    the exact φ holds and binds (Newton: a few QPs)."""
+    model, e = system
+    cube = lambda v: (v**3, 3 * v**2)  # noqa: E731
+    cons = io.SignalConstraint(
+        "s", identity_signal(model), matrix=[[1.0, 0.0]], offset=[3.0], rate=0.05, rate_of=cube
+    )
+    u = np.zeros((2, N))
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, constraints=[cons])
+    res = law.update(u, e, signals={"s": u})
+    v = res.u[0] + 3.0  # the constrained row at the next input (s = u exactly)
+    change = np.abs(np.diff(v**3))
+    assert change.max() <= 0.05 * (1 + 1e-6) and change.max() >= 0.05 * (1 - 1e-6)
+    assert res.info["prediction"]["converged"] and res.info["prediction"]["iterations"] > 1
+
+
+def test_a_constraint_on_a_signal_the_plant_does_not_log_is_refused_before_any_trial(system):
+    model, _ = system
+    plant = io.LinearPlant(model, signals={"V": identity_signal(model)})
+    cons = io.SignalConstraint("u_total", identity_signal(model), upper=1.0)
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, constraints=[cons])
+    with pytest.raises(io.DimensionError, match=r"'u_total'.*logs only \['V'\]"):
+        io.run_trials(plant, law, np.ones((2, N)), 3)
+
+
+def test_a_biproper_signal_is_predicted_on_its_own_grid(make_model, rng):
+    """Output r = 1, signal r = 0 (a loop's total input): the law's prediction of the
+    next trial's signal is what the plant then logs, sample for sample."""
+    model = make_model(4, 1, 1)
+    total = io.LinearModel(model.A, model.B, rng.standard_normal((1, 4)), [[1.0]], model.dt)
+    offset = 0.1 * rng.standard_normal((1, N))
+    plant = io.LinearPlant(model, signals={"V": (total, offset)})
+    cons = io.SignalConstraint("V", total, lower=-0.3, upper=0.3)
+    law = io.ConstrainedNormOptimalILC(model, 10.0, 1e-3, constraints=[cons])
+    hist = io.run_trials(plant, law, np.ones((1, N)), 3)
+    first = law.update(hist.inputs[1], hist.errors[1], hist.outputs[1], {"V": hist.signals["V"][1]})
+    measured = plant.run(first.u).signals["V"]
+    np.testing.assert_allclose(first.info["predicted_signals"]["V"], measured, atol=1e-12)
+    assert np.abs(hist.signals["V"][1:]).max() <= 0.3 + 1e-7
+    assert np.isclose(np.abs(hist.signals["V"][1:]).max(), 0.3, atol=1e-6)  # it binds
+
+
+def test_adaptive_tightening_keeps_the_rotor_limits_with_the_hover_model_alone():
+    """The Hummingbird step with the hover linearisation only: plain predictions let the
+    rotors clip in every trial from the second; bounds shrunk by the last trial's
+    misprediction keep them from the third (the first with a measured misprediction)."""
+    from ilc_opt.models.hummingbird import rotor_speed_limits
+    from ilc_opt.studies.bench import PaperSetup, bench, saturated_samples
+
+    setup = PaperSetup()
+    ref = setup.references()["step"]
+    plant = bench(setup, ref)
+    model, rotors = plant.linear_model(), rotor_speed_limits(plant.linear_model("u_total"))
+    clipped = {}
+    for tighten in (False, True):
+        law = io.ConstrainedNormOptimalILC(
+            model, setup.Q, setup.R, constraints=[rotors], tighten=tighten
+        )
+        clipped[tighten] = saturated_samples(io.run_trials(plant, law, ref, 6))
+    assert np.all(clipped[False][1:] > 0)
+    assert np.all(clipped[True][2:] == 0)

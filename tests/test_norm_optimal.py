@@ -273,3 +273,52 @@ def test_contraction_needs_scalar_weights(make_model, rng):
         NormOptimalILC(model, spd(rng, 3), 1.0).contraction(10)
     with pytest.raises(ParameterError):
         NormOptimalILC(model, 1.0, 1.0).contraction(0)
+
+
+# -- input weight S and relaxation α ----------------------------------------------------
+@pytest.mark.parametrize("method", ["lifted", "riccati"])
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_input_weight_and_relaxation_against_the_normal_equations(
+    make_model, rng, shifted, method, r
+):
+    """u + α Δu*, Δu* = (GᵀQG + R + S)⁻¹ (GᵀQ e − S u), from numpy's impulse-response G."""
+    n, m, p = SHAPES["m2p2"][r]
+    model = make_model(n, m, p, relative_degree=r)
+    N, alpha = 30, 0.6
+    Q, R, S = spd(rng, p), spd(rng, m), spd(rng, m, floor=0.0)
+    G = numpy_lifted(model, r, N, shifted)
+    u, e = rng.standard_normal((m, N)), rng.standard_normal((p, N))
+    Qb, Rb, Sb = (np.kron(np.eye(N), W) for W in (Q, R, S))
+    du = np.linalg.solve(G.T @ Qb @ G + Rb + Sb, G.T @ Qb @ e.T.reshape(-1) - Sb @ u.T.reshape(-1))
+    want = u + alpha * du.reshape(N, m).T
+    law = NormOptimalILC(model, Q, R, S=S, alpha=alpha, method=method)
+    res = law.update(u, e)
+    np.testing.assert_allclose(res.u, want, rtol=1e-8, atol=1e-10 * np.abs(want).max())
+    predicted = e.T.reshape(-1) - alpha * G @ du
+    assert np.isclose(res.predicted_error_norm, np.linalg.norm(predicted), rtol=1e-8)
+
+
+def test_with_an_input_weight_the_error_settles_where_the_weights_balance(make_model, rng):
+    """Norrlöf's law converges to u∞ = (GᵀQG + S)⁻¹ GᵀQ (r − y₀), not to zero error."""
+    model = make_model(4, 2, 2)
+    N = 25
+    ref, offset = rng.standard_normal((2, N)), rng.standard_normal((2, N))
+    law = NormOptimalILC(model, 1.0, 0.05, S=0.2, alpha=0.8, method="lifted")
+    hist = run_trials(LinearPlant(model, offset=offset), law, ref, 150)
+    G = law._lifted_factor(N).G
+    rhs = G.T @ (ref - offset).T.reshape(-1)
+    u_inf = np.linalg.solve(G.T @ G + 0.2 * np.eye(2 * N), rhs).reshape(N, 2).T
+    np.testing.assert_allclose(hist.inputs[-1], u_inf, atol=1e-8)
+    assert hist.error_norms[-1] > 1e-3  # the input weight keeps a residual error
+
+
+def test_relaxation_scales_the_predicted_contraction(make_model):
+    model = make_model(3, 1, 1)
+    full = NormOptimalILC(model, 2.0, 0.5).contraction(20)
+    half = NormOptimalILC(model, 2.0, 0.5, alpha=0.5).contraction(20)
+    np.testing.assert_allclose(1 - half, 0.5 * (1 - full), rtol=1e-12, atol=1e-15)
+    with pytest.raises(ParameterError, match="input weight"):
+        NormOptimalILC(model, 2.0, 0.5, S=1.0).contraction(20)
+    for bad in (0.0, 1.5, -0.1, "x", True):
+        with pytest.raises(ParameterError, match="alpha"):
+            NormOptimalILC(model, 2.0, 0.5, alpha=bad)

@@ -30,7 +30,7 @@ __all__ = ["OSQP_DEFAULTS", "QPLaw", "block_diag_weight"]
 #: Feasibility tolerance (relative to a bound's band) and iteration limit when
 #: a nonlinear rate limit (``SignalConstraint.rate_of``) is linearised again at
 #: the linear model's prediction (no :class:`~ilc_opt.NonlinearPrediction`).
-RATE_TOL, RATE_ITERATIONS = 1e-7, 10
+RATE_TOL, RATE_ITERATIONS = 1e-7, 30
 
 #: First proximal weight of a sequential QP, relative to the curvature of the
 #: objective in the input (``QPLaw._curvature``): measured on the Hummingbird
@@ -355,18 +355,20 @@ class QPLaw(LiftedLaw):
         tol = RATE_TOL
         op = self.operator(N)
         posed = replace(base, u=u, y=y, e=e, signals=signals)
-        history = []
+        history, damping = [], Damping(self._curvature(N))
         for _ in range(RATE_ITERATIONS if rates else 1):
-            z, qp = self._qp_solve(posed, u, target, margins)
+            z, qp = self._qp_solve(posed, u, target, margins, damping.rho)
             du = posed.pred.input_part(z)
             y_lin, s_lin = self._changes(posed, z)
             if not rates:
                 return posed.u + du, qp, {"kind": "linear", "iterations": 1}, (y_lin, s_lin)
             worst = max(cs.violation(y_lin, s_lin).values(), default=0.0)
+            worst = max(worst, cs.linearization_error(posed.signals, s_lin))
             history.append(worst)
             u_new = posed.u + du
             if worst <= tol:
                 break
+            damping.update(worst)
             e_new = e - op.matvec(u_new - u)
             posed = replace(posed, u=u_new, y=y_lin, e=e_new, signals=s_lin)
         converged = bool(history[-1] <= tol)
@@ -390,8 +392,8 @@ class QPLaw(LiftedLaw):
         sim_k = pr.simulate(u)
         u_bar, sim = u, sim_k
         mismatch, violation, proximal = [], [], []
-        qp, rho, scale = None, 0.0, self._curvature(N)
-        for j in range(pr.max_iterations):
+        qp, damping = None, Damping(self._curvature(N))
+        for _ in range(pr.max_iterations):
             ymodel = pr.along(sim, "y") if need_y else self.model
             along = {name: pr.along(sim, name) for name in names}
             cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.constraints])
@@ -410,8 +412,8 @@ class QPLaw(LiftedLaw):
                 {n: signals[n] + sim.signals[n] - sim_k.signals[n] for n in names},
                 False,
             )
-            z, qp = self._qp_solve(posed, u, target, margins, rho)
-            proximal.append(rho)
+            z, qp = self._qp_solve(posed, u, target, margins, damping.rho)
+            proximal.append(damping.rho)
             u_new = u_bar + pred.input_part(z)
             y_lin, s_lin = self._changes(posed, z)
             sim = pr.simulate(u_new)
@@ -423,19 +425,17 @@ class QPLaw(LiftedLaw):
                 size = max(float(np.abs(e).max()), np.finfo(float).tiny)
                 gap = max(gap, float(np.abs(y_lin - y_nl).max()) / size)
             mismatch.append(gap)
-            violation.append(max(cs0.violation(y_nl, s_nl).values(), default=0.0))
+            violation.append(
+                max(
+                    max(cs0.violation(y_nl, s_nl).values(), default=0.0),
+                    cs0.linearization_error(posed.signals, s_nl),
+                )
+            )
             u_bar = u_new
             merit = max(mismatch[-1], violation[-1])
             if merit <= pr.tol:
                 break
-            # Damping: a proximal term ρ ‖δ‖² once an iterate no longer cuts the
-            # merit by 10 % (the iterates can cycle between active sets), ×4 each
-            # time it fails, halved while the iterates converge. It vanishes at a
-            # fixed point (δ = 0), so it does not move the solution.
-            if j and merit > 0.9 * max(mismatch[-2], violation[-2]):
-                rho = PROX_START * scale if rho == 0 else 4 * rho
-            else:
-                rho = rho / 2 if rho > PROX_START * scale / 100 else 0.0
+            damping.update(merit)
         converged = bool(mismatch[-1] <= pr.tol and violation[-1] <= pr.tol)
         if not converged:
             _warn(
@@ -450,6 +450,7 @@ class QPLaw(LiftedLaw):
             "violation": violation,
             "proximal": proximal,
             "converged": converged,
+            "linear_signals": s_lin,  # the last QP's own prediction, where it bounded them
         }
         return u_bar, qp, report, (sim_k, sim)
 
@@ -471,6 +472,31 @@ class QPLaw(LiftedLaw):
         change = self.operator(e.shape[1]).matvec(u_next - u)
         s = {n: signals[n] + alpha * (s_star[n] - signals[n]) for n in signals}
         return (None if y is None else y + change), s, e - change
+
+
+class Damping:
+    """The proximal weight ``ρ`` of ``ρ ‖δ‖²`` added to the next QP of a sequence.
+
+    Zero while the iterates converge; once an iterate no longer cuts the merit
+    (largest mismatch or violation) by 10 % (the iterates can cycle between
+    active sets), it starts at :data:`PROX_START` times the objective's
+    curvature and grows ×4 each time it fails again; it halves while they
+    converge. It vanishes at a fixed point (``δ = 0``), so it does not move the
+    solution, only the path to it.
+    """
+
+    def __init__(self, scale: float) -> None:
+        self.scale, self.rho, self._last = scale, 0.0, None
+
+    def update(self, merit: float) -> None:
+        """Adapt ``rho`` to the merit of the iterate just computed."""
+        if self._last is not None and merit > 0.9 * self._last:
+            self.rho = PROX_START * self.scale if self.rho == 0 else 4 * self.rho
+        elif self.rho > PROX_START * self.scale / 100:
+            self.rho /= 2
+        else:
+            self.rho = 0.0
+        self._last = merit
 
 
 def _settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
