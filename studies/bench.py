@@ -242,6 +242,89 @@ def rotor_slew(history: History) -> np.ndarray:
     return np.abs(np.diff(w, axis=2)).max(axis=(1, 2))
 
 
+#: Relative tolerance of the limit claims: commanded speeds within
+#: ``[Ω_min, Ω_max]`` and slews within the slew limit, to 0.5 %.
+LIMIT_TOL = 0.005
+#: The laws that bound the rotor speeds.
+CONSTRAINED_LAWS = ("constrained_norm_optimal", "projected_gradient")
+
+
+def roll_pitch_norms(history: History) -> np.ndarray:
+    """Per trial, the 2-norm of the roll and pitch errors together (rad)."""
+    return np.hypot(history.channel_error_norms[:, 0], history.channel_error_norms[:, 1])
+
+
+def limit_claims(
+    result: StudyResult, trajectory: str, laws: Sequence[str] | None = None
+) -> dict[str, bool]:
+    """The rotor-limit claims for each law, as measured on the nonlinear bench.
+
+    From the second trial on (the first runs the PID alone): ``within_limits``,
+    every commanded rotor speed in ``[Ω_min, Ω_max]`` to :data:`LIMIT_TOL`;
+    ``no_clipping``, no sample where the rotors changed the command;
+    ``slew_kept``, every ``|Ωi(t+1) − Ωi(t)|`` within the setup's slew limit to
+    :data:`LIMIT_TOL` (trivially true without one). Over all trials:
+    ``monotone``, the error norm of all channels (the cost the norm-optimal
+    laws lower, ``Q`` being a scalar) never grew; ``below_pid``, the last
+    trial's roll+pitch error norm is below the PID alone's.
+    :func:`limit_summary` prints how much the roll+pitch norm alone grew.
+    """
+    params = HummingbirdParams()
+    setup = result.setup
+    pid = float(roll_pitch_norms(result.pid[trajectory])[0])
+    out = {}
+    for law, hist in result.laws[trajectory].items():
+        if laws is not None and law not in laws:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        slew = rotor_slew(hist)[1:]
+        out[f"{law}.within_limits"] = bool(
+            w.size == 0
+            or (
+                w.min() >= params.omega_min * (1 - LIMIT_TOL)
+                and w.max() <= params.omega_max * (1 + LIMIT_TOL)
+            )
+        )
+        out[f"{law}.no_clipping"] = bool(np.all(saturated_samples(hist)[1:] == 0))
+        out[f"{law}.slew_kept"] = bool(
+            setup.rotor_slew is None
+            or slew.size == 0
+            or slew.max() <= setup.rotor_slew * (1 + LIMIT_TOL)
+        )
+        out[f"{law}.monotone"] = bool(np.all(np.diff(hist.error_norms) <= 0))
+        out[f"{law}.below_pid"] = bool(rp[-1] < pid)
+    return out
+
+
+def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> list[str]:
+    """Lines with each law's commanded rotor speeds, slew and clipping from trial 2."""
+    slew = result.setup.rotor_slew
+    lines = [
+        f"{trajectory}: rotor commands from trial 2 (limits {HummingbirdParams().omega_min:.1f}"
+        f" ... {HummingbirdParams().omega_max:.1f} rad/s, slew limit "
+        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}):"
+    ]
+    for law in laws:
+        hist = result.laws[trajectory].get(law)
+        if hist is None or hist.trials < 2:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        lines.append(
+            f"  {law:<26} Ω {w.min():7.2f} ... {w.max():7.2f} rad/s, largest slew "
+            f"{rotor_slew(hist)[1:].max():7.2f}, clipped samples "
+            f"{int(saturated_samples(hist)[1:].sum())}; roll+pitch ‖e‖ {rp[0]:.4f} → "
+            f"{rp[-1]:.4f} rad, largest growth between trials {max(np.diff(rp).max(), 0):.1e}"
+        )
+    return lines
+
+
+def format_claims(claims: dict[str, bool]) -> str:
+    """``claims: a=yes, b=no, ...`` as the studies print them."""
+    return "claims: " + ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in claims.items())
+
+
 def check_claims(
     result: StudyResult, trajectory: str = "sine", laws: Sequence[str] | None = None
 ) -> dict[str, bool]:
@@ -343,5 +426,7 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "saturated_samples": saturated_samples(hist).tolist(),
             }
         entry["claims"] = check_claims(result, traj, laws_for_claims)
+        constrained = [law for law in CONSTRAINED_LAWS if law in result.laws[traj]]
+        entry["limit_claims"] = limit_claims(result, traj, constrained)
         doc["trajectories"][traj] = entry
     return doc

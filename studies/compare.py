@@ -3,9 +3,13 @@
 Same bench, PID and references as ``ilc-opt paper`` (see
 :mod:`ilc_opt.studies.bench` for every documented choice). Writes a table, a
 convergence figure with all laws and ``results.json`` in the schema of
-``ilc-opt paper``, with per-trial ``rotor_speed_max``, ``rotor_speed_min``
-(rad/s, the commanded speeds over all rotors and samples) and
-``saturated_samples`` for each law.
+``ilc-opt paper``: ``rotor_slew_limit`` (rad/s per sample, of the
+constrained laws) and, per law and trial, ``rotor_speed_max``,
+``rotor_speed_min`` (rad/s, the commanded speeds over all rotors and
+samples), ``rotor_slew_max`` (the largest ``|ΔΩ|`` between consecutive
+samples of the commanded speeds) and ``saturated_samples``. For the
+constrained laws it prints and records the limit claims of
+:func:`~ilc_opt.studies.bench.limit_claims`.
 """
 
 from __future__ import annotations
@@ -15,7 +19,18 @@ from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .bench import LAW_NAMES, StudyResult, results_dict, run_laws, table, write_results
+from .bench import (
+    CONSTRAINED_LAWS,
+    LAW_NAMES,
+    StudyResult,
+    format_claims,
+    limit_claims,
+    limit_summary,
+    results_dict,
+    run_laws,
+    table,
+    write_results,
+)
 
 __all__ = ["COMMAND", "run_compare"]
 
@@ -54,6 +69,10 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     result = run_compare(args.trajectory, args.trials, tuple(args.laws))
     print(table(result, trials=range(1, args.trials + 1)))
+    constrained = [law for law in CONSTRAINED_LAWS if law in args.laws]
+    if constrained:
+        print("\n".join(limit_summary(result, args.trajectory, constrained)))
+        print(format_claims(limit_claims(result, args.trajectory, constrained)))
     for path in write_outputs(result, args.out):
         print(f"wrote {path}")
     return 0

@@ -19,6 +19,9 @@ from .bench import (
     PaperSetup,
     StudyResult,
     check_claims,
+    format_claims,
+    limit_claims,
+    limit_summary,
     results_dict,
     run_laws,
     saturation_fraction,
@@ -77,6 +80,9 @@ def report(result: StudyResult, laws_for_claims=PAPER_LAWS) -> str:
             for law, h in result.laws[traj].items()
         }
         lines.append(f"  largest fraction of samples with rotors clipped, per law: {sat}")
+        bounded = [law for law in ("constrained_norm_optimal",) if law in result.laws[traj]]
+        lines += ["  " + line for line in limit_summary(result, traj, bounded)]
+        lines.append("  " + format_claims(limit_claims(result, traj, bounded)))
     return "\n".join(lines)
 
 

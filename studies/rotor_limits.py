@@ -3,11 +3,15 @@
 On the paper's step (Trajectory II, 0 → 10° on roll and pitch), aggressive
 learning asks the rotors for more than they can give. The study runs two
 unconstrained laws (gradient, norm-optimal) and two constrained ones
-(norm-optimal as a QP, projected gradient) that bound the *predicted*
-commanded rotor speeds of the next trial to ``[Ω_min, Ω_max]`` (optionally
-with a margin) through the corrected eq 14, and reports per trial: the error
-norm, the samples where the rotors clipped the command, and how far the
-commanded speeds went past a limit (negative: the closest they came).
+(norm-optimal as a QP, projected gradient) that bound the commanded rotor
+speeds of the next trial to ``[Ω_min, Ω_max]`` (optionally with a margin)
+through the corrected eq 14 and their slew to ``--slew`` rad/s per sample,
+predicting the next trial with the nonlinear bench model
+(:class:`~ilc_opt.NonlinearPrediction`). It reports per trial: the error
+norm (total and roll+pitch), the samples where the rotors clipped the
+command, how far the commanded speeds went past a limit (negative: the
+closest they came) and the largest slew of the commanded speeds, then the
+claims of :func:`claims` as measured.
 
 The bench and every value are those of :mod:`ilc_opt.studies.bench`; the
 reference is not shaped to make any law look good.
@@ -25,10 +29,16 @@ from ilc_opt.cli import Command
 from ilc_opt.models.hummingbird import HummingbirdParams
 
 from .bench import (
+    CONSTRAINED_LAWS,
+    LIMIT_TOL,
     PaperSetup,
     StudyResult,
     commanded_rotor_speeds,
+    format_claims,
+    limit_claims,
     results_dict,
+    roll_pitch_norms,
+    rotor_slew,
     run_laws,
     saturated_samples,
     write_results,
@@ -37,14 +47,15 @@ from .bench import (
 __all__ = ["COMMAND", "CONSTRAINED", "UNCONSTRAINED", "claims", "limit_excess", "run_rotor_limits"]
 
 UNCONSTRAINED = ("gradient", "norm_optimal")
-CONSTRAINED = ("constrained_norm_optimal", "projected_gradient")
+CONSTRAINED = CONSTRAINED_LAWS
 
 
 def run_rotor_limits(
-    trials: int = 12, margin: float = 0.0, trajectory: str = "step"
+    trials: int = 12, margin: float = 0.0, trajectory: str = "step", slew: float | None = 150.0
 ) -> StudyResult:
-    """Run the four laws on ``trajectory`` with the rotor limits tightened by ``margin``."""
-    setup = replace(PaperSetup(), rotor_margin=margin)
+    """Run the four laws on ``trajectory`` with the rotor limits tightened by ``margin``
+    and the rotor slew limited to ``slew`` rad/s per sample (``None``: no limit)."""
+    setup = replace(PaperSetup(), rotor_margin=margin, rotor_slew=slew)
     return run_laws(UNCONSTRAINED + CONSTRAINED, trials, setup, (trajectory,))
 
 
@@ -59,36 +70,46 @@ def limit_excess(history, params: HummingbirdParams | None = None) -> np.ndarray
 def claims(result: StudyResult) -> dict[str, bool]:
     """What the issue expects, checked as measured (no law is tuned to pass).
 
-    ``<law>.saturates``: some trial clipped the rotors; ``<law>.within_limits``:
-    no trial's command passed a limit; ``<law>.monotone``: the total error norm
-    never grew; ``<law>.below_pid``: the last trial is below the PID alone.
+    ``<law>.saturates``: some trial clipped the rotors; the others are those of
+    :func:`~ilc_opt.studies.bench.limit_claims` (limits to 0.5 %, no clipping
+    and the slew limit from the second trial; the roll+pitch error monotone
+    and below the PID's).
     """
-    out = {}
     (traj,) = result.laws
-    pid = result.pid[traj].error_norms[0]
+    out = {}
     for law, hist in result.laws[traj].items():
         out[f"{law}.saturates"] = bool(saturated_samples(hist).max() > 0)
-        out[f"{law}.within_limits"] = bool(np.all(limit_excess(hist) <= 1e-6))
-        out[f"{law}.monotone"] = bool(np.all(np.diff(hist.error_norms) <= 0))
-        out[f"{law}.below_pid"] = bool(hist.error_norms[-1] < pid)
-    return out
+    out.update(limit_claims(result, traj))
+    order = list(result.laws[traj])
+    return dict(sorted(out.items(), key=lambda kv: order.index(kv[0].split(".")[0])))
 
 
 def report(result: StudyResult) -> str:
-    """A per-trial table of error norm, clipped samples and limit excess for each law."""
+    """A per-trial table of error norms, clipped samples, limit excess and slew per law."""
     (traj,) = result.laws
+    slew = result.setup.rotor_slew
     lines = [
-        f"Trajectory {traj}; PID alone: ‖e‖₂ = {result.pid[traj].error_norms[0]:.4f}",
-        "  per trial: ‖e‖₂ / samples clipped / commanded rotor speed past a limit (rad/s)",
+        f"Trajectory {traj}; PID alone: ‖e‖₂ = {result.pid[traj].error_norms[0]:.4f}, "
+        f"roll+pitch {roll_pitch_norms(result.pid[traj])[0]:.4f}",
+        f"rotor limits {HummingbirdParams().omega_min:.1f} ... {HummingbirdParams().omega_max:.1f}"
+        f" rad/s; rotor slew limit {slew if slew is None else f'{slew:g} rad/s per sample'}"
+        f" (constrained laws); claims to {100 * LIMIT_TOL:g} %",
+        "  per trial: ‖e‖₂ / roll+pitch / samples clipped / commanded speed past a limit"
+        " (rad/s) / largest slew (rad/s per sample)",
     ]
     for law, hist in result.laws[traj].items():
         lines.append(f"  {law}")
-        for k, (e, s, x) in enumerate(
-            zip(hist.error_norms, saturated_samples(hist), limit_excess(hist), strict=True), 1
-        ):
-            lines.append(f"    trial {k:>3}: {e:9.4f} {s:5d} {x:10.1f}")
-    verdict = claims(result)
-    lines.append("claims: " + ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in verdict.items()))
+        rows = zip(
+            hist.error_norms,
+            roll_pitch_norms(hist),
+            saturated_samples(hist),
+            limit_excess(hist),
+            rotor_slew(hist),
+            strict=True,
+        )
+        for k, (e, rp, s, x, w) in enumerate(rows, 1):
+            lines.append(f"    trial {k:>3}: {e:9.4f} {rp:9.4f} {s:5d} {x:10.1f} {w:8.1f}")
+    lines.append(format_claims(claims(result)))
     return "\n".join(lines)
 
 
@@ -100,6 +121,12 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.0,
         help="fraction of the rotor speed range kept free at each end (default 0)",
     )
+    parser.add_argument(
+        "--slew",
+        type=float,
+        default=150.0,
+        help="rotor slew limit of the constrained laws, rad/s per sample (default 150; 0: none)",
+    )
     parser.add_argument("--trajectory", choices=("sine", "step"), default="step")
     parser.add_argument("--out", type=Path, default=Path("out/rotor_limits"), help="output folder")
 
@@ -107,7 +134,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     from .figures import write_figures
 
-    result = run_rotor_limits(args.trials, args.margin, args.trajectory)
+    result = run_rotor_limits(args.trials, args.margin, args.trajectory, args.slew or None)
     print(report(result))
     args.out.mkdir(parents=True, exist_ok=True)
     doc = results_dict(result)
