@@ -58,7 +58,7 @@ class NonlinearPrediction:
         this is the simulated bench itself; on a real bench, a
         :class:`~ilc_opt.SimulatedPlant` of its model.
     max_iterations : int
-        QPs per update at most (default 30). An update that has not converged
+        QPs per update at most (default 50). An update that has not converged
         by then returns the last iterate and says so in ``info["prediction"]``
         and in a warning.
     tol : float
@@ -73,7 +73,7 @@ class NonlinearPrediction:
     time-varying one, so their sparsity (states as variables) is the same.
     """
 
-    def __init__(self, plant: Any, *, max_iterations: int = 30, tol: float = 1e-7) -> None:
+    def __init__(self, plant: Any, *, max_iterations: int = 50, tol: float = 1e-7) -> None:
         missing = [a for a in ("run", "linear_model_along") if not hasattr(plant, a)]
         if missing:
             raise ModelError(

@@ -34,6 +34,7 @@ __all__ = [
     "attitude_model",
     "mixer_matrix",
     "rotor_actuator",
+    "rotor_smoothness",
     "rotor_speed_limits",
     "rotor_speeds",
     "torques_from_rotor_speeds",
@@ -279,6 +280,29 @@ class RotorSpeed:
 
     def __repr__(self) -> str:
         return f"RotorSpeed(floor={self.floor:g} rad/s)"
+
+
+def rotor_smoothness(weight: float, params: HummingbirdParams | None = None) -> np.ndarray:
+    """A smoothness weight on the torques that penalises changes of the rotor commands.
+
+    With ``Ω² = c + T τ`` (corrected eq 14), ``‖Δ_t Ω²‖² = Δ_t τᵀ (Tᵀ T) Δ_t τ``;
+    the returned ``(3, 3)`` matrix ``weight · Tᵀ T`` is the ``smoothness`` of
+    :class:`ilc_opt.ConstrainedNormOptimalILC` that weights the sample-to-sample
+    change of the squared rotor speeds. A yaw torque moves the rotors about
+    3.4 times as much as a roll or pitch torque (``1/(4d)`` against
+    ``1/(2 l b)``), so it is weighted about 11 times as much.
+
+    Parameters
+    ----------
+    weight : float
+        Weight per ``((rad/s)²)²`` of change, non-negative.
+    params : HummingbirdParams, optional
+    """
+    params = HummingbirdParams() if params is None else params
+    if not (np.isfinite(weight) and weight >= 0):
+        raise ParameterError(f"rotor_smoothness: expected a weight >= 0, got {weight!r}")
+    T = np.linalg.inv(mixer_matrix(params))[:, 1:]
+    return float(weight) * T.T @ T
 
 
 def rotor_speed_limits(

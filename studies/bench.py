@@ -28,7 +28,13 @@ ILC look good):
   parameter), and predict the next trial with the nonlinear bench model
   (:class:`~ilc_opt.NonlinearPrediction`, ``nonlinear_prediction``); the
   model is the simulated bench itself, as it would be a model of the rig on a
-  real bench.
+  real bench. The constrained norm-optimal law also weights the change of
+  the squared rotor speeds between samples (``rotor_smoothness = 1e-13`` per
+  ((rad/s)²)², :func:`~ilc_opt.models.hummingbird.rotor_smoothness`): without
+  it the optimum keeps the slew limit but zig-zags at it (the yaw torque, that
+  moves the rotors most and the yaw least, alternates from sample to sample);
+  ``ilc-opt rotor-limits --smoothness 0`` prints the direction reversals of
+  the commanded rotor speeds and the error without it.
 
 Trial 1 runs with zero ILC input, so it *is* the PID baseline.
 """
@@ -60,6 +66,7 @@ from ilc_opt.models.hummingbird import (
     HummingbirdParams,
     attitude_model,
     rotor_actuator,
+    rotor_smoothness,
     rotor_speed_limits,
     rotor_speeds,
 )
@@ -94,6 +101,7 @@ class PaperSetup:
     p_type_fraction: float = 0.5
     rotor_margin: float = 0.0
     rotor_slew: float | None = 150.0
+    rotor_smoothness: float = 1e-13
     nonlinear_prediction: bool = True
 
     @property
@@ -162,7 +170,12 @@ def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
         ),
         "norm_optimal": lambda: NormOptimalILC(model, setup.Q, setup.R),
         "constrained_norm_optimal": lambda: ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, constraints=[rotors], **nonlinear
+            model,
+            setup.Q,
+            setup.R,
+            constraints=[rotors],
+            smoothness=rotor_smoothness(setup.rotor_smoothness) if setup.rotor_smoothness else None,
+            **nonlinear,
         ),
         "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors], **nonlinear),
         "custom": lambda: _custom_law(setup, model),
@@ -245,8 +258,21 @@ def rotor_slew(history: History) -> np.ndarray:
 #: Relative tolerance of the limit claims: commanded speeds within
 #: ``[Ω_min, Ω_max]`` and slews within the slew limit, to 0.5 %.
 LIMIT_TOL = 0.005
+#: Relative tolerance of the ``monotone`` claim of :func:`limit_claims`: once
+#: converged, the constrained law's error moves by about 1e-8 relative from trial
+#: to trial (the sequential QPs stop at a tolerance of 1e-7 of each bound's band).
+MONOTONE_RTOL = 1e-6
 #: The laws that bound the rotor speeds.
 CONSTRAINED_LAWS = ("constrained_norm_optimal", "projected_gradient")
+
+
+def rotor_reversals(history: History, threshold: float = 7.5) -> np.ndarray:
+    """Per trial, how often a commanded rotor speed turns round: ``ΔΩ(t) ΔΩ(t+1) < 0`` with
+    both changes above ``threshold`` rad/s (5 % of the 150 rad/s slew limit), summed
+    over the rotors. A command that zig-zags from sample to sample turns at every one."""
+    d = np.diff(commanded_rotor_speeds(history), axis=2)
+    a, b = d[:, :, :-1], d[:, :, 1:]
+    return np.sum((a * b < 0) & (np.abs(a) > threshold) & (np.abs(b) > threshold), axis=(1, 2))
 
 
 def roll_pitch_norms(history: History) -> np.ndarray:
@@ -264,9 +290,9 @@ def limit_claims(
     ``no_clipping``, no sample where the rotors changed the command;
     ``slew_kept``, every ``|Ωi(t+1) − Ωi(t)|`` within the setup's slew limit to
     :data:`LIMIT_TOL` (trivially true without one). Over all trials:
-    ``monotone``, the error norm of all channels (the cost the norm-optimal
-    laws lower, ``Q`` being a scalar) never grew; ``below_pid``, the last
-    trial's roll+pitch error norm is below the PID alone's.
+    ``monotone``, the error norm of all channels never grew by more than
+    :data:`MONOTONE_RTOL` (relative); ``below_pid``, the last trial's
+    roll+pitch error norm is below the PID alone's.
     :func:`limit_summary` prints how much the roll+pitch norm alone grew.
     """
     params = HummingbirdParams()
@@ -292,7 +318,8 @@ def limit_claims(
             or slew.size == 0
             or slew.max() <= setup.rotor_slew * (1 + LIMIT_TOL)
         )
-        out[f"{law}.monotone"] = bool(np.all(np.diff(hist.error_norms) <= 0))
+        e = hist.error_norms
+        out[f"{law}.monotone"] = bool(np.all(np.diff(e) <= MONOTONE_RTOL * e[:-1]))
         out[f"{law}.below_pid"] = bool(rp[-1] < pid)
     return out
 
@@ -303,7 +330,8 @@ def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> 
     lines = [
         f"{trajectory}: rotor commands from trial 2 (limits {HummingbirdParams().omega_min:.1f}"
         f" ... {HummingbirdParams().omega_max:.1f} rad/s, slew limit "
-        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}):"
+        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}; claims: limits and "
+        f"slew to {100 * LIMIT_TOL:g} %, monotone to {MONOTONE_RTOL:g} relative):"
     ]
     for law in laws:
         hist = result.laws[trajectory].get(law)
@@ -313,7 +341,8 @@ def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> 
         rp = roll_pitch_norms(hist)
         lines.append(
             f"  {law:<26} Ω {w.min():7.2f} ... {w.max():7.2f} rad/s, largest slew "
-            f"{rotor_slew(hist)[1:].max():7.2f}, clipped samples "
+            f"{rotor_slew(hist)[1:].max():7.2f}, direction reversals (last trial) "
+            f"{int(rotor_reversals(hist)[-1])}, clipped samples "
             f"{int(saturated_samples(hist)[1:].sum())}; roll+pitch ‖e‖ {rp[0]:.4f} → "
             f"{rp[-1]:.4f} rad, largest growth between trials {max(np.diff(rp).max(), 0):.1e}"
         )
@@ -423,6 +452,7 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
                 "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
                 "rotor_slew_max": rotor_slew(hist).tolist(),
+                "rotor_reversals": rotor_reversals(hist).tolist(),
                 "saturated_samples": saturated_samples(hist).tolist(),
             }
         entry["claims"] = check_claims(result, traj, laws_for_claims)

@@ -26,7 +26,7 @@ In code this is a few lines of CasADi, handed to
 
 ``e`` is the *predicted* next error: the law adds the model's states over the
 trial as variables, so the cost can be any expression of ``e``, ``u`` and
-``u_prev``. This one is quadratic, so every trial is one sparse QP (OSQP).
+``u_prev``. This one is quadratic, so every trial is one sparse QP (PIQP).
 
 :func:`run` runs both laws, same ``Q = diag(w)`` and ``R = ρ I``, for a few
 trials on the sinusoid; ``ilc-opt custom-cost`` prints the per-channel error

@@ -31,6 +31,7 @@ from ilc_opt.models.hummingbird import HummingbirdParams
 from .bench import (
     CONSTRAINED_LAWS,
     LIMIT_TOL,
+    MONOTONE_RTOL,
     PaperSetup,
     StudyResult,
     commanded_rotor_speeds,
@@ -38,6 +39,7 @@ from .bench import (
     limit_claims,
     results_dict,
     roll_pitch_norms,
+    rotor_reversals,
     rotor_slew,
     run_laws,
     saturated_samples,
@@ -51,11 +53,16 @@ CONSTRAINED = CONSTRAINED_LAWS
 
 
 def run_rotor_limits(
-    trials: int = 12, margin: float = 0.0, trajectory: str = "step", slew: float | None = 150.0
+    trials: int = 12,
+    margin: float = 0.0,
+    trajectory: str = "step",
+    slew: float | None = 150.0,
+    smoothness: float = 1e-13,
 ) -> StudyResult:
-    """Run the four laws on ``trajectory`` with the rotor limits tightened by ``margin``
-    and the rotor slew limited to ``slew`` rad/s per sample (``None``: no limit)."""
-    setup = replace(PaperSetup(), rotor_margin=margin, rotor_slew=slew)
+    """Run the four laws on ``trajectory`` with the rotor limits tightened by ``margin``,
+    the rotor slew limited to ``slew`` rad/s per sample (``None``: no limit) and the
+    constrained norm-optimal law's rotor ``smoothness`` weight."""
+    setup = replace(PaperSetup(), rotor_margin=margin, rotor_slew=slew, rotor_smoothness=smoothness)
     return run_laws(UNCONSTRAINED + CONSTRAINED, trials, setup, (trajectory,))
 
 
@@ -93,9 +100,10 @@ def report(result: StudyResult) -> str:
         f"roll+pitch {roll_pitch_norms(result.pid[traj])[0]:.4f}",
         f"rotor limits {HummingbirdParams().omega_min:.1f} ... {HummingbirdParams().omega_max:.1f}"
         f" rad/s; rotor slew limit {slew if slew is None else f'{slew:g} rad/s per sample'}"
-        f" (constrained laws); claims to {100 * LIMIT_TOL:g} %",
+        f" (constrained laws); limit claims to {100 * LIMIT_TOL:g} %, monotone to "
+        f"{MONOTONE_RTOL:g} (relative)",
         "  per trial: ‖e‖₂ / roll+pitch / samples clipped / commanded speed past a limit"
-        " (rad/s) / largest slew (rad/s per sample)",
+        " (rad/s) / largest slew (rad/s per sample) / direction reversals of the rotor commands",
     ]
     for law, hist in result.laws[traj].items():
         lines.append(f"  {law}")
@@ -105,10 +113,11 @@ def report(result: StudyResult) -> str:
             saturated_samples(hist),
             limit_excess(hist),
             rotor_slew(hist),
+            rotor_reversals(hist),
             strict=True,
         )
-        for k, (e, rp, s, x, w) in enumerate(rows, 1):
-            lines.append(f"    trial {k:>3}: {e:9.4f} {rp:9.4f} {s:5d} {x:10.1f} {w:8.1f}")
+        for k, (e, rp, s, x, w, n) in enumerate(rows, 1):
+            lines.append(f"    trial {k:>3}: {e:9.4f} {rp:9.4f} {s:5d} {x:10.1f} {w:8.1f} {n:5d}")
     lines.append(format_claims(claims(result)))
     return "\n".join(lines)
 
@@ -127,6 +136,12 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
         default=150.0,
         help="rotor slew limit of the constrained laws, rad/s per sample (default 150; 0: none)",
     )
+    parser.add_argument(
+        "--smoothness",
+        type=float,
+        default=1e-13,
+        help="weight on the change of the squared rotor speeds (default 1e-13; 0: none)",
+    )
     parser.add_argument("--trajectory", choices=("sine", "step"), default="step")
     parser.add_argument("--out", type=Path, default=Path("out/rotor_limits"), help="output folder")
 
@@ -134,7 +149,9 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     from .figures import write_figures
 
-    result = run_rotor_limits(args.trials, args.margin, args.trajectory, args.slew or None)
+    result = run_rotor_limits(
+        args.trials, args.margin, args.trajectory, args.slew or None, args.smoothness
+    )
     print(report(result))
     args.out.mkdir(parents=True, exist_ok=True)
     doc = results_dict(result)

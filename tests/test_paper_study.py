@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,7 +21,12 @@ from ilc_opt.studies.paper import (
 
 @pytest.fixture(scope="module")
 def study():
-    return run_study(trials=16)
+    """16 trials of the paper's laws. The constrained row predicts with the hover model
+    and no slew limit here (one QP per trial); its sequential QPs on the nonlinear bench
+    are tested in test_nonlinear_limits and by the CLI test below."""
+    return run_study(
+        trials=16, setup=replace(PaperSetup(), nonlinear_prediction=False, rotor_slew=None)
+    )
 
 
 def test_bench_matches_section_iv():
@@ -82,11 +88,15 @@ def test_results_json_layout(study):
 
 def test_cli_writes_results_and_figures(tmp_path, capsys):
     out = tmp_path / "paper"
-    assert main(["paper", "--out", str(out), "--trials", "3"]) == 0
+    assert main(["paper", "--out", str(out), "--trials", "2"]) == 0
     printed = capsys.readouterr().out
     assert "Trajectory sine" in printed and "Trajectory step" in printed
+    assert "constrained_norm_optimal.within_limits=yes" in printed
     doc = json.loads((out / "results.json").read_text())
-    assert len(doc["trajectories"]["sine"]["laws"]["gradient"]["error_norms"]["phi"]) == 3
+    assert doc["rotor_slew_limit"] == 150.0
+    entry = doc["trajectories"]["step"]["laws"]["constrained_norm_optimal"]
+    assert len(entry["rotor_slew_max"]) == 2 and entry["rotor_slew_max"][1] <= 150.0 * 1.005
+    assert len(doc["trajectories"]["sine"]["laws"]["gradient"]["error_norms"]["phi"]) == 2
     for name in ("convergence_sine.png", "tracking_step_gradient.png", "inputs_sine_gradient.png"):
         assert (out / name).stat().st_size > 1000
 

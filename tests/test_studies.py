@@ -22,8 +22,13 @@ def test_compare_writes_every_law_in_the_paper_schema(tmp_path, capsys):
     assert set(laws) == set(LAW_NAMES)
     for entry in laws.values():
         assert set(entry["error_norms"]) == {"phi", "theta", "psi"}
-        for key in ("rotor_speed_max", "rotor_speed_min", "saturated_samples"):
+        for key in ("rotor_speed_max", "rotor_speed_min", "rotor_slew_max", "saturated_samples"):
             assert len(entry[key]) == 2
+    assert doc["rotor_slew_limit"] == 150.0
+    assert set(doc["trajectories"]["sine"]["limit_claims"]) >= {
+        "constrained_norm_optimal.within_limits",
+        "projected_gradient.slew_kept",
+    }
     assert (out / "convergence_sine.png").stat().st_size > 1000
 
 
@@ -35,7 +40,7 @@ def test_compare_refuses_unknown_laws(capsys):
 
 @pytest.fixture(scope="module")
 def rotor_study():
-    return run_rotor_limits(trials=5)
+    return run_rotor_limits(trials=3)
 
 
 def test_limit_excess_matches_the_mixer(rotor_study):
@@ -49,22 +54,25 @@ def test_limit_excess_matches_the_mixer(rotor_study):
 
 
 def test_rotor_limits_study_as_measured(rotor_study):
-    """What the study reports on the paper's step (see the issue note): aggressive
-    unconstrained norm-optimal learning saturates the rotors and ends above the PID
-    alone, the rotor-limited QP law ends well below it, and the limit excess of its
-    commands stays far below the unconstrained law's."""
+    """What the study reports on the paper's step (issue 9): aggressive unconstrained
+    norm-optimal learning saturates the rotors and ends above the PID alone; the
+    constrained laws (nonlinear prediction, 150 rad/s slew limit) keep every commanded
+    rotor speed within the limits from trial 2, never clip, keep the slew limit and
+    learn monotonically below the PID."""
     c = claims(rotor_study)
     laws = rotor_study.laws["step"]
     pid = rotor_study.pid["step"].error_norms[0]
     assert c["norm_optimal.saturates"] and not c["norm_optimal.below_pid"]
-    assert c["constrained_norm_optimal.below_pid"]
+    for law in ("constrained_norm_optimal", "projected_gradient"):
+        for claim in ("within_limits", "no_clipping", "slew_kept", "monotone", "below_pid"):
+            assert c[f"{law}.{claim}"], (law, claim)
     assert laws["constrained_norm_optimal"].error_norms[-1] < pid / 3
-    free, bounded = (limit_excess(laws[k]) for k in ("norm_optimal", "constrained_norm_optimal"))
-    assert np.all(bounded[1:] < free[1:] / 5)
-    assert (
-        saturated_samples(laws["constrained_norm_optimal"]).sum()
-        < saturated_samples(laws["norm_optimal"]).sum()
-    )
+    # independently of the claims' code: the commanded speeds from the logged torques
+    p = HummingbirdParams()
+    w = np.stack([rotor_speeds(u, p) for u in laws["constrained_norm_optimal"].signals["u_total"]])
+    assert w[1:].min() >= p.omega_min * (1 - 1e-6) and w[1:].max() <= p.omega_max
+    assert np.abs(np.diff(w[1:], axis=2)).max() <= 150.0 * (1 + 1e-5)
+    assert saturated_samples(laws["constrained_norm_optimal"]).sum() == 0
     # gradient steps are small on this step: no rotor reaches a limit, so the
     # projection never acts and projected gradient equals gradient
     assert c["gradient.within_limits"] and c["gradient.monotone"]

@@ -1,4 +1,4 @@
-"""ILC with a user-written cost and constraints: a sparse QP (OSQP) or an NLP (IPOPT) per trial."""
+"""ILC with a user-written cost and constraints: a sparse QP (PIQP) or an NLP (IPOPT) per trial."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import scipy.sparse as sp
 from .._checks import positive_int
 from ..errors import InfeasibleError, ModelError, SolverError
 from ..linear import LinearModel
-from ..qp import QPResult, solve_qp
-from ._qp import OSQP_DEFAULTS
+from ..qp import DEFAULT_SOLVER, QPResult, solve_qp
+from ..qp import solver_settings as checked_settings
 from .base import LiftedLaw, UpdateResult, timed
 
 __all__ = ["CustomCostILC"]
@@ -136,7 +136,7 @@ class CustomCostILC(LiftedLaw):
     constraint Jacobian come from one compiled CasADi function, evaluated at
     ``x = 0`` and this trial's ``e_k``, ``u_k``; equality rows
     (``lbg = ubg``) go to the solver as ``A x = b`` and the finite sides of
-    the others as ``G x ≤ h``, solved by :func:`~ilc_opt.qp.solve_qp` (OSQP by
+    the others as ``G x ≤ h``, solved by :func:`~ilc_opt.qp.solve_qp` (PIQP by
     default). Otherwise IPOPT solves the NLP (``casadi.nlpsol``). Both are
     warm-started from the previous trial's solution (its input change applied
     again, and its states). A quadratic cost must be convex for the QP
@@ -161,11 +161,11 @@ class CustomCostILC(LiftedLaw):
         ``constraints(e, u, u_prev)`` returning a list (or tuple) of CasADi
         comparisons.
     solver : str
-        The qpsolvers backend for the QP path; ``"osqp"`` (a dependency) by
+        The qpsolvers backend for the QP path; ``"piqp"`` (a dependency) by
         default.
     solver_settings : dict, optional
-        Keyword arguments of the QP solver; for OSQP they update
-        :data:`~ilc_opt.laws._qp.OSQP_DEFAULTS`.
+        Keyword arguments of the QP solver, checked against the backend's
+        (:func:`~ilc_opt.qp.solver_settings`).
     nlp_options : dict, optional
         Options of ``casadi.nlpsol`` for the NLP path (e.g. ``{"ipopt.tol":
         1e-10}``); they update :data:`NLP_DEFAULTS`.
@@ -190,7 +190,7 @@ class CustomCostILC(LiftedLaw):
         cost: Callback,
         constraints: Callback | None = None,
         *,
-        solver: str = "osqp",
+        solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
         nlp_options: dict[str, Any] | None = None,
     ) -> None:
@@ -205,9 +205,8 @@ class CustomCostILC(LiftedLaw):
                 f"{type(constraints).__name__}"
             )
         self.cost, self.constraints = cost, constraints
+        self.solver_settings = checked_settings(solver, solver_settings)
         self.solver = solver
-        defaults = OSQP_DEFAULTS if solver == "osqp" else {}
-        self.solver_settings = {**defaults, **(solver_settings or {})}
         self.nlp_options = {**NLP_DEFAULTS, **(nlp_options or {})}
         self._problems: dict[int, _Problem] = {}
         self._warm: dict[int, tuple[np.ndarray, np.ndarray]] = {}
