@@ -226,8 +226,9 @@ PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
 #: Clarabel settings used unless the user passes ``solver_settings``: at its
 #: defaults (gaps of 1e-8) Clarabel returned costs up to 3e-5 (relative) above
-#: the optimum on ``ilc-opt bench-qp``'s battery while reporting "Solved".
-CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+#: the optimum on ``ilc-opt bench-qp``'s battery while reporting "Solved"; at
+#: 1e-10 one case was still 1.2e-6 off, at 1e-11 none.
+CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
 
 #: Settings renamed in osqp 1.0, refused with the new name.
 _OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
