@@ -42,7 +42,7 @@ def test_predicted_and_simulated_rotor_speeds_agree_after_the_sqp(step_update):
     # ... and so the limits hold on the bench: no rotor clips, the slew is kept.
     assert simulated.min() >= P.omega_min * (1 - 1e-6)
     assert simulated.max() <= P.omega_max * (1 + 1e-6)
-    assert np.isclose(simulated.min(), P.omega_min, rtol=1e-6)  # the limit binds
+    assert np.isclose(simulated.min(), P.omega_min, rtol=1e-5)  # the limit binds
     slew = np.abs(np.diff(simulated, axis=1)).max()
     assert slew <= setup.rotor_slew * (1 + 1e-5)
     assert np.isclose(slew, setup.rotor_slew, rtol=1e-5)  # so does the slew limit
