@@ -34,7 +34,10 @@ ILC look good):
   it the optimum keeps the slew limit but zig-zags at it (the yaw torque, that
   moves the rotors most and the yaw least, alternates from sample to sample);
   ``ilc-opt rotor-limits --smoothness 0`` prints the direction reversals of
-  the commanded rotor speeds and the error without it.
+  the commanded rotor speeds and the error without it. The weight is on the
+  next input itself, not on its change, so it also biases where learning
+  converges: on the sinusoid, where no limit binds, the constrained law ends
+  above unconstrained norm-optimal ILC (both rows of ``ilc-opt paper``).
 
 Trial 1 runs with zero ILC input, so it *is* the PID baseline.
 """
