@@ -64,6 +64,8 @@ _EXPORTS = {
     # .model
     "Model": "model",
     "Trajectory": "model",
+    # .prediction
+    "NonlinearPrediction": "prediction",
     # .plant
     "LinearPlant": "plant",
     "Plant": "plant",

@@ -60,32 +60,65 @@ def shifted_output(model: LinearModel, N: int | None = None) -> tuple[np.ndarray
         Shapes ``(N, p, n)`` and ``(N, p, m)`` (read-only broadcast views for a
         constant model), or ``(p, n)``, ``(p, m)`` when ``N`` is ``None``.
     """
+    if not model.is_time_varying:
+        Cn, C0, D0 = next_state_output(model)
+        Ct, Dt = Cn @ model.A + C0, Cn @ model.B + D0
+        if N is None:
+            return Ct, Dt
+        return tuple(np.broadcast_to(M, (N, *M.shape)) for M in (Ct, Dt))
+    Cn, C0, D0 = next_state_output(model, N)
+    A, B = model.matrices(N)[:2]
+    Ct = np.einsum("kqn,knj->kqj", Cn, A) + C0
+    Dt = np.einsum("kqn,knm->kqm", Cn, B) + D0
+    return Ct, Dt
+
+
+def next_state_output(
+    model: LinearModel, N: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The shifted output split by the state it reads: ``(Cn, C0, D0)`` with
+
+    ``y_i(r_i + k) = Cn_k[i] x(k+1)`` for the outputs with ``r_i ≥ 1`` (their rows of
+    ``C0``, ``D0`` are zero) and ``y_i(k) = C0_k[i] x(k) + D0_k[i] u(k)`` for those with
+    ``r_i = 0`` (their rows of ``Cn`` are zero); ``Cn_k[i] = C_(k+r_i)[i] A_(k+r_i-1)
+    ... A_(k+1)``. :func:`shifted_output` is ``(Cn_k A_k + C0_k, Cn_k B_k + D0_k)``; the
+    sparse QP reads this form, whose rows for ``r_i ≥ 1`` touch one state sample only.
+
+    Parameters
+    ----------
+    model : LinearModel
+        A discrete model.
+    N : int, optional
+        Samples per trial; ``None`` for a constant model (then ``(p, n)``, ``(p, n)``,
+        ``(p, m)`` matrices), else arrays ``(N, p, ·)``.
+    """
     degrees = model.relative_degrees
     n, m, p = model.n_states, model.n_inputs, model.n_outputs
     if not model.is_time_varying:
-        A, B, C, D = model.A, model.B, model.C, model.D
-        Ct, Dt = np.empty((p, n)), np.empty((p, m))
+        A, C, D = model.A, model.C, model.D
+        Cn, C0, D0 = np.zeros((p, n)), np.zeros((p, n)), np.zeros((p, m))
         for i, r in enumerate(degrees):
-            row = C[i] @ np.linalg.matrix_power(A, r - 1) if r else C[i]
-            Ct[i], Dt[i] = (row @ A, row @ B) if r else (C[i], D[i])
+            if r:
+                Cn[i] = C[i] @ np.linalg.matrix_power(A, r - 1)
+            else:
+                C0[i], D0[i] = C[i], D[i]
         if N is None:
-            return Ct, Dt
-        return np.broadcast_to(Ct, (N, p, n)), np.broadcast_to(Dt, (N, p, m))
+            return Cn, C0, D0
+        return tuple(np.broadcast_to(M, (N, *M.shape)) for M in (Cn, C0, D0))
     if N is None:
         raise DimensionError("shifted_output: a time-varying model needs the trial length N")
-    A, B, C, D = model.matrices(_horizon(model, N))
-    Ct, Dt = np.empty((N, p, n)), np.empty((N, p, m))
+    A, _, C, D = model.matrices(_horizon(model, N))
+    Cn, C0, D0 = np.zeros((N, p, n)), np.zeros((N, p, n)), np.zeros((N, p, m))
     for r in set(degrees):
         rows = [i for i, ri in enumerate(degrees) if ri == r]
         if r == 0:
-            Ct[:, rows], Dt[:, rows] = C[:N, rows], D[:N, rows]
+            C0[:, rows], D0[:, rows] = C[:N, rows], D[:N, rows]
             continue
         P = C[r : r + N][:, rows]  # C_(k+r), then times A_(k+r-1) ... A_(k+1)
         for s in range(r - 1, 0, -1):
             P = np.einsum("kqn,knj->kqj", P, A[s : s + N])
-        Ct[:, rows] = np.einsum("kqn,knj->kqj", P, A[:N])
-        Dt[:, rows] = np.einsum("kqn,knm->kqm", P, B[:N])
-    return Ct, Dt
+        Cn[:, rows] = P
+    return Cn, C0, D0
 
 
 def _per_sample(M: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -233,6 +233,31 @@ def bounded_real(op: LiftedOperator, gamma: float) -> bool:
     return True
 
 
+def estimate_norm(op: LiftedOperator, steps: int = 60) -> float:
+    """``σ̄(G)`` estimated by Lanczos run to convergence (or ``steps``): no certificate.
+
+    For scales that need a good value rather than a bound (e.g. the proximal
+    weight of the sequential QPs); a dense SVD for small lifted sizes.
+
+    Parameters
+    ----------
+    op : LiftedOperator
+        The lifted operator of one trial length.
+    steps : int
+        The most Lanczos steps.
+    """
+    from .lifted import lifted_matrix
+
+    if max(op.shape) <= DENSE_NORM_MAX:
+        return float(np.linalg.norm(lifted_matrix(op.model, op.N), 2))
+    guess = op._circulant_bound()[1] if not op.model.is_time_varying else None
+    lan = _Lanczos(op, int(min(steps, min(op.shape))), guess)
+    while True:
+        lan.step()
+        if lan.converged:
+            return lan.sigma
+
+
 def certified_norm(op: LiftedOperator) -> NormBound:
     """``σ̄(G)`` of ``op`` certified from both sides (module docstring).
 

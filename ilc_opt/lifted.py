@@ -233,6 +233,7 @@ class LiftedOperator:
         self.relative_degrees = model.relative_degrees
         self._norm: float | None = None  # a value set here is used as given
         self._bound: _norm.NormBound | None = None
+        self._estimate: float | None = None
         if method not in ("auto", "sweep", "fft"):
             raise ParameterError(f"method: expected 'auto', 'sweep' or 'fft', got {method!r}")
         if method == "fft" and model.is_time_varying:
@@ -345,6 +346,16 @@ class LiftedOperator:
             self._bound = _norm.certified_norm(self)
             self._norm = self._bound.value
         return self._bound
+
+    def norm_estimate(self) -> float:
+        """``σ̄(G)`` estimated to Lanczos convergence, without a certificate (cached).
+
+        For scales, not for guarantees: a step size that must keep the law
+        monotone uses :meth:`norm` (:func:`ilc_opt._norm.estimate_norm`).
+        """
+        if self._estimate is None:
+            self._estimate = _norm.estimate_norm(self)
+        return self._estimate
 
     def norm(self) -> float:
         """The certified ``σ̄(G)`` the laws use: never below the true one, at most 10 % above.

@@ -22,7 +22,22 @@ ILC look good):
   ``Q = 100``, ``R = 1e-4`` (rad and N·m); P-type with half the deadbeat gain
   on the first Markov parameter, ``L = 0.5 h₁⁻¹``;
 - the constrained laws bound the commanded rotor speeds to the Hummingbird's
-  limits (no margin unless ``rotor_margin`` says so).
+  limits (no margin unless ``rotor_margin`` says so) and their slew to
+  ``rotor_slew = 150`` rad/s per 0.02 s sample (a motor that goes from
+  hover to full speed in about 0.06 s; not a measured AscTec figure, a study
+  parameter), and predict the next trial with the nonlinear bench model
+  (:class:`~ilc_opt.NonlinearPrediction`, ``nonlinear_prediction``); the
+  model is the simulated bench itself, as it would be a model of the rig on a
+  real bench. The constrained norm-optimal law also weights the change of
+  the squared rotor speeds between samples (``rotor_smoothness = 1e-13`` per
+  ((rad/s)²)², :func:`~ilc_opt.models.hummingbird.rotor_smoothness`): without
+  it the optimum keeps the slew limit but zig-zags at it (the yaw torque, that
+  moves the rotors most and the yaw least, alternates from sample to sample);
+  ``ilc-opt rotor-limits --smoothness 0`` prints the direction reversals of
+  the commanded rotor speeds and the error without it. The weight is on the
+  next input itself, not on its change, so it also biases where learning
+  converges: on the sinusoid, where no limit binds, the constrained law ends
+  above unconstrained norm-optimal ILC (both rows of ``ilc-opt paper``).
 
 Trial 1 runs with zero ILC input, so it *is* the PID baseline.
 """
@@ -40,6 +55,7 @@ from ilc_opt import (
     ConstrainedNormOptimalILC,
     GradientILC,
     History,
+    NonlinearPrediction,
     NormOptimalILC,
     OptimalGainGradientILC,
     ParameterError,
@@ -53,6 +69,7 @@ from ilc_opt.models.hummingbird import (
     HummingbirdParams,
     attitude_model,
     rotor_actuator,
+    rotor_smoothness,
     rotor_speed_limits,
     rotor_speeds,
 )
@@ -86,6 +103,9 @@ class PaperSetup:
     R: float = 1e-4
     p_type_fraction: float = 0.5
     rotor_margin: float = 0.0
+    rotor_slew: float | None = 150.0
+    rotor_smoothness: float = 1e-13
+    nonlinear_prediction: bool = True
 
     @property
     def N(self) -> int:
@@ -116,21 +136,35 @@ class PaperSetup:
         )
 
 
-def bench(setup: PaperSetup, reference: np.ndarray) -> SimulatedPlant:
-    """The simulated bench: nonlinear model, PID, rotor limits clipped, ILC as feedforward."""
+def bench(setup: PaperSetup, reference: np.ndarray, *, clip: bool = True) -> SimulatedPlant:
+    """The simulated bench: nonlinear model, PID, rotor limits clipped, ILC as feedforward.
+
+    ``clip=False`` gives the same bench with rotors that follow any command:
+    the model the constrained laws predict with. Where the commands stay
+    within the limits (what those laws aim at) its trials are the bench's;
+    outside, its linearisation still says how the command moves the rotors,
+    where a clipped rotor's would say "not at all" and mislead the next
+    sequential QP.
+    """
     params = HummingbirdParams()
     return SimulatedPlant(
         attitude_model(params),
         setup.pid(params),
         reference,
-        actuator=rotor_actuator(params, clip=True),
+        actuator=rotor_actuator(params, clip=clip),
     )
 
 
 def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
     """The law ``name`` (a key of :data:`LAW_NAMES`) for ``plant``, with the setup's values."""
     model = plant.linear_model()
-    rotors = rotor_speed_limits(plant.linear_model(output="u_total"), margin=setup.rotor_margin)
+    rotors = rotor_speed_limits(
+        plant.linear_model(output="u_total"), margin=setup.rotor_margin, slew=setup.rotor_slew
+    )
+    nonlinear = {}
+    if setup.nonlinear_prediction:
+        predictor = bench(setup, plant.reference, clip=False)
+        nonlinear["prediction"] = NonlinearPrediction(predictor)
     factories: dict[str, Callable[[], object]] = {
         "gradient": lambda: GradientILC(model),
         "optimal_gain": lambda: OptimalGainGradientILC(model, setup.w),
@@ -139,9 +173,14 @@ def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
         ),
         "norm_optimal": lambda: NormOptimalILC(model, setup.Q, setup.R),
         "constrained_norm_optimal": lambda: ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, constraints=[rotors]
+            model,
+            setup.Q,
+            setup.R,
+            constraints=[rotors],
+            smoothness=rotor_smoothness(setup.rotor_smoothness) if setup.rotor_smoothness else None,
+            **nonlinear,
         ),
-        "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors]),
+        "projected_gradient": lambda: ProjectedGradientILC(model, None, [rotors], **nonlinear),
         "custom": lambda: _custom_law(setup, model),
     }
     if name not in factories:
@@ -211,6 +250,111 @@ def commanded_rotor_speeds(history: History) -> np.ndarray:
     """Rotor speeds the total torque command asks for, ``(trials, 4, N)`` (before clipping;
     a demand for reverse thrust is negative, see ``rotor_speeds``)."""
     return np.stack([rotor_speeds(u) for u in history.signals["u_total"]])
+
+
+def rotor_slew(history: History) -> np.ndarray:
+    """Per trial, the largest ``|Ωi(t+1) − Ωi(t)|`` of the commanded rotor speeds, rad/s."""
+    w = commanded_rotor_speeds(history)
+    return np.abs(np.diff(w, axis=2)).max(axis=(1, 2))
+
+
+#: Relative tolerance of the limit claims: commanded speeds within
+#: ``[Ω_min, Ω_max]`` and slews within the slew limit, to 0.5 %.
+LIMIT_TOL = 0.005
+#: Relative tolerance of the ``monotone`` claim of :func:`limit_claims`: once
+#: converged, the constrained law's error moves by about 1e-8 relative from trial
+#: to trial (the sequential QPs stop at a tolerance of 1e-7 of each bound's band).
+MONOTONE_RTOL = 1e-6
+#: The laws that bound the rotor speeds.
+CONSTRAINED_LAWS = ("constrained_norm_optimal", "projected_gradient")
+
+
+def rotor_reversals(history: History, threshold: float = 7.5) -> np.ndarray:
+    """Per trial, how often a commanded rotor speed turns round: ``ΔΩ(t) ΔΩ(t+1) < 0`` with
+    both changes above ``threshold`` rad/s (5 % of the 150 rad/s slew limit), summed
+    over the rotors. A command that zig-zags from sample to sample turns at every one."""
+    d = np.diff(commanded_rotor_speeds(history), axis=2)
+    a, b = d[:, :, :-1], d[:, :, 1:]
+    return np.sum((a * b < 0) & (np.abs(a) > threshold) & (np.abs(b) > threshold), axis=(1, 2))
+
+
+def roll_pitch_norms(history: History) -> np.ndarray:
+    """Per trial, the 2-norm of the roll and pitch errors together (rad)."""
+    return np.hypot(history.channel_error_norms[:, 0], history.channel_error_norms[:, 1])
+
+
+def limit_claims(
+    result: StudyResult, trajectory: str, laws: Sequence[str] | None = None
+) -> dict[str, bool]:
+    """The rotor-limit claims for each law, as measured on the nonlinear bench.
+
+    From the second trial on (the first runs the PID alone): ``within_limits``,
+    every commanded rotor speed in ``[Ω_min, Ω_max]`` to :data:`LIMIT_TOL`;
+    ``no_clipping``, no sample where the rotors changed the command;
+    ``slew_kept``, every ``|Ωi(t+1) − Ωi(t)|`` within the setup's slew limit to
+    :data:`LIMIT_TOL` (trivially true without one). Over all trials:
+    ``monotone``, the error norm of all channels never grew by more than
+    :data:`MONOTONE_RTOL` (relative); ``below_pid``, the last trial's
+    roll+pitch error norm is below the PID alone's.
+    :func:`limit_summary` prints how much the roll+pitch norm alone grew.
+    """
+    params = HummingbirdParams()
+    setup = result.setup
+    pid = float(roll_pitch_norms(result.pid[trajectory])[0])
+    out = {}
+    for law, hist in result.laws[trajectory].items():
+        if laws is not None and law not in laws:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        slew = rotor_slew(hist)[1:]
+        out[f"{law}.within_limits"] = bool(
+            w.size == 0
+            or (
+                w.min() >= params.omega_min * (1 - LIMIT_TOL)
+                and w.max() <= params.omega_max * (1 + LIMIT_TOL)
+            )
+        )
+        out[f"{law}.no_clipping"] = bool(np.all(saturated_samples(hist)[1:] == 0))
+        out[f"{law}.slew_kept"] = bool(
+            setup.rotor_slew is None
+            or slew.size == 0
+            or slew.max() <= setup.rotor_slew * (1 + LIMIT_TOL)
+        )
+        e = hist.error_norms
+        out[f"{law}.monotone"] = bool(np.all(np.diff(e) <= MONOTONE_RTOL * e[:-1]))
+        out[f"{law}.below_pid"] = bool(rp[-1] < pid)
+    return out
+
+
+def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> list[str]:
+    """Lines with each law's commanded rotor speeds, slew and clipping from trial 2."""
+    slew = result.setup.rotor_slew
+    lines = [
+        f"{trajectory}: rotor commands from trial 2 (limits {HummingbirdParams().omega_min:.1f}"
+        f" ... {HummingbirdParams().omega_max:.1f} rad/s, slew limit "
+        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}; claims: limits and "
+        f"slew to {100 * LIMIT_TOL:g} %, monotone to {MONOTONE_RTOL:g} relative):"
+    ]
+    for law in laws:
+        hist = result.laws[trajectory].get(law)
+        if hist is None or hist.trials < 2:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        lines.append(
+            f"  {law:<26} Ω {w.min():7.2f} ... {w.max():7.2f} rad/s, largest slew "
+            f"{rotor_slew(hist)[1:].max():7.2f}, direction reversals (last trial) "
+            f"{int(rotor_reversals(hist)[-1])}, clipped samples "
+            f"{int(saturated_samples(hist)[1:].sum())}; roll+pitch ‖e‖ {rp[0]:.4f} → "
+            f"{rp[-1]:.4f} rad, largest growth between trials {max(np.diff(rp).max(), 0):.1e}"
+        )
+    return lines
+
+
+def format_claims(claims: dict[str, bool]) -> str:
+    """``claims: a=yes, b=no, ...`` as the studies print them."""
+    return "claims: " + ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in claims.items())
 
 
 def check_claims(
@@ -286,7 +430,13 @@ def _floats(values: np.ndarray) -> list[float | None]:
 def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = None) -> dict:
     """The JSON document written to ``results.json`` by every bench study."""
     setup = result.setup
-    doc: dict = {"dt": setup.dt, "N": setup.N, "setup": asdict(setup), "trajectories": {}}
+    doc: dict = {
+        "dt": setup.dt,
+        "N": setup.N,
+        "setup": asdict(setup),
+        "rotor_slew_limit": setup.rotor_slew,
+        "trajectories": {},
+    }
     for traj, pid in result.pid.items():
         names = pid.output_names
         entry = {
@@ -304,8 +454,12 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "predicted_error_norms": _floats(hist.predicted_error_norms),
                 "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
                 "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
+                "rotor_slew_max": rotor_slew(hist).tolist(),
+                "rotor_reversals": rotor_reversals(hist).tolist(),
                 "saturated_samples": saturated_samples(hist).tolist(),
             }
         entry["claims"] = check_claims(result, traj, laws_for_claims)
+        constrained = [law for law in CONSTRAINED_LAWS if law in result.laws[traj]]
+        entry["limit_claims"] = limit_claims(result, traj, constrained)
         doc["trajectories"][traj] = entry
     return doc

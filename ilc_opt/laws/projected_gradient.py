@@ -12,7 +12,9 @@ import scipy.sparse as sp
 from .._checks import safe_norm
 from ..constraints import SignalConstraint
 from ..linear import LinearModel
-from ._qp import QPLaw
+from ..prediction import NonlinearPrediction
+from ..qp import DEFAULT_SOLVER
+from ._qp import Posed, QPLaw
 from .base import UpdateResult, finite_result, timed
 from .gradient import checked_gain, describe_bounds, parse_beta
 
@@ -27,6 +29,13 @@ class ProjectedGradientILC(QPLaw):
     linear in ``u``) is one sparse QP per trial. With a convex ``C`` that
     holds the solution, projected gradient descent with
     ``0 < β < 2/σ̄(G)²`` decreases ``½‖e‖²`` on the model monotonically.
+
+    As for :class:`~ilc_opt.ConstrainedNormOptimalILC`, the bounds hold on
+    the prediction of the next trial: the linear model's, or with
+    ``prediction=NonlinearPrediction(plant)`` the nonlinear model's (then
+    ``C`` is the set of inputs whose simulated trial keeps the bounds, and
+    the projection a short sequence of QPs); ``tighten=True`` shrinks the
+    bounds by the last trial's prediction error.
 
     Parameters
     ----------
@@ -44,9 +53,13 @@ class ProjectedGradientILC(QPLaw):
         Accept a model whose outputs cannot be steered independently
         (:func:`~ilc_opt.laws.base.check_decoupling`), with a warning.
     solver : str
-        Any installed qpsolvers backend; OSQP by default.
+        Any installed qpsolvers backend; PIQP by default.
     solver_settings : dict, optional
-        Keyword arguments passed to the solver.
+        Keyword arguments passed to the solver, checked against the backend's.
+    prediction : NonlinearPrediction, optional
+        Predict the next trial with a nonlinear model (sequential QPs).
+    tighten : bool
+        Adaptive tightening of the output and signal bounds (off by default).
     """
 
     name = "projected_gradient"
@@ -64,9 +77,11 @@ class ProjectedGradientILC(QPLaw):
         y_min: Any = None,
         y_max: Any = None,
         allow_divergent: bool = False,
-        solver: str = "osqp",
+        solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
         allow_singular: bool = False,
+        prediction: NonlinearPrediction | None = None,
+        tighten: bool = False,
     ) -> None:
         super().__init__(
             model,
@@ -79,6 +94,8 @@ class ProjectedGradientILC(QPLaw):
             solver=solver,
             solver_settings=solver_settings,
             allow_singular=allow_singular,
+            prediction=prediction,
+            tighten=tighten,
         )
         self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
 
@@ -146,13 +163,16 @@ class ProjectedGradientILC(QPLaw):
                 info={"unprojected": u + step, **op.norm_bound().info()},
             )
             return finite_result(plain, self)
-        pred = self.prepared(op.N)[0]
-        mN = u.size
-        n_free = pred.size - mN
-        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
-        q = np.concatenate([-2 * step.T.reshape(-1), np.zeros(n_free)])
         result = self._solve(
-            u, e, y, signals, (P, q), start, {"step": beta, **op.norm_bound().info()}
+            u, e, y, signals, u + step, start, {"step": beta, **op.norm_bound().info()}
         )
         result.info["unprojected"] = u + step
         return result
+
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray):
+        """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``."""
+        mN = posed.u.size
+        n_free = posed.pred.size - mN
+        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
+        q = np.concatenate([2 * (posed.u - target).T.reshape(-1), np.zeros(n_free)])
+        return P, q
