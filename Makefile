@@ -35,6 +35,7 @@ test: $(VENV)/.installed-test
 # -W: a warning or a broken reference fails the build.
 docs: $(VENV)/.installed-test
 	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	$(BIN)/python docs/check_offline.py docs/_build/html
 
 format: $(VENV)/.installed-test
 	$(BIN)/ruff format .
