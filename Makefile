@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
 
-.PHONY: demo bench test docs format clean
+.PHONY: demo benchmark bench test docs format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,9 +22,12 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed
 	$(BIN)/ilc-opt paper --out $(OUT)
 
-# Ours against the dense lifted baseline, side by side (a few minutes; see studies/benchmark.py).
-bench: $(VENV)/.installed
-	$(BIN)/ilc-opt bench --out out/bench
+# Ours against the dense lifted baseline, side by side (a few minutes; see studies/benchmark/).
+benchmark: $(VENV)/.installed
+	$(BIN)/ilc-opt benchmark --out out/bench
+
+# The old name of `make benchmark`.
+bench: benchmark
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

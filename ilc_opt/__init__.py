@@ -18,9 +18,6 @@ _EXPORTS = {
     # .constraints
     "ConstraintSet": "constraints",
     "SignalConstraint": "constraints",
-    # .csvio
-    "read_signals": "csvio",
-    "write_signals": "csvio",
     # .errors
     "CSVFormatError": "errors",
     "DimensionError": "errors",
@@ -41,6 +38,9 @@ _EXPORTS = {
     "closed_loop": "feedback",
     # .guard
     "DivergenceGuard": "guard",
+    # .io.csv
+    "read_signals": "io.csv",
+    "write_signals": "io.csv",
     # .laws
     "ConstrainedNormOptimalILC": "laws",
     "CustomCostILC": "laws",

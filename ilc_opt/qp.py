@@ -203,7 +203,7 @@ class QPResult:
 #: The backend of every QP-based law unless ``solver=`` names another. PIQP
 #: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
 #: programming solver", IEEE CDC 2023) is a sparse interior-point method: on
-#: ``ilc-opt bench-qp`` it solved every case of the random battery and the two
+#: ``ilc-opt benchmark-qp`` it solved every case of the random battery and the two
 #: cases OSQP fails on, to about 1e-9 of the reference objective, and was the
 #: fastest of the three backends measured (see CHANGELOG.md for the numbers).
 DEFAULT_SOLVER = "piqp"
@@ -214,7 +214,7 @@ DEFAULT_SOLVER = "piqp"
 #: solver reports "solved", because the cost is very flat in some directions;
 #: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
 #: 2.5× the time. Even so OSQP stops without a solution on some feasible
-#: problems (``ilc-opt bench-qp``), which is why it is not the default.
+#: problems (``ilc-opt benchmark-qp``), which is why it is not the default.
 OSQP_DEFAULTS = {
     "eps_abs": 1e-7,
     "eps_rel": 1e-7,
@@ -231,7 +231,7 @@ PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
 #: Clarabel settings used unless the user passes ``solver_settings``: at its
 #: defaults (gaps of 1e-8) Clarabel returned costs up to 3e-5 (relative) above
-#: the optimum on ``ilc-opt bench-qp``'s battery while reporting "Solved"; at
+#: the optimum on ``ilc-opt benchmark-qp``'s battery while reporting "Solved"; at
 #: 1e-10 one case was still 1.2e-6 off, at 1e-11 none.
 CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
 

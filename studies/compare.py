@@ -1,7 +1,7 @@
 """``ilc-opt compare``: every update law on the paper's Hummingbird bench.
 
 Same bench, PID and references as ``ilc-opt paper`` (see
-:mod:`ilc_opt.studies.bench` for every documented choice). Writes a table, a
+:mod:`ilc_opt.studies.hummingbird_setup` for every documented choice). Writes a table, a
 convergence figure with all laws and ``results.json`` in the schema of
 ``ilc-opt paper``: ``rotor_slew_limit`` (rad/s per sample, of the
 constrained laws) and, per law and trial, ``rotor_speed_max``,
@@ -9,7 +9,7 @@ constrained laws) and, per law and trial, ``rotor_speed_max``,
 samples), ``rotor_slew_max`` (the largest ``|ΔΩ|`` between consecutive
 samples of the commanded speeds) and ``saturated_samples``. For the
 constrained laws it prints and records the limit claims of
-:func:`~ilc_opt.studies.bench.limit_claims`.
+:func:`~ilc_opt.studies.hummingbird_setup.limit_claims`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .bench import (
+from .hummingbird_setup import (
     CONSTRAINED_LAWS,
     LAW_NAMES,
     StudyResult,

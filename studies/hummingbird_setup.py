@@ -189,7 +189,7 @@ def make_law(name: str, setup: PaperSetup, plant: SimulatedPlant):
 
 
 def _custom_law(setup: PaperSetup, model):
-    from .custom_cost import custom_law
+    from .smooth_cost import custom_law
 
     return custom_law(model, setup)
 

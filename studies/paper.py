@@ -1,6 +1,6 @@
 """The paper's study (Section IV): PID alone against gradient ILC on top of it.
 
-The bench and every documented choice are in :mod:`ilc_opt.studies.bench`.
+The bench and every documented choice are in :mod:`ilc_opt.studies.hummingbird_setup`.
 The paper's two laws (gradient ILC with a fixed gain and with the optimal
 gain of eq 34) are run with norm-optimal ILC and its rotor-limited QP variant
 as extra rows. The paper's claims are checked for its two laws: on the
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .bench import (
+from .hummingbird_setup import (
     PaperSetup,
     StudyResult,
     check_claims,

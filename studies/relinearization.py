@@ -7,7 +7,7 @@ poorly. Here each law runs twice on the same bench: on the hover model, and
 wrapped in :class:`~ilc_opt.laws.RelinearizedLaw`, which linearises the
 closed loop exactly along the trial just measured (a time-varying model,
 rotor saturation included through the actuator's Jacobian) before every
-update. The bench and the weights are those of :mod:`ilc_opt.studies.bench`;
+update. The bench and the weights are those of :mod:`ilc_opt.studies.hummingbird_setup`;
 only the sinusoid's amplitude changes.
 """
 
@@ -29,7 +29,7 @@ from ilc_opt.cli import Command
 from ilc_opt.laws.relinearized import RelinearizedLaw
 from ilc_opt.models.hummingbird import rotor_speed_limits
 
-from .bench import PaperSetup, bench, saturated_samples, write_results
+from .hummingbird_setup import PaperSetup, bench, saturated_samples, write_results
 
 __all__ = ["COMMAND", "run_relinearization"]
 

@@ -1,6 +1,7 @@
 """``ilc-opt robustness``: the laws on a Hummingbird bench that is not the one they model.
 
-Every scenario builds a variant of the paper's bench (:func:`ilc_opt.studies.bench.bench`,
+Every scenario builds a variant of the paper's bench
+(:func:`ilc_opt.studies.hummingbird_setup.bench`,
 PID per axis, rotors clipped, sine reference of Trajectory I) while the laws keep
 trusting the nominal closed loop linearised at hover. The PID keeps its nominal
 gains in every scenario (it is the bench's fixed controller). Scenarios and their
@@ -81,7 +82,7 @@ from ilc_opt.models.hummingbird import (
 )
 from ilc_opt.plant import TrialData
 
-from .bench import LAW_NAMES, PaperSetup, _NoLearning, bench, make_law, write_results
+from .hummingbird_setup import LAW_NAMES, PaperSetup, _NoLearning, bench, make_law, write_results
 from .montecarlo import map_seeded
 
 __all__ = [
@@ -443,7 +444,7 @@ def run_study(
     trials : int
         Trials per run.
     laws : sequence of str
-        Keys of :data:`~ilc_opt.studies.bench.LAW_NAMES`.
+        Keys of :data:`~ilc_opt.studies.hummingbird_setup.LAW_NAMES`.
     scenarios : sequence of str, optional
         Keys of :data:`SCENARIOS`; default all.
     setup : PaperSetup, optional
@@ -589,7 +590,7 @@ def run_sweep(
     samples : int
         Number of draws.
     laws : sequence of str
-        Keys of :data:`~ilc_opt.studies.bench.LAW_NAMES`.
+        Keys of :data:`~ilc_opt.studies.hummingbird_setup.LAW_NAMES`.
     trials : int
         Trials per law and draw.
     spread : float

@@ -13,7 +13,7 @@ command, how far the commanded speeds went past a limit (negative: the
 closest they came) and the largest slew of the commanded speeds, then the
 claims of :func:`claims` as measured.
 
-The bench and every value are those of :mod:`ilc_opt.studies.bench`; the
+The bench and every value are those of :mod:`ilc_opt.studies.hummingbird_setup`; the
 reference is not shaped to make any law look good.
 """
 
@@ -28,7 +28,7 @@ import numpy as np
 from ilc_opt.cli import Command
 from ilc_opt.models.hummingbird import HummingbirdParams
 
-from .bench import (
+from .hummingbird_setup import (
     CONSTRAINED_LAWS,
     LIMIT_TOL,
     MONOTONE_RTOL,
@@ -78,7 +78,7 @@ def claims(result: StudyResult) -> dict[str, bool]:
     """What the issue expects, checked as measured (no law is tuned to pass).
 
     ``<law>.saturates``: some trial clipped the rotors; the others are those of
-    :func:`~ilc_opt.studies.bench.limit_claims` (limits to 0.5 %, no clipping
+    :func:`~ilc_opt.studies.hummingbird_setup.limit_claims` (limits to 0.5 %, no clipping
     and the slew limit from the second trial; the roll+pitch error monotone
     and below the PID's).
     """

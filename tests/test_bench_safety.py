@@ -41,8 +41,8 @@ from test_experiment import (
 )
 
 from ilc_opt import SimulatedPlant
-from ilc_opt.csvio import read_signals, write_signals
 from ilc_opt.experiment import Experiment
+from ilc_opt.io.csv import read_signals, write_signals
 
 GATE = """
 import os, time

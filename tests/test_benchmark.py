@@ -1,4 +1,4 @@
-"""`ilc-opt bench` end to end on tiny sizes: it runs, and it compares like with like.
+"""`ilc-opt benchmark` end to end on tiny sizes: it runs, and it compares like with like.
 
 Times are never asserted. N = 240 is the smallest round size at which
 norm-optimal ILC takes its O(N) Riccati path (``method="auto"``), so the
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from ilc_opt.cli import main
-from ilc_opt.studies import baselines
 from ilc_opt.studies.benchmark import LAWS, hinf_bound
+from ilc_opt.studies.benchmark import dense as baselines
 
 SIZES = (40, 240)
 
@@ -24,7 +24,7 @@ SIZES = (40, 240)
 def doc(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
     sizes = ",".join(map(str, SIZES))
-    assert main(["bench", "--sizes", sizes, "--repeats", "1", "--out", str(out)]) == 0
+    assert main(["benchmark", "--sizes", sizes, "--repeats", "1", "--out", str(out)]) == 0
     return json.loads((out / "bench.json").read_text())
 
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ilc_opt.csvio import TIME_COLUMN, format_signals, parse_signals, read_signals, write_signals
 from ilc_opt.errors import CSVFormatError, ILCError, NonFiniteError, ParameterError
+from ilc_opt.io.csv import TIME_COLUMN, format_signals, parse_signals, read_signals, write_signals
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -25,8 +25,8 @@ import pytest
 from ilc_opt import DivergenceGuard, History, LinearPlant, SolverError, run_trials
 from ilc_opt._imports import import_object
 from ilc_opt.cli import main
-from ilc_opt.csvio import read_signals, write_signals
 from ilc_opt.experiment import Experiment
+from ilc_opt.io.csv import read_signals, write_signals
 from ilc_opt.laws import make_law
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -574,7 +574,7 @@ def test_a_module_of_the_same_name_elsewhere_is_refused(tmp_path):
 def test_law_registry_matches_compare_and_checks_hyper_parameters(bench):
     from ilc_opt.laws import LAWS, CustomCostILC, PTypeILC
     from ilc_opt.laws.registry import law_parameters
-    from ilc_opt.studies.bench import LAW_NAMES
+    from ilc_opt.studies.hummingbird_setup import LAW_NAMES
 
     assert tuple(LAWS) == LAW_NAMES
     assert law_parameters("norm_optimal") == ("Q", "R", "S", "alpha", "method", "allow_singular")

@@ -16,8 +16,8 @@ from ilc_opt import LinearModel, LinearPlant, run_trials
 from ilc_opt._imports import import_object
 from ilc_opt._ltv import clock_response
 from ilc_opt.cli import main
-from ilc_opt.csvio import read_signals, write_signals
 from ilc_opt.experiment import Experiment
+from ilc_opt.io.csv import read_signals, write_signals
 from ilc_opt.laws import make_law
 
 N, DT = 30, 0.1

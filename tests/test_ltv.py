@@ -120,7 +120,7 @@ def test_linearisation_along_a_trial_predicts_it_better_than_hover():
     small input change to first order; the hover model does not."""
     from dataclasses import replace
 
-    from ilc_opt.studies.bench import PaperSetup, bench
+    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
 
     setup = replace(PaperSetup(), amplitude_deg=30.0)
     ref = setup.references()["sine"]

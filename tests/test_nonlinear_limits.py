@@ -13,7 +13,7 @@ import pytest
 
 import ilc_opt as io
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speed_limits, rotor_speeds
-from ilc_opt.studies.bench import PaperSetup, bench, make_law
+from ilc_opt.studies.hummingbird_setup import PaperSetup, bench, make_law
 
 P = HummingbirdParams()
 

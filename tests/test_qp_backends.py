@@ -1,6 +1,6 @@
 """Backend conformance of the constrained QP: every installed backend, against independent solves.
 
-The references (``ilc_opt.studies.qp_battery``) are Clarabel at tight
+The references (``ilc_opt.studies.benchmark.qp_battery``) are Clarabel at tight
 tolerances on formulations written apart from ilc-opt's QP code: the dense
 condensed problem (lifted ``G``) and the states-as-variables problem built from
 ``A, B, C, D`` directly. A backend either returns the optimum (cost within
@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 import ilc_opt as io
 from ilc_opt.qp import DEFAULT_SOLVER, infeasibility
-from ilc_opt.studies.qp_battery import (
+from ilc_opt.studies.benchmark.qp_battery import (
     cost,
     dense_reference,
     double_mass_servo,

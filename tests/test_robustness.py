@@ -11,7 +11,7 @@ import pytest
 
 from ilc_opt import ParameterError
 from ilc_opt.cli import main
-from ilc_opt.studies.bench import PaperSetup, run_laws
+from ilc_opt.studies.hummingbird_setup import PaperSetup, run_laws
 from ilc_opt.studies.montecarlo import map_seeded
 from ilc_opt.studies.robustness import (
     SCENARIOS,

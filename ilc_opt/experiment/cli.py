@@ -36,9 +36,9 @@ import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
-from ._atomic import check_regular
-from .cli import Command, say
-from .errors import ExperimentError
+from ..cli import Command, say
+from ..errors import ExperimentError
+from ..io.atomic import check_regular
 from .store import STATE, exclusive, input_file, reading_log
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
@@ -53,7 +53,7 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        from ._imports import one_line
+        from .._imports import one_line
 
         raise ExperimentError(f"{path}: cannot write it ({one_line(exc)})") from exc
 
@@ -311,14 +311,14 @@ def _reading(run):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from ._atomic import write_atomic
+    from ..io.atomic import write_atomic
     from .experiment import Experiment
 
     exp = Experiment(args.experiment)
     say(status_table(exp))
     if exp.trials == 0:
         return 0
-    from .plotting import _pyplot
+    from ..plotting import _pyplot
 
     plt = _pyplot()
     ax = exp.history().plot_convergence(channels=len(exp.output_names) > 1)

@@ -3,7 +3,7 @@
 ::
 
     dt = 0.02                       # sample time, s (must be the model's)
-    reference = "reference.csv"     # outputs to track (ilc_opt.csvio layout)
+    reference = "reference.csv"     # outputs to track (ilc_opt.io.csv layout)
     u0 = "u0.csv"                   # optional first input; zeros otherwise
     [model]
     factory = "my_rig.models:closed_loop"   # returns a discrete LinearModel
@@ -24,7 +24,7 @@ the factory (or a custom law's ``cost = "module:function"`` and
 ``constraints = "module:function"``) is imported, so the user's own module
 can sit next to it. The experiment keeps referring to that folder: every
 ``step`` imports the modules from there again (and refuses them when they
-changed since ``init``, see :mod:`ilc_opt.experiment_setup`).
+changed since ``init``, see :mod:`ilc_opt.experiment.setup`).
 
 Values are taken with the TOML type they are written in, never coerced:
 ``dt``, the guard's ``factor`` and ``shrink``, the limits and a law's numeric
@@ -49,13 +49,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._atomic import read_bounded
-from ._imports import import_object, one_line, search_path
-from .errors import FileFormatError, ILCError, ModelError, ParameterError
-from .guard import DivergenceGuard
-from .laws.registry import CALLABLE_KEYS, LAWS, make_law
-from .linear import LinearModel
-from .store_checks import json_kind
+from .._imports import import_object, one_line, search_path
+from ..errors import FileFormatError, ILCError, ModelError, ParameterError
+from ..guard import DivergenceGuard
+from ..io.atomic import read_bounded
+from ..laws.registry import CALLABLE_KEYS, LAWS, make_law
+from ..linear import LinearModel
+from .schema import json_kind
 
 __all__ = ["ExperimentConfig", "read_config"]
 

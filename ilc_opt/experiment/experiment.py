@@ -1,14 +1,14 @@
 """A bench experiment, trial by trial: ``ilc-opt init``, ``step``, ``status`` and ``export``.
 
 :meth:`Experiment.create` checks an experiment's TOML file
-(:mod:`ilc_opt.config`) and makes its store (:mod:`ilc_opt.store`: layout
+(:mod:`ilc_opt.experiment.config`) and makes its store (:mod:`ilc_opt.experiment.store`: layout
 and crash safety) with the first input. :meth:`Experiment.step` validates
 the log of the latest trial, computes the next input with the law, and
 commits both; a bad log changes nothing, a failing law leaves the store at
 the last good trial with the error recorded.
 
 **What a step accepts.** The log must be a regular file no larger than its
-``N`` rows of the outputs can take (:func:`~ilc_opt.csvio.max_csv_bytes`),
+``N`` rows of the outputs can take (:func:`~ilc_opt.io.csv.max_csv_bytes`),
 in the CSV layout, with every value within its channel's limit (the
 ``[limits]`` table, by default ``1e6`` times the reference's largest
 magnitude) and a finite error norm; anything else is refused with the store
@@ -20,13 +20,13 @@ under another trial than the one it was measured in.
 model and the law are rebuilt from the configuration every time, importing
 the user's modules from their folder again. The model is checked against
 ``model_check.csv`` (its response to a seeded test input at init), and the
-modules against their digests at init (:mod:`ilc_opt.experiment_setup`), so
+modules against their digests at init (:mod:`ilc_opt.experiment.setup`), so
 an edited factory or cost cannot silently change a running experiment.
 The laws hold no state between trials except caches and solver warm starts;
 a warm-started law (``laws.registry.WARM_STARTED``) is first passed the
 recorded trials again, so the rebuilt law computes what one kept alive by
 :func:`~ilc_opt.run_trials` would. What ``init`` checks is in
-:mod:`ilc_opt.experiment_setup`.
+:mod:`ilc_opt.experiment.setup`.
 
 **The divergence guard.** With a ``[guard]`` table in the TOML file, each
 step applies :class:`~ilc_opt.DivergenceGuard` as ``run_trials(...,
@@ -50,19 +50,19 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import read_bounded
-from ._checks import check_finite, compact_degrees, relative_degrees, safe_norm
-from ._imports import one_line
-from ._ltv import channel_windows, output_clock
+from .._checks import check_finite, compact_degrees, relative_degrees, safe_norm
+from .._imports import one_line
+from .._ltv import channel_windows, output_clock
+from ..errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
+from ..io.atomic import read_bounded
+from ..io.csv import format_signals, max_csv_bytes, parse_signals
+from ..laws.registry import WARM_STARTED
+from ..linear import LinearModel
+from ..runner import History
 from .config import ExperimentConfig, read_config
-from .csvio import format_signals, max_csv_bytes, parse_signals
-from .errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
-from .experiment_setup import CONFIG, CONFIG_FORMAT, changed_modules, check_model, initial_files
-from .laws.registry import WARM_STARTED
-from .linear import LinearModel
-from .runner import History
+from .schema import CONFIG_SCHEMA, check
+from .setup import CONFIG, CONFIG_FORMAT, changed_modules, check_model, initial_files
 from .store import STATE, Store, input_file, log_file, now, reading_log, sha256
-from .store_checks import CONFIG_SCHEMA, check
 
 __all__ = ["Experiment", "StepResult"]
 
@@ -293,7 +293,7 @@ class Experiment:
         path : str or os.PathLike
             The store's folder; it must not exist (or be empty).
         config : str or os.PathLike
-            The TOML file (layout in :mod:`ilc_opt.config`).
+            The TOML file (layout in :mod:`ilc_opt.experiment.config`).
 
         Returns
         -------

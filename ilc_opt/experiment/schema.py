@@ -149,7 +149,7 @@ _EVENT = {
     "scale": NUMBER,
 }
 
-#: ``state.json`` (see :mod:`ilc_opt.store`).
+#: ``state.json`` (see :mod:`ilc_opt.experiment.store`).
 STATE_SCHEMA = {
     "created": TEXT,
     "trials": COUNT,
@@ -162,7 +162,7 @@ STATE_SCHEMA = {
     "stopped?": nullable({"trial": COUNT, "message": TEXT}),
 }
 
-#: ``config.json`` (see :mod:`ilc_opt.experiment_setup`).
+#: ``config.json`` (see :mod:`ilc_opt.experiment.setup`).
 CONFIG_SCHEMA = {
     "samples": _leaf("a positive integer", lambda v: type(v) is int and v > 0),
     "relative_degree": _leaf(

@@ -37,14 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from ._atomic import read_bounded
-from ._imports import one_line
-from ._ltv import channel_windows, clock_response
+from .. import __version__
+from .._imports import one_line
+from .._ltv import channel_windows, clock_response
+from ..errors import ILCError, ModelError, ParameterError
+from ..io.atomic import read_bounded
+from ..io.csv import format_signals, max_csv_bytes, read_signals
+from ..linear import LinearModel
 from .config import MAX_CONFIG_BYTES, ExperimentConfig
-from .csvio import format_signals, max_csv_bytes, read_signals
-from .errors import ILCError, ModelError, ParameterError
-from .linear import LinearModel
 from .store import dump_json, input_file, now, sha256
 
 __all__ = [
@@ -154,7 +154,7 @@ def initial_files(cfg: ExperimentConfig) -> tuple[dict[str, bytes], dict[str, An
     Parameters
     ----------
     cfg : ExperimentConfig
-        The configuration, from :func:`~ilc_opt.config.read_config`.
+        The configuration, from :func:`~ilc_opt.experiment.config.read_config`.
 
     Returns
     -------

@@ -1,6 +1,6 @@
 """The on-disk layout of an experiment store, its lock, its integrity checks and its commits.
 
-Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.csvio` layout)::
+Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.io.csv` layout)::
 
     EXP/
       experiment.toml          the TOML file given to init, copied byte for byte
@@ -21,7 +21,7 @@ store, ``state.json`` included, is refused with one line naming the file. A
 file it does not list (what an interrupted step had written before its
 commit, a temporary ``.NAME.XXXXXXXX.tmp``) is garbage, overwritten or
 deleted by the next commit. Every file is written atomically
-(:func:`~ilc_opt._atomic.write_atomic`: temporary file, fsync, rename, fsync
+(:func:`~ilc_opt.io.atomic.write_atomic`: temporary file, fsync, rename, fsync
 of the folder) and a commit writes its new files first and ``state.json``
 last. A process killed at any point therefore leaves ``state.json`` old (the
 store is in its last complete state) or new (the commit is complete).
@@ -53,10 +53,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ._atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
-from ._imports import one_line
-from .errors import ExperimentError, FileFormatError
-from .store_checks import STATE_SCHEMA, check
+from .._imports import one_line
+from ..errors import ExperimentError, FileFormatError
+from ..io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
+from .schema import STATE_SCHEMA, check
 
 __all__ = ["Store", "exclusive", "reading_log", "sha256"]
 

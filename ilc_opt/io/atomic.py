@@ -23,7 +23,7 @@ import stat
 from collections.abc import Iterable
 from pathlib import Path
 
-from .errors import FileFormatError
+from ..errors import FileFormatError
 
 __all__ = [
     "TEMP_SUFFIX",

@@ -62,9 +62,9 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import read_bounded, write_atomic
-from ._checks import as_signal, positive_float
-from .errors import CSVFormatError, FileFormatError, ParameterError
+from .._checks import as_signal, positive_float
+from ..errors import CSVFormatError, FileFormatError, ParameterError
+from .atomic import read_bounded, write_atomic
 
 __all__ = [
     "CELL_BYTES",

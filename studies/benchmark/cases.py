@@ -1,6 +1,6 @@
-"""``ilc-opt bench``: ilc-opt's update laws against the dense lifted baseline, side by side.
+"""``ilc-opt benchmark``: ilc-opt's update laws against the dense lifted baseline, side by side.
 
-System: the Hummingbird closed loop of :mod:`ilc_opt.studies.bench` (n = 15
+System: the Hummingbird closed loop of :mod:`ilc_opt.studies.hummingbird_setup` (n = 15
 states: 6 of the attitude model, 9 of the PIDs; 3 inputs, 3 outputs),
 linearised at hover, at every size ``N`` (the trial is ``N · dt`` long, so
 N = 100,000 is a 2000 s trial of the same loop). Reference: the paper's
@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_opt.cli import Command
+from ilc_opt.cli import Command, deprecated
 
 __all__ = ["COMMAND", "LAWS", "hinf_bound", "run_benchmark"]
 
@@ -92,14 +92,14 @@ def hinf_bound(model, grid: int = 4096) -> float:
 
 # -- the system ---------------------------------------------------------------------
 def _setup(N: int):
-    from .bench import PaperSetup
+    from ..hummingbird_setup import PaperSetup
 
     return PaperSetup(dt=DT, duration=N * DT, step_time=N * DT / 8)
 
 
 def _write_system(N: int, folder: Path) -> Path:
     """Models and the first trial (PID alone) of the nonlinear bench, for the children."""
-    from .bench import bench
+    from ..hummingbird_setup import bench
 
     setup = _setup(N)
     ref = setup.references()["step"]
@@ -144,7 +144,7 @@ def _ours(law: str, model, rotors, settings=None):
 def _dense(law: str, model, mu, rotors):
     from ilc_opt.laws._qp import OSQP_DEFAULTS
 
-    from . import baselines as bl
+    from . import dense as bl
 
     setup = _setup(1)
     T, c = rotors.transform()
@@ -242,8 +242,8 @@ def _law_case(spec: dict) -> dict:
 def _sim_case(spec: dict) -> dict:
     from ilc_opt.models.hummingbird import HummingbirdParams, mixer_matrix
 
-    from . import baselines as bl
-    from .bench import bench
+    from ..hummingbird_setup import bench
+    from . import dense as bl
 
     d = dict(np.load(spec["system"]))
     N, R, ref = int(d["N"]), spec["repeats"], d["reference"]
@@ -370,7 +370,7 @@ def run_benchmark(
     import casadi
     import osqp
 
-    from . import baselines as bl
+    from . import dense as bl
 
     start = time.perf_counter()
     doc: dict = {
@@ -681,6 +681,5 @@ COMMAND = Command(
     add_arguments=_add_arguments,
     run=_run,
 )
-
-if __name__ == "__main__":
-    _child(sys.argv[1])
+#: ``ilc-opt bench``: the deprecated name of ``ilc-opt benchmark``.
+BENCH = deprecated(COMMAND, "benchmark")

@@ -1,4 +1,4 @@
-"""The baselines of ``ilc-opt bench``, written plainly with numpy and SciPy.
+"""The baselines of ``ilc-opt benchmark``, written plainly with numpy and SciPy.
 
 What every ILC script and library we know does: build the dense lifted ``G``
 from the Markov parameters (O(N²) memory) and work with matrix products,

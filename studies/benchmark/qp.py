@@ -1,16 +1,16 @@
-"""``ilc-opt bench-qp``: the QP backends of the constrained laws, measured side by side.
+"""``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
 Three measurements, each for every installed backend among PIQP, Clarabel
 and OSQP, at the settings the laws use by default
 (:func:`ilc_opt.qp.solver_settings`):
 
 1. **Does it solve?** The two cases of issue 9 where OSQP stopped without a
-   solution (:func:`~ilc_opt.studies.qp_battery.tiny_siso`,
-   :func:`~ilc_opt.studies.qp_battery.double_mass_servo`) and a battery of
-   random feasible problems (:func:`~ilc_opt.studies.qp_battery.random_case`):
+   solution (:func:`~ilc_opt.studies.benchmark.qp_battery.tiny_siso`,
+   :func:`~ilc_opt.studies.benchmark.qp_battery.double_mass_servo`) and a battery of
+   random feasible problems (:func:`~ilc_opt.studies.benchmark.qp_battery.random_case`):
    one update of :class:`~ilc_opt.ConstrainedNormOptimalILC`, its cost
    against an interior-point reference written independently of ilc-opt's QP
-   code (:func:`~ilc_opt.studies.qp_battery.sparse_reference`), and its
+   code (:func:`~ilc_opt.studies.benchmark.qp_battery.sparse_reference`), and its
    constraint violation. A case passes when the cost is within 1e-6
    (relative) of the reference and no constraint is violated by more than
    1e-6 (relative to ``1 + |bound|``).
@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_opt.cli import Command
+from ilc_opt.cli import Command, deprecated
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
@@ -125,7 +125,7 @@ def _hummingbird(N: int):
     import ilc_opt as io
     from ilc_opt.models.hummingbird import rotor_speed_limits
 
-    from .bench import PaperSetup, bench
+    from ..hummingbird_setup import PaperSetup, bench
 
     setup = PaperSetup(duration=N * 0.02, step_time=N * 0.02 / 8)
     ref = setup.references()["step"]
@@ -267,3 +267,5 @@ COMMAND = Command(
     add_arguments=_add_arguments,
     run=_run,
 )
+#: ``ilc-opt bench-qp``: the deprecated name of ``ilc-opt benchmark-qp``.
+BENCH_QP = deprecated(COMMAND, "benchmark-qp")

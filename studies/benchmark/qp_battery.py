@@ -1,6 +1,6 @@
 """Random feasible constrained-ILC problems and an independent dense reference solve.
 
-Used by ``ilc-opt bench-qp`` (every installed backend on the whole battery)
+Used by ``ilc-opt benchmark-qp`` (every installed backend on the whole battery)
 and by the backend-conformance tests (a small seeded part of it). A case is
 one update of :class:`~ilc_opt.ConstrainedNormOptimalILC`: a random stable
 model (spectral radius from 0.5 up to 0.9999, as PID loops with integrators have),

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ilc_opt.cli import main as ilc_opt
-from ilc_opt.csvio import read_signals, write_signals
 from ilc_opt.experiment import Experiment
+from ilc_opt.io.csv import read_signals, write_signals
 
 HERE = Path(__file__).resolve().parent
 

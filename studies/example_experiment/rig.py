@@ -2,7 +2,7 @@
 
 ``experiment.toml`` names :func:`closed_loop` as ``[model] factory = "rig:closed_loop"``;
 ``ilc-opt`` imports this file from the TOML's folder. The law trusts the attitude
-loop (PID per axis, see :mod:`ilc_opt.studies.bench`) linearised at hover. The
+loop (PID per axis, see :mod:`ilc_opt.studies.hummingbird_setup`) linearised at hover. The
 fake rig (``fake_rig.py``) runs the *nonlinear* model under the same PID with
 the rotor speeds clipped, so the law meets model error as on a real bench.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ilc_opt import LinearModel, SimulatedPlant
-from ilc_opt.studies.bench import PaperSetup, bench
+from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
 
 
 def setup(dt: float = 0.02, duration: float = 8.0) -> PaperSetup:
