@@ -38,6 +38,8 @@ _EXPORTS = {
     "closed_loop": "feedback",
     # .guard
     "DivergenceGuard": "guard",
+    # .history
+    "History": "history",
     # .io.csv
     "read_signals": "io.csv",
     "write_signals": "io.csv",
@@ -72,7 +74,6 @@ _EXPORTS = {
     "SimulatedPlant": "plant",
     "TrialData": "plant",
     # .runner
-    "History": "runner",
     "run_trials": "runner",
 }
 

@@ -10,7 +10,7 @@ import numpy as np
 from .errors import DimensionError
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .runner import History
+    from .history import History
 
 __all__ = ["plot_convergence", "plot_tracking"]
 

@@ -155,6 +155,30 @@ def test_save_load_round_trip(run, tmp_path):
     assert back.trials == TRIALS
 
 
+def test_an_interrupted_save_keeps_the_old_file_and_a_failed_flush_is_reported(
+    run, tmp_path, monkeypatch
+):
+    """History.save is the one atomic writer's: a save that fails while writing leaves the
+    previous file whole and no temporary behind; a folder that cannot be flushed to disk is
+    an error, not silence."""
+    import ilc_opt.io.atomic as atomic
+
+    path = run[0].save(tmp_path / "run.npz")
+    before = path.read_bytes()
+    with monkeypatch.context() as patch:
+        patch.setattr(np, "savez", lambda fh, **arrays: fh.write(b"half") and 1 / 0)
+        with pytest.raises(ZeroDivisionError):
+            run[0].save(path)
+    assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["run.npz"]
+
+    def no_flush(folder):
+        raise OSError("fsync of the folder failed")
+
+    monkeypatch.setattr(atomic, "fsync_dir", no_flush)
+    with pytest.raises(OSError, match="fsync of the folder failed"):
+        run[0].save(tmp_path / "other.npz")
+
+
 def test_save_load_without_sample_time(tmp_path):
     hist = History(
         inputs=np.ones((2, 1, 3)),

@@ -54,11 +54,11 @@ from .._checks import check_finite, compact_degrees, relative_degrees, safe_norm
 from .._imports import one_line
 from .._ltv import channel_windows, output_clock
 from ..errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
+from ..history import History
 from ..io.atomic import read_bounded
 from ..io.csv import format_signals, max_csv_bytes, parse_signals
 from ..laws.registry import WARM_STARTED
 from ..linear import LinearModel
-from ..runner import History
 from .config import ExperimentConfig, read_config
 from .schema import CONFIG_SCHEMA, check
 from .setup import CONFIG, CONFIG_FORMAT, changed_modules, check_model, initial_files

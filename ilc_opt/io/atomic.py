@@ -20,8 +20,9 @@ import os
 import re
 import secrets
 import stat
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import BinaryIO
 
 from ..errors import FileFormatError
 
@@ -50,26 +51,37 @@ def _temporary(path: Path) -> tuple[int, Path]:
             continue
 
 
-def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
+def write_atomic(path: str | os.PathLike, data: bytes | Callable[[BinaryIO], object]) -> Path:
     """Replace ``path`` by ``data`` atomically (see the module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike
         The file to write; its folder must exist.
-    data : bytes
-        The new content.
+    data : bytes or callable
+        The new content, or ``write(fh)`` that writes it to the binary file
+        ``fh`` (a large content then never sits in memory twice).
 
     Returns
     -------
     pathlib.Path
         ``path``.
+
+    Raises
+    ------
+    OSError
+        When the file cannot be written, renamed or flushed to disk (its
+        folder included); ``path`` is then untouched, or complete if only the
+        folder's flush failed.
     """
     path = Path(path)
     fd, tmp = _temporary(path)
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            if callable(data):
+                data(fh)
+            else:
+                fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
