@@ -15,7 +15,7 @@ from ._checks import (
     safe_norm,
 )
 from .errors import DimensionError, ILCError, NonFiniteError, ParameterError
-from .guard import DivergenceGuard
+from .guard import DivergenceGuard, scaled_step
 from .history import History
 from .laws.base import UpdateLaw
 from .plant import Plant
@@ -110,8 +110,8 @@ def run_trials(
         law.check_initial(u)  # constraint sets that cannot be met: before any trial
     if hasattr(law, "check_plant"):
         law.check_plant(plant)  # constraints on signals the plant does not log: the same
-    inputs, outputs, logs, updates = [], [], [], []
-    best, scale, events, scales, stopped = None, 1.0, [], [], None
+    inputs, outputs, logs, updates, norms = [], [], [], [], []
+    scale, events, scales, stopped = 1.0, [], [], None
 
     def finish() -> History:
         """The trials so far as a History, with the guard's record, saved if asked."""
@@ -140,25 +140,25 @@ def run_trials(
         logs.append(data.signals)
         if k == trials:
             break
-        base = (u, reference - y, y, data.signals)
-        norm = safe_norm(base[1])
-        if guard is not None and best is not None and norm > guard.factor * best[0]:
-            events.append(k)
-            if guard.action == "stop":
-                stopped = f"trial {k}: ‖e‖ = {norm:.4g} > {guard.factor:g} × best {best[0]:.4g}"
+        j = k  # the trial the next input is computed from
+        if guard is not None:
+            norms.append(safe_norm(reference - y))
+            decision = guard.decide(norms, scale)
+            if decision.diverged:
+                events.append(k)
+            if decision.stop:
+                stopped = decision.message
                 break
-            scale *= guard.shrink
-            base = best[1]
-        elif best is None or norm < best[0]:
-            best = (norm, base)
+            j, scale = decision.base_trial, decision.scale
+        u_base, y_base = inputs[j - 1], outputs[j - 1]
         try:
-            result = law.update(base[0], base[1], y=base[2], signals=base[3])
+            result = law.update(u_base, reference - y_base, y=y_base, signals=logs[j - 1])
             check_finite(result.u, f"next input after trial {k} ({law.name})")
         except ILCError as exc:
             exc.history, exc.trial = finish(), k
             exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
             raise
-        u = base[0] + scale * (np.asarray(result.u, dtype=float) - base[0])
+        u = scaled_step(u_base, np.asarray(result.u, dtype=float), scale)
         updates.append(result)
         scales.append(scale)
     return finish()

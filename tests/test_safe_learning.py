@@ -92,3 +92,19 @@ def test_q_filtered_law_ignores_high_frequency_noise(make_model, rng):
     assert rough[1] < rough[0] / 3
     with pytest.raises(io.ParameterError, match="Nyquist"):
         io.QFiltered(io.GradientILC(model), cutoff=100.0, dt=model.dt)
+
+
+def test_the_guard_decision_by_hand():
+    """The one decision of run_trials and the experiment, against the rule worked out by hand:
+    diverged iff ‖e_k‖ > factor · min_{j<k} ‖e_j‖, the first minimum being the best trial."""
+    guard = io.DivergenceGuard(factor=1.2, shrink=0.5)
+    first = guard.decide([3.0])
+    assert (first.diverged, first.base_trial, first.best_trial, first.scale) == (False, 1, None, 1)
+    calm = guard.decide([1.0, 0.5, 0.5, 0.6], scale=0.25)  # 0.6 = 1.2 · 0.5 is not above it
+    assert (calm.diverged, calm.base_trial, calm.best_trial, calm.scale) == (False, 4, 2, 0.25)
+    fall = guard.decide([1.0, 0.5, 0.5, 0.61], scale=0.25)
+    assert (fall.diverged, fall.stop, fall.base_trial, fall.best_trial) == (True, False, 2, 2)
+    assert fall.scale == 0.125 and fall.event(guard)["best_error_norm"] == 0.5
+    stop = io.DivergenceGuard(factor=2.0, action="stop").decide([4.0, 1.0, 2.5])
+    assert (stop.diverged, stop.stop, stop.scale, stop.best_trial) == (True, True, 1.0, 2)
+    assert stop.message == "trial 3: ‖e‖ = 2.5 > 2 × best 1"

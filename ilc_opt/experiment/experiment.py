@@ -54,6 +54,7 @@ from .._checks import check_finite, compact_degrees, relative_degrees, safe_norm
 from .._imports import one_line
 from .._ltv import channel_windows, output_clock
 from ..errors import DimensionError, ExperimentError, FileFormatError, ILCError, NonFiniteError
+from ..guard import scaled_step
 from ..history import History
 from ..io.atomic import read_bounded
 from ..io.csv import format_signals, max_csv_bytes, parse_signals
@@ -431,27 +432,15 @@ class Experiment:
                 f"{measured}: expected a finite error norm, got ‖e‖ = {norm}; this log is not "
                 f"recorded (lower the [limits] of the experiment)"
             )
-        guard, event, scale = self.config.divergence_guard(), None, self.step_scale
-        base, u_base, y_base = k, u, y
-        if guard is not None and self.trials > 0:
-            # the best so far, as run_trials keeps it: the first trial of the smallest ‖e‖
-            best = min(self.logs, key=lambda log: log["error_norm"])
-            if norm > guard.factor * best["error_norm"]:
-                if guard.action == "fallback":
-                    scale *= guard.shrink
-                    base = best["trial"]
-                    u_base, y_base = self.input(base), self.output(base)
-                event = {
-                    "trial": k,
-                    "error_norm": norm,
-                    "best_trial": best["trial"],
-                    "best_error_norm": best["error_norm"],
-                    "factor": guard.factor,
-                    "action": guard.action,
-                    "scale": scale,
-                    "recorded": now(),
-                }
-        stop = event is not None and event["action"] == "stop"
+        guard, decision, event = self.config.divergence_guard(), None, None
+        scale, base = self.step_scale, k
+        if guard is not None:  # the decision of run_trials, from the recorded norms
+            decision = guard.decide([log["error_norm"] for log in self.logs] + [norm], scale)
+            scale, base = decision.scale, decision.base_trial
+            if decision.diverged:
+                event = {**decision.event(guard), "recorded": now()}
+        u_base, y_base = (u, y) if base == k else (self.input(base), self.output(base))
+        stop = decision is not None and decision.stop
         result, u_next = None, None
         model = self._model()  # checked on every step, a stopping one too
         if not stop:
@@ -466,7 +455,7 @@ class Experiment:
                     )
                 check_finite(u_next, "next input")
                 if guard is not None:  # as run_trials: u_base + s (L(u_base) − u_base)
-                    u_next = u_base + scale * (u_next - u_base)
+                    u_next = scaled_step(u_base, u_next, scale)
             except (Exception, SystemExit) as exc:  # the law, or the user's code in it
                 self._record_failure(k, exc, raw, measured)
                 message = (
@@ -524,9 +513,7 @@ class Experiment:
             if event is not None:
                 record["events"].append(event)
             if stop:
-                best_norm = event["best_error_norm"]  # the message of run_trials
-                message = f"trial {k}: ‖e‖ = {norm:.4g} > {guard.factor:g} × best {best_norm:.4g}"
-                state["stopped"] = {"trial": k, "message": message, "recorded": now()}
+                state["stopped"] = {"trial": k, "message": decision.message, "recorded": now()}
         state["updates"].append(update)
         self.store.commit(state, files)
         return StepResult(
