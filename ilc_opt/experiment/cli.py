@@ -39,7 +39,8 @@ from pathlib import Path
 from ..cli import Command, say
 from ..errors import ExperimentError
 from ..io.atomic import check_regular
-from .store import STATE, exclusive, input_file, reading_log
+from .lock import exclusive
+from .store import STATE, input_file, reading_log
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 

@@ -26,11 +26,10 @@ of the folder) and a commit writes its new files first and ``state.json``
 last. A process killed at any point therefore leaves ``state.json`` old (the
 store is in its last complete state) or new (the commit is complete).
 
-**One step at a time.** A step holds an exclusive, non-blocking ``flock`` on
-the store folder itself (:func:`exclusive`), so there is no lock file a user
-could delete; the kernel releases it when the process ends, however it ends.
-Before its commit a step also checks that ``state.json`` is still the one it
-read, so a writer that ignored the lock cannot have its trial overwritten.
+**One step at a time.** A step holds the store's lock
+(:func:`~ilc_opt.experiment.lock.exclusive`). Before its commit it also
+checks that ``state.json`` is still the one it read, so a writer that
+ignored the lock cannot have its trial overwritten.
 
 **Creation.** :meth:`Store.create` builds a store in a hidden sibling folder
 ``.EXP.init-XXXXXXXX``, locked while it is built, and renames it into place,
@@ -46,7 +45,6 @@ import datetime
 import hashlib
 import json
 import os
-import re
 import secrets
 import shutil
 from collections.abc import Iterator
@@ -56,9 +54,10 @@ from typing import Any
 from .._imports import one_line
 from ..errors import ExperimentError, FileFormatError
 from ..io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
+from .lock import exclusive, flock, holds_lock, open_folder, remove_stale_staging
 from .schema import STATE_SCHEMA, check
 
-__all__ = ["Store", "exclusive", "reading_log", "sha256"]
+__all__ = ["Store", "input_file", "log_file", "reading_log", "sha256"]
 
 FORMAT, VERSION = "ilc-opt-experiment", 2
 STATE = "state.json"
@@ -67,8 +66,6 @@ FOLDERS = ("inputs", "measured", "failed")
 MAX_FILE_BYTES = 1 << 30
 #: Largest JSON file of a store that is read.
 MAX_JSON_BYTES = 1 << 26
-
-_HELD: dict[str, int] = {}  # store folder (real path) -> the fd whose flock this process holds
 
 
 def sha256(data: bytes) -> str:
@@ -115,76 +112,6 @@ def log_file(trial: int) -> str:
     return f"measured/trial_{trial:04d}.csv"
 
 
-def _flock(fd: int, blocking: bool) -> bool:
-    """Lock ``fd`` exclusively; False when another process holds it (non-blocking)."""
-    import fcntl
-
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
-    except BlockingIOError:
-        return False
-    return True
-
-
-def _open_folder(path: Path) -> int:
-    return os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-
-
-@contextlib.contextmanager
-def exclusive(path: str | os.PathLike) -> Iterator[None]:
-    """Hold the lock of the store ``path``: a non-blocking ``flock`` on the folder itself.
-
-    Re-entrant within a process. Nothing is written, so a read-only store can
-    be locked; the lock disappears with the process that holds it.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The store folder.
-
-    Raises
-    ------
-    ExperimentError
-        ``another step is running on EXP`` when another process holds it, or
-        when the folder cannot be opened.
-    """
-    path = Path(path)
-    key = os.path.realpath(path)
-    if key in _HELD or os.name != "posix":  # re-entered; Windows: no flock
-        yield
-        return
-    try:
-        fd = _open_folder(path)
-    except (FileNotFoundError, NotADirectoryError):
-        raise ExperimentError(
-            f"{path}: expected an experiment store folder, found none; make one with "
-            f"`ilc-opt init {path} --config experiment.toml`"
-        ) from None
-    except OSError as exc:
-        raise ExperimentError(
-            f"{path}: cannot open the store to lock it ({one_line(exc)})"
-        ) from None
-    try:
-        try:
-            free = _flock(fd, blocking=False)
-        except OSError as exc:
-            raise ExperimentError(f"{path}: cannot lock the store ({one_line(exc)})") from None
-        if not free:
-            raise ExperimentError(f"another step is running on {path}; this one changed nothing")
-        _HELD[key] = fd
-        try:
-            yield
-        finally:
-            del _HELD[key]
-    finally:
-        os.close(fd)  # releases the flock
-
-
-def holds_lock(path: str | os.PathLike) -> bool:
-    """Whether this process holds the lock of the store ``path`` (always True off POSIX)."""
-    return os.name != "posix" or os.path.realpath(path) in _HELD
-
-
 @contextlib.contextmanager
 def reading_log(log: str | os.PathLike) -> Iterator[None]:
     """Reading a step's log: a file that cannot be read or is refused is one line, nothing recorded.
@@ -200,48 +127,6 @@ def reading_log(log: str | os.PathLike) -> Iterator[None]:
         raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
     except OSError as exc:
         raise ExperimentError(f"{log}: cannot read the log ({one_line(exc)})") from None
-
-
-def remove_stale_staging(parent: Path, name: str) -> list[Path]:
-    """Delete the staging folders ``.NAME.init-XXXXXXXX`` of killed inits of the store ``name``.
-
-    A staging folder is stale when nobody holds its lock (its init died); one
-    being built is locked and kept. Only folders of this user are touched.
-
-    Parameters
-    ----------
-    parent : pathlib.Path
-        The folder that holds (or will hold) the store.
-    name : str
-        The store folder's name.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The folders removed.
-    """
-    if os.name != "posix":  # pragma: no cover - no flock to tell stale from busy
-        return []
-    pattern = re.compile(rf"\.{re.escape(name)}\.init-[0-9a-f]{{8}}")
-    removed = []
-    with contextlib.suppress(OSError):
-        entries = [e for e in os.scandir(parent) if pattern.fullmatch(e.name)]
-        for entry in entries:
-            if not entry.is_dir(follow_symlinks=False) or entry.stat().st_uid != os.getuid():
-                continue
-            try:
-                fd = _open_folder(Path(entry.path))
-            except OSError:
-                continue
-            try:
-                if _flock(fd, blocking=False):
-                    shutil.rmtree(entry.path, ignore_errors=True)
-                    removed.append(Path(entry.path))
-            except OSError:
-                pass
-            finally:
-                os.close(fd)
-    return removed
 
 
 def _check_state(state: Any) -> None:
@@ -463,8 +348,8 @@ class Store:
         fd = None
         try:
             if os.name == "posix":  # locked while built: not stale, and the store's lock after
-                fd = _open_folder(staging)
-                _flock(fd, blocking=True)
+                fd = open_folder(staging)
+                flock(fd, blocking=True)
             for folder in FOLDERS:
                 os.mkdir(staging / folder)
             for rel, data in files.items():
