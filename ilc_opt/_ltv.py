@@ -205,7 +205,7 @@ def output_clock(degrees: tuple[int, ...], N: int) -> tuple[int, int]:
     """``(first, rows)``: the samples ``y(first) ... y(first + rows - 1)`` that hold every
     output's window ``y_i(r_i) ... y_i(N-1+r_i)`` on one clock (``first = min r_i``).
 
-    A bench logs all outputs at the same instants, so an output file holds this
+    A rig's logger samples all outputs at the same instants, so an output file holds this
     span, ``N`` rows when every channel has the same delay and ``N + max r − min r``
     otherwise; :func:`channel_windows` picks each channel's samples from it.
     """

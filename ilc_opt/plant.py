@@ -82,7 +82,7 @@ class SimulatedPlant:
 
     Each sample ``t = 0 ... N-1``: the PID sees ``y(t)`` and the setpoint
     ``s(t) = reference[:, t]`` (the target of the next sample ``y(t+1)``, which
-    a bench knows in advance), the command ``u_total = u_op + u_pid (+ v)`` goes
+    a rig knows in advance), the command ``u_total = u_op + u_pid (+ v)`` goes
     through the actuator, and the model is integrated over ``dt`` by RK4 with
     the applied input held. The ILC signal ``v`` is added to the PID output
     (``ilc_input="feedforward"``) or to its setpoint (``"reference"``).

@@ -55,7 +55,7 @@ class NonlinearPrediction:
         The nonlinear model, as a plant: ``run(u)`` simulates a trial and
         ``linear_model_along(signals, output)`` linearises along it (outputs
         ``"y"`` and the signals in :data:`LINEARIZABLE`). In a simulation study
-        this is the simulated bench itself; on a real bench, a
+        this is the simulated plant itself; on a real rig, a
         :class:`~ilc_opt.SimulatedPlant` of its model.
     max_iterations : int
         QPs per update at most (default 50). An update that has not converged

@@ -1,9 +1,9 @@
-"""``ilc-opt init``, ``step``, ``status`` and ``export``: ILC on a real bench, trial by trial.
+"""``ilc-opt init``, ``step``, ``status`` and ``export``: ILC on a real rig, trial by trial.
 
 ::
 
     ilc-opt init EXP --config experiment.toml       # checks it, writes EXP/inputs/trial_0001.csv
-    # run trial 1 on the bench with that input, log its outputs to measured.csv
+    # run trial 1 on the rig with that input, log its outputs to measured.csv
     ilc-opt step EXP measured.csv --trial 1         # records trial 1, writes inputs/trial_0002.csv
     ilc-opt status EXP                              # trial table and EXP/convergence.png
     ilc-opt export EXP --out history.npz            # the whole history as one History file
@@ -356,23 +356,23 @@ def _export(args: argparse.Namespace) -> int:
 
 
 INIT = Command(
-    help="create a bench experiment from a TOML file and write the first input",
+    help="create an experiment from a TOML file and write the first input",
     add_arguments=_init_arguments,
     run=_init,
 )
 STEP = Command(
-    help="record the log of the latest bench trial and write the next input (exit 3: the "
+    help="record the log of the latest trial on the rig and write the next input (exit 3: the "
     "divergence guard stopped the experiment)",
     add_arguments=_step_arguments,
     run=_step,
 )
 STATUS = Command(
-    help="print a bench experiment's trial table and write its convergence figure",
+    help="print an experiment's trial table and write its convergence figure",
     add_arguments=_status_arguments,
     run=_reading(_status),
 )
 EXPORT = Command(
-    help="write a bench experiment's whole history as one History file",
+    help="write an experiment's whole history as one History file",
     add_arguments=_export_arguments,
     run=_reading(_export),
 )

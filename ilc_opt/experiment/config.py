@@ -1,4 +1,4 @@
-"""The TOML file of a bench experiment (``ilc-opt init EXP --config experiment.toml``).
+"""The TOML file of an experiment (``ilc-opt init EXP --config experiment.toml``).
 
 ::
 

@@ -97,7 +97,7 @@ class Experiment:
 
     @property
     def next_input(self) -> Path | None:
-        """The input file of the next trial to run on the bench (None once stopped)."""
+        """The input file of the next trial to run on the rig (None once stopped)."""
         return None if self.stopped else self.path / input_file(self.trials + 1)
 
     def _read(self, rel: str, names: tuple[str, ...], first_index: int) -> np.ndarray:
@@ -250,7 +250,7 @@ class Experiment:
         Parameters
         ----------
         measured : str or os.PathLike
-            The bench's CSV log of the latest trial: outputs ``y(r) ...
+            The rig's CSV log of the latest trial: outputs ``y(r) ...
             y(N-1+r)``, optionally with a ``time`` column.
         force : bool
             Record a log identical to one already recorded (same bytes or

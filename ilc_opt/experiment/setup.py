@@ -3,7 +3,7 @@
 At init the configuration's model is built, the reference and ``u0`` are read
 against its channel names and time grid, and the law is built and given one
 test update on the model (a gain out of range, a broken custom cost or bounds
-the first input violates show here, not after the first bench trial).
+the first input violates show here, not after the first trial on the rig).
 
 Two records keep a running experiment on the code it started with:
 

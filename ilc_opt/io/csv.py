@@ -1,4 +1,4 @@
-"""Signals as CSV files, the way bench loggers write them, validated strictly.
+"""Signals as CSV files, the way rig loggers write them, validated strictly.
 
 Layout
 ------
@@ -34,8 +34,8 @@ A header row of channel names, then one row per sample (time-major rows)::
 
   A ``time`` column must match these times to within ``time_tolerance·dt``.
 
-  When the outputs have different relative degrees ``r_i``, the bench
-  workflow's output files hold every output on one clock, rows
+  When the outputs have different relative degrees ``r_i``, the
+  experiment's output files hold every output on one clock, rows
   ``y(min r_i) ... y(N-1+max r_i)`` (``first_index = min r_i``, ``N + max r_i
   − min r_i`` rows), as a logger samples them; output ``i`` is then tracked
   on its own rows ``y_i(r_i) ... y_i(N-1+r_i)`` (docs/conventions.md).
