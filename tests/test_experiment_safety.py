@@ -1,6 +1,6 @@
-"""The bench workflow under attack (issue 11): no race, no silent roll-back, bounded input.
+"""The experiment workflow under attack: no race, no silent roll-back, bounded input.
 
-Each test reproduces one way a bench experiment could lose or misfile data
+Each test reproduces one way an experiment could lose or misfile data
 through ``ilc-opt init / step / status`` and checks it is refused with one
 line, the store unchanged. Concurrency is tested with two real processes: a
 step is held inside its (user-supplied) model factory, which waits for a
