@@ -66,6 +66,8 @@ _EXPORTS = {
     # .model
     "Model": "model",
     "Trajectory": "model",
+    # .perturbed
+    "PerturbedPlant": "perturbed",
     # .prediction
     "NonlinearPrediction": "prediction",
     # .plant

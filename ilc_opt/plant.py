@@ -231,7 +231,7 @@ class SimulatedPlant:
         """
         return (*self._signal_names, "x")
 
-    def run(self, u: Any) -> TrialData:
+    def run(self, u: Any, x0: Any = None) -> TrialData:
         """Run one trial with ILC signal ``u`` shaped ``(p, N)``.
 
         Parameters
@@ -240,6 +240,10 @@ class SimulatedPlant:
             The ILC signal ``v(0) ... v(N-1)`` (``p = m``, one per loop): a
             feedforward added to the PID output or a setpoint shift, as
             ``ilc_input`` says. ``N`` must be that of ``reference``.
+        x0 : array_like, optional
+            The state this trial starts from (a reset error); default the
+            plant's ``x0``, which stays the operating point of
+            :meth:`linear_model`.
 
         Returns
         -------
@@ -252,8 +256,9 @@ class SimulatedPlant:
         """
         v = as_signal(u, self.n_inputs, self.N, "u")
         n = self.model.n_states
-        y0 = self.model.output(self.x0)
-        X0 = np.concatenate([self.x0, self.pid.initial_state(y0)])
+        x0 = self.x0 if x0 is None else as_vector(x0, n, "x0")
+        y0 = self.model.output(x0)
+        X0 = np.concatenate([x0, self.pid.initial_state(y0)])
         trial = self._trial_function()  # compiled on the first run
         X, y, *logs = (np.asarray(o).reshape(-1, self.N) for o in trial(X0, self.reference, v))
         signals = dict(zip(self._signal_names, logs, strict=True))

@@ -186,7 +186,12 @@ def torques_from_rotor_speeds(
     return mixer_matrix(params)[1:] @ (omega * np.abs(omega))
 
 
-def rotor_actuator(params: HummingbirdParams | None = None, clip: bool = True) -> ca.Function:
+def rotor_actuator(
+    params: HummingbirdParams | None = None,
+    clip: bool = True,
+    *,
+    true: HummingbirdParams | None = None,
+) -> ca.Function:
     """The rotors as an actuator for :class:`ilc_opt.SimulatedPlant`.
 
     A CasADi function ``u_command (3) -> (u_applied (3), rotor_speeds (4))``.
@@ -196,14 +201,31 @@ def rotor_actuator(params: HummingbirdParams | None = None, clip: bool = True) -
     large roll command that saturates rotors 2 and 4 also changes the yaw
     torque, and (through the anti-windup of :class:`ilc_opt.SimulatedPlant`)
     holds the yaw integrator while it does.
+
+    Parameters
+    ----------
+    params : HummingbirdParams, optional
+        The constants the mixer (the firmware) computes the rotor speeds
+        and their limits with; default nominal.
+    clip : bool
+        Hold each rotor speed within its limits.
+    true : HummingbirdParams, optional
+        The constants of the real rotors, which produce the torques from
+        those speeds (a model mismatch; with ``clip`` only); default
+        ``params``.
     """
     params = HummingbirdParams() if params is None else params
     u = ca.SX.sym("u_command", 3)
     sq = _squared_speeds(u, params)
     if clip:
         sq = ca.fmin(ca.fmax(sq, params.omega_min**2), params.omega_max**2)
-        applied = ca.mtimes(ca.DM(mixer_matrix(params)[1:]), sq)
         speeds = ca.sqrt(sq)
+        if true is None:
+            applied = ca.mtimes(ca.DM(mixer_matrix(params)[1:]), sq)
+        else:  # the real rotors' torques from the commanded speeds
+            applied = ca.mtimes(ca.DM(mixer_matrix(true)[1:]), speeds**2)
+    elif true is not None:
+        raise ParameterError("rotor_actuator: true= needs clip=True (rotors that produce torques)")
     else:
         applied = u
         speeds = ca.sign(sq) * ca.sqrt(ca.fabs(sq))
@@ -212,7 +234,9 @@ def rotor_actuator(params: HummingbirdParams | None = None, clip: bool = True) -
     )
 
 
-def attitude_model(params: HummingbirdParams | None = None) -> Model:
+def attitude_model(
+    params: HummingbirdParams | None = None, *, lag: float | None = None, disturbance: bool = False
+) -> Model:
     """The 3-DOF attitude dynamics: eq 9 (kinematics) and eqs 15–17 (rates).
 
     States ``phi, theta, psi, p, q, r`` (rad, rad/s); inputs the body torques
@@ -232,11 +256,56 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
     no longer give the held thrust, so this ``Ωr`` (from the applied torques
     at the held thrust) differs slightly from the logged ``rotor_speeds``;
     with ``Jp = 47e-6`` kg·m² the effect on the rates is small.
+
+    Two extensions model what a real bench adds (the robustness study's
+    variants): with ``lag``, three states ``τa`` (the applied torques) follow
+    the command, ``τ̇a = (u − τa)/lag``; with ``disturbance``, three constant
+    states ``d`` (``ḋ = 0``, their value the initial state's) add to the
+    torque. The body then sees ``τa + d`` (or ``u + d``, or ``τa``) in place
+    of ``u``; the outputs stay the three angles.
+
+    Parameters
+    ----------
+    params : HummingbirdParams, optional
+        The physical constants; default nominal.
+    lag : float, optional
+        Actuator time constant, s (positive); none by default.
+    disturbance : bool
+        Add the three disturbance torque states.
+
+    Raises
+    ------
+    ParameterError
+        When ``lag`` is not a positive number.
     """
     params = HummingbirdParams() if params is None else params
-    names = ("phi", "theta", "psi", "p", "q", "r")
+    if lag is not None and not (np.isfinite(lag) and lag > 0):
+        raise ParameterError(f"lag: expected a positive number, got {lag!r}")
+    names = ["phi", "theta", "psi", "p", "q", "r"]
     x = ca.vertcat(*(ca.SX.sym(n) for n in names))
     u = ca.vertcat(*(ca.SX.sym(n) for n in ("tau_phi", "tau_theta", "tau_psi")))
+    states, extra, torque = [x], [], u
+    if lag is not None:
+        applied = ca.SX.sym("tau_applied", 3)
+        states.append(applied)
+        names += ["tau_applied_phi", "tau_applied_theta", "tau_applied_psi"]
+        extra.append((u - applied) / lag)
+        torque = applied
+    if disturbance:
+        d = ca.SX.sym("d", 3)
+        states.append(d)
+        names += ["d_phi", "d_theta", "d_psi"]
+        extra.append(ca.SX.zeros(3))
+        torque = torque + d
+    rhs = ca.vertcat(_attitude_rhs(x, torque, params), *extra)
+    name = "hummingbird-3dof" if len(states) == 1 else "hummingbird-3dof-variant"
+    return Model(
+        ca.vertcat(*states), u, rhs, x[:3], state_names=names, output_names=names[:3], name=name
+    )
+
+
+def _attitude_rhs(x: ca.SX, u: ca.SX, params: HummingbirdParams) -> ca.SX:
+    """``ẋ`` of eq 9 and eqs 15–17 for the six attitude states ``x`` and torques ``u``."""
     phi, theta, _psi, p, q, r = (x[i] for i in range(6))
     # Ωi² is floored at (1 rad/s)², not 0: a demand for reverse thrust then has
     # Ωi = 1 rad/s (negligible gyroscopic effect) and a finite derivative, where
@@ -244,7 +313,7 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
     omega = ca.sqrt(ca.fmax(_squared_speeds(u, params), 1.0))
     omega_r = omega[0] - omega[1] + omega[2] - omega[3]
     P = params
-    rhs = ca.vertcat(
+    return ca.vertcat(
         p + ca.sin(phi) * ca.tan(theta) * q + ca.cos(phi) * ca.tan(theta) * r,
         ca.cos(phi) * q - ca.sin(phi) * r,
         (ca.sin(phi) * q + ca.cos(phi) * r) / ca.cos(theta),
@@ -252,7 +321,6 @@ def attitude_model(params: HummingbirdParams | None = None) -> Model:
         (u[1] + p * r * (P.Izz - P.Ixx) - p * P.Jp * omega_r) / P.Iyy,
         (u[2] + p * q * (P.Ixx - P.Iyy)) / P.Izz,
     )
-    return Model(x, u, rhs, x[:3], output_names=names[:3], name="hummingbird-3dof")
 
 
 class RotorSpeed:

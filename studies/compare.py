@@ -19,18 +19,8 @@ from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .hummingbird_setup import (
-    CONSTRAINED_LAWS,
-    LAW_NAMES,
-    StudyResult,
-    format_claims,
-    limit_claims,
-    limit_summary,
-    results_dict,
-    run_laws,
-    table,
-    write_results,
-)
+from .hummingbird_setup import CONSTRAINED_LAWS, LAW_NAMES, StudyResult, run_laws
+from .report import format_claims, limit_claims, limit_summary, results_dict, table, write_results
 
 __all__ = ["COMMAND", "run_compare"]
 

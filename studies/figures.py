@@ -65,7 +65,7 @@ def write_convergence(result: StudyResult, traj: str, path: Path) -> Path:
 
 
 def _inputs_figure(plt, traj: str, law: str, hist):
-    from .hummingbird_setup import commanded_rotor_speeds
+    from .report import commanded_rotor_speeds
 
     params = HummingbirdParams()
     fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), layout="constrained", sharex=True)

@@ -15,15 +15,13 @@ from pathlib import Path
 
 from ilc_opt.cli import Command
 
-from .hummingbird_setup import (
-    PaperSetup,
-    StudyResult,
+from .hummingbird_setup import PaperSetup, StudyResult, run_laws
+from .report import (
     check_claims,
     format_claims,
     limit_claims,
     limit_summary,
     results_dict,
-    run_laws,
     saturation_fraction,
     table,
     write_results,

@@ -29,7 +29,8 @@ from ilc_opt.cli import Command
 from ilc_opt.laws.relinearized import RelinearizedLaw
 from ilc_opt.models.hummingbird import rotor_speed_limits
 
-from .hummingbird_setup import PaperSetup, bench, saturated_samples, write_results
+from .hummingbird_setup import PaperSetup, bench
+from .report import saturated_samples, write_results
 
 __all__ = ["COMMAND", "run_relinearization"]
 

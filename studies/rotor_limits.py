@@ -28,12 +28,10 @@ import numpy as np
 from ilc_opt.cli import Command
 from ilc_opt.models.hummingbird import HummingbirdParams
 
-from .hummingbird_setup import (
-    CONSTRAINED_LAWS,
+from .hummingbird_setup import CONSTRAINED_LAWS, PaperSetup, StudyResult, run_laws
+from .report import (
     LIMIT_TOL,
     MONOTONE_RTOL,
-    PaperSetup,
-    StudyResult,
     commanded_rotor_speeds,
     format_claims,
     limit_claims,
@@ -41,7 +39,6 @@ from .hummingbird_setup import (
     roll_pitch_norms,
     rotor_reversals,
     rotor_slew,
-    run_laws,
     saturated_samples,
     write_results,
 )

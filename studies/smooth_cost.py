@@ -54,7 +54,8 @@ from ilc_opt import History, NormOptimalILC, run_trials
 from ilc_opt.cli import Command
 from ilc_opt.laws.custom_cost import CustomCostILC
 
-from .hummingbird_setup import PaperSetup, bench, write_results
+from .hummingbird_setup import PaperSetup, bench
+from .report import write_results
 
 __all__ = [
     "COMMAND",

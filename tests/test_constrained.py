@@ -340,7 +340,8 @@ def test_adaptive_tightening_keeps_the_rotor_limits_with_the_hover_model_alone()
     rotors clip in every trial from the second; bounds shrunk by the last trial's
     misprediction keep them from the third (the first with a measured misprediction)."""
     from ilc_opt.models.hummingbird import rotor_speed_limits
-    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench, saturated_samples
+    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
+    from ilc_opt.studies.report import saturated_samples
 
     setup = PaperSetup()
     ref = setup.references()["step"]

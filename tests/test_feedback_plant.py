@@ -329,6 +329,24 @@ def test_simulated_plant_matches_numpy_loop_with_anti_windup(rng):
     assert np.abs(windup["y"] - run.y).max() > 1e-2
 
 
+def test_a_trial_from_another_initial_state_leaves_the_plant_as_it_was(rng):
+    """run(u, x0=...) is the hand-written loop from that state; the plant's own x0 (its
+    operating point) is untouched, so the next trial starts from it again."""
+    model, act = saturating_double_integrator(umax=1.0)
+    pid = PID(6.0, 8.0, 1.5, 0.05)
+    reference = np.ones((1, 40))
+    v = 0.1 * rng.standard_normal((1, 40))
+    plant = SimulatedPlant(model, pid, reference, x0=[0.2, 0.0], u_op=[0.05], actuator=act)
+    moved = plant.run(v, x0=[-0.3, 0.4])
+    expected = saturated_loop_numpy(pid, reference, [-0.3, 0.4], 0.05, v, 1.0)
+    np.testing.assert_allclose(moved.y, expected["y"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(plant.x0, [0.2, 0.0])
+    again = saturated_loop_numpy(pid, reference, [0.2, 0.0], 0.05, v, 1.0)
+    np.testing.assert_allclose(plant.run(v).y, again["y"], rtol=1e-10, atol=1e-12)
+    with pytest.raises(DimensionError, match="x0"):
+        plant.run(v, x0=[0.0, 0.0, 0.0])
+
+
 def test_simulated_plant_validation(hb_model, hb_pid):
     ref = np.zeros((3, 10))
     with pytest.raises(DimensionError, match="one per PID loop"):

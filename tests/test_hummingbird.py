@@ -221,6 +221,26 @@ def test_model_uses_its_parameters():
     assert attitude_model(heavy).rhs(x, u)[3] == pytest.approx(0.01 / (2 * 10.7e-3))
 
 
+def test_lag_and_disturbance_states_extend_the_attitude_model(hb_model, hb_params, rng):
+    """With ``lag`` the body sees the lagged torques, with ``disturbance`` their sum with the
+    constant states: the attitude rows are those of the plain model at that torque."""
+    from ilc_opt.models.hummingbird import attitude_model
+
+    x, u = X_OP, U_OP
+    tau_a, d = 0.01 * rng.standard_normal(3), 0.01 * rng.standard_normal(3)
+    both = attitude_model(hb_params, lag=0.1, disturbance=True)
+    assert both.n_states == 12 and both.output_names == hb_model.output_names
+    rhs = both.rhs(np.r_[x, tau_a, d], u)
+    np.testing.assert_allclose(rhs[:6], hb_model.rhs(x, tau_a + d), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rhs[6:9], (u - tau_a) / 0.1, rtol=1e-12)
+    np.testing.assert_array_equal(rhs[9:], 0.0)
+    disturbed = attitude_model(hb_params, disturbance=True).rhs(np.r_[x, d], u)
+    np.testing.assert_allclose(disturbed[:6], hb_model.rhs(x, u + d), rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(attitude_model(hb_params).rhs(x, u), hb_model.rhs(x, u))
+    with pytest.raises(ParameterError, match="lag"):
+        attitude_model(lag=0.0)
+
+
 # -- actuator ---------------------------------------------------------------------------
 def test_rotor_actuator_passes_unclipped_commands(hb_params, rng):
     act = rotor_actuator(hb_params)
@@ -253,6 +273,20 @@ def test_rotor_actuator_clips_to_speed_limits(hb_params):
         # The unclipped speeds of the same command lie outside the limits.
         raw = rotor_speeds(u[:, None], P)[:, 0]
         assert raw.min() < P.omega_min or raw.max() > P.omega_max
+
+
+def test_rotor_actuator_with_other_true_rotors(hb_params):
+    """Speeds from the nominal mixer and limits, torques from the true rotors' constants."""
+    true = dataclasses.replace(hb_params, thrust_coeff=1.3 * hb_params.thrust_coeff)
+    u = np.array([3.0, 0.01, 0.0])  # clips
+    _, nominal_speeds = (np.asarray(o).reshape(-1) for o in rotor_actuator(hb_params)(u))
+    applied, speeds = (np.asarray(o).reshape(-1) for o in rotor_actuator(hb_params, true=true)(u))
+    np.testing.assert_array_equal(speeds, nominal_speeds)
+    np.testing.assert_allclose(
+        applied, thrust_and_torques(speeds, true)[1:], rtol=1e-12, atol=1e-15
+    )
+    with pytest.raises(ParameterError, match="clip"):
+        rotor_actuator(hb_params, clip=False, true=true)
 
 
 def test_rotor_actuator_without_clipping(hb_params):

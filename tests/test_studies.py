@@ -9,7 +9,8 @@ import pytest
 
 from ilc_opt.cli import main
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speeds
-from ilc_opt.studies.hummingbird_setup import LAW_NAMES, saturated_samples
+from ilc_opt.studies.hummingbird_setup import LAW_NAMES
+from ilc_opt.studies.report import saturated_samples
 from ilc_opt.studies.rotor_limits import claims, limit_excess, run_rotor_limits
 
 

@@ -1,0 +1,260 @@
+"""What the Hummingbird studies measure and print: rotor commands, claims, tables, results.
+
+Every measure is taken on the nonlinear bench's logged signals
+(:func:`~ilc_opt.studies.hummingbird_setup.bench`), trial by trial.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from ilc_opt import History
+from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speeds
+
+from .hummingbird_setup import CONSTRAINED_LAWS, StudyResult
+
+
+def saturation_fraction(history: History) -> np.ndarray:
+    """Per trial, the fraction of samples where the actuator changed the command."""
+    return saturated_samples(history) / history.outputs.shape[2]
+
+
+def saturated_samples(history: History) -> np.ndarray:
+    """Per trial, the number of samples where the rotors clipped the command."""
+    diff = np.abs(history.signals["u_applied"] - history.signals["u_total"])
+    return np.sum(np.any(diff > 1e-9, axis=1), axis=1)
+
+
+def commanded_rotor_speeds(history: History) -> np.ndarray:
+    """Rotor speeds the total torque command asks for, ``(trials, 4, N)`` (before clipping;
+    a demand for reverse thrust is negative, see ``rotor_speeds``)."""
+    return np.stack([rotor_speeds(u) for u in history.signals["u_total"]])
+
+
+def rotor_slew(history: History) -> np.ndarray:
+    """Per trial, the largest ``|Ωi(t+1) − Ωi(t)|`` of the commanded rotor speeds, rad/s."""
+    w = commanded_rotor_speeds(history)
+    return np.abs(np.diff(w, axis=2)).max(axis=(1, 2))
+
+
+#: Relative tolerance of the limit claims: commanded speeds within
+#: ``[Ω_min, Ω_max]`` and slews within the slew limit, to 0.5 %.
+LIMIT_TOL = 0.005
+#: Relative tolerance of the ``monotone`` claim of :func:`limit_claims`: once
+#: converged, the constrained law's error moves by about 1e-8 relative from trial
+#: to trial (the sequential QPs stop at a tolerance of 1e-7 of each bound's band).
+MONOTONE_RTOL = 1e-6
+
+
+def rotor_reversals(history: History, threshold: float = 7.5) -> np.ndarray:
+    """Per trial, how often a commanded rotor speed turns round: ``ΔΩ(t) ΔΩ(t+1) < 0`` with
+    both changes above ``threshold`` rad/s (5 % of the 150 rad/s slew limit), summed
+    over the rotors. A command that zig-zags from sample to sample turns at every one."""
+    d = np.diff(commanded_rotor_speeds(history), axis=2)
+    a, b = d[:, :, :-1], d[:, :, 1:]
+    return np.sum((a * b < 0) & (np.abs(a) > threshold) & (np.abs(b) > threshold), axis=(1, 2))
+
+
+def roll_pitch_norms(history: History) -> np.ndarray:
+    """Per trial, the 2-norm of the roll and pitch errors together (rad)."""
+    return np.hypot(history.channel_error_norms[:, 0], history.channel_error_norms[:, 1])
+
+
+def limit_claims(
+    result: StudyResult, trajectory: str, laws: Sequence[str] | None = None
+) -> dict[str, bool]:
+    """The rotor-limit claims for each law, as measured on the nonlinear bench.
+
+    From the second trial on (the first runs the PID alone): ``within_limits``,
+    every commanded rotor speed in ``[Ω_min, Ω_max]`` to :data:`LIMIT_TOL`;
+    ``no_clipping``, no sample where the rotors changed the command;
+    ``slew_kept``, every ``|Ωi(t+1) − Ωi(t)|`` within the setup's slew limit to
+    :data:`LIMIT_TOL` (trivially true without one). Over all trials:
+    ``monotone``, the error norm of all channels never grew by more than
+    :data:`MONOTONE_RTOL` (relative); ``below_pid``, the last trial's
+    roll+pitch error norm is below the PID alone's.
+    :func:`limit_summary` prints how much the roll+pitch norm alone grew.
+    """
+    params = HummingbirdParams()
+    setup = result.setup
+    pid = float(roll_pitch_norms(result.pid[trajectory])[0])
+    out = {}
+    for law, hist in result.laws[trajectory].items():
+        if laws is not None and law not in laws:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        slew = rotor_slew(hist)[1:]
+        out[f"{law}.within_limits"] = bool(
+            w.size == 0
+            or (
+                w.min() >= params.omega_min * (1 - LIMIT_TOL)
+                and w.max() <= params.omega_max * (1 + LIMIT_TOL)
+            )
+        )
+        out[f"{law}.no_clipping"] = bool(np.all(saturated_samples(hist)[1:] == 0))
+        out[f"{law}.slew_kept"] = bool(
+            setup.rotor_slew is None
+            or slew.size == 0
+            or slew.max() <= setup.rotor_slew * (1 + LIMIT_TOL)
+        )
+        e = hist.error_norms
+        out[f"{law}.monotone"] = bool(np.all(np.diff(e) <= MONOTONE_RTOL * e[:-1]))
+        out[f"{law}.below_pid"] = bool(rp[-1] < pid)
+    return out
+
+
+def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> list[str]:
+    """Lines with each law's commanded rotor speeds, slew and clipping from trial 2."""
+    slew = result.setup.rotor_slew
+    lines = [
+        f"{trajectory}: rotor commands from trial 2 (limits {HummingbirdParams().omega_min:.1f}"
+        f" ... {HummingbirdParams().omega_max:.1f} rad/s, slew limit "
+        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}; claims: limits and "
+        f"slew to {100 * LIMIT_TOL:g} %, monotone to {MONOTONE_RTOL:g} relative):"
+    ]
+    for law in laws:
+        hist = result.laws[trajectory].get(law)
+        if hist is None or hist.trials < 2:
+            continue
+        w = commanded_rotor_speeds(hist)[1:]
+        rp = roll_pitch_norms(hist)
+        lines.append(
+            f"  {law:<26} Ω {w.min():7.2f} ... {w.max():7.2f} rad/s, largest slew "
+            f"{rotor_slew(hist)[1:].max():7.2f}, direction reversals (last trial) "
+            f"{int(rotor_reversals(hist)[-1])}, clipped samples "
+            f"{int(saturated_samples(hist)[1:].sum())}; roll+pitch ‖e‖ {rp[0]:.4f} → "
+            f"{rp[-1]:.4f} rad, largest growth between trials {max(np.diff(rp).max(), 0):.1e}"
+        )
+    return lines
+
+
+def format_claims(claims: dict[str, bool]) -> str:
+    """``claims: a=yes, b=no, ...`` as the studies print them."""
+    return "claims: " + ", ".join(f"{k}={'yes' if v else 'no'}" for k, v in claims.items())
+
+
+def check_claims(
+    result: StudyResult, trajectory: str = "sine", laws: Sequence[str] | None = None
+) -> dict[str, bool]:
+    """The paper's claims on one trajectory, for φ and θ and each law.
+
+    ``monotone``: the channel's error norm never grows from trial to trial;
+    ``below_pid_from_trial_2``: every trial from the second is below PID;
+    ``tenfold_by_last``: the last trial is at least 10 times below PID.
+    """
+    out = {}
+    pid = result.pid[trajectory].channel_error_norms[0]
+    for law, hist in result.laws[trajectory].items():
+        if laws is not None and law not in laws:
+            continue
+        norms = hist.channel_error_norms
+        for i, ch in enumerate(hist.output_names[:2]):
+            out[f"{law}.{ch}.monotone"] = bool(np.all(np.diff(norms[:, i]) <= 0))
+            out[f"{law}.{ch}.below_pid_from_trial_2"] = bool(np.all(norms[1:, i] < pid[i]))
+            out[f"{law}.{ch}.tenfold_by_last"] = bool(norms[-1, i] <= pid[i] / 10)
+    return out
+
+
+def _cells(values) -> str:
+    """Fixed-point cells for norms, scientific once they no longer fit."""
+    return "".join(f"{v:>10.4f}" if abs(v) < 1e4 else f"{v:>10.3e}" for v in values)
+
+
+def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
+    """A text table shaped like the paper's Table III (error 2-norms, rad)."""
+    names = next(iter(result.pid.values())).output_names
+    lines = []
+    for traj, pid in result.pid.items():
+        lines.append(
+            f"Trajectory {traj}: ‖e‖₂ per channel (rad); sat = samples with rotors clipped"
+        )
+        head = f"  {'approach':<26}{'trial':>6}" + "".join(f"{n:>10}" for n in names)
+        lines.append(head + f"{'sat':>6}")
+        row = pid.channel_error_norms[0]
+        lines.append(f"  {'PID':<26}{'-':>6}" + _cells(row))
+        for law, hist in result.laws[traj].items():
+            shown = [k for k in trials if k <= hist.trials] or [hist.trials]
+            sat = saturated_samples(hist)
+            for j, k in enumerate(shown):
+                label = law if j == 0 else ""
+                row = hist.channel_error_norms[k - 1]
+                lines.append(f"  {label:<26}{k:>6}{_cells(row)}{sat[k - 1]:>6d}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_results(out: Path, doc: dict, name: str = "results.json") -> Path:
+    """Write a study's JSON document to ``out/name`` (creating ``out``).
+
+    Parameters
+    ----------
+    out : Path
+        The study's output folder.
+    doc : dict
+        The results; NumPy numbers are written as floats.
+    name : str
+        The file's name.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / name
+    path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    return path
+
+
+def roughness(u: np.ndarray) -> float:
+    """``‖Δ_t u‖₂``: the 2-norm of the sample-to-sample change of a signal ``(m, N)``.
+
+    Parameters
+    ----------
+    u : ndarray, shape (m, N)
+        A signal, e.g. the ILC torque of a trial.
+    """
+    return float(np.linalg.norm(np.diff(np.asarray(u, dtype=float), axis=1)))
+
+
+def _floats(values: np.ndarray) -> list[float | None]:
+    return [None if np.isnan(v) else float(v) for v in values]
+
+
+def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = None) -> dict:
+    """The JSON document written to ``results.json`` by every bench study."""
+    setup = result.setup
+    doc: dict = {
+        "dt": setup.dt,
+        "N": setup.N,
+        "setup": asdict(setup),
+        "rotor_slew_limit": setup.rotor_slew,
+        "trajectories": {},
+    }
+    for traj, pid in result.pid.items():
+        names = pid.output_names
+        entry = {
+            "pid": dict(zip(names, map(float, pid.channel_error_norms[0]), strict=True)),
+            "laws": {},
+        }
+        for law, hist in result.laws[traj].items():
+            rotors = commanded_rotor_speeds(hist)
+            entry["laws"][law] = {
+                "error_norms": {
+                    n: hist.channel_error_norms[:, i].tolist() for i, n in enumerate(names)
+                },
+                "total_error_norms": hist.error_norms.tolist(),
+                "steps": _floats(hist.steps),
+                "predicted_error_norms": _floats(hist.predicted_error_norms),
+                "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
+                "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
+                "rotor_slew_max": rotor_slew(hist).tolist(),
+                "rotor_reversals": rotor_reversals(hist).tolist(),
+                "saturated_samples": saturated_samples(hist).tolist(),
+            }
+        entry["claims"] = check_claims(result, traj, laws_for_claims)
+        constrained = [law for law in CONSTRAINED_LAWS if law in result.laws[traj]]
+        entry["limit_claims"] = limit_claims(result, traj, constrained)
+        doc["trajectories"][traj] = entry
+    return doc
