@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -12,20 +14,64 @@ from .errors import DimensionError
 if TYPE_CHECKING:  # pragma: no cover
     from .history import History
 
-__all__ = ["plot_convergence", "plot_tracking"]
+__all__ = ["plot_convergence", "plot_tracking", "pyplot", "save_figure"]
 
 
-def _pyplot():
+def pyplot(files_only: bool = False) -> Any:
+    """``matplotlib.pyplot``, imported on first use.
+
+    Without a display (and outside a notebook) the Agg backend is selected,
+    so figures can always be drawn and saved.
+
+    Parameters
+    ----------
+    files_only : bool
+        Select Agg in any case: the figures are only written to files.
+    """
     import matplotlib
 
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        import os
-
+    if files_only:
+        matplotlib.use("Agg")
+    elif matplotlib.get_backend().lower() not in (
+        "agg",
+        "module://matplotlib_inline.backend_inline",
+    ):
         if not os.environ.get("DISPLAY"):
             matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig: Any, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` atomically and close it (the format from the suffix).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or os.PathLike
+        The file, replaced if it exists; its folder is created if missing.
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    import io
+
+    from .io.atomic import write_atomic
+
+    path = Path(path)
+    buffer = io.BytesIO()
+    try:
+        fig.savefig(buffer, format=path.suffix.lstrip(".") or "png", dpi=dpi)
+    finally:
+        pyplot().close(fig)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_atomic(path, buffer.getvalue())
 
 
 def _channel_indices(history: History, channels: Any) -> list[int]:
@@ -49,7 +95,7 @@ def plot_convergence(
     history: History, *, baseline: Any = None, channels: bool = False, ax: Any = None
 ):
     """Error norm per trial on a log axis, with an optional dashed baseline."""
-    plt = _pyplot()
+    plt = pyplot()
     if ax is None:
         _, ax = plt.subplots(figsize=(5.5, 3.5), layout="constrained")
     k = np.arange(1, history.trials + 1)
@@ -88,7 +134,7 @@ def plot_tracking(
     axes: Any = None,
 ):
     """Outputs of some trials against the reference, one panel per channel."""
-    plt = _pyplot()
+    plt = pyplot()
     idx = _channel_indices(history, channels)
     if trials is None:
         trials = sorted({1, (history.trials + 1) // 2, history.trials})

@@ -10,39 +10,31 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ilc_opt.models.hummingbird import HummingbirdParams
+from ilc_opt.plotting import pyplot, save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from .hummingbird_setup import StudyResult
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def write_figures(result: StudyResult, out: Path) -> list[Path]:
     """Tracking per law, convergence and inputs per trajectory; returns the paths."""
-    plt = _pyplot()
+    plt = pyplot(files_only=True)
     written = []
     for traj, laws in result.laws.items():
         for law, hist in laws.items():
             trials = [k for k in (1, 3, 6, 16) if k <= hist.trials]
             axes = hist.plot_tracking(trials=trials)
             axes[0].figure.suptitle(f"{traj}: {law}, tracking per trial")
-            written.append(_save(plt, axes[0].figure, out / f"tracking_{traj}_{law}.png"))
+            written.append(save_figure(axes[0].figure, out / f"tracking_{traj}_{law}.png"))
             fig = _inputs_figure(plt, traj, law, hist)
-            written.append(_save(plt, fig, out / f"inputs_{traj}_{law}.png"))
+            written.append(save_figure(fig, out / f"inputs_{traj}_{law}.png"))
         written.append(write_convergence(result, traj, out / f"convergence_{traj}.png"))
     return written
 
 
 def write_convergence(result: StudyResult, traj: str, path: Path) -> Path:
     """Error norm per channel against trial for every law, PID as a dashed line."""
-    plt = _pyplot()
+    plt = pyplot(files_only=True)
     from matplotlib.ticker import MaxNLocator
 
     laws = result.laws[traj]
@@ -61,7 +53,7 @@ def write_convergence(result: StudyResult, traj: str, path: Path) -> Path:
     axes[0].set_ylabel("‖e‖₂ (rad)")
     axes[0].legend(fontsize="x-small")
     fig.suptitle(f"{traj}: convergence of the error norm")
-    return _save(plt, fig, path)
+    return save_figure(fig, path)
 
 
 def _inputs_figure(plt, traj: str, law: str, hist):
@@ -88,9 +80,3 @@ def _inputs_figure(plt, traj: str, law: str, hist):
     ax.legend(fontsize="x-small", ncol=4)
     fig.suptitle(f"{traj}: inputs of the last trial")
     return fig
-
-
-def _save(plt, fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

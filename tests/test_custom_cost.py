@@ -387,7 +387,8 @@ def test_run_trials_error_decreases_monotonically(problem):
 
 # -- the tutorial study -------------------------------------------------------------------------
 def test_custom_cost_study_gives_a_smoother_input():
-    from ilc_opt.studies.smooth_cost import roughness, run, table
+    from ilc_opt.studies.custom_cost_study import run, table
+    from ilc_opt.studies.report import roughness
 
     histories = run(trials=3)
     assert set(histories) == {"custom", "norm_optimal"}

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import json
 import math
 import shlex
@@ -312,26 +311,20 @@ def _reading(run):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from ..io.atomic import write_atomic
     from .experiment import Experiment
 
     exp = Experiment(args.experiment)
     say(status_table(exp))
     if exp.trials == 0:
         return 0
-    from ..plotting import _pyplot
+    from ..plotting import save_figure
 
-    plt = _pyplot()
     ax = exp.history().plot_convergence(channels=len(exp.output_names) > 1)
     ax.set_title(f"{exp.path.name}: {exp.law}")
     ax.xaxis.get_major_locator().set_params(integer=True)
-    buffer = io.BytesIO()
-    ax.figure.savefig(buffer, format="png", dpi=120)
-    plt.close(ax.figure)
     figure = args.figure or exp.path / "convergence.png"
     with _one_line_os_errors(figure):
-        figure.parent.mkdir(parents=True, exist_ok=True)
-        written = write_atomic(figure, buffer.getvalue())
+        written = save_figure(ax.figure, figure, dpi=120)
     say(f"wrote {written}")
     return 0
 
