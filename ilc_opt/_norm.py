@@ -246,10 +246,8 @@ def estimate_norm(op: LiftedOperator, steps: int = 60) -> float:
     steps : int
         The most Lanczos steps.
     """
-    from .lifted import lifted_matrix
-
     if max(op.shape) <= DENSE_NORM_MAX:
-        return float(np.linalg.norm(lifted_matrix(op.model, op.N), 2))
+        return float(np.linalg.norm(op.dense(), 2))
     guess = op._circulant_bound()[1] if not op.model.is_time_varying else None
     lan = _Lanczos(op, int(min(steps, min(op.shape))), guess)
     while True:
@@ -272,11 +270,9 @@ def certified_norm(op: LiftedOperator) -> NormBound:
         ``value`` with ``σ̄ ≤ value ≤ 1.1 σ̄``, a proven ``lower`` bound and the
         method that certified ``value``.
     """
-    from .lifted import lifted_matrix
-
     start = time.perf_counter()
     if max(op.shape) <= DENSE_NORM_MAX:
-        s = float(np.linalg.norm(lifted_matrix(op.model, op.N), 2))
+        s = float(np.linalg.norm(op.dense(), 2))
         return NormBound(s * (1 + ROUNDING), s, "dense SVD", seconds=time.perf_counter() - start)
     upper, guess = op._circulant_bound() if not op.model.is_time_varying else (np.inf, None)
     steps = int(min(60, max(2, LANCZOS_MEMORY // (8 * sum(op.shape)))))

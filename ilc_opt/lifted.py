@@ -30,7 +30,7 @@ import scipy.fft
 import scipy.sparse.linalg
 
 from . import _ltv, _norm
-from ._checks import as_signal, as_vector, positive_int
+from ._checks import as_signal, as_vector, positive_float, positive_int
 from .errors import DimensionError, ModelError, ParameterError
 from .linear import LinearModel, require_model
 
@@ -346,6 +346,31 @@ class LiftedOperator:
             self._bound = _norm.certified_norm(self)
             self._norm = self._bound.value
         return self._bound
+
+    def assume_norm(self, value: float) -> None:
+        """Use ``value`` as ``σ̄(G)`` from now on, instead of certifying it.
+
+        For a bound the caller has proven, e.g. the system's H∞ norm
+        ``max_ω σ̄(C (e^{jω} I − A)⁻¹ B + D)``, which bounds ``σ̄(G)`` for every
+        ``N``: the certificate costs O(N) per Lanczos step, the bound nothing.
+        A value below the true ``σ̄(G)`` voids the laws' convergence
+        guarantees. :meth:`norm_bound` then reports the method ``"given"``.
+
+        Parameters
+        ----------
+        value : float
+            An upper bound on ``σ̄(G)``, positive.
+
+        Raises
+        ------
+        ParameterError
+            When ``value`` is not a positive number.
+        """
+        self._norm = positive_float(value, "value")
+
+    def dense(self) -> np.ndarray:
+        """This operator's lifted matrix ``G``, ``(N p, N m)`` (:func:`lifted_matrix`)."""
+        return lifted_matrix(self.model, self.N)
 
     def norm_estimate(self) -> float:
         """``σ̄(G)`` estimated to Lanczos convergence, without a certificate (cached).

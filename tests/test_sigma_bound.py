@@ -213,3 +213,18 @@ def test_a_given_norm_is_used_and_reported_as_given(rng):
     op = io.LiftedOperator(model, 300)
     op._norm = 5.0
     assert op.norm() == 5.0 and op.norm_bound().method == "given"
+
+
+def test_an_assumed_norm_sets_the_gradient_gain_and_a_bad_one_is_refused(rng):
+    """assume_norm (the H∞ bound of a benchmark, say) replaces the certificate: the default
+    gain is 1/value², the bound says "given"; the dense G is the lifted matrix."""
+    model = lightly_damped_mimo(rng)
+    law = io.GradientILC(model)
+    law.operator(300).assume_norm(5.0)
+    res = law.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
+    assert res.step == pytest.approx(1 / 25.0) and res.info["sigma_method"] == "given"
+    for bad in (0.0, -1.0, float("nan"), None):
+        with pytest.raises(io.ParameterError):
+            law.operator(300).assume_norm(bad)
+    small = io.LiftedOperator(model, 7)
+    np.testing.assert_array_equal(small.dense(), io.lifted_matrix(model, 7))
