@@ -1,8 +1,8 @@
-"""A child process of ``ilc-opt benchmark``: ``python -m ilc_opt.studies.benchmark SPEC``."""
+"""A benchmark case in its own process: ``python -m ilc_opt.studies.benchmark SPEC``."""
 
 import sys
 
-from .cases import _child
+from .cases import child
 
 if __name__ == "__main__":
-    _child(sys.argv[1])
+    child(sys.argv[1])

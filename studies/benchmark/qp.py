@@ -29,13 +29,14 @@ to the default backend's; nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ilc_opt.cli import Command, deprecated
+
+from ..report import write_results
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
@@ -255,10 +256,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     doc = run_bench_qp(args.cases, args.max_n, args.sizes, max(args.repeats, 1))
     print(report(doc))
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "bench_qp.json"
-    path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
-    print(f"wrote {path}")
+    print(f"wrote {write_results(args.out, doc, 'bench_qp.json')}")
     return 0
 
 
