@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ import pytest
 from ilc_opt.cli import main
 from ilc_opt.studies.benchmark import LAWS, hinf_bound
 from ilc_opt.studies.benchmark import dense as baselines
+from ilc_opt.studies.benchmark.report import report, targets
 
 SIZES = (40, 240)
 
@@ -58,10 +60,51 @@ def test_ours_and_the_dense_baseline_compute_the_same_updates(doc):
         assert doc["simulation"][str(N)]["max_rel_diff"] <= 1e-9
 
 
-def test_targets_are_reported_not_asserted(doc, capsys):
-    assert {t["met"] for t in doc["targets"]} <= {True, False, None}
-    assert all("what" in t and "target" in t for t in doc["targets"])
-    assert doc["total_time_s"] > 0
+def _threshold_met(target: str, measured: float) -> bool:
+    """The verdict read off the printed target itself: "≥ 5× dense", "≤ 0.2 s", "≤ 1 GB"."""
+    number = float(re.search(r"[0-9.]+", target)[0]) * (1024 if "GB" in target else 1)
+    return measured >= number if target.startswith("≥") else measured <= number
+
+
+def test_no_target_is_claimed_at_sizes_that_did_not_run(doc):
+    """Every target is at N = 400, 2000 or 100000; this run has N = 40 and 240 only."""
+    assert len(doc["targets"]) == 15 and doc["total_time_s"] > 0
+    assert all(t["measured"] is None and t["met"] is None for t in doc["targets"])
+    assert report(doc).count("not measured") == len(doc["targets"])
+
+
+def test_each_target_is_judged_by_its_printed_threshold():
+    """Measurements on both sides of each threshold (and at it), the verdict against the
+    target's own text; the constrained law's ratio estimated from a scaled dense time."""
+    fast = {"ratio_trial": 5.0, "ratio_first": 99.0}  # at the 5× target, below the 100× one
+    big = {"ours": {"trial_s": 0.2, "peak_rss_mb": 1025.0}}  # at 0.2 s, above 1 GB
+    laws = {law: {"2000": fast, "100000": big} for law in ("gradient", "optimal_gain")}
+    laws["norm_optimal"] = {"2000": {"ratio_trial": 4.99, "ratio_first": 100.0}, "100000": {}}
+    laws["constrained_norm_optimal"] = {
+        "2000": {"ratio_first": 50.0, "dense_estimated_trial_s": 49.0, "ours": {"trial_s": 1.0}}
+    }
+    doc = {"laws": laws, "simulation": {"400": {"ratio_trial": 9.99}}, "total_time_s": 1.0}
+    got = targets(doc)
+    for t in got:
+        expected = None if t["measured"] is None else _threshold_met(t["target"], t["measured"])
+        assert t["met"] is expected, t
+    assert {t["what"]: t["met"] for t in got} == {
+        **{f"{law} per trial, N=2000": True for law in ("gradient", "optimal_gain")},
+        "norm_optimal per trial, N=2000": False,
+        **{f"{law} first update, N=2000": False for law in ("gradient", "optimal_gain")},
+        "norm_optimal first update, N=2000": True,
+        "constrained_norm_optimal first, N=2000": True,
+        "constrained_norm_optimal trial, N=2000": False,
+        **{f"{law} per trial, N=100000": True for law in ("gradient", "optimal_gain")},
+        **{f"{law} peak memory, N=100000": False for law in ("gradient", "optimal_gain")},
+        "norm_optimal per trial, N=100000": None,
+        "norm_optimal peak memory, N=100000": None,
+        "nonlinear trial, N=400": False,
+    }
+    estimated = next(t for t in got if t["what"] == "constrained_norm_optimal trial, N=2000")
+    assert estimated["measured"] == 49.0 and estimated["note"].startswith("ESTIMATED")
+    printed = report({"laws": {}, "simulation": {}, "targets": got, "total_time_s": 1.0})
+    assert printed.count("MISSED") == 7 and "MISSED (estimated)" in printed
 
 
 def test_dense_lifted_matrix_is_the_toeplitz_of_markov_parameters(make_model):
