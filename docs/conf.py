@@ -2,8 +2,14 @@
 
 Tutorials are MyST Markdown notebooks (text files with a ``file_format:
 mystnb`` front matter) that myst-nb executes on every build; a failing cell,
-a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``).
+a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
+``nitpicky``).
 """
+
+import importlib
+import re
+
+import ilc_opt
 
 project = "ilc-opt"
 author = "the ilc-opt developers"
@@ -23,7 +29,15 @@ autodoc_default_options = {"members": True, "show-inheritance": True}
 napoleon_google_docstring = False
 napoleon_numpy_docstring = True
 napoleon_use_rtype = False
-nitpicky = False
+# Every cross-reference must resolve. Not references, and so not checked: the words of
+# numpydoc type descriptions ("ndarray, shape (p, N)", "array_like, optional", "dict of
+# str to ndarray", {"a", "b"}), and the objects of other projects (no inventory is
+# fetched: the build runs offline).
+nitpicky = True
+nitpick_ignore_regex = [
+    ("py:class", r"[a-z_][a-z_ ]*|[a-z_ ]+ [A-Za-z]|[A-Za-z]|.*[\d\"'{}+()].*"),
+    ("py:.*", r"(numpy|np|scipy|casadi|ca|matplotlib|os|pathlib|collections|concurrent)\..*"),
+]
 myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3
 suppress_warnings = ["myst.header"]
@@ -34,3 +48,47 @@ nb_execution_raise_on_error = True  # a failing cell fails the build, -W or not
 nb_execution_show_tb = True  # print the traceback in the build log (CI)
 nb_execution_timeout = 300  # seconds per cell; every tutorial cell takes a few
 nb_merge_streams = True
+
+
+# -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------
+def _documented(domain, target: str) -> str | None:
+    """The documented name ``target`` refers to: itself, its public alias ``ilc_opt.X`` or
+    the full name of the public ``X`` (``ilc_opt.<module>.X``)."""
+    name = target.rsplit(".", 1)[-1]
+    module = ilc_opt._EXPORTS.get(name)
+    for candidate in (target, f"ilc_opt.{name}", module and f"ilc_opt.{module}.{name}"):
+        if candidate and candidate in domain.objects:
+            return candidate
+    return None
+
+
+def _unique_suffix(domain, name: str) -> str | None:
+    """The one documented ilc_opt object called ``name`` (a name written without its
+    module in a docstring: ``check_decoupling``, ``ConstraintSet.rows``)."""
+    found = [k for k in domain.objects if k.startswith("ilc_opt.") and k.endswith(f".{name}")]
+    return found[0] if len(found) == 1 else None
+
+
+def _resolve_public(app, env, node, contnode):
+    """Resolve a reference to an ilc_opt object through its public name (see above), and a
+    bare name to the one ilc_opt object of that name."""
+    target = node.get("reftarget", "").lstrip("~")
+    if node.get("refdomain") != "py":
+        return None
+    domain = env.get_domain("py")
+    if re.fullmatch(r"ilc_opt(\.\w+)+", target):
+        found = _documented(domain, target)
+    elif re.fullmatch(r"[A-Za-z_]\w*(\.\w+)?", target):
+        found = _unique_suffix(domain, target)
+    else:
+        return None
+    if found is None:
+        return None
+    return domain.resolve_xref(
+        env, node["refdoc"], app.builder, node["reftype"], found, node, contnode
+    )
+
+
+def setup(app):
+    importlib.import_module("ilc_opt.models.hummingbird")  # documented below the package
+    app.connect("missing-reference", _resolve_public)

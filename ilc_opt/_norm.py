@@ -50,7 +50,7 @@ if TYPE_CHECKING:
 #: BLAS thread: 1.7 ms at this size against 0.5-4.7 ms for the matrix-free path, 12 ms
 #: against 0.6 ms at 320.
 DENSE_NORM_MAX = 160
-#: The certified ``value`` is at most this factor above ``σ̄`` (the issue's 10 %).
+#: The certified ``value`` is at most this factor above ``σ̄`` (10 %).
 TIGHTNESS = 1.1
 #: Relative margin added to every certified upper bound, for rounding.
 ROUNDING = 1e-9

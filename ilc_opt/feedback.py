@@ -81,7 +81,7 @@ class PID:
 
     @property
     def n_states(self) -> int:
-        """Controller states: integrator, filtered derivative, last measurement."""
+        """Number of controller states (integrator, filtered derivative, last measurement)."""
         return 3 * self.channels
 
     def initial_state(self, y0: Any) -> np.ndarray:

@@ -152,7 +152,7 @@ class History:
 
     # -- plots ----------------------------------------------------------------
     def plot_convergence(self, *, baseline: Any = None, channels: bool = False, ax: Any = None):
-        """Error norm against trial on a log scale; returns the matplotlib Axes.
+        """Error norm against trial on a log scale; returns the matplotlib ``Axes``.
 
         Parameters
         ----------
@@ -161,7 +161,7 @@ class History:
             channel when ``channels`` is true.
         channels : bool
             Plot one line per output channel instead of the total norm.
-        ax : matplotlib Axes, optional
+        ax : matplotlib.axes.Axes, optional
         """
         from .plotting import plot_convergence
 
@@ -176,7 +176,7 @@ class History:
             1-based trial numbers; default first, a middle one and the last.
         channels : sequence of int or str, optional
             Channels to show; default all.
-        axes : sequence of matplotlib Axes, optional
+        axes : sequence of matplotlib.axes.Axes, optional
         """
         from .plotting import plot_tracking
 

@@ -215,7 +215,7 @@ class LiftedOperator:
 
     ``"auto"`` takes ``"fft"`` for constant models from ``N = _FFT_MIN`` on.
     Output channel ``i`` is on the samples ``y_i(r_i) ... y_i(N-1+r_i)``
-    (:attr:`relative_degrees`).
+    (its ``relative_degrees``).
 
     Parameters
     ----------

@@ -373,7 +373,7 @@ class LinearModel:
 
     @property
     def relative_degree(self) -> int | tuple[int, ...]:
-        """The relative degree: one ``int`` when every output shares it, else per output.
+        """The relative degree, one ``int`` when every output shares it, else one per output.
 
         For a single output, or outputs with equal delays, this is the classical
         relative degree ``r`` (the index of the first non-zero Markov

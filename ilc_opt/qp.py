@@ -136,7 +136,7 @@ class SparsePrediction:
         Cn, C0, D0 = next_state_output(model, N)
         # Outputs with r ≥ 1 read x(k+1) (stored block k) only, those with r = 0 read
         # x(k) (block k-1) and Δu(k): fewer non-zeros, and a better-conditioned QP than
-        # writing every output through x(k) and Δu(k) (measured: PIQP then hit its
+        # writing every output through x(k) and Δu(k) (with which PIQP hit its
         # iteration limit on the rotor-limit QP of docs/tutorials/constraints.md).
         on_x = _diagonal(Cn)
         on_u = None
@@ -202,19 +202,18 @@ class QPResult:
 
 #: The backend of every QP-based law unless ``solver=`` names another. PIQP
 #: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
-#: programming solver", IEEE CDC 2023) is a sparse interior-point method: on
-#: ``ilc-opt benchmark-qp`` it solved every case of the random battery and the two
-#: cases OSQP fails on, to about 1e-9 of the reference objective, and was the
-#: fastest of the three backends measured (see CHANGELOG.md for the numbers).
+#: programming solver", IEEE CDC 2023) is a sparse interior-point method, so it
+#: does not stop short on the flat, ill-conditioned costs of ILC the way a
+#: first-order method can; ``ilc-opt benchmark-qp`` measures how often each
+#: backend solves, how accurately and how fast.
 DEFAULT_SOLVER = "piqp"
 
-#: OSQP settings used unless the user passes ``solver_settings``. Measured on the
-#: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
-#: tolerances (1e-6 here) leave the update 19 % from the optimum although the
-#: solver reports "solved", because the cost is very flat in some directions;
-#: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
-#: 2.5× the time. Even so OSQP stops without a solution on some feasible
-#: problems (``ilc-opt benchmark-qp``), which is why it is not the default.
+#: OSQP settings used unless the user passes ``solver_settings``. ILC costs are very
+#: flat in some directions, so OSQP's own tolerances can stop far from the optimum
+#: while it reports "solved"; tighter tolerances with polishing and refinement steps
+#: reach it, for more time. OSQP can still stop without a solution on a feasible
+#: problem (``ilc-opt benchmark-qp`` counts how often), which is why it is not the
+#: default.
 OSQP_DEFAULTS = {
     "eps_abs": 1e-7,
     "eps_rel": 1e-7,
@@ -223,16 +222,14 @@ OSQP_DEFAULTS = {
     "polish_refine_iter": 30,
 }
 
-#: PIQP settings used unless the user passes ``solver_settings``: PIQP's own
-#: defaults stop at a duality gap of 1e-8, which left a box-constrained
-#: projection 4e-7 from the exact clip (a relative 4e-6 at the bound); a gap
-#: of 1e-10 reaches 4e-9 for one or two more interior-point iterations.
+#: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
+#: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
+#: can leave a box-constrained projection short of the exact clip.
 PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
-#: Clarabel settings used unless the user passes ``solver_settings``: at its
-#: defaults (gaps of 1e-8) Clarabel returned costs up to 3e-5 (relative) above
-#: the optimum on ``ilc-opt benchmark-qp``'s battery while reporting "Solved"; at
-#: 1e-10 one case was still 1.2e-6 off, at 1e-11 none.
+#: Clarabel settings used unless the user passes ``solver_settings``: gaps and
+#: feasibility of 1e-11 (Clarabel's own defaults are 1e-8, at which it can report
+#: "Solved" with a cost measurably above the optimum; ``ilc-opt benchmark-qp``).
 CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
 
 #: Settings renamed in osqp 1.0, refused with the new name.

@@ -72,7 +72,7 @@ def limit_excess(history, params: HummingbirdParams | None = None) -> np.ndarray
 
 
 def claims(result: StudyResult) -> dict[str, bool]:
-    """What the issue expects, checked as measured (no law is tuned to pass).
+    """What the study claims, checked as measured (no law is tuned to pass).
 
     ``<law>.saturates``: some trial clipped the rotors; the others are those of
     :func:`~ilc_opt.studies.hummingbird_setup.limit_claims` (limits to 0.5 %, no clipping

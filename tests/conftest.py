@@ -47,7 +47,7 @@ def numpy_simulate(
 def shifted_response(
     model: LinearModel, r: int, u: np.ndarray, x0: np.ndarray | None = None
 ) -> np.ndarray:
-    """Outputs ``y(r) ... y(N-1+r)`` (DESIGN.md time convention) by a numpy loop.
+    """Outputs ``y(r) ... y(N-1+r)`` (the time convention of docs/conventions.md) by a numpy loop.
 
     ``r`` is the relative degree the test knows by construction. Simulates
     ``N + r`` steps with ``u`` padded by ``r`` zero columns and drops the

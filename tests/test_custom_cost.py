@@ -27,7 +27,7 @@ N = 30
 
 
 def vec(signal: np.ndarray) -> np.ndarray:
-    """Time-major stacking ``[s(0); s(1); ...]`` (DESIGN.md), written out here."""
+    """Time-major stacking ``[s(0); s(1); ...]`` (docs/conventions.md), written out here."""
     return np.asarray(signal).T.reshape(-1)
 
 

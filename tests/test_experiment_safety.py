@@ -345,7 +345,7 @@ def refused_fast(capsys, *args) -> str:
     finally:
         tracemalloc.stop()
     assert code == 2
-    assert elapsed < 1.0, elapsed  # the bound, generous for a stat() and a refusal
+    assert elapsed < 1.0, elapsed  # the reported bound, generous for a stat() and a refusal
     assert peak < 20e6, peak  # never the file's size (200 MB, or /dev/zero's infinity)
     return one_error_line(capsys)
 

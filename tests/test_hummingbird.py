@@ -1,4 +1,4 @@
-"""The Hummingbird model against DESIGN.md facts and independent physics."""
+"""The Hummingbird model against its cited facts and independent physics."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ U_OP = np.array([0.02, -0.03, 0.01])
 
 
 def thrust_and_torques(omega: np.ndarray, P: HummingbirdParams) -> np.ndarray:
-    """Corrected eq 14, component by component (DESIGN.md correction 1)."""
+    """Corrected eq 14, component by component (correction 1 of docs/corrections.md)."""
     w2 = omega**2
     b, d, l = P.thrust_coeff, P.drag_coeff, P.arm_length  # noqa: E741
     return np.array(

@@ -1,4 +1,4 @@
-"""Package layout and documentation meta-tests (DESIGN.md: layout, conventions)."""
+"""Package layout and documentation meta-tests: dependency direction, module sizes, docs."""
 
 from __future__ import annotations
 

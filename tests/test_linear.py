@@ -260,7 +260,7 @@ def test_one_dimensional_b_is_a_column():
 
 # -- relative degree: invariant, relative threshold, override ------------------------------
 def test_rounding_level_feedthrough_is_not_relative_degree_zero():
-    """Issue: D = 1e-18 on a plant of relative degree 2 was taken as r = 0 (cond 8.5e19)."""
+    """Regression: D = 1e-18 on a plant of relative degree 2 was taken as r = 0 (cond 8.5e19)."""
     A, B, C = [[1.0, 1.0], [0.0, 1.0]], [[0.0], [1.0]], [[1.0, 0.0]]
     model = LinearModel(A, B, C, [[1e-18]], dt=1.0)
     assert model.relative_degree == 2
@@ -268,7 +268,7 @@ def test_rounding_level_feedthrough_is_not_relative_degree_zero():
 
 
 def test_badly_scaled_model_keeps_its_relative_degree():
-    """Issue: valid but badly scaled coordinates raised "every Markov parameter is zero"."""
+    """Regression: valid but badly scaled coordinates raised "every Markov parameter is zero"."""
     model = LinearModel([[0.5, 2e4], [5e-7, 0.5]], [[1], [0]], [[0, 1]], dt=1.0)
     assert model.relative_degree == 2
     # the same system in the coordinates T = diag(1, 2e4)

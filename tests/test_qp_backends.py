@@ -74,7 +74,7 @@ def test_random_feasible_problems(battery, solver):
 
 
 def test_the_failing_cases_of_the_issue_are_solved_by_default():
-    """Issue 9: OSQP stopped at its iteration limit on both; the default solves them."""
+    """Regression: OSQP stopped at its iteration limit on both; the default solves them."""
     for case in (tiny_siso(), double_mass_servo()):
         J_ref, _ = dense_reference(case)
         assert _outcome(case, DEFAULT_SOLVER, J_ref) == "optimal"

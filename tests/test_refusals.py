@@ -70,7 +70,7 @@ def test_none_for_a_plant_law_or_model_is_a_parameter_error(model):
 
 # -- huge errors and non-finite outputs -------------------------------------------------------
 def test_huge_finite_errors_give_finite_updates_and_norms(model, rng):
-    """Issue: e = 1e200 gave an all-NaN input from the optimal-gain law and ‖e‖ = inf."""
+    """Regression: e = 1e200 gave an all-NaN input from the optimal-gain law and ‖e‖ = inf."""
     u = np.zeros((2, 30))
     e = 1e200 * rng.standard_normal((2, 30))
     # At 1e200 the weight w of eq 31 is negligible: the same step as w → 0 at scale one.
@@ -111,7 +111,7 @@ def test_a_law_whose_output_overflows_raises_naming_the_law_and_the_trial(model)
 
 # -- lifted_matrix sizes ----------------------------------------------------------------------
 def test_lifted_matrix_refuses_what_cannot_fit_in_memory(model, monkeypatch):
-    """Issue: a 298 GiB MemoryError. Now a ParameterError before any allocation."""
+    """Regression: a 298 GiB MemoryError. Now a ParameterError before any allocation."""
     with pytest.raises(io.ParameterError, match=r"GiB.*LiftedOperator"):
         io.lifted_matrix(model, 2_000_000)
     monkeypatch.setattr(ilc_opt.lifted, "_available_memory", lambda: 1000)

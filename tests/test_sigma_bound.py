@@ -48,7 +48,7 @@ def monotone_default_gradient(model: io.LinearModel, N: int, trials: int = 100, 
 
 
 def mode_50hz() -> io.LinearModel:
-    """The issue's case: a 50 Hz mode, ζ = 1e-3, at 1 kHz, next to a fast real pole."""
+    """The reported case: a 50 Hz mode, ζ = 1e-3, at 1 kHz, next to a fast real pole."""
     dt, z, wn = 1e-3, 1e-3, 204.5 * np.pi / 2047 / 1e-3
     A = [[-10, 0, 0], [0, 0, 1], [0, -(wn**2), -2 * z * wn]]
     return io.LinearModel(A, [[3], [0], [1e-3 * wn**2]], [[1, 1, 0]]).discretize(dt)
@@ -78,9 +78,9 @@ def grid_maximum(model: io.LinearModel, grid: int) -> float:
     return max(float(np.linalg.norm(h, 2)) for h in H)
 
 
-# -- the two cases of the issue ---------------------------------------------------------
+# -- the two reported cases ---------------------------------------------------------
 def test_lightly_damped_mode_between_grid_points_is_not_missed():
-    """Issue: 0.301 from the 2048-point H∞ sweep against σ̄ = 0.466 at N = 20000."""
+    """Regression: 0.301 from the 2048-point H∞ sweep against σ̄ = 0.466 at N = 20000."""
     model, N = mode_50hz(), 20_000
     op = io.LiftedOperator(model, N)
     exact = svds_norm(op)
@@ -91,7 +91,7 @@ def test_lightly_damped_mode_between_grid_points_is_not_missed():
 
 
 def test_pole_radius_near_one_gives_a_tight_bound_for_a_short_trial():
-    """Issue: the H∞ norm 50,000 against σ̄ = 788 at N = 2500 (β 4,000 times too small)."""
+    """Regression: the H∞ norm 50,000 against σ̄ = 788 at N = 2500 (β 4,000 times too small)."""
     model, N = io.LinearModel(rotation(1 - 1e-5, 0.3), [[1], [0]], [[1, 0]], dt=1.0), 2500
     op = io.LiftedOperator(model, N)
     exact = svds_norm(op)

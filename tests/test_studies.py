@@ -55,7 +55,7 @@ def test_limit_excess_matches_the_mixer(rotor_study):
 
 
 def test_rotor_limits_study_as_measured(rotor_study):
-    """What the study reports on the paper's step (issue 9): aggressive unconstrained
+    """What the study reports on the paper's step: aggressive unconstrained
     norm-optimal learning saturates the rotors and ends above the PID alone; the
     constrained laws (nonlinear prediction, 150 rad/s slew limit) keep every commanded
     rotor speed within the limits from trial 2, never clip, keep the slew limit and

@@ -15,7 +15,7 @@ import pytest
 import ilc_opt as io
 from ilc_opt import lifted_matrix, to_lifted
 
-# The issue's 2 × 2 plant: output 0 has r = 1, output 1 has r = 2.
+# The reported 2 × 2 plant: output 0 has r = 1, output 1 has r = 2.
 A = [[0.5, 0, 0], [0, 0.6, 0], [0, 1, 0.7]]
 B = [[1, 0.3], [0, 1], [0, 0]]
 C = [[1, 0, 0], [0, 0, 1]]
@@ -70,7 +70,7 @@ def test_the_issue_plant_has_delays_one_and_two(plant_model):
     assert plant_model.relative_degree == (1, 2)
     G = lifted_matrix(plant_model, N)
     assert np.linalg.matrix_rank(G) == 2 * N and np.linalg.cond(G) < 1e3
-    # one scalar delay (the old behaviour): G singular, as the issue measured
+    # one scalar delay (the old behaviour): G singular, as reported
     scalar = io.LinearModel(A, B, C, dt=0.1, relative_degree=1)
     G1 = lifted_matrix(scalar, N)
     assert np.linalg.matrix_rank(G1) == 2 * N - 1 and np.linalg.cond(G1) > 1e15
@@ -111,7 +111,7 @@ def test_norm_optimal_reaches_1e_10_on_both_channels(plant_model, rng, method):
 
 
 def test_one_scalar_delay_is_refused_and_stalls_when_allowed(plant_model, rng):
-    """The issue's silent failure: with r = 1 on both outputs ‖e₂‖ settles and stays."""
+    """The reported silent failure: with r = 1 on both outputs ‖e₂‖ settles and stays."""
     scalar = io.LinearModel(A, B, C, dt=0.1, relative_degree=1)
     with pytest.raises(io.ModelError, match=r"y1 \(output 1, r=1\)") as info:
         io.NormOptimalILC(scalar, 1.0, 1e-3)

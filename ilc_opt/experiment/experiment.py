@@ -66,17 +66,17 @@ class Experiment:
 
     @property
     def logs(self) -> list[dict[str, Any]]:
-        """Per recorded trial: its source file, checksums, error norms, time recorded."""
+        """One record per recorded trial (its source file, checksums, error norms, time)."""
         return [dict(entry) for entry in self.store.state["logs"]]
 
     @property
     def updates(self) -> list[dict[str, Any]]:
-        """Per recorded trial: the law's update after it (step, predicted ‖e‖, status, time)."""
+        """One record per recorded trial of the law's update after it (step, predicted ‖e‖, …)."""
         return [dict(entry) for entry in self.store.state["updates"]]
 
     @property
     def errors(self) -> list[dict[str, Any]]:
-        """The failed steps: trial, error type, one-line message, log copy, time."""
+        """One record per failed step (trial, error type, one-line message, log copy, time)."""
         return [dict(entry) for entry in self.store.state["errors"]]
 
     @property

@@ -1,6 +1,6 @@
 """One ``ilc-opt step``: a log checked and recorded, the next input computed and committed.
 
-:func:`record_step` is the work of :meth:`Experiment.step
+``record_step`` is the work of :meth:`Experiment.step
 <ilc_opt.experiment.Experiment.step>` under the store's lock; the rules it
 follows are in :mod:`ilc_opt.experiment`.
 """
@@ -117,6 +117,11 @@ def _read_log(exp: Experiment, measured: Path) -> tuple[bytes, np.ndarray]:
 def record_step(
     exp: Experiment, measured: Path, force: bool, trial: int | None, accept: bool
 ) -> StepResult:
+    """Record ``measured`` as trial ``trials + 1`` of ``exp`` and commit the next input.
+
+    The work of :meth:`Experiment.step <ilc_opt.experiment.Experiment.step>`, whose
+    parameters and errors these are; the caller holds the store's lock.
+    """
     _check_awaited(exp, trial)
     changed = _check_code(exp, accept)
     k = exp.trials + 1

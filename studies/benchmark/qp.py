@@ -4,7 +4,7 @@ Three measurements, each for every installed backend among PIQP, Clarabel
 and OSQP, at the settings the laws use by default
 (:func:`ilc_opt.qp.solver_settings`):
 
-1. **Does it solve?** The two cases of issue 9 where OSQP stopped without a
+1. **Does it solve?** The two cases where OSQP once stopped without a
    solution (:func:`~ilc_opt.studies.benchmark.qp_battery.tiny_siso`,
    :func:`~ilc_opt.studies.benchmark.qp_battery.double_mass_servo`) and a battery of
    random feasible problems (:func:`~ilc_opt.studies.benchmark.qp_battery.random_case`):
@@ -70,7 +70,7 @@ def _one(case, solver: str, J_ref: float) -> dict:
 
 
 def run_battery(count: int, N_max: int, solvers, log=print) -> dict:
-    """Issue 9's two cases and ``count`` random cases for each backend."""
+    """The two cases OSQP once failed on and ``count`` random cases, for each backend."""
     from .qp_battery import double_mass_servo, random_case, sparse_reference, tiny_siso
 
     cases = [("tiny SISO", tiny_siso()), ("double-mass servo", double_mass_servo())]
@@ -179,7 +179,7 @@ def run_bench_qp(count=100, N_max=2000, sizes=(400, 2000), repeats=3, log=print)
 
     solvers = _installed()
     start = time.perf_counter()
-    log(f"backends: {solvers}; battery: 2 cases of issue 9 and {count} random (N ≤ {N_max})")
+    log(f"backends: {solvers}; battery: 2 cases OSQP once failed on, {count} random (N ≤ {N_max})")
     doc = {
         "solvers": solvers,
         "versions": {

@@ -161,7 +161,7 @@ def random_case(seed: int, N_max: int = 2000) -> Case:
 def tiny_siso() -> Case:
     """``x⁺ = 0.9 x + u``, ``y = x``, ``dt = 0.1``, ``N = 150``, ``Q = 1``, ``R = 1e-3``,
     ``|u| ≤ 1``, ``|Δ_t u| ≤ 1e-3``, ``y ≥ 0.5``, first update from ``u = 0``,
-    ``e = 1`` (issue 9: OSQP stopped at its iteration limit; ``u = 0.5`` is feasible)."""
+    ``e = 1`` (OSQP once stopped at its iteration limit here; ``u = 0.5`` is feasible)."""
     model = LinearModel([[0.9]], [[1.0]], [[1.0]], None, 0.1)
     N = 150
     bounds = {"u_min": -1.0, "u_max": 1.0, "du_max": 1e-3, "y_min": 0.5, "y_max": None}

@@ -133,7 +133,7 @@ def report(doc: dict) -> str:
         "sim row: 'dense' = the per-step Python RK4 loop; MB = peak RSS above start",
         *(["notes:", *notes] if notes else []),
         "",
-        "targets (issue 4):",
+        "targets:",
     ]
     for t in doc["targets"]:
         verdict = {True: "met", False: "MISSED", None: "not measured"}[t["met"]]
