@@ -139,14 +139,8 @@ class PID:
 
         Parameters
         ----------
-        state : casadi expression or array_like, shape (3 channels,)
-            Controller state ``[z; d(t−1); y(t−1)]``: integrators, filtered
-            derivatives and last measurements, one entry per channel each
-            (see :meth:`initial_state`).
-        setpoint : casadi expression or array_like, shape (channels,)
-            Setpoint ``s(t)``.
-        y : casadi expression or array_like, shape (channels,)
-            Measurement ``y(t)``.
+        state, setpoint, y : casadi expression or array_like
+            As for :meth:`output`.
         hold : casadi expression or array_like, shape (channels,)
             Per channel 0 or 1 (a scalar applies to all); 1 freezes that
             channel's integrator (anti-windup). Default 0.
@@ -165,17 +159,10 @@ class PID:
 
         Parameters
         ----------
-        state : casadi expression or array_like, shape (3 channels,)
-            Controller state ``[z; d(t−1); y(t−1)]``: integrators, filtered
-            derivatives and last measurements, one entry per channel each
-            (see :meth:`initial_state`).
-        setpoint : casadi expression or array_like, shape (channels,)
-            Setpoint ``s(t)``.
-        y : casadi expression or array_like, shape (channels,)
-            Measurement ``y(t)``.
-        hold : casadi expression or array_like, shape (channels,)
-            Per channel 0 or 1 (a scalar applies to all); 1 freezes that
-            channel's integrator (anti-windup). Default 0.
+        state, setpoint, y : casadi expression or array_like
+            As for :meth:`output`.
+        hold : casadi expression or array_like
+            As for :meth:`advance`.
 
         Returns
         -------

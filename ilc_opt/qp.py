@@ -232,6 +232,9 @@ PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 #: "Solved" with a cost measurably above the optimum; ``ilc-opt benchmark-qp``).
 CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
 
+#: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
+_CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+
 #: Settings renamed in osqp 1.0, refused with the new name.
 _OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
 
@@ -539,16 +542,24 @@ def solve_qp(
         raise _failed(solver, status, data, q.size)
     x = np.asarray(solution.x, dtype=float)
     elapsed = time.perf_counter() - start
-    P, q = P * scale, q * scale
+    solve_time = float(solution.solve_time if solution.solve_time is not None else elapsed)
+    duals = {"ineq": solution.z, "eq": solution.y, "box": solution.z_box}
+    return _result(
+        x, P * scale, q * scale, status, solver, solution.build_time or 0.0, solve_time, duals
+    )
+
+
+def _result(x, P, q, status, solver, build_time, solve_time, duals) -> QPResult:
+    """The solution ``x`` of the problem with objective ``P``, ``q`` (unscaled); the duals
+    belong to the preconditioned problem (rows and objective scaled)."""
     return QPResult(
         x=x,
         objective=float(0.5 * x @ (P @ x) + q @ x),
         status=status,
         solver=solver,
-        build_time=float(solution.build_time or 0.0),
-        solve_time=float(solution.solve_time if solution.solve_time is not None else elapsed),
-        duals={"ineq": solution.z, "eq": solution.y, "box": solution.z_box},
-        # The duals belong to the preconditioned problem (rows and objective scaled).
+        build_time=float(build_time),
+        solve_time=float(solve_time),
+        duals=duals,
     )
 
 
@@ -587,25 +598,28 @@ class OSQPWorkspace:
         self._A: sp.csc_matrix | None = None
 
     def solve(
-        self,
-        P: sp.spmatrix,
-        q: np.ndarray,
-        *,
-        G: sp.spmatrix | None = None,
-        h: np.ndarray | None = None,
-        A: sp.spmatrix | None = None,
-        b: np.ndarray | None = None,
-        lb: np.ndarray | None = None,
-        ub: np.ndarray | None = None,
-        initvals: np.ndarray | None = None,
+        self, P: sp.spmatrix, q: np.ndarray, *, initvals: np.ndarray | None = None, **data: Any
     ) -> QPResult:
         """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
 
-        ``initvals`` warm-starts a fresh set-up only (a kept workspace starts
-        from its last solution). Returns and raises as :func:`solve_qp`.
+        Returns and raises as :func:`solve_qp`.
+
+        Parameters
+        ----------
+        P, q : sparse matrix (n, n) and ndarray (n,)
+            The objective, as for :func:`solve_qp`.
+        initvals : ndarray (n,), optional
+            Warm start of a fresh set-up only (a kept workspace starts from its
+            last solution).
+        **data
+            The constraints ``G, h, A, b, lb, ub``, as for :func:`solve_qp`.
         """
         import osqp
 
+        unknown = sorted(set(data) - set(_CONSTRAINTS))
+        if unknown:
+            raise TypeError(f"OSQPWorkspace.solve: unexpected keyword arguments {unknown}")
+        G, h, A, b, lb, ub = (data.get(k) for k in _CONSTRAINTS)
         start = time.perf_counter()
         P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
         n = q.size
@@ -643,14 +657,6 @@ class OSQPWorkspace:
         m = 0 if G is None or h is None else h.size
         meq = 0 if A is None or b is None else b.size
         y = np.array(res.y, dtype=float)
-        P, q = P * scale, q * scale
-        return QPResult(
-            x=x,
-            objective=float(0.5 * x @ (P @ x) + q @ x),
-            status=status,
-            solver="osqp",
-            build_time=built - start,
-            solve_time=time.perf_counter() - built,
-            duals={"ineq": y[:m], "eq": y[m : m + meq], "box": y[m + meq :]},
-            # As from solve_qp: multipliers of the preconditioned problem.
-        )
+        duals = {"ineq": y[:m], "eq": y[m : m + meq], "box": y[m + meq :]}
+        solved = time.perf_counter() - built
+        return _result(x, P * scale, q * scale, status, "osqp", built - start, solved, duals)

@@ -140,9 +140,9 @@ def probe(model: LinearModel, N: int) -> np.ndarray:
     Parameters
     ----------
     model : LinearModel
-        A discrete model.
+        The experiment's discrete model.
     N : int
-        Samples per trial.
+        Samples per trial of the experiment.
     """
     u = np.random.default_rng(_PROBE_SEED).standard_normal((model.n_inputs, N))
     return clock_response(model, u)

@@ -305,10 +305,10 @@ def read_signals(
     channels: Sequence[str],
     samples: int | None = None,
     *,
+    max_bytes: int | None = None,
     dt: float | None = None,
     first_index: int = 0,
     time_tolerance: float = 0.01,
-    max_bytes: int | None = None,
     limits: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Read a signal CSV file (layout in the module docstring) as ``(channels, N)``.
@@ -321,16 +321,16 @@ def read_signals(
         The channel names it must hold, in the order of the result's rows.
     samples : int, optional
         The number of rows ``N`` required; any if ``None``.
+    max_bytes : int, optional
+        The largest file read; by default :func:`max_csv_bytes` of ``samples``
+        rows of the channels and a time column, unbounded when ``samples``
+        is ``None``.
     dt : float, optional
         Sample time, s, to check a ``time`` column.
     first_index : int
         Time index of the first row (0 for inputs, ``r`` for outputs).
     time_tolerance : float
         Accepted deviation of the ``time`` column from the grid, a fraction of ``dt``.
-    max_bytes : int, optional
-        The largest file read; by default :func:`max_csv_bytes` of ``samples``
-        rows of the channels and a time column, unbounded when ``samples``
-        is ``None``.
     limits : sequence of float, optional
         Per channel, the largest accepted ``|value|`` (see :func:`parse_signals`).
 
