@@ -52,14 +52,15 @@ nb_merge_streams = True
 
 # -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------
 def _documented(domain, target: str) -> str | None:
-    """The documented name ``target`` refers to: itself, its public alias ``ilc_opt.X`` or
-    the full name of the public ``X`` (``ilc_opt.<module>.X``)."""
+    """The documented name ``target`` refers to: itself, its public alias ``ilc_opt.X``,
+    the full name of the public ``X`` (``ilc_opt.<module>.X``) or the one ilc_opt object
+    of that name (``ilc_opt.qp.OSQP_DEFAULTS``, re-exported from ``ilc_opt.solvers``)."""
     name = target.rsplit(".", 1)[-1]
     module = ilc_opt._EXPORTS.get(name)
     for candidate in (target, f"ilc_opt.{name}", module and f"ilc_opt.{module}.{name}"):
         if candidate and candidate in domain.objects:
             return candidate
-    return None
+    return _unique_suffix(domain, name)  # a name a module imports from another one
 
 
 def _unique_suffix(domain, name: str) -> str | None:

@@ -1,14 +1,13 @@
-"""Sparse lifted predictions and the one front door to the QP solvers.
+"""The one front door to the QP solvers.
 
-:class:`SparsePrediction` poses ``G Δu`` without the dense ``G``: the states
-of each model over the trial become QP variables tied to ``Δu`` by the
-dynamics as equality constraints, so every matrix has O(N) non-zeros.
 :func:`solve_qp` solves through `qpsolvers <https://qpsolvers.github.io>`_
 (PIQP by default, :data:`DEFAULT_SOLVER`) and turns every failure into a typed
 :class:`~ilc_opt.ILCError` (infeasibility decided by a feasibility LP, whichever
-backend ran);
-:class:`OSQPWorkspace` keeps one OSQP problem across trials (set up once,
-then only the vectors change).
+backend ran); :class:`OSQPWorkspace` keeps one OSQP problem across trials (set
+up once, then only the vectors change). The backends' names, defaults and
+settings checks are in :mod:`ilc_opt.solvers`, the sparse prediction the QPs
+are posed with in :mod:`ilc_opt.qp_prediction`; their names can be imported from
+here too.
 """
 
 from __future__ import annotations
@@ -18,156 +17,21 @@ import os
 import sys
 import time
 import warnings
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from ._ltv import next_state_output
-from .errors import InfeasibleError, ModelError, ParameterError, SolverError
-from .linear import LinearModel
+from .errors import InfeasibleError, SolverError
+from .qp_prediction import SparsePrediction as SparsePrediction
+from .solvers import CLARABEL_DEFAULTS as CLARABEL_DEFAULTS
+from .solvers import DEFAULT_SOLVER, check_solver
+from .solvers import OSQP_DEFAULTS as OSQP_DEFAULTS
+from .solvers import PIQP_DEFAULTS as PIQP_DEFAULTS
+from .solvers import solver_settings as solver_settings
 
-__all__ = [
-    "CLARABEL_DEFAULTS",
-    "DEFAULT_SOLVER",
-    "OSQP_DEFAULTS",
-    "PIQP_DEFAULTS",
-    "OSQPWorkspace",
-    "QPResult",
-    "SparsePrediction",
-    "check_solver",
-    "infeasibility",
-    "solve_qp",
-    "solver_settings",
-]
-
-#: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
-SOLVER_EXTRAS = {
-    "osqp": "ilc-opt (osqp is a dependency)",
-    "piqp": "ilc-opt (piqp is a dependency)",
-    "clarabel": "ilc-opt[solvers]",
-}
-
-
-def _diagonal(blocks: np.ndarray) -> sp.csr_matrix:
-    """Block-diagonal of a stack ``(K, rows, cols)``; a Kronecker product when the
-    blocks are one repeated matrix (a constant model's broadcast view)."""
-    if blocks.strides[0] == 0:
-        return sp.kron(sp.eye(blocks.shape[0]), blocks[0], format="csr")
-    return sp.block_diag(list(blocks), format="csr")
-
-
-def _subdiagonal(blocks: np.ndarray, N: int, rows: int, cols: int) -> sp.csr_matrix:
-    """``(N rows, N cols)`` sparse matrix with ``blocks[k]`` at block ``(k+1, k)``."""
-    if N == 1:
-        return sp.csr_matrix((rows, cols))
-    body = _diagonal(blocks)
-    body = sp.vstack([sp.csr_matrix((rows, (N - 1) * cols)), body])
-    return sp.hstack([body, sp.csr_matrix((N * rows, cols))], format="csr")
-
-
-def _same_dynamics(a: LinearModel, b: LinearModel) -> bool:
-    """``True`` when ``a`` and ``b`` have the same ``A`` and ``B`` (so the same states)."""
-    return (
-        a.A.shape == b.A.shape
-        and a.B.shape == b.B.shape
-        and np.array_equal(a.A, b.A)
-        and np.array_equal(a.B, b.B)
-    )
-
-
-class SparsePrediction:
-    """Variables ``z = [Δu; X_1; X_2; ...]`` of a QP over one trial of ``N`` samples.
-
-    ``Δu`` holds the ``m N`` input changes time-major; each registered model
-    adds its states ``x(1) ... x(N)`` (time-major), bound to ``Δu`` by
-    ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``; models with equal ``A`` and
-    ``B`` share one block of states.
-    """
-
-    def __init__(self, n_inputs: int, N: int, models: Sequence[LinearModel] = ()) -> None:
-        self.m, self.N = n_inputs, N
-        self._models: list[LinearModel] = []  # one per state block
-        self._offsets: list[int] = []
-        self._blocks: list[tuple[LinearModel, int]] = []  # every model given -> its block
-        self._maps: list[tuple[LinearModel, sp.csr_matrix]] = []
-        self.size = n_inputs * N
-        for model in models:
-            if any(model is known for known, _ in self._blocks):
-                continue
-            # Models with the same dynamics (e.g. one loop with outputs y and one with
-            # outputs u_total) share one block of states: only C and D differ.
-            block = next(
-                (i for i, known in enumerate(self._models) if _same_dynamics(known, model)), None
-            )
-            if block is None:
-                block = len(self._models)
-                self._models.append(model)
-                self._offsets.append(self.size)
-                self.size += model.n_states * N
-            self._blocks.append((model, block))
-
-    def _index(self, model: LinearModel) -> int:
-        for known, block in self._blocks:
-            if known is model:
-                return block
-        raise ModelError("SparsePrediction: the model was not registered at construction")
-
-    def output_map(self, model: LinearModel) -> sp.csr_matrix:
-        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid).
-
-        Output ``c`` on its own samples ``y_c(r_c + k) = C̃_k[c] x(k) + D̃_k[c] Δu(k)``
-        (:func:`~ilc_opt._ltv.shifted_output`), with ``x(k)`` stored in block ``k-1``:
-        the grid is the model's own, whatever the other registered models'.
-        Built once per model and kept.
-        """
-        for known, M in self._maps:
-            if known is model:
-                return M
-        M = self._output_map(model)
-        self._maps.append((model, M))
-        return M
-
-    def _output_map(self, model: LinearModel) -> sp.csr_matrix:
-        i = self._index(model)
-        N, n = self.N, model.n_states
-        Cn, C0, D0 = next_state_output(model, N)
-        # Outputs with r ≥ 1 read x(k+1) (stored block k) only, those with r = 0 read
-        # x(k) (block k-1) and Δu(k): fewer non-zeros, and a better-conditioned QP than
-        # writing every output through x(k) and Δu(k) (with which PIQP hit its
-        # iteration limit on the rotor-limit QP of docs/tutorials/constraints.md).
-        on_x = _diagonal(Cn)
-        on_u = None
-        if any(r == 0 for r in model.relative_degrees):
-            on_x = on_x + _subdiagonal(C0[1:], N, *C0.shape[1:])
-            on_u = _diagonal(D0)
-        return self._assemble(i, on_x.tocsr(), on_u, N * model.n_outputs, n)
-
-    def _assemble(self, i: int, on_x, on_u, rows: int, n: int) -> sp.csr_matrix:
-        left = on_u if on_u is not None else sp.csr_matrix((rows, self.m * self.N))
-        before = sp.csr_matrix((rows, self._offsets[i] - self.m * self.N))
-        after = sp.csr_matrix((rows, self.size - self._offsets[i] - n * self.N))
-        return sp.hstack([left, before, on_x, after], format="csr")
-
-    def dynamics(self) -> sp.csr_matrix:
-        """Equality rows ``x(i+1) − A x(i) − B Δu(i) = 0`` of every registered model."""
-        N = self.N
-        blocks = []
-        for i, model in enumerate(self._models):
-            n = model.n_states
-            A, B = model.matrices(N)[:2]
-            on_x = sp.eye(n * N) - _subdiagonal(A[1:], N, n, n)
-            on_u = -_diagonal(B)
-            blocks.append(self._assemble(i, on_x, on_u, n * N, n))
-        if not blocks:
-            return sp.csr_matrix((0, self.size))
-        return sp.vstack(blocks, format="csr")
-
-    def input_part(self, z: np.ndarray) -> np.ndarray:
-        """``Δu`` as a ``(m, N)`` signal from a solution vector ``z``."""
-        return z[: self.m * self.N].reshape(self.N, self.m).T
+__all__ = ["OSQPWorkspace", "QPResult", "infeasibility", "solve_qp"]
 
 
 @dataclass(frozen=True)
@@ -200,139 +64,8 @@ class QPResult:
     duals: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-#: The backend of every QP-based law unless ``solver=`` names another. PIQP
-#: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
-#: programming solver", IEEE CDC 2023) is a sparse interior-point method, so it
-#: does not stop short on the flat, ill-conditioned costs of ILC the way a
-#: first-order method can; ``ilc-opt benchmark-qp`` measures how often each
-#: backend solves, how accurately and how fast.
-DEFAULT_SOLVER = "piqp"
-
-#: OSQP settings used unless the user passes ``solver_settings``. ILC costs are very
-#: flat in some directions, so OSQP's own tolerances can stop far from the optimum
-#: while it reports "solved"; tighter tolerances with polishing and refinement steps
-#: reach it, for more time. OSQP can still stop without a solution on a feasible
-#: problem (``ilc-opt benchmark-qp`` counts how often), which is why it is not the
-#: default.
-OSQP_DEFAULTS = {
-    "eps_abs": 1e-7,
-    "eps_rel": 1e-7,
-    "max_iter": 100_000,
-    "polishing": True,
-    "polish_refine_iter": 30,
-}
-
-#: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
-#: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
-#: can leave a box-constrained projection short of the exact clip.
-PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
-
-#: Clarabel settings used unless the user passes ``solver_settings``: gaps and
-#: feasibility of 1e-11 (Clarabel's own defaults are 1e-8, at which it can report
-#: "Solved" with a cost measurably above the optimum; ``ilc-opt benchmark-qp``).
-CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
-
 #: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
 _CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
-
-#: Settings renamed in osqp 1.0, refused with the new name.
-_OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
-
-
-def _setting_names(solver: str) -> set[str] | None:
-    """The settings a backend accepts, or ``None`` where it cannot be asked."""
-    common = {"verbose"}
-    if solver == "osqp":
-        import osqp
-
-        names = {k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_")}
-        return names | common | {"solver_type", "cg_preconditioner"}
-    if solver == "piqp":
-        import piqp
-
-        settings = piqp.SparseSolver().settings
-        return {k for k in dir(settings) if not k.startswith("_")} | common | {"backend"}
-    if solver == "clarabel":
-        import clarabel
-
-        settings = clarabel.DefaultSettings()
-        return {k for k in dir(settings) if not k.startswith("_")} - {"default"} | common
-    return None
-
-
-def check_solver(solver: Any) -> str:
-    """Refuse a backend name that qpsolvers does not know or that is not installed.
-
-    Parameters
-    ----------
-    solver : str
-        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``.
-
-    Returns
-    -------
-    str
-        ``solver``.
-
-    Raises
-    ------
-    ParameterError
-        When qpsolvers has no backend of that name.
-    SolverError
-        When the backend exists but is not installed (the message names the
-        package to install).
-    """
-    import qpsolvers
-    import qpsolvers.solvers
-
-    installed = sorted(qpsolvers.available_solvers)
-    if not isinstance(solver, str) or not hasattr(qpsolvers.solvers, f"{solver}_solve_problem"):
-        raise ParameterError(
-            f"solver: expected a qpsolvers backend name (installed: {installed}), got {solver!r}"
-        )
-    if solver not in installed:
-        extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
-        raise SolverError(
-            f"solver: {solver!r} is not installed; install {extra}. Installed: {installed}"
-        )
-    return solver
-
-
-def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
-    """The backend's defaults updated by ``settings``, every key checked.
-
-    OSQP starts from :data:`OSQP_DEFAULTS`, PIQP from :data:`PIQP_DEFAULTS`,
-    Clarabel from :data:`CLARABEL_DEFAULTS`, other backends from their own.
-    Keys a backend does not know are refused here rather than ignored
-    (qpsolvers passes PIQP's unknown settings over in silence).
-
-    Raises
-    ------
-    ParameterError
-        When ``settings`` is not a dict or holds a key the backend does not
-        accept (osqp 0.6 names such as ``polish`` are refused with their osqp 1.x
-        name).
-    """
-    check_solver(solver)
-    if settings is not None and not isinstance(settings, dict):
-        raise ParameterError(f"solver_settings: expected a dict, got {type(settings).__name__}")
-    settings = dict(settings or {})
-    if solver == "osqp":
-        old = sorted(set(settings) & set(_OSQP_RENAMED))
-        if old:
-            new = [_OSQP_RENAMED[k] for k in old]
-            raise ParameterError(
-                f"solver_settings: osqp 1.x renamed {old} to {new}; pass the new names"
-            )
-    known = _setting_names(solver)
-    if known is not None:
-        unknown = sorted(set(settings) - known)
-        if unknown:
-            raise ParameterError(
-                f"solver_settings: {solver} has no settings {unknown}; it accepts {sorted(known)}"
-            )
-    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS, "clarabel": CLARABEL_DEFAULTS}
-    defaults = defaults.get(solver, {})
-    return {**defaults, **settings}
 
 
 def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
