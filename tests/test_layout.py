@@ -212,3 +212,215 @@ def test_every_public_parameter_is_documented(qualname, func, doc):
         func, doc, qualname.endswith(".__init__"), owner if inspect.isclass(owner) else None
     )
     assert not missing, f"{qualname}: parameters {missing} missing from its numpydoc docstring"
+
+
+# -- shape: no import cycle, modules of a readable size, nothing written twice -------------
+STUDIES = ROOT / "studies"
+#: The installed packages (``pyproject.toml``'s package-dir) and their folders.
+PACKAGES = {"ilc_opt": PACKAGE, "ilc_opt.models": MODELS, "ilc_opt.studies": STUDIES}
+
+
+def package_modules(name: str, folder: Path) -> dict[str, Path]:
+    """Every module of the package ``name`` in ``folder`` (sub-packages included, not the
+    folders without an ``__init__.py``, such as the example experiment)."""
+    out = {}
+    for path in sorted(folder.rglob("*.py")):
+        parts = path.relative_to(folder).with_suffix("").parts
+        if not all(
+            (folder.joinpath(*parts[:i]) / "__init__.py").is_file() for i in range(len(parts))
+        ):
+            continue
+        parts = parts[:-1] if parts[-1] == "__init__" else parts
+        if name == "ilc_opt" and parts[:1] in (("models",), ("studies",)):
+            continue
+        out[".".join((name, *parts))] = path
+    return out
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """The nodes under ``if TYPE_CHECKING:`` (annotations only: never imported at run time)."""
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip.update(id(n) for n in ast.walk(node))
+    return skip
+
+
+def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """Module -> the modules of ``modules`` it imports when run (functions' imports included,
+    ``TYPE_CHECKING`` blocks not)."""
+    graph = {}
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        skip, found = _type_checking_nodes(tree), set()
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                parts = package.split(".")
+                base = parts[: len(parts) - node.level + 1] if node.level else []
+                mod = ".".join([*base, *([node.module] if node.module else [])])
+                found.update(
+                    f"{mod}.{a.name}" if f"{mod}.{a.name}" in modules else mod for a in node.names
+                )
+        graph[name] = {m for m in found if m in modules and m != name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_cycle_finder_sees_function_imports_and_not_type_checking_ones(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from . import b\n")
+    (pkg / "b.py").write_text("from .a import f\n")
+    (pkg / "c.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from . import d\n"
+    )
+    (pkg / "d.py").write_text("from . import c\n")
+    graph = import_graph(package_modules("pkg", pkg))
+    assert graph["pkg.a"] == {"pkg.b"} and graph["pkg.c"] == set()
+    assert cycles(graph) == [["pkg.a", "pkg.b"]]
+
+
+@pytest.mark.parametrize("name", ["ilc_opt", "ilc_opt.studies"])
+def test_no_import_cycle(name):
+    modules = package_modules(name, PACKAGES[name])
+    assert len(modules) >= 10
+    found = cycles(import_graph(modules))
+    assert not found, f"{name}: modules that import each other: {found}"
+
+
+def test_importing_every_toolkit_module_loads_no_study_and_no_model():
+    names = sorted(package_modules("ilc_opt", PACKAGE))
+    code = (
+        "import importlib, json, sys\n"
+        f"for name in {names!r}:\n"
+        "    importlib.import_module(name)\n"
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith(('ilc_opt.studies', "
+        "'ilc_opt.models', 'studies', 'models')))))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert json.loads(out.stdout) == []
+
+
+#: The most lines a module of ilc_opt/, models/ or studies/ may have.
+MAX_LINES = 450
+#: Modules still longer, each with the work that splits it. An entry that is no longer
+#: over the limit fails the test too: remove it.
+OVER_LIMIT = {
+    "ilc_opt/laws/_qp.py": "the laws' shared Law base and Bounds",
+    "ilc_opt/laws/custom_cost.py": "the laws' shared Law base and Bounds",
+    "ilc_opt/laws/norm_optimal.py": "the laws' shared Law base",
+    "ilc_opt/constraints.py": "the constraint keywords gathered into Bounds",
+    "ilc_opt/linear.py": "the performance work on the lifted sweeps",
+    "ilc_opt/plant.py": "the performance work on SimulatedPlant's trial function",
+}
+
+
+def test_modules_are_small_enough_to_read_in_one_sitting():
+    lengths = {
+        str(path.relative_to(ROOT)): len(path.read_text(encoding="utf-8").splitlines())
+        for folder in PACKAGES.values()
+        for path in folder.rglob("*.py")
+    }
+    long = {f: n for f, n in lengths.items() if n > MAX_LINES and f not in OVER_LIMIT}
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
+    stale = [f for f in OVER_LIMIT if lengths.get(f, 0) <= MAX_LINES]
+    assert not stale, f"no longer over {MAX_LINES} lines, remove from OVER_LIMIT: {stale}"
+
+
+#: The shortest run of identical lines that counts as written twice.
+RUN = 6
+
+
+def repeated_runs(files: list[Path], run: int = RUN) -> list[tuple[str, int, str, int]]:
+    """Pairs of places (file, first line) sharing ``run`` consecutive identical non-blank
+    lines, compared without their indentation; two places in one file must not overlap."""
+    first: dict[tuple[str, ...], tuple[str, int, int]] = {}  # -> file, line, position
+    pairs = []
+    for path in files:
+        text = path.read_text(encoding="utf-8").splitlines()
+        lines = [(i, s.strip()) for i, s in enumerate(text, 1) if s.strip()]
+        name = str(path.relative_to(ROOT))
+        for k in range(len(lines) - run + 1):
+            window = tuple(s for _, s in lines[k : k + run])
+            if window not in first:
+                first[window] = (name, lines[k][0], k)
+                continue
+            seen, line, position = first[window]
+            if seen != name or k >= position + run:
+                pairs.append((seen, line, name, lines[k][0]))
+    return pairs
+
+
+def test_the_repeat_finder_finds_a_copied_block(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    block = "".join(f"    x{i} = f({i})\n" for i in range(RUN))
+    (tmp_path / "a.py").write_text("def g():\n" + block)
+    (tmp_path / "b.py").write_text("def h():\n\n" + block.replace("    ", "        "))
+    (tmp_path / "c.py").write_text("def k():\n" + block[: -len("    x5 = f(5)\n")])
+    assert repeated_runs(sorted(tmp_path.glob("*.py"))) == [("a.py", 2, "b.py", 3)]
+
+
+def test_no_six_identical_lines_in_two_places():
+    """Outside ilc_opt/laws/, whose repeated signatures and constraint keywords the laws'
+    shared base class removes."""
+    files = [
+        path
+        for folder in PACKAGES.values()
+        for path in sorted(folder.rglob("*.py"))
+        if PACKAGE / "laws" not in path.parents
+    ]
+    pairs = repeated_runs(files)
+    assert not pairs, "the same lines in two places (file, line):\n" + "\n".join(map(str, pairs))
+
+
+def test_no_mention_of_what_is_not_in_the_repository():
+    """Docs, README, docstrings and command output speak of what a reader can open: no
+    design notes or issue numbers of the tracker the project was built with."""
+    forbidden = re.compile(r"DESIGN\.md|\bissues? #?\d+|quadrotor-gradient-ilc\.txt", re.I)
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    files += [p for folder in PACKAGES.values() for p in sorted(folder.rglob("*.py"))]
+    files += [ROOT / "pyproject.toml", ROOT / "Makefile", *sorted(STUDIES.rglob("*.md"))]
+    found = [
+        f"{path.relative_to(ROOT)}:{i}: {line.strip()}"
+        for path in files
+        if "_build" not in path.parts
+        for i, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if forbidden.search(line)
+    ]
+    assert not found, "\n".join(found)
