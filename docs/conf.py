@@ -6,7 +6,6 @@ a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
 ``nitpicky``).
 """
 
-import importlib
 import re
 
 import ilc_opt
@@ -60,13 +59,22 @@ def _documented(domain, target: str) -> str | None:
     for candidate in (target, f"ilc_opt.{name}", module and f"ilc_opt.{module}.{name}"):
         if candidate and candidate in domain.objects:
             return candidate
-    return _unique_suffix(domain, name)  # a name a module imports from another one
+    parts = target.split(".")[1:]  # a name a module imports from another one
+    for k in range(len(parts), 0, -1):
+        found = _unique_suffix(domain, ".".join(parts[-k:]))
+        if found:
+            return found
+    return None
 
 
 def _unique_suffix(domain, name: str) -> str | None:
     """The one documented ilc_opt object called ``name`` (a name written without its
     module in a docstring: ``check_decoupling``, ``ConstraintSet.rows``)."""
-    found = [k for k in domain.objects if k.startswith("ilc_opt.") and k.endswith(f".{name}")]
+    found = [
+        k
+        for k, entry in domain.objects.items()
+        if k.startswith("ilc_opt.") and k.endswith(f".{name}") and not entry.aliased
+    ]
     return found[0] if len(found) == 1 else None
 
 
@@ -91,5 +99,4 @@ def _resolve_public(app, env, node, contnode):
 
 
 def setup(app):
-    importlib.import_module("ilc_opt.models.hummingbird")  # documented below the package
     app.connect("missing-reference", _resolve_public)
