@@ -18,9 +18,6 @@ _EXPORTS = {
     # .constraints
     "ConstraintSet": "constraints",
     "SignalConstraint": "constraints",
-    # .csvio
-    "read_signals": "csvio",
-    "write_signals": "csvio",
     # .errors
     "CSVFormatError": "errors",
     "DimensionError": "errors",
@@ -41,6 +38,11 @@ _EXPORTS = {
     "closed_loop": "feedback",
     # .guard
     "DivergenceGuard": "guard",
+    # .history
+    "History": "history",
+    # .io.csv
+    "read_signals": "io.csv",
+    "write_signals": "io.csv",
     # .laws
     "ConstrainedNormOptimalILC": "laws",
     "CustomCostILC": "laws",
@@ -64,6 +66,8 @@ _EXPORTS = {
     # .model
     "Model": "model",
     "Trajectory": "model",
+    # .perturbed
+    "PerturbedPlant": "perturbed",
     # .prediction
     "NonlinearPrediction": "prediction",
     # .plant
@@ -72,7 +76,6 @@ _EXPORTS = {
     "SimulatedPlant": "plant",
     "TrialData": "plant",
     # .runner
-    "History": "runner",
     "run_trials": "runner",
 }
 

@@ -1,14 +1,13 @@
-"""Sparse lifted predictions and the one front door to the QP solvers.
+"""The one front door to the QP solvers.
 
-:class:`SparsePrediction` poses ``G Δu`` without the dense ``G``: the states
-of each model over the trial become QP variables tied to ``Δu`` by the
-dynamics as equality constraints, so every matrix has O(N) non-zeros.
 :func:`solve_qp` solves through `qpsolvers <https://qpsolvers.github.io>`_
 (PIQP by default, :data:`DEFAULT_SOLVER`) and turns every failure into a typed
 :class:`~ilc_opt.ILCError` (infeasibility decided by a feasibility LP, whichever
-backend ran);
-:class:`OSQPWorkspace` keeps one OSQP problem across trials (set up once,
-then only the vectors change).
+backend ran); :class:`OSQPWorkspace` keeps one OSQP problem across trials (set
+up once, then only the vectors change). The backends' names, defaults and
+settings checks are in :mod:`ilc_opt.solvers`, the sparse prediction the QPs
+are posed with in :mod:`ilc_opt.qp_prediction`; their names can be imported from
+here too.
 """
 
 from __future__ import annotations
@@ -18,156 +17,21 @@ import os
 import sys
 import time
 import warnings
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from ._ltv import next_state_output
-from .errors import InfeasibleError, ModelError, ParameterError, SolverError
-from .linear import LinearModel
+from .errors import InfeasibleError, SolverError
+from .qp_prediction import SparsePrediction as SparsePrediction
+from .solvers import CLARABEL_DEFAULTS as CLARABEL_DEFAULTS
+from .solvers import DEFAULT_SOLVER, check_solver
+from .solvers import OSQP_DEFAULTS as OSQP_DEFAULTS
+from .solvers import PIQP_DEFAULTS as PIQP_DEFAULTS
+from .solvers import solver_settings as solver_settings
 
-__all__ = [
-    "CLARABEL_DEFAULTS",
-    "DEFAULT_SOLVER",
-    "OSQP_DEFAULTS",
-    "PIQP_DEFAULTS",
-    "OSQPWorkspace",
-    "QPResult",
-    "SparsePrediction",
-    "check_solver",
-    "infeasibility",
-    "solve_qp",
-    "solver_settings",
-]
-
-#: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
-SOLVER_EXTRAS = {
-    "osqp": "ilc-opt (osqp is a dependency)",
-    "piqp": "ilc-opt (piqp is a dependency)",
-    "clarabel": "ilc-opt[solvers]",
-}
-
-
-def _diagonal(blocks: np.ndarray) -> sp.csr_matrix:
-    """Block-diagonal of a stack ``(K, rows, cols)``; a Kronecker product when the
-    blocks are one repeated matrix (a constant model's broadcast view)."""
-    if blocks.strides[0] == 0:
-        return sp.kron(sp.eye(blocks.shape[0]), blocks[0], format="csr")
-    return sp.block_diag(list(blocks), format="csr")
-
-
-def _subdiagonal(blocks: np.ndarray, N: int, rows: int, cols: int) -> sp.csr_matrix:
-    """``(N rows, N cols)`` sparse matrix with ``blocks[k]`` at block ``(k+1, k)``."""
-    if N == 1:
-        return sp.csr_matrix((rows, cols))
-    body = _diagonal(blocks)
-    body = sp.vstack([sp.csr_matrix((rows, (N - 1) * cols)), body])
-    return sp.hstack([body, sp.csr_matrix((N * rows, cols))], format="csr")
-
-
-def _same_dynamics(a: LinearModel, b: LinearModel) -> bool:
-    """``True`` when ``a`` and ``b`` have the same ``A`` and ``B`` (so the same states)."""
-    return (
-        a.A.shape == b.A.shape
-        and a.B.shape == b.B.shape
-        and np.array_equal(a.A, b.A)
-        and np.array_equal(a.B, b.B)
-    )
-
-
-class SparsePrediction:
-    """Variables ``z = [Δu; X_1; X_2; ...]`` of a QP over one trial of ``N`` samples.
-
-    ``Δu`` holds the ``m N`` input changes time-major; each registered model
-    adds its states ``x(1) ... x(N)`` (time-major), bound to ``Δu`` by
-    ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``; models with equal ``A`` and
-    ``B`` share one block of states.
-    """
-
-    def __init__(self, n_inputs: int, N: int, models: Sequence[LinearModel] = ()) -> None:
-        self.m, self.N = n_inputs, N
-        self._models: list[LinearModel] = []  # one per state block
-        self._offsets: list[int] = []
-        self._blocks: list[tuple[LinearModel, int]] = []  # every model given -> its block
-        self._maps: list[tuple[LinearModel, sp.csr_matrix]] = []
-        self.size = n_inputs * N
-        for model in models:
-            if any(model is known for known, _ in self._blocks):
-                continue
-            # Models with the same dynamics (e.g. one loop with outputs y and one with
-            # outputs u_total) share one block of states: only C and D differ.
-            block = next(
-                (i for i, known in enumerate(self._models) if _same_dynamics(known, model)), None
-            )
-            if block is None:
-                block = len(self._models)
-                self._models.append(model)
-                self._offsets.append(self.size)
-                self.size += model.n_states * N
-            self._blocks.append((model, block))
-
-    def _index(self, model: LinearModel) -> int:
-        for known, block in self._blocks:
-            if known is model:
-                return block
-        raise ModelError("SparsePrediction: the model was not registered at construction")
-
-    def output_map(self, model: LinearModel) -> sp.csr_matrix:
-        """Sparse ``M`` with ``M z = G Δu``, the model's lifted output (eq 20 grid).
-
-        Output ``c`` on its own samples ``y_c(r_c + k) = C̃_k[c] x(k) + D̃_k[c] Δu(k)``
-        (:func:`~ilc_opt._ltv.shifted_output`), with ``x(k)`` stored in block ``k-1``:
-        the grid is the model's own, whatever the other registered models'.
-        Built once per model and kept.
-        """
-        for known, M in self._maps:
-            if known is model:
-                return M
-        M = self._output_map(model)
-        self._maps.append((model, M))
-        return M
-
-    def _output_map(self, model: LinearModel) -> sp.csr_matrix:
-        i = self._index(model)
-        N, n = self.N, model.n_states
-        Cn, C0, D0 = next_state_output(model, N)
-        # Outputs with r ≥ 1 read x(k+1) (stored block k) only, those with r = 0 read
-        # x(k) (block k-1) and Δu(k): fewer non-zeros, and a better-conditioned QP than
-        # writing every output through x(k) and Δu(k) (measured: PIQP then hit its
-        # iteration limit on the rotor-limit QP of docs/tutorials/constraints.md).
-        on_x = _diagonal(Cn)
-        on_u = None
-        if any(r == 0 for r in model.relative_degrees):
-            on_x = on_x + _subdiagonal(C0[1:], N, *C0.shape[1:])
-            on_u = _diagonal(D0)
-        return self._assemble(i, on_x.tocsr(), on_u, N * model.n_outputs, n)
-
-    def _assemble(self, i: int, on_x, on_u, rows: int, n: int) -> sp.csr_matrix:
-        left = on_u if on_u is not None else sp.csr_matrix((rows, self.m * self.N))
-        before = sp.csr_matrix((rows, self._offsets[i] - self.m * self.N))
-        after = sp.csr_matrix((rows, self.size - self._offsets[i] - n * self.N))
-        return sp.hstack([left, before, on_x, after], format="csr")
-
-    def dynamics(self) -> sp.csr_matrix:
-        """Equality rows ``x(i+1) − A x(i) − B Δu(i) = 0`` of every registered model."""
-        N = self.N
-        blocks = []
-        for i, model in enumerate(self._models):
-            n = model.n_states
-            A, B = model.matrices(N)[:2]
-            on_x = sp.eye(n * N) - _subdiagonal(A[1:], N, n, n)
-            on_u = -_diagonal(B)
-            blocks.append(self._assemble(i, on_x, on_u, n * N, n))
-        if not blocks:
-            return sp.csr_matrix((0, self.size))
-        return sp.vstack(blocks, format="csr")
-
-    def input_part(self, z: np.ndarray) -> np.ndarray:
-        """``Δu`` as a ``(m, N)`` signal from a solution vector ``z``."""
-        return z[: self.m * self.N].reshape(self.N, self.m).T
+__all__ = ["OSQPWorkspace", "QPResult", "infeasibility", "solve_qp"]
 
 
 @dataclass(frozen=True)
@@ -200,139 +64,8 @@ class QPResult:
     duals: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-#: The backend of every QP-based law unless ``solver=`` names another. PIQP
-#: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
-#: programming solver", IEEE CDC 2023) is a sparse interior-point method: on
-#: ``ilc-opt bench-qp`` it solved every case of the random battery and the two
-#: cases OSQP fails on, to about 1e-9 of the reference objective, and was the
-#: fastest of the three backends measured (see CHANGELOG.md for the numbers).
-DEFAULT_SOLVER = "piqp"
-
-#: OSQP settings used unless the user passes ``solver_settings``. Measured on the
-#: Hummingbird rotor-limit QP (Q = 100, R = 1e-4, N = 400): OSQP's default
-#: tolerances (1e-6 here) leave the update 19 % from the optimum although the
-#: solver reports "solved", because the cost is very flat in some directions;
-#: 1e-7 with polishing and 30 refinement steps reaches it to 3e-14 in about
-#: 2.5× the time. Even so OSQP stops without a solution on some feasible
-#: problems (``ilc-opt bench-qp``), which is why it is not the default.
-OSQP_DEFAULTS = {
-    "eps_abs": 1e-7,
-    "eps_rel": 1e-7,
-    "max_iter": 100_000,
-    "polishing": True,
-    "polish_refine_iter": 30,
-}
-
-#: PIQP settings used unless the user passes ``solver_settings``: PIQP's own
-#: defaults stop at a duality gap of 1e-8, which left a box-constrained
-#: projection 4e-7 from the exact clip (a relative 4e-6 at the bound); a gap
-#: of 1e-10 reaches 4e-9 for one or two more interior-point iterations.
-PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
-
-#: Clarabel settings used unless the user passes ``solver_settings``: at its
-#: defaults (gaps of 1e-8) Clarabel returned costs up to 3e-5 (relative) above
-#: the optimum on ``ilc-opt bench-qp``'s battery while reporting "Solved"; at
-#: 1e-10 one case was still 1.2e-6 off, at 1e-11 none.
-CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
-
-#: Settings renamed in osqp 1.0, refused with the new name.
-_OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
-
-
-def _setting_names(solver: str) -> set[str] | None:
-    """The settings a backend accepts, or ``None`` where it cannot be asked."""
-    common = {"verbose"}
-    if solver == "osqp":
-        import osqp
-
-        names = {k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_")}
-        return names | common | {"solver_type", "cg_preconditioner"}
-    if solver == "piqp":
-        import piqp
-
-        settings = piqp.SparseSolver().settings
-        return {k for k in dir(settings) if not k.startswith("_")} | common | {"backend"}
-    if solver == "clarabel":
-        import clarabel
-
-        settings = clarabel.DefaultSettings()
-        return {k for k in dir(settings) if not k.startswith("_")} - {"default"} | common
-    return None
-
-
-def check_solver(solver: Any) -> str:
-    """Refuse a backend name that qpsolvers does not know or that is not installed.
-
-    Parameters
-    ----------
-    solver : str
-        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``.
-
-    Returns
-    -------
-    str
-        ``solver``.
-
-    Raises
-    ------
-    ParameterError
-        When qpsolvers has no backend of that name.
-    SolverError
-        When the backend exists but is not installed (the message names the
-        package to install).
-    """
-    import qpsolvers
-    import qpsolvers.solvers
-
-    installed = sorted(qpsolvers.available_solvers)
-    if not isinstance(solver, str) or not hasattr(qpsolvers.solvers, f"{solver}_solve_problem"):
-        raise ParameterError(
-            f"solver: expected a qpsolvers backend name (installed: {installed}), got {solver!r}"
-        )
-    if solver not in installed:
-        extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
-        raise SolverError(
-            f"solver: {solver!r} is not installed; install {extra}. Installed: {installed}"
-        )
-    return solver
-
-
-def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
-    """The backend's defaults updated by ``settings``, every key checked.
-
-    OSQP starts from :data:`OSQP_DEFAULTS`, PIQP from :data:`PIQP_DEFAULTS`,
-    Clarabel from :data:`CLARABEL_DEFAULTS`, other backends from their own.
-    Keys a backend does not know are refused here rather than ignored
-    (qpsolvers passes PIQP's unknown settings over in silence).
-
-    Raises
-    ------
-    ParameterError
-        When ``settings`` is not a dict or holds a key the backend does not
-        accept (osqp 0.6 names such as ``polish`` are refused with their osqp 1.x
-        name).
-    """
-    check_solver(solver)
-    if settings is not None and not isinstance(settings, dict):
-        raise ParameterError(f"solver_settings: expected a dict, got {type(settings).__name__}")
-    settings = dict(settings or {})
-    if solver == "osqp":
-        old = sorted(set(settings) & set(_OSQP_RENAMED))
-        if old:
-            new = [_OSQP_RENAMED[k] for k in old]
-            raise ParameterError(
-                f"solver_settings: osqp 1.x renamed {old} to {new}; pass the new names"
-            )
-    known = _setting_names(solver)
-    if known is not None:
-        unknown = sorted(set(settings) - known)
-        if unknown:
-            raise ParameterError(
-                f"solver_settings: {solver} has no settings {unknown}; it accepts {sorted(known)}"
-            )
-    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS, "clarabel": CLARABEL_DEFAULTS}
-    defaults = defaults.get(solver, {})
-    return {**defaults, **settings}
+#: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
+_CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
 
 
 def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
@@ -542,16 +275,24 @@ def solve_qp(
         raise _failed(solver, status, data, q.size)
     x = np.asarray(solution.x, dtype=float)
     elapsed = time.perf_counter() - start
-    P, q = P * scale, q * scale
+    solve_time = float(solution.solve_time if solution.solve_time is not None else elapsed)
+    duals = {"ineq": solution.z, "eq": solution.y, "box": solution.z_box}
+    return _result(
+        x, P * scale, q * scale, status, solver, solution.build_time or 0.0, solve_time, duals
+    )
+
+
+def _result(x, P, q, status, solver, build_time, solve_time, duals) -> QPResult:
+    """The solution ``x`` of the problem with objective ``P``, ``q`` (unscaled); the duals
+    belong to the preconditioned problem (rows and objective scaled)."""
     return QPResult(
         x=x,
         objective=float(0.5 * x @ (P @ x) + q @ x),
         status=status,
         solver=solver,
-        build_time=float(solution.build_time or 0.0),
-        solve_time=float(solution.solve_time if solution.solve_time is not None else elapsed),
-        duals={"ineq": solution.z, "eq": solution.y, "box": solution.z_box},
-        # The duals belong to the preconditioned problem (rows and objective scaled).
+        build_time=float(build_time),
+        solve_time=float(solve_time),
+        duals=duals,
     )
 
 
@@ -590,25 +331,28 @@ class OSQPWorkspace:
         self._A: sp.csc_matrix | None = None
 
     def solve(
-        self,
-        P: sp.spmatrix,
-        q: np.ndarray,
-        *,
-        G: sp.spmatrix | None = None,
-        h: np.ndarray | None = None,
-        A: sp.spmatrix | None = None,
-        b: np.ndarray | None = None,
-        lb: np.ndarray | None = None,
-        ub: np.ndarray | None = None,
-        initvals: np.ndarray | None = None,
+        self, P: sp.spmatrix, q: np.ndarray, *, initvals: np.ndarray | None = None, **data: Any
     ) -> QPResult:
         """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
 
-        ``initvals`` warm-starts a fresh set-up only (a kept workspace starts
-        from its last solution). Returns and raises as :func:`solve_qp`.
+        Returns and raises as :func:`solve_qp`.
+
+        Parameters
+        ----------
+        P, q : sparse matrix (n, n) and ndarray (n,)
+            The objective, as for :func:`solve_qp`.
+        initvals : ndarray (n,), optional
+            Warm start of a fresh set-up only (a kept workspace starts from its
+            last solution).
+        **data
+            The constraints ``G, h, A, b, lb, ub``, as for :func:`solve_qp`.
         """
         import osqp
 
+        unknown = sorted(set(data) - set(_CONSTRAINTS))
+        if unknown:
+            raise TypeError(f"OSQPWorkspace.solve: unexpected keyword arguments {unknown}")
+        G, h, A, b, lb, ub = (data.get(k) for k in _CONSTRAINTS)
         start = time.perf_counter()
         P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
         n = q.size
@@ -646,14 +390,6 @@ class OSQPWorkspace:
         m = 0 if G is None or h is None else h.size
         meq = 0 if A is None or b is None else b.size
         y = np.array(res.y, dtype=float)
-        P, q = P * scale, q * scale
-        return QPResult(
-            x=x,
-            objective=float(0.5 * x @ (P @ x) + q @ x),
-            status=status,
-            solver="osqp",
-            build_time=built - start,
-            solve_time=time.perf_counter() - built,
-            duals={"ineq": y[:m], "eq": y[m : m + meq], "box": y[m + meq :]},
-            # As from solve_qp: multipliers of the preconditioned problem.
-        )
+        duals = {"ineq": y[:m], "eq": y[m : m + meq], "box": y[m + meq :]}
+        solved = time.perf_counter() - built
+        return _result(x, P * scale, q * scale, status, "osqp", built - start, solved, duals)

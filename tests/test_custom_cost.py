@@ -27,7 +27,7 @@ N = 30
 
 
 def vec(signal: np.ndarray) -> np.ndarray:
-    """Time-major stacking ``[s(0); s(1); ...]`` (DESIGN.md), written out here."""
+    """Time-major stacking ``[s(0); s(1); ...]`` (docs/conventions.md), written out here."""
     return np.asarray(signal).T.reshape(-1)
 
 
@@ -387,7 +387,8 @@ def test_run_trials_error_decreases_monotonically(problem):
 
 # -- the tutorial study -------------------------------------------------------------------------
 def test_custom_cost_study_gives_a_smoother_input():
-    from ilc_opt.studies.custom_cost import roughness, run, table
+    from ilc_opt.studies.custom_cost_study import run, table
+    from ilc_opt.studies.report import roughness
 
     histories = run(trials=3)
     assert set(histories) == {"custom", "norm_optimal"}

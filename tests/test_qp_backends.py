@@ -1,6 +1,6 @@
 """Backend conformance of the constrained QP: every installed backend, against independent solves.
 
-The references (``ilc_opt.studies.qp_battery``) are Clarabel at tight
+The references (``ilc_opt.studies.benchmark.qp_battery``) are Clarabel at tight
 tolerances on formulations written apart from ilc-opt's QP code: the dense
 condensed problem (lifted ``G``) and the states-as-variables problem built from
 ``A, B, C, D`` directly. A backend either returns the optimum (cost within
@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 import ilc_opt as io
 from ilc_opt.qp import DEFAULT_SOLVER, infeasibility
-from ilc_opt.studies.qp_battery import (
+from ilc_opt.studies.benchmark.qp_battery import (
     cost,
     dense_reference,
     double_mass_servo,
@@ -74,7 +74,7 @@ def test_random_feasible_problems(battery, solver):
 
 
 def test_the_failing_cases_of_the_issue_are_solved_by_default():
-    """Issue 9: OSQP stopped at its iteration limit on both; the default solves them."""
+    """Regression: OSQP stopped at its iteration limit on both; the default solves them."""
     for case in (tiny_siso(), double_mass_servo()):
         J_ref, _ = dense_reference(case)
         assert _outcome(case, DEFAULT_SOLVER, J_ref) == "optimal"

@@ -9,7 +9,8 @@ import pytest
 
 from ilc_opt.cli import main
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speeds
-from ilc_opt.studies.bench import LAW_NAMES, saturated_samples
+from ilc_opt.studies.hummingbird_setup import LAW_NAMES
+from ilc_opt.studies.report import saturated_samples
 from ilc_opt.studies.rotor_limits import claims, limit_excess, run_rotor_limits
 
 
@@ -54,7 +55,7 @@ def test_limit_excess_matches_the_mixer(rotor_study):
 
 
 def test_rotor_limits_study_as_measured(rotor_study):
-    """What the study reports on the paper's step (issue 9): aggressive unconstrained
+    """What the study reports on the paper's step: aggressive unconstrained
     norm-optimal learning saturates the rotors and ends above the PID alone; the
     constrained laws (nonlinear prediction, 150 rad/s slew limit) keep every commanded
     rotor speed within the limits from trial 2, never clip, keep the slew limit and

@@ -1,32 +1,6 @@
-"""Tutorial: write your own ILC cost and run it on the Hummingbird bench.
+"""``ilc-opt custom-cost``: the smooth-feedforward cost against norm-optimal ILC.
 
-Norm-optimal ILC (:class:`~ilc_opt.NormOptimalILC`) picks the next
-feedforward torque ``u`` by minimising ``‖e‖²_Q + ‖u − u_prev‖²_R`` on the
-model. On the bench of the paper study (``ilc_opt.studies.paper``: the
-Hummingbird under an attitude PID, 8 s trials at ``dt = 0.02 s``, the
-sinusoid on roll and pitch) it drives the error down within a few trials,
-but the torque it learns moves sharply from sample to sample, which a real
-rotor set does not like. None of the built-in laws can penalise that, so we
-write the cost ourselves::
-
-    J(u) = Σ_c w_c ‖e_c‖² + ρ ‖u − u_prev‖² + γ ‖Δ_t u‖²
-
-- ``w_c`` weights the channels: yaw ``ψ`` is held at zero and only moves
-  through coupling, so it is weighted less than roll ``φ`` and pitch ``θ``;
-- ``ρ ‖u − u_prev‖²`` is norm-optimal's trial-to-trial damping;
-- ``γ ‖Δ_t u‖²``, with ``(Δ_t u)(t) = u(t+1) − u(t)``, penalises the rate of
-  change in time of the whole feedforward torque (not of the update).
-
-In code this is a few lines of CasADi, handed to
-:class:`~ilc_opt.laws.custom_cost.CustomCostILC` (see :func:`smooth_cost`)::
-
-    def cost(e, u, u_prev):
-        tracking = sum(w[c] * ca.sumsqr(e[c, :]) for c in range(3))
-        return tracking + rho * ca.sumsqr(u - u_prev) + gamma * ca.sumsqr(ca.diff(u, 1, 1))
-
-``e`` is the *predicted* next error: the law adds the model's states over the
-trial as variables, so the cost can be any expression of ``e``, ``u`` and
-``u_prev``. This one is quadratic, so every trial is one sparse QP (PIQP).
+The cost and its law are in :mod:`ilc_opt.studies.smooth_cost`.
 
 :func:`run` runs both laws, same ``Q = diag(w)`` and ``R = ρ I``, for a few
 trials on the sinusoid; ``ilc-opt custom-cost`` prints the per-channel error
@@ -43,101 +17,21 @@ the first samples.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ilc_opt import History, NormOptimalILC, run_trials
 from ilc_opt.cli import Command
 from ilc_opt.laws.custom_cost import CustomCostILC
+from ilc_opt.plotting import pyplot, save_figure
 
-from .bench import PaperSetup, bench, write_results
+from .hummingbird_setup import PaperSetup, bench
+from .report import roughness, write_results
+from .smooth_cost import SmoothWeights, smooth_cost
 
-__all__ = [
-    "COMMAND",
-    "SmoothWeights",
-    "custom_law",
-    "results_dict",
-    "roughness",
-    "run",
-    "smooth_cost",
-    "table",
-    "write_outputs",
-]
-
-
-@dataclass(frozen=True)
-class SmoothWeights:
-    """The weights of the smooth-feedforward cost (see the module docstring).
-
-    Attributes
-    ----------
-    channels : tuple of float
-        ``w_c`` for ``φ``, ``θ``, ``ψ``.
-    rho : float
-        ``ρ``, the weight of ``‖u − u_prev‖²`` (norm-optimal's ``R = ρ I``).
-    gamma : float
-        ``γ``, the weight of ``‖Δ_t u‖²``.
-    """
-
-    channels: tuple[float, float, float] = (1.0, 1.0, 0.1)
-    rho: float = 1e-4
-    gamma: float = 1e-3
-
-
-def smooth_cost(weights: SmoothWeights) -> Callable[[ca.MX, ca.MX, ca.MX], ca.MX]:
-    """The cost ``Σ_c w_c ‖e_c‖² + ρ ‖u − u_prev‖² + γ ‖Δ_t u‖²`` as a CasADi callable.
-
-    Parameters
-    ----------
-    weights : SmoothWeights
-        ``w_c``, ``ρ`` and ``γ``.
-
-    Returns
-    -------
-    callable
-        ``cost(e, u, u_prev)`` for :class:`~ilc_opt.laws.custom_cost.CustomCostILC`.
-    """
-    w = [float(c) for c in weights.channels]
-    rho, gamma = float(weights.rho), float(weights.gamma)
-
-    def cost(e: ca.MX, u: ca.MX, u_prev: ca.MX) -> ca.MX:
-        tracking = sum(w[c] * ca.sumsqr(e[c, :]) for c in range(len(w)))
-        rate = ca.diff(u, 1, 1)  # u(t+1) − u(t), one column per sample pair
-        return tracking + rho * ca.sumsqr(u - u_prev) + gamma * ca.sumsqr(rate)
-
-    return cost
-
-
-def custom_law(model, setup: PaperSetup) -> CustomCostILC:
-    """The ``custom`` law of ``ilc-opt compare``: the smooth-feedforward cost scaled to the
-    setup's norm-optimal weights, ``w = (Q, Q, Q/10)``, ``ρ = R``, ``γ = 10 R``.
-
-    Parameters
-    ----------
-    model : LinearModel
-        The discrete closed loop the law trusts.
-    setup : PaperSetup
-        Gives ``Q`` and ``R``.
-    """
-    weights = SmoothWeights(
-        channels=(setup.Q, setup.Q, setup.Q / 10), rho=setup.R, gamma=10 * setup.R
-    )
-    return CustomCostILC(model, smooth_cost(weights))
-
-
-def roughness(u: np.ndarray) -> float:
-    """``‖Δ_t u‖``: the 2-norm of the sample-to-sample change of a signal ``(m, N)``.
-
-    Parameters
-    ----------
-    u : ndarray, shape (m, N)
-        A signal, e.g. the ILC torque of a trial.
-    """
-    return float(np.linalg.norm(np.diff(np.asarray(u, dtype=float), axis=1)))
+__all__ = ["COMMAND", "results_dict", "run", "table", "write_outputs"]
 
 
 def run(
@@ -243,11 +137,9 @@ def write_outputs(
     list of Path
         The files written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
+
+    plt = pyplot(files_only=True)
 
     out = Path(out)
     written = [write_results(out, results_dict(histories, weights))]
@@ -265,7 +157,7 @@ def write_outputs(
     axes[0].set_ylabel("‖e‖₂ (rad)")
     axes[0].legend()
     fig.suptitle("sine: error norm per trial, custom cost against norm-optimal ILC")
-    written.append(_save(plt, fig, out / "convergence.png"))
+    written.append(save_figure(fig, out / "convergence.png"))
 
     fig, axes = plt.subplots(2, 3, figsize=(11, 5.8), layout="constrained")
     t = first.time() - first.dt  # input u(i) acts from t = i dt
@@ -281,14 +173,8 @@ def write_outputs(
         row[0].set_ylabel("ILC torque (N·m)")
     axes[0, 0].legend()
     fig.suptitle(f"ILC torque of trial {first.trials}")
-    written.append(_save(plt, fig, out / "inputs.png"))
+    written.append(save_figure(fig, out / "inputs.png"))
     return written
-
-
-def _save(plt, fig, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def _add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,7 +3,7 @@
 At init the configuration's model is built, the reference and ``u0`` are read
 against its channel names and time grid, and the law is built and given one
 test update on the model (a gain out of range, a broken custom cost or bounds
-the first input violates show here, not after the first bench trial).
+the first input violates show here, not after the first trial on the rig).
 
 Two records keep a running experiment on the code it started with:
 
@@ -37,14 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from ._atomic import read_bounded
-from ._imports import one_line
-from ._ltv import channel_windows, clock_response
+from .. import __version__
+from .._imports import one_line
+from .._ltv import channel_windows, clock_response
+from ..errors import ILCError, ModelError, ParameterError
+from ..io.atomic import read_bounded
+from ..io.csv import format_signals, max_csv_bytes, read_signals
+from ..linear import LinearModel
 from .config import MAX_CONFIG_BYTES, ExperimentConfig
-from .csvio import format_signals, max_csv_bytes, read_signals
-from .errors import ILCError, ModelError, ParameterError
-from .linear import LinearModel
 from .store import dump_json, input_file, now, sha256
 
 __all__ = [
@@ -140,9 +140,9 @@ def probe(model: LinearModel, N: int) -> np.ndarray:
     Parameters
     ----------
     model : LinearModel
-        A discrete model.
+        The experiment's discrete model.
     N : int
-        Samples per trial.
+        Samples per trial of the experiment.
     """
     u = np.random.default_rng(_PROBE_SEED).standard_normal((model.n_inputs, N))
     return clock_response(model, u)
@@ -154,7 +154,7 @@ def initial_files(cfg: ExperimentConfig) -> tuple[dict[str, bytes], dict[str, An
     Parameters
     ----------
     cfg : ExperimentConfig
-        The configuration, from :func:`~ilc_opt.config.read_config`.
+        The configuration, from :func:`~ilc_opt.experiment.config.read_config`.
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""Signals as CSV files, the way bench loggers write them, validated strictly.
+"""Signals as CSV files, the way rig loggers write them, validated strictly.
 
 Layout
 ------
@@ -34,8 +34,8 @@ A header row of channel names, then one row per sample (time-major rows)::
 
   A ``time`` column must match these times to within ``time_tolerance·dt``.
 
-  When the outputs have different relative degrees ``r_i``, the bench
-  workflow's output files hold every output on one clock, rows
+  When the outputs have different relative degrees ``r_i``, the
+  experiment's output files hold every output on one clock, rows
   ``y(min r_i) ... y(N-1+max r_i)`` (``first_index = min r_i``, ``N + max r_i
   − min r_i`` rows), as a logger samples them; output ``i`` is then tracked
   on its own rows ``y_i(r_i) ... y_i(N-1+r_i)`` (docs/conventions.md).
@@ -62,9 +62,9 @@ from typing import Any
 
 import numpy as np
 
-from ._atomic import read_bounded, write_atomic
-from ._checks import as_signal, positive_float
-from .errors import CSVFormatError, FileFormatError, ParameterError
+from .._checks import as_signal, positive_float
+from ..errors import CSVFormatError, FileFormatError, ParameterError
+from .atomic import read_bounded, write_atomic
 
 __all__ = [
     "CELL_BYTES",
@@ -305,10 +305,10 @@ def read_signals(
     channels: Sequence[str],
     samples: int | None = None,
     *,
+    max_bytes: int | None = None,
     dt: float | None = None,
     first_index: int = 0,
     time_tolerance: float = 0.01,
-    max_bytes: int | None = None,
     limits: Sequence[float] | None = None,
 ) -> np.ndarray:
     """Read a signal CSV file (layout in the module docstring) as ``(channels, N)``.
@@ -321,16 +321,16 @@ def read_signals(
         The channel names it must hold, in the order of the result's rows.
     samples : int, optional
         The number of rows ``N`` required; any if ``None``.
+    max_bytes : int, optional
+        The largest file read; by default :func:`max_csv_bytes` of ``samples``
+        rows of the channels and a time column, unbounded when ``samples``
+        is ``None``.
     dt : float, optional
         Sample time, s, to check a ``time`` column.
     first_index : int
         Time index of the first row (0 for inputs, ``r`` for outputs).
     time_tolerance : float
         Accepted deviation of the ``time`` column from the grid, a fraction of ``dt``.
-    max_bytes : int, optional
-        The largest file read; by default :func:`max_csv_bytes` of ``samples``
-        rows of the channels and a time column, unbounded when ``samples``
-        is ``None``.
     limits : sequence of float, optional
         Per channel, the largest accepted ``|value|`` (see :func:`parse_signals`).
 

@@ -1,9 +1,9 @@
-"""``ilc-opt init``, ``step``, ``status`` and ``export``: ILC on a real bench, trial by trial.
+"""``ilc-opt init``, ``step``, ``status`` and ``export``: ILC on a real rig, trial by trial.
 
 ::
 
     ilc-opt init EXP --config experiment.toml       # checks it, writes EXP/inputs/trial_0001.csv
-    # run trial 1 on the bench with that input, log its outputs to measured.csv
+    # run trial 1 on the rig with that input, log its outputs to measured.csv
     ilc-opt step EXP measured.csv --trial 1         # records trial 1, writes inputs/trial_0002.csv
     ilc-opt status EXP                              # trial table and EXP/convergence.png
     ilc-opt export EXP --out history.npz            # the whole history as one History file
@@ -29,17 +29,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import io
 import json
 import math
 import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
-from ._atomic import check_regular
-from .cli import Command, say
-from .errors import ExperimentError
-from .store import STATE, exclusive, input_file, reading_log
+from ..cli import Command, say
+from ..errors import ExperimentError
+from ..io.atomic import check_regular
+from .lock import exclusive
+from .store import STATE, input_file, reading_log
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 
@@ -53,7 +53,7 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        from ._imports import one_line
+        from .._imports import one_line
 
         raise ExperimentError(f"{path}: cannot write it ({one_line(exc)})") from exc
 
@@ -311,26 +311,20 @@ def _reading(run):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from ._atomic import write_atomic
     from .experiment import Experiment
 
     exp = Experiment(args.experiment)
     say(status_table(exp))
     if exp.trials == 0:
         return 0
-    from .plotting import _pyplot
+    from ..plotting import save_figure
 
-    plt = _pyplot()
     ax = exp.history().plot_convergence(channels=len(exp.output_names) > 1)
     ax.set_title(f"{exp.path.name}: {exp.law}")
     ax.xaxis.get_major_locator().set_params(integer=True)
-    buffer = io.BytesIO()
-    ax.figure.savefig(buffer, format="png", dpi=120)
-    plt.close(ax.figure)
     figure = args.figure or exp.path / "convergence.png"
     with _one_line_os_errors(figure):
-        figure.parent.mkdir(parents=True, exist_ok=True)
-        written = write_atomic(figure, buffer.getvalue())
+        written = save_figure(ax.figure, figure, dpi=120)
     say(f"wrote {written}")
     return 0
 
@@ -355,23 +349,23 @@ def _export(args: argparse.Namespace) -> int:
 
 
 INIT = Command(
-    help="create a bench experiment from a TOML file and write the first input",
+    help="create an experiment from a TOML file and write the first input",
     add_arguments=_init_arguments,
     run=_init,
 )
 STEP = Command(
-    help="record the log of the latest bench trial and write the next input (exit 3: the "
+    help="record the log of the latest trial on the rig and write the next input (exit 3: the "
     "divergence guard stopped the experiment)",
     add_arguments=_step_arguments,
     run=_step,
 )
 STATUS = Command(
-    help="print a bench experiment's trial table and write its convergence figure",
+    help="print an experiment's trial table and write its convergence figure",
     add_arguments=_status_arguments,
     run=_reading(_status),
 )
 EXPORT = Command(
-    help="write a bench experiment's whole history as one History file",
+    help="write an experiment's whole history as one History file",
     add_arguments=_export_arguments,
     run=_reading(_export),
 )

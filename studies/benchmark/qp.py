@@ -1,16 +1,16 @@
-"""``ilc-opt bench-qp``: the QP backends of the constrained laws, measured side by side.
+"""``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
 Three measurements, each for every installed backend among PIQP, Clarabel
 and OSQP, at the settings the laws use by default
 (:func:`ilc_opt.qp.solver_settings`):
 
-1. **Does it solve?** The two cases of issue 9 where OSQP stopped without a
-   solution (:func:`~ilc_opt.studies.qp_battery.tiny_siso`,
-   :func:`~ilc_opt.studies.qp_battery.double_mass_servo`) and a battery of
-   random feasible problems (:func:`~ilc_opt.studies.qp_battery.random_case`):
+1. **Does it solve?** The two cases where OSQP once stopped without a
+   solution (:func:`~ilc_opt.studies.benchmark.qp_battery.tiny_siso`,
+   :func:`~ilc_opt.studies.benchmark.qp_battery.double_mass_servo`) and a battery of
+   random feasible problems (:func:`~ilc_opt.studies.benchmark.qp_battery.random_case`):
    one update of :class:`~ilc_opt.ConstrainedNormOptimalILC`, its cost
    against an interior-point reference written independently of ilc-opt's QP
-   code (:func:`~ilc_opt.studies.qp_battery.sparse_reference`), and its
+   code (:func:`~ilc_opt.studies.benchmark.qp_battery.sparse_reference`), and its
    constraint violation. A case passes when the cost is within 1e-6
    (relative) of the reference and no constraint is violated by more than
    1e-6 (relative to ``1 + |bound|``).
@@ -29,13 +29,14 @@ to the default backend's; nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ilc_opt.cli import Command
+from ilc_opt.cli import Command, deprecated
+
+from ..report import write_results
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
@@ -69,7 +70,7 @@ def _one(case, solver: str, J_ref: float) -> dict:
 
 
 def run_battery(count: int, N_max: int, solvers, log=print) -> dict:
-    """Issue 9's two cases and ``count`` random cases for each backend."""
+    """The two cases OSQP once failed on and ``count`` random cases, for each backend."""
     from .qp_battery import double_mass_servo, random_case, sparse_reference, tiny_siso
 
     cases = [("tiny SISO", tiny_siso()), ("double-mass servo", double_mass_servo())]
@@ -125,7 +126,7 @@ def _hummingbird(N: int):
     import ilc_opt as io
     from ilc_opt.models.hummingbird import rotor_speed_limits
 
-    from .bench import PaperSetup, bench
+    from ..hummingbird_setup import PaperSetup, bench
 
     setup = PaperSetup(duration=N * 0.02, step_time=N * 0.02 / 8)
     ref = setup.references()["step"]
@@ -178,7 +179,7 @@ def run_bench_qp(count=100, N_max=2000, sizes=(400, 2000), repeats=3, log=print)
 
     solvers = _installed()
     start = time.perf_counter()
-    log(f"backends: {solvers}; battery: 2 cases of issue 9 and {count} random (N ≤ {N_max})")
+    log(f"backends: {solvers}; battery: 2 cases OSQP once failed on, {count} random (N ≤ {N_max})")
     doc = {
         "solvers": solvers,
         "versions": {
@@ -255,10 +256,7 @@ def _add_arguments(parser: argparse.ArgumentParser) -> None:
 def _run(args: argparse.Namespace) -> int:
     doc = run_bench_qp(args.cases, args.max_n, args.sizes, max(args.repeats, 1))
     print(report(doc))
-    args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "bench_qp.json"
-    path.write_text(json.dumps(doc, indent=2, default=float) + "\n")
-    print(f"wrote {path}")
+    print(f"wrote {write_results(args.out, doc, 'bench_qp.json')}")
     return 0
 
 
@@ -267,3 +265,5 @@ COMMAND = Command(
     add_arguments=_add_arguments,
     run=_run,
 )
+#: ``ilc-opt bench-qp``: the deprecated name of ``ilc-opt benchmark-qp``.
+BENCH_QP = deprecated(COMMAND, "benchmark-qp")

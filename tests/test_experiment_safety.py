@@ -1,6 +1,6 @@
-"""The bench workflow under attack (issue 11): no race, no silent roll-back, bounded input.
+"""The experiment workflow under attack: no race, no silent roll-back, bounded input.
 
-Each test reproduces one way a bench experiment could lose or misfile data
+Each test reproduces one way an experiment could lose or misfile data
 through ``ilc-opt init / step / status`` and checks it is refused with one
 line, the store unchanged. Concurrency is tested with two real processes: a
 step is held inside its (user-supplied) model factory, which waits for a
@@ -41,8 +41,8 @@ from test_experiment import (
 )
 
 from ilc_opt import SimulatedPlant
-from ilc_opt.csvio import read_signals, write_signals
 from ilc_opt.experiment import Experiment
+from ilc_opt.io.csv import read_signals, write_signals
 
 GATE = """
 import os, time
@@ -345,7 +345,7 @@ def refused_fast(capsys, *args) -> str:
     finally:
         tracemalloc.stop()
     assert code == 2
-    assert elapsed < 1.0, elapsed  # the issue's bound, generous for a stat() and a refusal
+    assert elapsed < 1.0, elapsed  # the reported bound, generous for a stat() and a refusal
     assert peak < 20e6, peak  # never the file's size (200 MB, or /dev/zero's infinity)
     return one_error_line(capsys)
 
