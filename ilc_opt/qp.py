@@ -31,10 +31,10 @@ from ._qpdata import INFEASIBLE_TOL as INFEASIBLE_TOL
 from ._qpdata import QPResult as QPResult
 from ._qpdata import _failed, _precondition, _result, _workspace_data
 from ._qpdata import infeasibility as infeasibility
-from .errors import SolverError
+from .errors import ParameterError, SolverError
 from .qp_prediction import SparsePrediction as SparsePrediction
 from .solvers import CLARABEL_DEFAULTS as CLARABEL_DEFAULTS
-from .solvers import DEFAULT_SOLVER, check_solver
+from .solvers import DEFAULT_SOLVER, LAW_SOLVER, check_solver
 from .solvers import OSQP_DEFAULTS as OSQP_DEFAULTS
 from .solvers import PIQP_DEFAULTS as PIQP_DEFAULTS
 from .solvers import solver_settings as solver_settings
@@ -150,6 +150,11 @@ def solve_qp(
     import qpsolvers
 
     check_solver(solver)
+    if solver == LAW_SOLVER:
+        raise ParameterError(
+            f"solver: {LAW_SOLVER!r} solves the stage-wise QP of a constrained law (it needs "
+            f"the law's dynamics); solve_qp takes a qpsolvers backend, e.g. 'piqp'"
+        )
     if solver == "piqp" and settings.get("backend", "sparse") == "sparse":
         settings = {k: v for k, v in settings.items() if k != "backend"}
         return PIQPWorkspace(**settings).solve(P, q, G=G, h=h, A=A, b=b, lb=lb, ub=ub)
@@ -274,11 +279,13 @@ class OSQPWorkspace:
         )
 
 
-def workspace(solver: str, settings: dict[str, Any]) -> OSQPWorkspace | PIQPWorkspace | None:
+def workspace(solver: str, settings: dict[str, Any]) -> Any:
     """A solver object to keep across trials of one size, or ``None`` for ``solver``.
 
-    OSQP (:class:`OSQPWorkspace`) and PIQP's sparse backend
-    (:class:`PIQPWorkspace`) keep their set-up while the matrices stay the
+    OSQP (:class:`OSQPWorkspace`), PIQP's sparse backend
+    (:class:`PIQPWorkspace`) and the constrained laws' own ``"riccati"``
+    (:class:`~ilc_opt._riccati_qp.RiccatiWorkspace`, whose ``solve`` also takes
+    the law's ``stages``) keep their set-up while the matrices stay the
     same; other backends are set up by every :func:`solve_qp` call.
 
     Parameters
@@ -288,6 +295,10 @@ def workspace(solver: str, settings: dict[str, Any]) -> OSQPWorkspace | PIQPWork
     settings : dict
         Its settings (:func:`solver_settings`).
     """
+    if solver == LAW_SOLVER:
+        from ._riccati_qp import RiccatiWorkspace
+
+        return RiccatiWorkspace(**settings)
     if solver == "osqp":
         return OSQPWorkspace(**settings)
     if solver == "piqp" and settings.get("backend", "sparse") == "sparse":

@@ -10,6 +10,7 @@ from .errors import ParameterError, SolverError
 __all__ = [
     "CLARABEL_DEFAULTS",
     "DEFAULT_SOLVER",
+    "LAW_SOLVER",
     "OSQP_DEFAULTS",
     "PIQP_DEFAULTS",
     "SOLVER_EXTRAS",
@@ -32,6 +33,13 @@ SOLVER_EXTRAS = {
 #: first-order method can; ``ilc-opt benchmark-qp`` measures how often each
 #: backend solves, how accurately and how fast.
 DEFAULT_SOLVER = "piqp"
+
+#: The backend of the constrained laws (every :class:`~ilc_opt.laws._qp.QPLaw`) unless
+#: ``solver=`` names another: ilc-opt's own interior-point method with one Riccati
+#: sweep per iteration on the stage-wise trial QP, PIQP behind it for a QP that is
+#: not stage-wise or a run that stops short (:mod:`ilc_opt._riccati_qp`). It needs
+#: the law's stage structure, so :func:`~ilc_opt.qp.solve_qp` does not take it.
+LAW_SOLVER = "riccati"
 
 #: OSQP settings used unless the user passes ``solver_settings``. ILC costs are very
 #: flat in some directions, so OSQP's own tolerances can stop far from the optimum
@@ -64,6 +72,10 @@ _OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
 def _setting_names(solver: str) -> set[str] | None:
     """The settings a backend accepts, or ``None`` where it cannot be asked."""
     common = {"verbose"}
+    if solver == LAW_SOLVER:
+        from ._stage_ipm import IPM_DEFAULTS
+
+        return set(IPM_DEFAULTS) | {"fallback"}
     if solver == "osqp":
         import osqp
 
@@ -88,7 +100,8 @@ def check_solver(solver: Any) -> str:
     Parameters
     ----------
     solver : str
-        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``.
+        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``, or
+        :data:`LAW_SOLVER` (``"riccati"``, the constrained laws' own).
 
     Returns
     -------
@@ -106,6 +119,8 @@ def check_solver(solver: Any) -> str:
     import qpsolvers
     import qpsolvers.solvers
 
+    if solver == LAW_SOLVER:
+        return solver
     installed = sorted(qpsolvers.available_solvers)
     if not isinstance(solver, str) or not hasattr(qpsolvers.solvers, f"{solver}_solve_problem"):
         raise ParameterError(

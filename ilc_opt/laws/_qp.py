@@ -15,7 +15,6 @@ from ..errors import ParameterError
 from ..linear import LinearModel
 from ..prediction import NonlinearPrediction
 from ..qp import (
-    DEFAULT_SOLVER,
     OSQP_DEFAULTS,
     QPResult,
     SparsePrediction,
@@ -23,6 +22,7 @@ from ..qp import (
     workspace,
 )
 from ..qp import solver_settings as checked_settings  # the argument below shares its name
+from ..solvers import LAW_SOLVER
 from ._qp_parts import Damping, Posed, block_diag_weight
 from .base import UpdateResult
 from .bounds import Bounds, bounds_argument
@@ -52,7 +52,10 @@ class QPLaw(LiftedLaw):
         :class:`~ilc_opt.ConstraintSet` on the law's model); nothing by
         default.
     solver : str
-        A qpsolvers backend; checked here (:func:`~ilc_opt.qp.check_solver`).
+        ``"riccati"`` (:data:`~ilc_opt.solvers.LAW_SOLVER`, the default: an
+        interior-point method with one Riccati sweep per iteration, PIQP behind
+        it, :mod:`ilc_opt._riccati_qp`) or a qpsolvers backend; checked here
+        (:func:`~ilc_opt.qp.check_solver`).
     solver_settings : dict, optional
         Checked against the backend's settings (:func:`~ilc_opt.qp.solver_settings`).
     prediction : NonlinearPrediction, optional
@@ -77,7 +80,7 @@ class QPLaw(LiftedLaw):
         model: LinearModel,
         *,
         bounds: Bounds | None = None,
-        solver: str = DEFAULT_SOLVER,
+        solver: str = LAW_SOLVER,
         solver_settings: dict[str, Any] | None = None,
         allow_singular: bool = False,
         prediction: NonlinearPrediction | None = None,
@@ -292,7 +295,10 @@ class QPLaw(LiftedLaw):
         if posed.cached and N not in self._workspaces:
             self._workspaces[N] = workspace(self.solver, self.solver_settings)
         kept = self._workspaces.get(N) if posed.cached else None
-        if kept is not None:
+        if self.solver == LAW_SOLVER:  # it reads the QP's stages from the prediction
+            kept = kept or workspace(self.solver, self.solver_settings)
+            result = kept.solve(P, q, stages=posed.pred, **data)
+        elif kept is not None:
             result = kept.solve(P, q, **data)
         else:
             result = solve_qp(P, q, solver=self.solver, **data, **self.solver_settings)

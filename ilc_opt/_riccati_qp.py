@@ -1,0 +1,171 @@
+"""The ``"riccati"`` backend of the constrained laws: a structured interior point, PIQP behind it.
+
+A trial's sparse QP (:class:`~ilc_opt.qp.SparsePrediction`) is, stage by
+stage, an optimal-control QP. :class:`RiccatiWorkspace` reads it so
+(:func:`~ilc_opt._stage_qp.stage_qp`) and solves it by Mehrotra's
+interior-point method with one Riccati factorisation per iteration
+(:class:`~ilc_opt._stage_ipm.RiccatiIPM`): O(N) work with a small constant,
+against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
+
+It solves what PIQP solves: a QP that is not stage-wise (an input-rate
+bound or a smoothness weight couples neighbouring inputs), or an
+interior-point run that stops short of the tolerances (iteration limit, a
+Riccati pivot lost), goes to PIQP (:class:`~ilc_opt._piqp.PIQPWorkspace`,
+:data:`~ilc_opt.solvers.PIQP_DEFAULTS`), whose failures are typed
+(:class:`~ilc_opt.InfeasibleError`, :class:`~ilc_opt.SolverError`). The
+result says which one solved (``QPResult.solver``).
+
+Across trials of one size the structure (stage matrices, compiled steps) is
+kept while ``P``, ``G``, the dynamics and which bounds are finite stay the
+same; only the linear term and the bounds are read again.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ._piqp import PIQPWorkspace, _same
+from ._qpdata import _result, _workspace_data
+from ._stage_ipm import IPM_DEFAULTS, RiccatiIPM, _Steps
+from ._stage_qp import StageQP, stage_qp
+
+__all__ = ["RiccatiWorkspace"]
+
+
+class RiccatiWorkspace:
+    """One constrained-law QP kept across trials (module docstring).
+
+    Parameters
+    ----------
+    fallback : dict, optional
+        PIQP settings of the fallback (:data:`~ilc_opt.solvers.PIQP_DEFAULTS`
+        by default).
+    **settings
+        :data:`~ilc_opt._stage_ipm.IPM_DEFAULTS` overrides.
+
+    Attributes
+    ----------
+    fallbacks : int
+        Solves that went to PIQP.
+    """
+
+    def __init__(self, fallback: dict[str, Any] | None = None, **settings: Any) -> None:
+        from .solvers import PIQP_DEFAULTS
+
+        self.settings = {**IPM_DEFAULTS, **settings}
+        self.fallback = PIQPWorkspace(**(PIQP_DEFAULTS if fallback is None else fallback))
+        self.fallbacks = 0
+        self._key: tuple | None = None
+        self._qp: StageQP | None = None
+        self._steps: tuple[tuple, _Steps] | None = None
+
+    def _stages(self, stages, P, q, G, h, lb, ub) -> StageQP | None:
+        """The stage form, its structure kept while the matrices stay the same."""
+        finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
+        key = (stages, P, G, finite)
+        old = self._key
+        if (
+            old is not None
+            and old[0] is stages
+            and _same(old[1], P)
+            and _same(old[2], G)
+            and old[3] == finite
+            and self._qp is not None
+        ):
+            return self._qp.with_vectors(q, h, lb, ub)
+        self._key = key
+        self._qp = stage_qp(stages, P, q, G, h, lb, ub)
+        return self._qp
+
+    def _compiled(self, qp: StageQP) -> _Steps:
+        """The per-stage steps of ``qp``, built again only when its constants change."""
+        consts = (qp.A, qp.B) if qp.A.ndim == 2 else ()
+        consts += (qp.H, qp.D) if qp.const else ()
+        key = (qp.n, qp.m, qp.d.shape[1], qp.A.ndim, qp.const, *(c.tobytes() for c in consts))
+        if self._steps is None or self._steps[0] != key:
+            self._steps = (key, _Steps(qp))
+        return self._steps[1]
+
+    def solve(
+        self,
+        P: sp.spmatrix,
+        q: np.ndarray,
+        *,
+        stages: Any,
+        initvals: np.ndarray | None = None,
+        **data: Any,
+    ) -> Any:
+        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``G z ≤ h``, ``stages``' dynamics, ``lb ≤ z ≤ ub``.
+
+        Parameters
+        ----------
+        P, q, **data
+            As :func:`~ilc_opt.qp.solve_qp` (``A z = b`` must be ``stages.dynamics()``).
+        stages : SparsePrediction
+            Whose variables ``z`` are.
+        initvals : ndarray, optional
+            Ignored (the interior-point method starts from its own point).
+
+        Returns
+        -------
+        QPResult
+            ``solver`` is ``"riccati"``, or ``"piqp"`` when PIQP solved it.
+
+        Raises
+        ------
+        InfeasibleError, SolverError
+            From PIQP, when neither solves it.
+        """
+        start = time.perf_counter()
+        P2, q2, G, h, _, _, lb, ub, scale = _workspace_data("RiccatiWorkspace", P, q, data)
+        qp = self._stages(stages, P2, q2, G, h, lb, ub)
+        if qp is not None and qp.N > 2:
+            ipm = RiccatiIPM(qp, self._compiled(qp), **self.settings)
+            built = time.perf_counter()
+            out = ipm.run()
+            w, lam, costates, converged = out if out is not None else (None,) * 3 + (False,)
+            if converged and np.all(np.isfinite(w)):
+                z = qp.to_z(w)
+                duals = _duals(qp, lam, costates, G, lb, ub, data.get("A"))
+                solved = time.perf_counter() - built
+                return _result(
+                    z,
+                    P2,
+                    q2,
+                    scale,
+                    "solved",
+                    "riccati",
+                    built - start,
+                    solved,
+                    duals,
+                    ipm.iterations,
+                )
+        self.fallbacks += 1
+        return self.fallback.solve(P, q, initvals=initvals, **data)
+
+
+def _duals(qp: StageQP, lam, costates, G, lb, ub, A) -> dict[str, np.ndarray]:
+    """Multipliers of the preconditioned problem, as :func:`~ilc_opt.qp.solve_qp` reports them."""
+    k = 0 if G is None else G.shape[0]
+    size = qp.var_stage.size
+    rows = np.zeros(k + sum(int(np.isfinite(b).sum()) for b in (ub, lb) if b is not None))
+    rows[qp.row_of[qp.mask]] = lam[qp.mask] / qp.row_scale[qp.mask]
+    box, at = np.zeros(size), k
+    for sign, b in ((1.0, ub), (-1.0, lb)):
+        if b is not None:
+            finite = np.flatnonzero(np.isfinite(b))
+            box[finite] += sign * rows[at : at + finite.size]
+            at += finite.size
+    eq = np.zeros(qp.x_index.size)
+    if A is not None and A.shape[0]:
+        # Row r of the dynamics defines state variable m N + r; its multiplier is minus
+        # that state's costate, times the row's scaling by its largest entry.
+        norms = np.asarray(abs(sp.csr_matrix(A)).max(axis=1).todense()).reshape(-1)
+        eq[qp.x_index - qp.v_index.size] = -costates
+        eq = eq * np.where(norms > 0, norms, 1.0)
+    no_box = lb is None and ub is None
+    return {"ineq": rows[:k], "eq": eq, "box": np.zeros(0) if no_box else box}
