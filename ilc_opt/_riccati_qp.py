@@ -165,7 +165,7 @@ def _duals(qp: StageQP, lam, costates, G, lb, ub, A) -> dict[str, np.ndarray]:
         # Row r of the dynamics defines state variable m N + r; its multiplier is minus
         # that state's costate, times the row's scaling by its largest entry.
         norms = np.asarray(abs(sp.csr_matrix(A)).max(axis=1).todense()).reshape(-1)
-        eq[qp.x_index - qp.v_index.size] = -costates
+        eq[qp.x_index - qp.v_index.size] = -costates[:, : qp.n_x]
         eq = eq * np.where(norms > 0, norms, 1.0)
     no_box = lb is None and ub is None
     return {"ineq": rows[:k], "eq": eq, "box": np.zeros(0) if no_box else box}

@@ -14,9 +14,12 @@ earliest stage of the variables it touches; a state of the next stage,
 ``x_{t+1}``, is replaced there by ``A_t x_t + B_t v_t`` (the same function of
 ``z`` on every point that meets the dynamics, so the same problem). Each tail
 ``Σ_{s≥t}`` is then a principal part of the convex objective, so every Riccati
-step of the solver sees a convex cost-to-go. A QP with an entry or row that
-reaches further (an input-rate bound or a smoothness weight couples ``v_t``
-and ``v_{t+1}``) is not stage-wise: :func:`stage_qp` returns ``None``.
+step of the solver sees a convex cost-to-go. An entry or row that couples
+``v_t`` and ``v_{t+1}`` (an input-rate bound, a smoothness weight) goes to
+stage ``t + 1`` with the state carrying the last input, ``x̃_t = (x_t,
+v_{t-1})`` (``m`` more states, only when needed). A QP with an entry or row
+that reaches further (a signal's rate couples ``x_t`` and ``x_{t+2}``) is
+not stage-wise: :func:`stage_qp` returns ``None``.
 
 Interior stages ``1 … N-1`` whose ``H_t``, ``D_t`` are one matrix (a constant
 model and weights) are kept as that one matrix; stage 0 (where ``x_0 = 0``,
@@ -40,7 +43,7 @@ class StageQP:
     Attributes
     ----------
     n, m, N : int
-        States (all model blocks), inputs, stages.
+        States (all model blocks, and the last input when carried), inputs, stages.
     A, B : ndarray
         ``(n, n)``, ``(n, m)`` (constant) or ``(N, n, n)``, ``(N, n, m)``.
     H : ndarray
@@ -61,6 +64,8 @@ class StageQP:
         Whether ``H`` and ``D`` are one matrix for the interior stages.
     var_stage, var_pos : ndarray of int
         Stage and position in ``w`` of every entry of ``z``.
+    n_x : int
+        The models' states (``n − m`` when the state carries the last input).
     """
 
     n: int
@@ -84,6 +89,7 @@ class StageQP:
     const: bool
     var_stage: np.ndarray
     var_pos: np.ndarray
+    n_x: int
 
     def with_vectors(self, q: np.ndarray, h, lb, ub) -> StageQP:
         """This structure with another linear term ``q`` and other bounds (same finite ones)."""
@@ -116,94 +122,146 @@ class StageQP:
         """The QP's ``z`` of the stage variables ``w`` ``(N+1, nw)``."""
         z = np.zeros(self.x_index.size + self.v_index.size)
         z[self.v_index] = w[: self.N, self.n :]
-        z[self.x_index] = w[1:, : self.n]
+        z[self.x_index] = w[1:, : self.n_x]
         return z
 
 
-def _locate(pred, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """Stage and position (in ``w``) of every variable of ``z``, and the index maps."""
-    m = pred.m
-    blocks = [(model.n_states, off) for model, off in zip(pred._models, pred._offsets, strict=True)]
-    n = sum(k for k, _ in blocks)
-    stage = np.empty(pred.size, dtype=np.int64)
-    pos = np.empty(pred.size, dtype=np.int64)
-    v_index = np.arange(m * N).reshape(N, m)
-    stage[v_index] = np.arange(N)[:, None]
-    pos[v_index] = n + np.arange(m)
-    x_index, at = np.empty((N, n), dtype=np.int64), 0
-    for k, off in blocks:
-        x_index[:, at : at + k] = off + np.arange(k * N).reshape(N, k)
-        at += k
-    stage[x_index] = np.arange(1, N + 1)[:, None]
-    pos[x_index] = np.arange(n)
-    return stage, pos, x_index, v_index, n
+@dataclass
+class _Layout:
+    """Where each entry of ``z`` sits in the stages, and the (augmented) dynamics.
 
-
-def _dynamics(pred, N: int) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``A_t``, ``B_t`` of all blocks stacked, ``(N, n, n)`` and ``(N, n, m)``; constant or not."""
-    mats = [model.matrices(N)[:2] for model in pred._models]
-    n = sum(A.shape[-1] for A, _ in mats)
-    A, B, at = np.zeros((N, n, n)), np.zeros((N, n, pred.m)), 0
-    for Ak, Bk in mats:
-        k = Ak.shape[-1]
-        A[:, at : at + k, at : at + k], B[:, at : at + k] = Ak[:N], Bk[:N]
-        at += k
-    const = bool(np.all(A == A[:1]) and np.all(B == B[:1]))
-    return A, B, const
-
-
-def _expand(s, var, val, stage, pos, AB, n: int):
-    """Entries on the variables ``var`` placed in stages ``s``: ``(entry, position, value)``.
-
-    A variable of stage ``s`` keeps its position in ``w_s``; a state of stage
-    ``s + 1`` becomes its row of ``(A_s, B_s)`` (one triple per non-zero).
-    Returns ``None`` when a variable is further ahead, or an input ahead.
+    ``w_t = (x_t, [v_{t-1}], v_t)``: with ``memory`` the state carries the last
+    input (``x̃_{t+1} = [A 0; 0 0] x̃_t + [B; I] v_t``), for entries and rows that
+    couple ``v_t`` and ``v_{t+1}``.
     """
-    ahead = stage[var] - s
-    if np.any((ahead < 0) | (ahead > 1) | ((ahead == 1) & (pos[var] >= n))):
-        return None
-    own, nxt = np.flatnonzero(ahead == 0), np.flatnonzero(ahead == 1)
-    parts = [(own, pos[var][own], val[own])]
-    if nxt.size:
-        at = pos[var][nxt]
-        E = AB[at] if AB.ndim == 2 else AB[s[nxt], at]
-        k, j = np.nonzero(E)
-        parts.append((nxt[k], j, val[nxt][k] * E[k, j]))
-    return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
+
+    stage: np.ndarray
+    pos: np.ndarray
+    is_input: np.ndarray
+    x_index: np.ndarray
+    v_index: np.ndarray
+    n_x: int
+    n: int
+    m: int
+    memory: bool
+    A: np.ndarray
+    B: np.ndarray
+    const_ab: bool
+
+    @classmethod
+    def of(cls, pred, N: int, memory: bool) -> _Layout:
+        m = pred.m
+        blocks = [(mdl.n_states, off) for mdl, off in zip(pred._models, pred._offsets, strict=True)]
+        n_x = sum(k for k, _ in blocks)
+        n = n_x + (m if memory else 0)
+        stage = np.empty(pred.size, dtype=np.int64)
+        pos = np.empty(pred.size, dtype=np.int64)
+        v_index = np.arange(m * N).reshape(N, m)
+        stage[v_index] = np.arange(N)[:, None]
+        pos[v_index] = n + np.arange(m)
+        x_index, at = np.empty((N, n_x), dtype=np.int64), 0
+        for k, off in blocks:
+            x_index[:, at : at + k] = off + np.arange(k * N).reshape(N, k)
+            at += k
+        stage[x_index] = np.arange(1, N + 1)[:, None]
+        pos[x_index] = np.arange(n_x)
+        is_input = np.zeros(pred.size, bool)
+        is_input[v_index] = True
+        mats = [mdl.matrices(N)[:2] for mdl in pred._models]
+        A, B, at = np.zeros((N, n, n)), np.zeros((N, n, m)), 0
+        for Ak, Bk in mats:
+            k = Ak.shape[-1]
+            A[:, at : at + k, at : at + k], B[:, at : at + k] = Ak[:N], Bk[:N]
+            at += k
+        if memory:
+            B[:, n_x:] = np.eye(m)
+        const = bool(np.all(A == A[:1]) and np.all(B == B[:1]))
+        return cls(stage, pos, is_input, x_index, v_index, n_x, n, m, memory, A, B, const)
+
+    @property
+    def AB(self) -> np.ndarray:
+        """``[A_t B_t]``: ``(n, n + m)`` for a constant model, else ``(N, n, n + m)``."""
+        if self.const_ab:
+            return np.concatenate([self.A[0], self.B[0]], axis=1)
+        return np.concatenate([self.A, self.B], axis=2)
+
+    def fits(self, var: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Whether ``z[var]`` can be written in stage ``s``: its own, the next stage's state,
+        or (with memory) the last stage's input."""
+        ahead = self.stage[var] - s
+        nxt = (ahead == 1) & ~self.is_input[var]
+        last = (ahead == -1) & self.is_input[var] & self.memory
+        return (ahead == 0) | nxt | last
+
+    def single(self, var: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Position in ``w_s`` of variables of stage ``s`` or (memory) inputs of ``s - 1``."""
+        behind = self.stage[var] < s
+        return np.where(behind, self.pos[var] - self.m, self.pos[var])
+
+    def expand(self, s, var, val):
+        """Entries on the variables ``var`` placed in stages ``s``: ``(entry, position, value)``;
+        a next stage's state becomes its row of ``(A_s, B_s)`` (one triple per non-zero)."""
+        nxt = np.flatnonzero(self.stage[var] - s == 1)
+        single = np.setdiff1d(np.arange(var.size), nxt, assume_unique=True)
+        parts = [(single, self.single(var[single], s[single]), val[single])]
+        if nxt.size:
+            AB, at = self.AB, self.pos[var][nxt]
+            E = AB[at] if AB.ndim == 2 else AB[s[nxt], at]
+            k, j = np.nonzero(E)
+            parts.append((nxt[k], j, val[nxt][k] * E[k, j]))
+        return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
+
+    def stages_of(self, group: np.ndarray, var: np.ndarray, groups: int) -> np.ndarray | None:
+        """The stage of each group of variables (a row, a Hessian entry): the earliest
+        stage of its variables if all fit there, else the next (with memory), else ``None``."""
+        lo = np.full(groups, np.iinfo(np.int64).max)
+        np.minimum.at(lo, group, self.stage[var])
+        s = lo[group]
+        bad = np.bincount(group, ~self.fits(var, s), minlength=groups) > 0
+        if not np.any(bad):
+            return lo
+        if not self.memory:
+            return None
+        lo = np.where(bad, lo + 1, lo)
+        if np.any(np.bincount(group, ~self.fits(var, lo[group]), minlength=groups) > 0):
+            return None
+        return lo
 
 
-def _hessians(P: sp.coo_matrix, stage, pos, AB, n: int, nw: int, N: int) -> np.ndarray | None:
+def _hessians(P: sp.coo_matrix, lay: _Layout, N: int) -> np.ndarray | None:
     """``H_t`` ``(N+1, nw, nw)`` of the (symmetric) ``P``, or ``None`` (not stage-wise)."""
     r, c, val = P.row, P.col, P.data
-    s = np.minimum(stage[r], stage[c])
-    mine = stage[r] == s  # the row variable is of the entry's stage: expand the column side
-    a = _expand(s[mine], c[mine], val[mine], stage, pos, AB, n)
-    b = _expand(s[~mine], r[~mine], val[~mine], stage, pos, AB, n)
-    if a is None or b is None:
+    k = np.arange(r.size)
+    s = lay.stages_of(np.concatenate([k, k]), np.concatenate([r, c]), r.size)
+    if s is None:
         return None
-    rows_a, cols_b = r[mine][a[0]], c[~mine][b[0]]
+    nw = lay.n + lay.m
+    mine = lay.stage[r] - s != 1  # the row side is one position: expand the column side
+    a = lay.expand(s[mine], c[mine], val[mine])
+    b = lay.expand(s[~mine], r[~mine], val[~mine])
+    rows_a = lay.single(r[mine][a[0]], s[mine][a[0]])
+    cols_b = lay.single(c[~mine][b[0]], s[~mine][b[0]])
     flat = np.concatenate(
         [
-            (s[mine][a[0]] * nw + pos[rows_a]) * nw + a[1],
-            (s[~mine][b[0]] * nw + b[1]) * nw + pos[cols_b],
+            (s[mine][a[0]] * nw + rows_a) * nw + a[1],
+            (s[~mine][b[0]] * nw + b[1]) * nw + cols_b,
         ]
     )
     H = np.bincount(flat, np.concatenate([a[2], b[2]]), minlength=(N + 1) * nw * nw)
     return H.reshape(N + 1, nw, nw)
 
 
-def _rows(G: sp.coo_matrix, d: np.ndarray, stage, pos, AB, n: int, nw: int, N: int):
+def _rows(G: sp.coo_matrix, d: np.ndarray, lay: _Layout, N: int):
     """The rows ``G z ≤ d`` by stage, padded and scaled to a unit largest entry.
 
     Returns ``(D, d, mask, row_of, scale)`` per stage (see :class:`StageQP`), or
     ``None`` when a row is not stage-wise or cannot hold (``0 ≤ d < 0``).
     """
-    k = G.shape[0]
-    first = np.full(k, np.iinfo(np.int64).max)
-    np.minimum.at(first, G.row, stage[G.col])
-    moved = _expand(first[G.row], G.col, G.data, stage, pos, AB, n)
-    if moved is None:
+    k, nw = G.shape[0], lay.n + lay.m
+    first = lay.stages_of(G.row, G.col, k)
+    if first is None:
         return None
+    moved = lay.expand(first[G.row], G.col, G.data)
     dense = np.zeros((k, nw))
     np.add.at(dense, (G.row[moved[0]], moved[1]), moved[2])
     size = np.abs(dense).max(axis=1)
@@ -271,33 +329,37 @@ def stage_qp(pred, P, q, G, h, lb, ub) -> StageQP | None:
         or fewer than 3 stages.
     """
     N, m = pred.N, pred.m
-    stage, pos, x_index, v_index, n = _locate(pred, N)
-    if n == 0 or N < 3:  # no dynamics to sweep (a projection): nothing to gain
+    if N < 3 or not pred._models:  # no dynamics to sweep (a projection): nothing to gain
         return None
-    nw = n + m
-    A, B, const_ab = _dynamics(pred, N)
-    AB = np.concatenate([A[0], B[0]], axis=1) if const_ab else np.concatenate([A, B], axis=2)
-    H = _hessians(sp.coo_matrix(P), stage, pos, AB, n, nw, N)
     h = None if G is None else h
     rows = ([] if h is None else [sp.coo_matrix(G)]) + _box_rows(lb, ub, pred.size)
     Gall = sp.vstack(rows, format="coo") if rows else sp.coo_matrix((0, pred.size))
     dall = _bounds(h, lb, ub)
-    grouped = _rows(Gall, dall, stage, pos, AB, n, nw, N)
-    if H is None or grouped is None:
+    Pc = sp.coo_matrix(P)
+    for memory in (False, True):
+        lay = _Layout.of(pred, N, memory)
+        H = _hessians(Pc, lay, N)
+        grouped = None if H is None else _rows(Gall, dall, lay, N)
+        if grouped is not None:
+            break
+    else:
+        return None
+    if lay.n_x == 0:
         return None
     D, d, mask, row_of, scale = grouped
-    hlin = np.zeros((N + 1, nw))
-    np.add.at(hlin, (stage, pos), np.asarray(q, float))
-    const = const_ab and N > 2 and _constant(H) and _constant(D)
+    hlin = np.zeros((N + 1, lay.n + m))
+    np.add.at(hlin, (lay.stage, lay.pos), np.asarray(q, float))
+    const = lay.const_ab and _constant(H) and _constant(D)
     H0, HN, D0, DN = H[0].copy(), H[N].copy(), D[0].copy(), D[N].copy()
     if const:
         H, D = H[1].copy(), D[1].copy()
+    A, B = (lay.A[0], lay.B[0]) if lay.const_ab else (lay.A, lay.B)
     return StageQP(
-        n,
+        lay.n,
         m,
         N,
-        A[0] if const_ab else A,
-        B[0] if const_ab else B,
+        A,
+        B,
         H,
         D,
         H0,
@@ -309,9 +371,10 @@ def stage_qp(pred, P, q, G, h, lb, ub) -> StageQP | None:
         mask,
         row_of,
         scale,
-        x_index,
-        v_index,
+        lay.x_index,
+        lay.v_index,
         const,
-        stage,
-        pos,
+        lay.stage,
+        lay.pos,
+        lay.n_x,
     )

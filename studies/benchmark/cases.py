@@ -34,7 +34,7 @@ from .system import load_system, paper_setup
 
 __all__ = ["child", "gemm_case", "law_case", "sim_case"]
 
-#: Settings of the untimed check solve of the constrained law (PIQP, the default
+#: Settings of the untimed check solve of the constrained law (by PIQP, a second
 #: backend): tight enough to find the active set to full accuracy.
 TIGHT = {
     "eps_abs": 1e-10,
@@ -72,13 +72,14 @@ def _imports() -> None:
 def _ours(law: str, model, rotors, settings=None):
     """Our law ``law`` by :func:`~ilc_opt.make_law`, with the paper study's hyper-parameters
     (the constrained law with the rotor-speed limits alone: no smoothness weight, no
-    nonlinear prediction, as the dense baseline poses it)."""
+    nonlinear prediction, as the dense baseline poses it). ``settings``: PIQP's, for the
+    untimed check solve by a second backend (:data:`TIGHT`); else the law's default backend."""
     import ilc_opt as io
 
     setup = replace(paper_setup(1), rotor_smoothness=0.0)
     hyper = setup.hyper_for(law, model, rotors)
-    if law == "constrained_norm_optimal":
-        hyper["solver_settings"] = settings
+    if law == "constrained_norm_optimal" and settings is not None:
+        hyper["solver"], hyper["solver_settings"] = "piqp", settings
     return io.make_law(law, model, **hyper)
 
 

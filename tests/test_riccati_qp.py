@@ -1,0 +1,209 @@
+"""The constrained laws' ``"riccati"`` backend: the stage form, the Riccati solve, the method.
+
+Independent references: the sparse QP itself evaluated on dynamics-feasible
+points (the stage form must be the same function), a dense condensed solve of
+each Newton system, Clarabel on the dense condensed constrained problem
+(``qp_battery.dense_reference``) and PIQP on the same sparse QP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import ilc_opt as io
+from ilc_opt._qpdata import _precondition
+from ilc_opt._riccati_qp import RiccatiWorkspace
+from ilc_opt._stage_ipm import RiccatiIPM, _Steps
+from ilc_opt._stage_qp import stage_qp
+from ilc_opt.qp import solve_qp, solver_settings
+from ilc_opt.studies.benchmark.qp_battery import cost, dense_reference, random_case, violation
+
+
+def _captured(law, u, e, y=None, signals=None) -> dict:
+    """The QP the law hands its workspace (and the workspace's result), by a spy."""
+    seen = {}
+    original = RiccatiWorkspace.solve
+
+    def spy(self, P, q, *, stages, **data):
+        seen.update(P=P, q=q, stages=stages, **data)
+        seen["result"] = original(self, P, q, stages=stages, **data)
+        return seen["result"]
+
+    RiccatiWorkspace.solve = spy
+    try:
+        law.update(u, e, y=y, signals=signals)
+    finally:
+        RiccatiWorkspace.solve = original
+    return seen
+
+
+def _stage_form(seen):
+    P, q, G, h, _, _, _ = _precondition(seen["P"], seen["q"], seen["G"], seen["h"], None, None)
+    return stage_qp(seen["stages"], P, q, G, h, seen["lb"], seen["ub"]), P, q, G, h
+
+
+def _simulated(qp, v):
+    """Stage variables ``w`` meeting the dynamics for the inputs ``v`` ``(N, m)``."""
+    N, n = qp.N, qp.n
+    x = np.zeros((N + 1, n))
+    for t in range(N):
+        A = qp.A if qp.A.ndim == 2 else qp.A[t]
+        B = qp.B if qp.B.ndim == 2 else qp.B[t]
+        x[t + 1] = A @ x[t] + B @ v[t]
+    w = np.zeros((N + 1, n + qp.m))
+    w[:, :n], w[:N, n:] = x, v
+    return w
+
+
+def _two_block_law(N=40, rate=None, **kw):
+    """A 2-state SISO loop and a signal of a one-state filter of the input: two state blocks."""
+    model = io.LinearModel([[0.9, 0.1], [0.0, 0.7]], [[0.0], [1.0]], [[1.0, 0.0]], None, 0.1)
+    lag = io.LinearModel([[0.5]], [[1.0]], [[1.0]], [[0.2]], 0.1)
+    signal = io.SignalConstraint("f", lag, lower=-0.5, upper=0.5, rate=rate)
+    bounds = io.Bounds(u_max=0.8, signals=[signal])
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, **kw)
+    t = np.arange(N)
+    e = np.sin(t / 5.0)[None, :]
+    return law, np.zeros((1, N)), e, np.zeros((1, N)), {"f": np.zeros((1, N))}
+
+
+def test_the_stage_form_is_the_same_qp_on_every_dynamics_feasible_point():
+    law, u, e, y, s = _two_block_law()
+    seen = _captured(law, u, e, y, s)
+    qp, P, q, G, h = _stage_form(seen)
+    assert qp is not None and qp.n == 3 and qp.const
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        w = _simulated(qp, rng.standard_normal((qp.N, qp.m)))
+        z = qp.to_z(w)
+        A = sp.csr_matrix(seen["A"])
+        assert np.abs(A @ z).max() < 1e-12  # z meets the sparse QP's own dynamics rows
+        ours = 0.5 * np.sum(w * qp.apply("H", w)) + np.sum(w * qp.h)
+        np.testing.assert_allclose(ours, 0.5 * z @ (P @ z) + q @ z, rtol=1e-12)
+        rows = qp.apply("D", w)[qp.mask] * qp.row_scale[qp.mask]
+        box = [
+            sign * z[np.isfinite(b)]
+            for sign, b in ((1, seen["ub"]), (-1, seen["lb"]))
+            if b is not None
+        ]
+        full = np.concatenate([G @ z, *box])
+        np.testing.assert_allclose(rows, full[qp.row_of[qp.mask]], atol=1e-12)
+
+
+def test_the_riccati_solve_is_the_dense_condensed_solve():
+    law, u, e, y, s = _two_block_law(N=25)
+    qp = _stage_form(_captured(law, u, e, y, s))[0]
+    ipm = RiccatiIPM(qp)
+    rng = np.random.default_rng(1)
+    sigma = qp.mask * rng.uniform(0.0, 10.0, qp.mask.shape)
+    g = rng.standard_normal(qp.h.shape)
+    dw = ipm.solve(ipm.factor(sigma), g)
+    # The condensed problem in v: w = T v, min ½ vᵀ Tᵀ H̃ T v + gᵀ T v.
+    T = np.column_stack(
+        [_simulated(qp, col.reshape(qp.N, qp.m)).reshape(-1) for col in np.eye(qp.N * qp.m)]
+    )
+    mats = []
+    for t in range(qp.N + 1):
+        H, D = qp.stage_matrix("H", t), qp.stage_matrix("D", t)
+        mats.append(H + D.T @ (sigma[t][:, None] * D))
+    Ht = sp.block_diag(mats).toarray()
+    v = np.linalg.solve(T.T @ Ht @ T, -T.T @ g.reshape(-1))  # x_0, v_N: zero rows of T
+    np.testing.assert_allclose(dw.reshape(-1), T @ v, atol=1e-10 * np.abs(T @ v).max())
+    rho, _ = ipm.reduced_gradient(g)
+    np.testing.assert_allclose(rho.reshape(-1), T.T @ g.reshape(-1), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_cases_reach_the_dense_optimum(seed):
+    case = random_case(seed, 300)
+    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
+    seen = _captured(law, case.u, case.e, case.y, case.signals)
+    res = law.update(case.u, case.e, y=case.y, signals=case.signals)
+    J_ref, _ = dense_reference(case)
+    assert abs(cost(case, res.u) - J_ref) <= 1e-7 * abs(J_ref), case.describe()
+    assert violation(case, res.u) <= 1e-7
+    # Every case is stage-wise (input rates carry the last input) and solved by the
+    # interior point itself, never handed on.
+    assert _stage_form(seen)[0] is not None and seen["result"].solver == "riccati"
+
+
+def test_a_time_varying_model_against_piqp():
+    N = 60
+    t = np.arange(N + 2)  # relative degree 2: the matrices of N + 2 samples
+    A = np.stack([[[0.8 + 0.1 * np.sin(k / 7.0), 0.1], [0.0, 0.6]] for k in t])
+    B = np.stack([[[0.0], [1.0 + 0.2 * np.cos(k / 5.0)]] for k in t])
+    C = np.broadcast_to(np.array([[1.0, 0.0]]), (N + 2, 1, 2)).copy()
+    model = io.LinearModel(A, B, C, None, 0.1)
+    e = np.sin(np.arange(N) / 4.0)[None, :]
+    u, y = np.zeros((1, N)), np.zeros((1, N))
+    bounds = io.Bounds(u_min=-0.3, u_max=0.3, y_max=0.4)
+    ours = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds)
+    seen = _captured(ours, u, e, y)
+    assert seen["result"].solver == "riccati" and not _stage_form(seen)[0].const
+    ref = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="piqp")
+    a, b = ours.update(u, e, y=y), ref.update(u, e, y=y)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-6 * np.abs(b.u).max())
+
+
+@pytest.mark.parametrize(
+    ("options", "solver", "carried"),
+    [
+        ({"smoothness": 1e-2}, "riccati", True),  # couples v_t, v_{t+1}: the last input carried
+        ({"rate": 0.05}, "piqp", None),  # couples x_t, x_{t+1}, x_{t+2}: not stage-wise
+    ],
+)
+def test_neighbouring_stages_carry_the_last_input_or_go_to_piqp(options, solver, carried):
+    law, u, e, y, s = _two_block_law(**options)
+    seen = _captured(law, u, e, y, s)
+    qp = _stage_form(seen)[0]
+    assert seen["result"].solver == solver
+    assert (qp is None) if carried is None else (qp.n == qp.n_x + qp.m)
+    ref, *_ = _two_block_law(**options, solver="piqp")
+    a, b = law.update(u, e, y=y, signals=s), ref.update(u, e, y=y, signals=s)
+    # The same optimum: the objectives to 1e-11 relative (PIQP stops at 1e-10 in the
+    # gap, so its inputs differ from ours by up to 1e-6 along the flat directions).
+    Ja, Jb = a.info["qp"].objective, b.info["qp"].objective
+    assert abs(Ja - Jb) <= 1e-11 * abs(Jb)
+    np.testing.assert_allclose(a.u, b.u, atol=1e-5 * np.abs(b.u).max())
+
+
+def test_a_run_that_stops_short_goes_to_piqp():
+    law, u, e, y, s = _two_block_law(solver_settings={"max_iter": 2})
+    seen = _captured(law, u, e, y, s)
+    assert seen["result"].solver == "piqp"
+    (ws,) = law._workspaces.values()
+    assert ws.fallbacks == 1
+
+
+def test_compiled_and_interpreted_steps_give_the_same_numbers():
+    law, u, e, y, s = _two_block_law(N=30)
+    qp = _stage_form(_captured(law, u, e, y, s))[0]
+    plain, compiled = _Steps(qp), _Steps(qp)
+    for name in ("factor", "back", "forward"):
+        getattr(plain, name).jit = False
+        getattr(compiled, name).compile_after = -1
+    a, b = RiccatiIPM(qp, plain).run(), RiccatiIPM(qp, compiled).run()
+    if compiled.factor.compiled:  # a C compiler is there
+        np.testing.assert_array_equal(a[0], b[0])
+    assert a[3] and b[3]
+
+
+def test_the_structure_is_kept_across_trials_and_each_update_equals_a_fresh_law():
+    law, u, e, y, s = _two_block_law()
+    for k in range(3):
+        res = law.update(u, e, y=y, signals=s)
+        fresh, *_ = _two_block_law()
+        np.testing.assert_allclose(res.u, fresh.update(u, e, y=y, signals=s).u, atol=1e-10)
+        u, e = 0.5 * (u + res.u), e * (0.7 + 0.1 * k)
+    (ws,) = law._workspaces.values()
+    assert ws.fallbacks == 0 and ws._steps is not None
+
+
+def test_riccati_is_refused_where_there_is_no_stage_structure_and_its_settings_are_checked():
+    with pytest.raises(io.ParameterError, match="stage-wise QP of a constrained law"):
+        solve_qp(sp.eye(2), np.ones(2), solver="riccati")
+    with pytest.raises(io.ParameterError, match="riccati has no settings"):
+        solver_settings("riccati", {"eps_duality_gap_abs": 1e-9})
+    assert solver_settings("riccati", {"max_iter": 80}) == {"max_iter": 80}
