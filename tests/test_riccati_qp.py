@@ -90,6 +90,11 @@ def test_the_stage_form_is_the_same_qp_on_every_dynamics_feasible_point():
         ]
         full = np.concatenate([G @ z, *box])
         np.testing.assert_allclose(rows, full[qp.row_of[qp.mask]], atol=1e-12)
+    box = [
+        sign * b[np.isfinite(b)] for sign, b in ((1, seen["ub"]), (-1, seen["lb"])) if b is not None
+    ]
+    bounds = np.concatenate([h, *box])
+    np.testing.assert_allclose(qp.d[qp.mask] * qp.row_scale[qp.mask], bounds[qp.row_of[qp.mask]])
 
 
 def test_the_riccati_solve_is_the_dense_condensed_solve():
