@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ._jit import Chunked
-from ._riccati import _cholesky_solve, _symmetric
+from ._riccati import _cholesky_solve
 from ._stage_qp import StageQP
 from ._sweep import sample_matrix
 
@@ -59,10 +59,12 @@ IPM_DEFAULTS = {
 #: 1e-7 on the rotor-limit QP of the benchmark).
 REFINE_ABOVE = 1e6
 
-#: The initial gap ``sᵀλ`` over the objective's size at the start. Measured on the
-#: rotor-limit QP of the benchmark at N = 50 / 2000 / 10 000: λ = 1 took 13 iterations,
-#: a gap of 1, 10, 100, 1000 times the objective 10-14 / 11 / 11-12 / 12-13.
-GAP0 = 10.0
+#: The least slack and multiplier of the starting point (on the scaled problem). The
+#: start of Nocedal & Wright (§16.6, floor 1) with this floor took 6-16 iterations on
+#: the random cases of ``qp_battery`` and 11-12 on the benchmark's rotor-limit QP over
+#: four trials at N = 2000 and 10 000, where unit multipliers took 13 and multipliers
+#: scaled to the objective 11-19 (they crawled from an infeasible start).
+START_FLOOR = 1e-2
 
 #: Samples a step runs before it is compiled (:class:`~ilc_opt._jit.Chunked`): fewer
 #: than the sweeps' 100 000, as each solve runs every step some ten times. On the
@@ -97,19 +99,24 @@ class _Steps:
         else:
             self.lead = None
             H, D = sample_matrix(hd_syms[0], nw, nw), sample_matrix(hd_syms[1], nc, nw)
-        P, sig = S.sym("P", n * n), S.sym("sigma", nc)
-        Pm = ca.reshape(P, n, n)
+        # P(t) travels as its upper triangle (numpy's triu order): half the data per sample.
+        upper = np.triu_indices(n)
+        P, sig = S.sym("P", upper[0].size), S.sym("sigma", nc)
+        Pm = S(n, n)
+        for k, (i, j) in enumerate(zip(*upper, strict=True)):
+            Pm[i, j] = Pm[j, i] = P[k]
         Ht = H + ca.mtimes([D.T, ca.diag(sig), D])
         PA, PB = ca.mtimes(Pm, A), ca.mtimes(Pm, B)
         Huu = Ht[n:, n:] + ca.mtimes(B.T, PB)
         Hux = Ht[n:, :n] + ca.mtimes(B.T, PA)
         Kneg, pivot = _cholesky_solve(Huu, Hux)
         Rinv, _ = _cholesky_solve(Huu, ca.DM.eye(m))
-        P_prev = _symmetric(Ht[:n, :n] + ca.mtimes(A.T, PA) - ca.mtimes(Hux.T, Kneg))
+        P_prev = Ht[:n, :n] + ca.mtimes(A.T, PA) - ca.mtimes(Hux.T, Kneg)
+        P_prev = ca.vertcat(*(P_prev[i, j] for i, j in zip(*upper, strict=True)))
         factor = ca.Function(
             "ipm_factor",
             [P, sig, *hd_syms, *ab_syms],
-            [ca.vec(P_prev), ca.vec(-Kneg), ca.vec(Rinv), pivot],
+            [P_prev, ca.vec(-Kneg), ca.vec(Rinv), pivot],
         )
         p, g, kv, rv = S.sym("p", n), S.sym("g", nw), S.sym("K", m * n), S.sym("Ri", m * m)
         K, Ri = ca.reshape(kv, m, n), ca.reshape(rv, m, m)
@@ -185,7 +192,8 @@ class RiccatiIPM:
         N, n, m = self.qp.N, self.qp.n, self.qp.m
         run = self.steps.factor
         K, Rinv = np.empty((N - 1, m * n)), np.empty((N - 1, m * m))
-        P, end = self._tilde(N, sigma)[:n, :n].reshape(-1), N - 1
+        upper = np.triu_indices(n)
+        P, end = self._tilde(N, sigma)[:n, :n][upper], N - 1
         merged = sigma[1:N]
         lead = self.steps.lead
         if lead is not None:
@@ -201,8 +209,10 @@ class RiccatiIPM:
                 return None
             K[end - size : end], Rinv[end - size : end] = Kc, Rc
             P, end = Ps[0], end - size
-        B0 = self._B(0)
-        Huu0 = self._tilde(0, sigma)[n:, n:] + B0.T @ P.reshape(n, n).T @ B0
+        B0, P1 = self._B(0), np.zeros((n, n))
+        P1[upper] = P
+        P1 = P1 + np.triu(P1, 1).T
+        Huu0 = self._tilde(0, sigma)[n:, n:] + B0.T @ P1 @ B0
         try:
             L = np.linalg.cholesky(Huu0)
         except np.linalg.LinAlgError:
@@ -244,14 +254,20 @@ class RiccatiIPM:
         if gains is None:
             return None
         w = self.solve(gains, qp.h)
+        # Nocedal & Wright's start (§16.6): slacks shifted positive, unit multipliers,
+        # then their affine-scaling step taken whole and its magnitudes floored.
         s = np.where(mask, qp.d - apply("D", w), 1.0)
-        # Slacks shifted positive (Mehrotra's heuristic); multipliers such that the
-        # initial gap sᵀλ is GAP0 times the objective's size at w.
         s = s + max(-1.5 * float(s[mask].min(initial=0.0)), 0.0)
         s = np.where(mask, s + 0.5 * float(s[mask].mean()) if count else s, 1.0)
-        Hw = apply("H", w)
-        size = max(abs(0.5 * float(np.sum(w * Hw))), abs(float(np.sum(w * qp.h))), 1e-12)
-        lam = np.where(mask, GAP0 * size / count / s, 0.0)
+        lam = mask * 1.0
+        gains = self.factor(np.where(mask, lam / s, 0.0))
+        if gains is None:
+            return None
+        r_d = apply("H", w) + qp.h + apply("D", lam, transpose=True)
+        r_p = np.where(mask, apply("D", w) + s - qp.d, 0.0)
+        _, ds, dl = self._newton(gains, r_d, r_p, s, lam, s * lam)
+        s = np.where(mask, np.maximum(np.abs(s + ds), START_FLOOR), 1.0)
+        lam = np.where(mask, np.maximum(np.abs(lam + dl), START_FLOOR), 0.0)
         converged = False
         costates = None
         for it in range(int(cfg["max_iter"])):

@@ -1,4 +1,4 @@
-"""Norm-optimal ILC under linear constraints: one sparse QP per trial (PIQP via qpsolvers)."""
+"""Norm-optimal ILC under linear constraints: one sparse QP per trial (a Riccati interior point)."""
 
 from __future__ import annotations
 
@@ -77,10 +77,11 @@ class ConstrainedNormOptimalILC(QPLaw):
         ``signals``, e.g. rotor speeds through ``u_total``; see
         ``ilc_opt.models.hummingbird.rotor_speed_limits``).
     **options
-        Of :class:`~ilc_opt.laws._qp.QPLaw`: ``solver`` (any installed
-        qpsolvers backend; ``"piqp"``, a dependency, by default, refused here
-        when unknown or not installed), ``solver_settings`` (checked against
-        the backend's; for OSQP they update :data:`~ilc_opt.qp.OSQP_DEFAULTS`),
+        Of :class:`~ilc_opt.laws._qp.QPLaw`: ``solver`` (``"riccati"`` by
+        default: a Riccati interior point on the stage-wise QP, PIQP behind it;
+        or any installed qpsolvers backend, refused here when unknown or not
+        installed), ``solver_settings`` (checked against the backend's; for
+        OSQP they update :data:`~ilc_opt.qp.OSQP_DEFAULTS`),
         ``allow_singular`` (accept a model whose outputs cannot be steered
         independently, :func:`~ilc_opt.laws.lifted_law.check_decoupling`, with
         a warning), ``prediction`` (a :class:`~ilc_opt.NonlinearPrediction`:

@@ -1,7 +1,9 @@
 """``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
-Three measurements, each for every installed backend among PIQP, Clarabel
-and OSQP, at the settings the laws use by default
+Three measurements, each for the laws' default ``"riccati"`` (ilc-opt's
+Riccati interior point, PIQP behind it, :mod:`ilc_opt._riccati_qp`) and every
+installed backend among PIQP, Clarabel and OSQP, at the settings the laws use
+by default
 (:func:`ilc_opt.qp.solver_settings`):
 
 1. **Does it solve?** The two cases where OSQP once stopped without a
@@ -40,14 +42,15 @@ from ..report import write_results
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
-BACKENDS = ("piqp", "clarabel", "osqp")
+#: The laws' own ``"riccati"`` (the default) and the qpsolvers backends.
+BACKENDS = ("riccati", "piqp", "clarabel", "osqp")
 TOL = 1e-6
 
 
 def _installed() -> list[str]:
     import qpsolvers
 
-    return [s for s in BACKENDS if s in qpsolvers.available_solvers]
+    return [s for s in BACKENDS if s == "riccati" or s in qpsolvers.available_solvers]
 
 
 def _one(case, solver: str, J_ref: float) -> dict:

@@ -89,7 +89,7 @@ def flop_estimates(law: str, model, mu, N: int, ours: dict, machine: dict) -> di
       ``G Gᵀe`` forwards), ``2 N · 2 (n² + n m + p n + p m)`` flops;
     - norm-optimal (Riccati): the feedforward sweep and the forward simulation,
       ``2 N · 2 (n² + 2 n m + p n)``;
-    - constrained: the interior-point iterations PIQP took (measured) times one
+    - constrained: the interior-point iterations the law took (measured) times one
       Riccati factorisation of the banded KKT system per iteration,
       ``N ((n+m)³/3 + 2 n² (n+m) + 2 k (n+m)²)`` with ``k`` inequality rows per
       sample (two per rotor).
