@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._piqp import PIQPWorkspace, _same
-from ._qpdata import _result, _workspace_data
+from ._qpdata import _CONSTRAINTS, _result
 from ._stage_ipm import IPM_DEFAULTS, RiccatiIPM, _Steps
 from ._stage_qp import StageQP, stage_qp
 
@@ -62,9 +62,11 @@ class RiccatiWorkspace:
         self._key: tuple | None = None
         self._qp: StageQP | None = None
         self._steps: tuple[tuple, _Steps] | None = None
+        self._norms: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
 
-    def _stages(self, stages, P, q, G, h, lb, ub) -> StageQP | None:
-        """The stage form, its structure kept while the matrices stay the same."""
+    def _stages(self, stages, P, q, G, h, lb, ub, A) -> StageQP | None:
+        """The stage form, its structure kept while the matrices stay the same (and the
+        largest entry of each row of ``G`` and ``A``, for the multipliers)."""
         finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
         key = (stages, P, G, finite)
         old = self._key
@@ -79,6 +81,7 @@ class RiccatiWorkspace:
             return self._qp.with_vectors(q, h, lb, ub)
         self._key = key
         self._qp = stage_qp(stages, P, q, G, h, lb, ub)
+        self._norms = tuple(_row_norms(M) for M in (G, A))
         return self._qp
 
     def _compiled(self, qp: StageQP) -> _Steps:
@@ -121,8 +124,17 @@ class RiccatiWorkspace:
             From PIQP, when neither solves it.
         """
         start = time.perf_counter()
-        P2, q2, G, h, _, _, lb, ub, scale = _workspace_data("RiccatiWorkspace", P, q, data)
-        qp = self._stages(stages, P2, q2, G, h, lb, ub)
+        unknown = sorted(set(data) - set(_CONSTRAINTS))
+        if unknown:
+            raise TypeError(f"RiccatiWorkspace.solve: unexpected keyword arguments {unknown}")
+        G, h, A, _, lb, ub = (data.get(k) for k in _CONSTRAINTS)
+        # The objective scaled to a unit largest Hessian entry as every backend does; the
+        # rows are scaled by the stage form itself (after moving them to their stage).
+        P2 = sp.csc_matrix(P)
+        scale = float(np.abs(P2.data).max()) if P2.nnz else 1.0
+        scale = scale if scale > 0 else 1.0
+        P2, q2 = P2 / scale, np.asarray(q, dtype=float) / scale
+        qp = self._stages(stages, P2, q2, G, h, lb, ub, A)
         if qp is not None and qp.N > 2:
             ipm = RiccatiIPM(qp, self._compiled(qp), **self.settings)
             built = time.perf_counter()
@@ -130,7 +142,7 @@ class RiccatiWorkspace:
             w, lam, costates, converged = out if out is not None else (None,) * 3 + (False,)
             if converged and np.all(np.isfinite(w)):
                 z = qp.to_z(w)
-                duals = _duals(qp, lam, costates, G, lb, ub, data.get("A"))
+                duals = _duals(qp, lam, costates, self._norms, lb, ub)
                 solved = time.perf_counter() - built
                 return _result(
                     z,
@@ -148,24 +160,32 @@ class RiccatiWorkspace:
         return self.fallback.solve(P, q, initvals=initvals, **data)
 
 
-def _duals(qp: StageQP, lam, costates, G, lb, ub, A) -> dict[str, np.ndarray]:
-    """Multipliers of the preconditioned problem, as :func:`~ilc_opt.qp.solve_qp` reports them."""
-    k = 0 if G is None else G.shape[0]
-    size = qp.var_stage.size
+def _row_norms(M) -> np.ndarray:
+    """The largest magnitude in each row of ``M`` (1 for an empty row); none for ``None``."""
+    if M is None or M.shape[0] == 0:
+        return np.zeros(0)
+    norms = np.asarray(abs(sp.csr_matrix(M)).max(axis=1).todense()).reshape(-1)
+    return np.where(norms > 0, norms, 1.0)
+
+
+def _duals(qp: StageQP, lam, costates, norms, lb, ub) -> dict[str, np.ndarray]:
+    """Multipliers of the preconditioned problem (unit rows, scaled objective), as
+    :func:`~ilc_opt.qp.solve_qp` reports them."""
+    norm_G, norm_A = norms
+    k = norm_G.size
     rows = np.zeros(k + sum(int(np.isfinite(b).sum()) for b in (ub, lb) if b is not None))
     rows[qp.row_of[qp.mask]] = lam[qp.mask] / qp.row_scale[qp.mask]
-    box, at = np.zeros(size), k
+    box, at = np.zeros(qp.var_stage.size), k
     for sign, b in ((1.0, ub), (-1.0, lb)):
         if b is not None:
             finite = np.flatnonzero(np.isfinite(b))
             box[finite] += sign * rows[at : at + finite.size]
             at += finite.size
     eq = np.zeros(qp.x_index.size)
-    if A is not None and A.shape[0]:
+    if norm_A.size:
         # Row r of the dynamics defines state variable m N + r; its multiplier is minus
-        # that state's costate, times the row's scaling by its largest entry.
-        norms = np.asarray(abs(sp.csr_matrix(A)).max(axis=1).todense()).reshape(-1)
+        # that state's costate (times the row's scale, as the rows are preconditioned).
         eq[qp.x_index - qp.v_index.size] = -costates[:, : qp.n_x]
-        eq = eq * np.where(norms > 0, norms, 1.0)
+        eq = eq * norm_A
     no_box = lb is None and ub is None
-    return {"ineq": rows[:k], "eq": eq, "box": np.zeros(0) if no_box else box}
+    return {"ineq": rows[:k] * norm_G, "eq": eq, "box": np.zeros(0) if no_box else box}

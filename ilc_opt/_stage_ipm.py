@@ -44,13 +44,15 @@ __all__ = ["IPM_DEFAULTS", "RiccatiIPM"]
 
 #: Tolerances and iteration limit of :class:`RiccatiIPM` (on the scaled problem: unit
 #: largest Hessian entry and row coefficients): those the constrained laws give PIQP
-#: (``PIQP_DEFAULTS``, its ``eps_abs``, ``eps_rel`` and a duality gap of 1e-10).
+#: (``PIQP_DEFAULTS``, its ``eps_abs``, ``eps_rel`` and a duality gap of 1e-10). The
+#: random cases of ``qp_battery`` took 6-16 iterations; a run at the limit (an
+#: infeasible problem) goes to PIQP.
 IPM_DEFAULTS = {
     "eps_abs": 1e-8,
     "eps_rel": 1e-9,
     "eps_gap_abs": 1e-10,
     "eps_gap_rel": 1e-10,
-    "max_iter": 60,
+    "max_iter": 40,
 }
 
 #: Largest ``Σ`` above which each corrector step is refined once (below it the step's
@@ -72,6 +74,11 @@ START_FLOOR = 1e-2
 #: 47 µs a stage and runs compiled at about 4 µs, after a compile of about 2 s: at
 #: N = 2000 the third solve is compiled.
 COMPILE_AFTER = 50_000
+
+#: Factorisations a run is counted as when its first is made: a run compiles its
+#: factorisation step at once when it will pass :data:`COMPILE_AFTER` (N ≥ 4200),
+#: rather than part way through.
+PLANNED_ITERATIONS = 12
 
 #: Fraction of the step to the boundary of ``s, λ > 0`` taken.
 TAU = 0.995
@@ -178,6 +185,8 @@ class RiccatiIPM:
         self._ab = [] if qp.A.ndim == 2 else [_rows(qp.A[1:N]), _rows(qp.B[1:N])]
         self._hd = [] if qp.const else [_rows(qp.H[1:N]), _rows(qp.D[1:N])]
         self.iterations = 0
+        #: Samples the run's factorisations are counted as, at the first (``Chunked``).
+        self._planned = PLANNED_ITERATIONS * N
 
     def _B(self, t: int) -> np.ndarray:
         return self.qp.B if self.qp.B.ndim == 2 else self.qp.B[t]
@@ -204,7 +213,10 @@ class RiccatiIPM:
         while end > 0:  # one chunk per call: no P(t) of more than a chunk is held
             size = min(run.chunk, end)
             chunk = [a[end - size : end] for a in data]
-            Ps, Kc, Rc, piv = run(chunk, size, P, reverse=True, planned=N if end == N - 1 else 0)
+            # A run's factorisations count at its first: the compile is decided then.
+            planned = self._planned if end == N - 1 else 0
+            Ps, Kc, Rc, piv = run(chunk, size, P, reverse=True, planned=planned)
+            self._planned = 0
             if not np.all(piv[:, 0] > 0):
                 return None
             K[end - size : end], Rinv[end - size : end] = Kc, Rc
@@ -245,7 +257,12 @@ class RiccatiIPM:
     # -- the method -------------------------------------------------------------------
     def run(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, bool] | None:
         """``(w, λ, costates, converged)`` from Mehrotra's start (module docstring);
-        ``None`` when the first factorisation fails."""
+        ``None`` when the first factorisation fails. A run that overflows (an
+        infeasible problem drives ``Σ`` past any float) stops unconverged."""
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            return self._run()
+
+    def _run(self):
         qp, cfg = self.qp, self.settings
         mask = qp.mask
         count = max(int(mask.sum()), 1)
@@ -254,11 +271,16 @@ class RiccatiIPM:
         if gains is None:
             return None
         w = self.solve(gains, qp.h)
+        if not mask.any():  # no inequality: that Newton step (Σ = 0) is the optimum
+            rho, costates = self.reduced_gradient(apply("H", w) + qp.h)
+            scale = max(_amax(apply("H", w)), _amax(qp.h))
+            ok = _amax(rho) <= cfg["eps_abs"] + cfg["eps_rel"] * scale
+            return w, np.zeros_like(qp.d), costates, ok
         # Nocedal & Wright's start (§16.6): slacks shifted positive, unit multipliers,
         # then their affine-scaling step taken whole and its magnitudes floored.
         s = np.where(mask, qp.d - apply("D", w), 1.0)
         s = s + max(-1.5 * float(s[mask].min(initial=0.0)), 0.0)
-        s = np.where(mask, s + 0.5 * float(s[mask].mean()) if count else s, 1.0)
+        s = np.where(mask, s + 0.5 * float(s[mask].mean()), 1.0)
         lam = mask * 1.0
         gains = self.factor(np.where(mask, lam / s, 0.0))
         if gains is None:
@@ -278,6 +300,8 @@ class RiccatiIPM:
             r_d = Hw + qp.h + Dl
             r_p = np.where(mask, Dw + s - qp.d, 0.0)
             mu = float(np.sum(s * lam)) / count
+            if not (np.isfinite(mu) and np.all(np.isfinite(w))):
+                break
             scale_p = max(_amax(Dw), _amax(np.where(mask, qp.d, 0.0)), _amax(s))
             size = max(abs(float(np.sum(w * Hw))), abs(float(np.sum(w * qp.h))))
             if (
@@ -353,7 +377,6 @@ def _step_length(s, lam, ds, dl, mask, bare: bool = False) -> float:
     """The largest ``α`` (``≤ 1`` unless ``bare``) keeping ``s + α ds``, ``λ + α dl ≥ 0``."""
     alpha = np.inf if bare else 1.0
     for v, dv in ((s, ds), (lam, dl)):
-        neg = mask & (dv < 0)
-        if np.any(neg):
-            alpha = min(alpha, float(np.min(-v[neg] / dv[neg])))
+        ratio = np.divide(-v, dv, out=np.full(v.shape, np.inf), where=mask & (dv < 0))
+        alpha = min(alpha, float(ratio.min(initial=np.inf)))
     return alpha

@@ -228,8 +228,9 @@ class _Layout:
         return lo
 
 
-def _hessians(P: sp.coo_matrix, lay: _Layout, N: int) -> np.ndarray | None:
-    """``H_t`` ``(N+1, nw, nw)`` of the (symmetric) ``P``, or ``None`` (not stage-wise)."""
+def _hessians(P: sp.coo_matrix, lay: _Layout, N: int) -> sp.csr_matrix | None:
+    """``H_t`` of the (symmetric) ``P`` as the rows of a sparse ``(N+1, nw²)`` matrix (row
+    ``t``: ``H_t`` flattened), or ``None`` (not stage-wise)."""
     r, c, val = P.row, P.col, P.data
     k = np.arange(r.size)
     s = lay.stages_of(np.concatenate([k, k]), np.concatenate([r, c]), r.size)
@@ -247,8 +248,21 @@ def _hessians(P: sp.coo_matrix, lay: _Layout, N: int) -> np.ndarray | None:
             (s[~mine][b[0]] * nw + b[1]) * nw + cols_b,
         ]
     )
-    H = np.bincount(flat, np.concatenate([a[2], b[2]]), minlength=(N + 1) * nw * nw)
-    return H.reshape(N + 1, nw, nw)
+    H = sp.csr_matrix(
+        (np.concatenate([a[2], b[2]]), np.divmod(flat, nw * nw)), shape=(N + 1, nw * nw)
+    )
+    H.sum_duplicates()
+    return H
+
+
+def _same_rows(M: sp.csr_matrix, N: int) -> bool:
+    """Whether rows ``1 … N-1`` of a canonical CSR matrix are one row."""
+    lens = np.diff(M.indptr)[1:N]
+    if lens.size == 0 or np.any(lens != lens[0]):
+        return lens.size == 0
+    at = slice(M.indptr[1], M.indptr[N])
+    idx, val = M.indices[at].reshape(N - 1, -1), M.data[at].reshape(N - 1, -1)
+    return bool(np.all(idx == idx[0]) and np.all(val == val[0]))
 
 
 def _rows(G: sp.coo_matrix, d: np.ndarray, lay: _Layout, N: int):
@@ -349,10 +363,14 @@ def stage_qp(pred, P, q, G, h, lb, ub) -> StageQP | None:
     D, d, mask, row_of, scale = grouped
     hlin = np.zeros((N + 1, lay.n + m))
     np.add.at(hlin, (lay.stage, lay.pos), np.asarray(q, float))
-    const = lay.const_ab and _constant(H) and _constant(D)
-    H0, HN, D0, DN = H[0].copy(), H[N].copy(), D[0].copy(), D[N].copy()
-    if const:
-        H, D = H[1].copy(), D[1].copy()
+    nw = lay.n + m
+    const = lay.const_ab and _same_rows(H, N) and _constant(D)
+    square = lambda t: H[t].toarray().reshape(nw, nw)  # noqa: E731
+    H0, HN, D0, DN = square(0), square(N), D[0].copy(), D[N].copy()
+    if const:  # the interior stages' one matrix, and no (N+1, nw, nw) stack
+        H, D = square(1), D[1].copy()
+    else:
+        H = H.toarray().reshape(N + 1, nw, nw)
     A, B = (lay.A[0], lay.B[0]) if lay.const_ab else (lay.A, lay.B)
     return StageQP(
         lay.n,

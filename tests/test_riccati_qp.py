@@ -134,6 +134,22 @@ def test_random_cases_reach_the_dense_optimum(seed):
     assert _stage_form(seen)[0] is not None and seen["result"].solver == "riccati"
 
 
+def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
+    case = random_case(7, 300)  # input, rate, output and signal bounds
+    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
+    seen = _captured(law, case.u, case.e, case.y, case.signals)
+    res = seen["result"]
+    assert res.solver == "riccati"
+    P, q, G, h, A, _, _ = _precondition(
+        seen["P"], seen["q"], seen["G"], seen["h"], seen["A"], seen["b"]
+    )
+    z, y = res.x, res.duals
+    grad = P @ z + q + G.T @ y["ineq"] + A.T @ y["eq"] + (y["box"] if y["box"].size else 0)
+    assert np.abs(grad).max() <= 1e-7 * (1 + np.abs(q).max())
+    size = abs(z @ (P @ z)) + abs(q @ z)  # the gap is held to 1e-10 of the objective's size
+    assert np.all(y["ineq"] >= -1e-12) and abs(y["ineq"] @ (G @ z - h)) <= 1e-9 * (1 + size)
+
+
 def test_a_time_varying_model_against_piqp():
     N = 60
     t = np.arange(N + 2)  # relative degree 2: the matrices of N + 2 samples

@@ -283,23 +283,18 @@ class QPLaw(LiftedLaw):
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
         Aeq = posed.dynamics
-        data = {
-            "G": G,
-            "h": h,
-            "A": Aeq if Aeq.shape[0] else None,
-            "b": np.zeros(Aeq.shape[0]) if Aeq.shape[0] else None,
-            "lb": lb,
-            "ub": ub,
-            "initvals": self._warm.get(N),
-        }
-        if posed.cached and N not in self._workspaces:
-            self._workspaces[N] = workspace(self.solver, self.solver_settings)
-        kept = self._workspaces.get(N) if posed.cached else None
-        if self.solver == LAW_SOLVER:  # it reads the QP's stages from the prediction
-            kept = kept or workspace(self.solver, self.solver_settings)
-            result = kept.solve(P, q, stages=posed.pred, **data)
-        elif kept is not None:
-            result = kept.solve(P, q, **data)
+        eq = Aeq.shape[0] > 0
+        data = dict(G=G, h=h, A=Aeq if eq else None, b=np.zeros(Aeq.shape[0]) if eq else None)
+        data.update(lb=lb, ub=ub, initvals=self._warm.get(N))
+        # One workspace per size, kept across trials; "riccati" keeps one for the sequential
+        # QPs too (it reads their stages from the prediction and rebuilds what changed).
+        key = N if posed.cached else (-N if self.solver == LAW_SOLVER else None)
+        if key is not None and key not in self._workspaces:
+            self._workspaces[key] = workspace(self.solver, self.solver_settings)
+        kept = self._workspaces.get(key)
+        extra = {"stages": posed.pred} if self.solver == LAW_SOLVER else {}
+        if kept is not None:
+            result = kept.solve(P, q, **data, **extra)
         else:
             result = solve_qp(P, q, solver=self.solver, **data, **self.solver_settings)
         self._warm[N] = result.x
