@@ -356,7 +356,7 @@ def build(
         p_test = vector(pack(u_test, np.zeros((p, N)), e_test, *s_test))
         if not quadratic_model_holds(data, patterns, x.numel(), p_test):
             data = patterns = None
-        elif not ca.depends_on(ca.veccat(hess, jac), par):
+        elif not (ca.depends_on(hess, par) or ca.depends_on(jac, par)):
             # Matrices fixed across trials: built once (only vectors change per trial).
             _, _, h_nz, _, j_nz = data(np.zeros(x.numel()), p_test)
             vectors = expanded(ca.Function("custom_cost_vectors", [x, par], [f, grad, g]))
