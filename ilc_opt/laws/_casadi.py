@@ -1,8 +1,10 @@
 """CasADi helpers of :class:`~ilc_opt.CustomCostILC`: comparisons as elementwise rows,
-sparse matrices from CasADi non-zeros, and the check that a "quadratic" problem is one."""
+sparse matrices from CasADi non-zeros, functions evaluated on NumPy arrays without
+building CasADi matrices, and the check that a "quadratic" problem is one."""
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,7 +15,9 @@ import scipy.sparse as sp
 from ..errors import InfeasibleError, ModelError
 
 __all__ = [
+    "Evaluator",
     "Pattern",
+    "at_zero_of",
     "bounds_of",
     "describe",
     "elementwise",
@@ -43,6 +47,59 @@ class Pattern:
     def csc(self, nonzeros: ca.DM) -> sp.csc_matrix:
         """The matrix with these non-zeros, as a SciPy CSC matrix."""
         return sp.csc_matrix((vector(nonzeros), self.indices, self.indptr), shape=self.shape)
+
+
+class Evaluator:
+    """A CasADi function of dense inputs evaluated on NumPy arrays through its buffer.
+
+    Calling a :class:`casadi.Function` on arrays builds a ``DM`` per input and
+    output, and reading a ``DM`` back into NumPy copies it element by element
+    (milliseconds for the ~10⁵ numbers of a trial at N = 2000). Here the
+    function reads the arrays' memory and writes into arrays allocated once
+    (:meth:`casadi.Function.buffer`), one call at a time (a lock: laws may be
+    updated from several threads); the values are those of a plain call.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        Every input dense; every output dense (build it on ``ca.densify``-ed
+        expressions).
+    """
+
+    def __init__(self, function: ca.Function) -> None:
+        for i in range(function.n_out()):
+            if not function.sparsity_out(i).is_dense():  # pragma: no cover - built dense here
+                raise ValueError(f"{function.name()}: output {i} is not dense")
+        for i in range(function.n_in()):
+            if not function.sparsity_in(i).is_dense():  # pragma: no cover - built dense here
+                raise ValueError(f"{function.name()}: input {i} is not dense")
+        self.function = function
+        self._shapes = [function.size_in(i) for i in range(function.n_in())]
+        self._lock = threading.Lock()
+        self._buffer, self._run = function.buffer()
+        self._outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
+        for i, out in enumerate(self._outputs):
+            self._buffer.set_res(i, memoryview(out))
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        """The outputs as flat arrays of their column-major entries, fresh on every call.
+
+        Each argument has the input's shape, or its number of elements as a 1-D array.
+        """
+        held = []  # contiguous, column-major, alive while the buffer reads them
+        for i, (a, shape) in enumerate(zip(args, self._shapes, strict=True)):
+            a = np.asarray(a, dtype=float)
+            if a.size != shape[0] * shape[1]:  # pragma: no cover - shapes checked by callers
+                raise ValueError(
+                    f"{self.function.name()}: input {i} has {a.size} elements, "
+                    f"expected {shape[0] * shape[1]}"
+                )
+            held.append(np.ravel(a, order="F") if a.ndim == 2 else a.reshape(-1).copy())
+        with self._lock:
+            for i, a in enumerate(held):
+                self._buffer.set_arg(i, memoryview(a))
+            self._run()
+            return [out.copy() for out in self._outputs]
 
 
 def describe(value: Any) -> str:
@@ -98,6 +155,16 @@ def expanded(function: ca.Function) -> ca.Function:
         return function
 
 
+def at_zero_of(x: ca.MX, par: ca.MX, outputs: list[ca.MX]) -> Evaluator:
+    """``par -> outputs`` at ``x = 0``, one evaluator: on the scalar graph (SX) when it
+    exists, with ``x`` replaced by the constant 0 before any evaluation, so the terms
+    that vanish there are never computed (exactly: ``0·a`` is ``0`` for finite ``a``)."""
+    full = expanded(ca.Function("custom_cost_at_zero", [x, par], outputs))
+    p = (ca.SX if full.is_a("SXFunction") else ca.MX).sym("p", par.numel())
+    values = full(ca.DM.zeros(x.numel()), p)
+    return Evaluator(ca.Function("custom_cost_trial", [p], [ca.densify(v) for v in values]))
+
+
 def bounds_of(lbg: ca.DM, ubg: ca.DM) -> tuple[np.ndarray, np.ndarray]:
     lbg, ubg = vector(lbg), vector(ubg)
     crossed = np.flatnonzero(lbg > ubg)
@@ -134,5 +201,8 @@ def quadratic_model_holds(
     return True
 
 
-def vector(value: ca.DM) -> np.ndarray:
+def vector(value: ca.DM | np.ndarray) -> np.ndarray:
+    """The values as a flat float array (NumPy arrays without a round trip through ``DM``)."""
+    if isinstance(value, np.ndarray):
+        return value.astype(float, copy=False).reshape(-1)
     return np.asarray(ca.DM(value), dtype=float).reshape(-1)

@@ -32,7 +32,9 @@ from ..errors import DimensionError, InfeasibleError, ModelError, SolverError
 from ..linear import LinearModel
 from ..qp import QPResult, SparsePrediction, solve_qp
 from ._casadi import (
+    Evaluator,
     Pattern,
+    at_zero_of,
     bounds_of,
     describe,
     elementwise,
@@ -154,7 +156,7 @@ class Problem:
         ``"qp"`` or ``"nlp"``.
     pred : SparsePrediction
         The decision vector's layout (``Δu`` first).
-    pack : casadi.Function
+    pack : Evaluator
         ``(u_k, y_k, e_k, s_k...) -> p``, the solver's parameter vector.
     signal_names : tuple of str
         The signals of ``pack``, in order.
@@ -173,7 +175,7 @@ class Problem:
 
     kind: str
     pred: SparsePrediction
-    pack: ca.Function
+    pack: Evaluator
     signal_names: tuple[str, ...]
     needs_y: bool
     bounds: ca.Function
@@ -181,8 +183,9 @@ class Problem:
     patterns: tuple[Pattern, Pattern] | None
     nlp: ca.Function | None
     build_time: float
-    #: ``(∇²f, ∂g/∂x, (x, p) -> (f, ∇f, g))`` when the matrices do not depend on ``p``.
-    _constant: tuple[sp.csc_matrix, sp.csr_matrix, ca.Function] | None = field(
+    #: ``(∇²f, ∂g/∂x, p -> (f, ∇f, g, lbg, ubg) at x = 0)`` when the matrices do not
+    #: depend on ``p``: then a trial only evaluates the vectors, in one call.
+    _constant: tuple[sp.csc_matrix, sp.csr_matrix, Evaluator] | None = field(
         default=None, repr=False
     )
     _kkt: KKTSolver | None = field(default=None, repr=False)
@@ -210,10 +213,10 @@ class Problem:
                 got = "no signals" if not signals else f"signals {sorted(signals)}"
                 raise DimensionError(f"signals: expected {name!r} (a signal model's), got {got}")
             values.append(as_signal(signals[name], rows, N, f"signals[{name!r}]"))
-        return vector(self.pack(u, y, e, *values))
+        return self.pack(u, y, e, *values)[0]
 
     def _signal_rows(self) -> list[int]:
-        return [self.pack.size1_in(3 + i) for i in range(len(self.signal_names))]
+        return [self.pack.function.size1_in(3 + i) for i in range(len(self.signal_names))]
 
     def solve(
         self, z0: np.ndarray | None, p: np.ndarray, solver: str, settings: dict[str, Any]
@@ -225,27 +228,28 @@ class Problem:
         return self._solve_nlp(z0, p)
 
     def _solve_qp(self, z0, p, solver, settings):
-        lbg, ubg = bounds_of(*self.bounds(p))
         if self._constant is not None:
-            H, J, vectors = self._constant
-            f0, grad, g0 = vectors(np.zeros(z0.size), p)
+            H, J, at_zero = self._constant
+            f0, grad, g0, lbg, ubg = at_zero(p)
+            lbg, ubg = bounds_of(lbg, ubg)
         else:
+            lbg, ubg = bounds_of(*self.bounds(p))
             f0, grad, hess, g0, jac = self.qp(np.zeros(z0.size), p)
             H, J = self.patterns[0].csc(hess), self.patterns[1].csc(jac).tocsr()
-        g0 = vector(g0)
+        f0, grad, g0 = float(vector(f0)[0]), vector(grad), vector(g0)
         lower, upper = lbg - g0, ubg - g0  # lbg ≤ g0 + J x ≤ ubg
         eq = lbg == ubg
         if self._constant is not None and eq.all():
-            fast = self._kkt_solve(H, J, vector(grad), lower)
+            fast = self._kkt_solve(H, J, grad, lower)
             if fast is not None:
-                return fast.x, float(f0) + fast.objective, fast.status, {"qp": fast}
+                return fast.x, f0 + fast.objective, fast.status, {"qp": fast}
         up = ~eq & np.isfinite(upper)
         low = ~eq & np.isfinite(lower)
         G = sp.vstack([J[up], -J[low]], format="csc")
         h = np.concatenate([upper[up], -lower[low]])
         result: QPResult = solve_qp(
             H,
-            vector(grad),
+            grad,
             G=G if G.shape[0] else None,
             h=h if G.shape[0] else None,
             A=J[eq] if eq.any() else None,
@@ -254,7 +258,7 @@ class Problem:
             initvals=z0,
             **settings,
         )
-        return result.x, float(f0) + result.objective, result.status, {"qp": result}
+        return result.x, f0 + result.objective, result.status, {"qp": result}
 
     def _kkt_solve(self, H, J, q, b):
         """Only equalities and fixed matrices: :class:`~ilc_opt.laws._kkt.KKTSolver`, built on
@@ -338,7 +342,7 @@ def build(
             opti.subject_to(constraint)
 
     x, par, f, g = opti.x, opti.p, opti.f, opti.g
-    pack = ca.Function("pack", [u_k, y_k, e_k, *s_k], [par])
+    pack = Evaluator(expanded(ca.Function("pack", [u_k, y_k, e_k, *s_k], [par])))
     needs_y = bool(ca.depends_on(ca.veccat(f, g, opti.lbg, opti.ubg), ca.vec(y_k)))
     bounds = expanded(ca.Function("custom_cost_bounds", [par], [opti.lbg, opti.ubg]))
     data = patterns = constant = None
@@ -353,14 +357,14 @@ def build(
         e_test = np.zeros((p, N)) if e_now is None else e_now
         u_test = np.zeros((m, N)) if u_now is None else u_now
         s_test = [np.zeros(s.shape) for s in s_k]
-        p_test = vector(pack(u_test, np.zeros((p, N)), e_test, *s_test))
+        p_test = pack(u_test, np.zeros((p, N)), e_test, *s_test)[0]
         if not quadratic_model_holds(data, patterns, x.numel(), p_test):
             data = patterns = None
         elif not (ca.depends_on(hess, par) or ca.depends_on(jac, par)):
             # Matrices fixed across trials: built once (only vectors change per trial).
             _, _, h_nz, _, j_nz = data(np.zeros(x.numel()), p_test)
-            vectors = expanded(ca.Function("custom_cost_vectors", [x, par], [f, grad, g]))
-            constant = (patterns[0].csc(h_nz), patterns[1].csc(j_nz).tocsr(), vectors)
+            at_zero = at_zero_of(x, par, [f, grad, g, opti.lbg, opti.ubg])
+            constant = (patterns[0].csc(h_nz), patterns[1].csc(j_nz).tocsr(), at_zero)
     nlp = None if data is not None else _nlpsol({"x": x, "p": par, "f": f, "g": g}, nlp_options)
     return Problem(
         kind="nlp" if data is None else "qp",

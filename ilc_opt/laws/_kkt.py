@@ -86,6 +86,8 @@ class KKTSolver:
         if not (np.isfinite(residual) and residual <= RESIDUAL_TOL):
             return None
         z = x[: self.n]
-        objective = float(0.5 * z @ (self._H @ z) + q @ z)
+        # Reductions, not BLAS dot products: a BLAS thread pool on a loaded machine makes
+        # each dot of 10⁴-10⁵ numbers take milliseconds (measured: 4-6 ms against 14 µs).
+        objective = float(np.sum(z * (0.5 * (self._H @ z) + q)))
         elapsed = time.perf_counter() - start
         return QPResult(z, objective, "solved (KKT)", "kkt", 0.0, elapsed)
