@@ -14,8 +14,10 @@ run and on the same random ``(u_k, e_k)``:
   unconstrained law, a Riccati sweep (``method="auto"`` at this size).
 
 Each update is timed after a first one that builds the problem (the best of
-``repeats``); the script prints the times, their ratios to the custom law and
-the largest difference between the updates.
+``repeats``, 15 by default: on a shared machine single updates vary by up to
+2× from run to run, and the best of many is the least disturbed); the script prints the times, their ratios to the custom law, the
+largest difference between the updates and the time of that first update
+(building the problem for this ``N`` included).
 """
 
 from __future__ import annotations
@@ -36,24 +38,28 @@ __all__ = ["Timing", "main", "measure"]
 
 @dataclass(frozen=True)
 class Timing:
-    """Seconds per update (best of the repeats) and the largest difference from ours."""
+    """Seconds per update (best of the repeats), the largest difference from ours and
+    the seconds of the first update (which builds the problem)."""
 
     name: str
     seconds: float
     difference: float
+    first: float
 
 
-def _best(law, u: np.ndarray, e: np.ndarray, repeats: int) -> tuple[float, np.ndarray]:
+def _best(law, u: np.ndarray, e: np.ndarray, repeats: int) -> tuple[float, np.ndarray, float]:
+    start = time.perf_counter()
     law.update(u, e)  # builds the problem / sweeps for this N
+    first = time.perf_counter() - start
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         result = law.update(u, e)
         times.append(time.perf_counter() - start)
-    return min(times), result.u
+    return min(times), result.u, first
 
 
-def measure(N: int = 2000, repeats: int = 5, q: float = 100.0, r: float = 1e-4) -> list[Timing]:
+def measure(N: int = 2000, repeats: int = 15, q: float = 100.0, r: float = 1e-4) -> list[Timing]:
     """Time the three laws on one update of ``N`` samples (the custom law first).
 
     Parameters
@@ -78,9 +84,9 @@ def measure(N: int = 2000, repeats: int = 5, q: float = 100.0, r: float = 1e-4) 
     }
     out, ours = [], None
     for name, law in laws.items():
-        seconds, u_next = _best(law, u, e, repeats)
+        seconds, u_next, first = _best(law, u, e, repeats)
         ours = u_next if ours is None else ours
-        out.append(Timing(name, seconds, float(np.abs(u_next - ours).max())))
+        out.append(Timing(name, seconds, float(np.abs(u_next - ours).max()), first))
     return out
 
 
@@ -91,9 +97,12 @@ def main(argv: list[str] | None = None) -> None:
     timings = measure(N)
     ours = timings[0].seconds
     print(f"one update at N = {N} (Hummingbird closed loop, 15 states, 3 inputs)")
-    print(f"{'law':<28}{'s/update':>10}{'custom / law':>14}{'max |Δu_next|':>15}")
+    print(f"{'law':<28}{'s/update':>10}{'custom / law':>14}{'max |Δu_next|':>15}{'first (s)':>11}")
     for t in timings:
-        print(f"{t.name:<28}{t.seconds:>10.4f}{ours / t.seconds:>14.2f}{t.difference:>15.2e}")
+        print(
+            f"{t.name:<28}{t.seconds:>10.4f}{ours / t.seconds:>14.2f}{t.difference:>15.2e}"
+            f"{t.first:>11.2f}"
+        )
 
 
 if __name__ == "__main__":
