@@ -15,9 +15,10 @@ run and on the same random ``(u_k, e_k)``:
 
 Each update is timed after a first one that builds the problem (the best of
 ``repeats``, 15 by default: on a shared machine single updates vary by up to
-2× from run to run, and the best of many is the least disturbed); the script prints the times, their ratios to the custom law, the
-largest difference between the updates and the time of that first update
-(building the problem for this ``N`` included).
+2× from run to run, and the best of many is the least disturbed); the script
+prints the times, their ratios to the custom law, the largest difference
+between the updates and the time of that first update (building the problem
+for this ``N`` included).
 """
 
 from __future__ import annotations
