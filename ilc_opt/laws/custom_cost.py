@@ -95,7 +95,11 @@ class CustomCostILC(LiftedLaw):
     **Cost of building.** The first update for a trial length ``N`` calls
     ``cost`` and ``constraints`` once on symbols, builds the problem and
     compiles its derivatives (and, for an NLP, IPOPT's interface); every
-    later trial of that length only evaluates them and solves.
+    later trial of that length only evaluates them and solves. For a QP whose
+    matrices do not depend on the last trial that is one evaluation of the
+    vectors at ``z = 0`` (linear term, constraint values, bounds) on the
+    scalar graph, read straight into NumPy, and, without inequalities, one
+    solve with the KKT factorisation kept from the first trial.
     :meth:`kind` builds ahead of the first trial and reports the choice.
 
     Parameters
