@@ -68,6 +68,7 @@ class RiccatiWorkspace:
         """The stage form, its structure kept while the matrices stay the same (and the
         largest entry of each row of ``G`` and ``A``, for the multipliers)."""
         finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
+        P, G = _canonical(P), _canonical(G)  # own copies: the caller's may be sorted later
         key = (stages, P, G, finite)
         old = self._key
         if (
@@ -158,6 +159,15 @@ class RiccatiWorkspace:
                 )
         self.fallbacks += 1
         return self.fallback.solve(P, q, initvals=initvals, **data)
+
+
+def _canonical(M) -> sp.csr_matrix | None:
+    """A CSR copy of ``M`` with sorted indices and no duplicates (``None`` stays)."""
+    if M is None:
+        return None
+    M = sp.csr_matrix(M, copy=True)
+    M.sum_duplicates()
+    return M
 
 
 def _row_norms(M) -> np.ndarray:
