@@ -57,6 +57,12 @@ CACHE_SIZE = 128
 #: against 13.5 µs for ``-Os`` (same compile time); the Riccati step compiles in 1.5 s
 #: (1.2 s for ``-Os``, 0.7 s for ``-O0``, which runs it 3 times slower).
 FLAGS = ("-O2", "-ffp-contract=off")
+#: Tried first, with :data:`FLAGS`: code for this machine's instruction set (the chunk is
+#: compiled where it runs). Without contraction or fast-math the operations and their
+#: order are the interpreter's still. The interior-point factorisation step of the
+#: constrained laws ran 13 % faster (45.6 against 52.4 ms a sweep of 10 000 stages). A
+#: compiler that refuses the flag compiles with :data:`FLAGS` alone.
+NATIVE = ("-march=native",)
 
 _LOCK = threading.Lock()
 _CHUNKS: OrderedDict[tuple, ca.Function] = OrderedDict()
@@ -84,17 +90,23 @@ def compile_c(fn: ca.Function, name: str) -> ca.Function:
     working directory by default); its own clean-up is off because the
     folder is removed whole, the loaded library staying in memory.
 
+    Compiled with :data:`FLAGS` and :data:`NATIVE`, or with :data:`FLAGS` alone
+    when that fails.
+
     Raises
     ------
     RuntimeError
         When no compiler works (CasADi's error).
     """
+    try:
+        return _compiled(fn, name, FLAGS + NATIVE)
+    except RuntimeError:
+        return _compiled(fn, name, FLAGS)
+
+
+def _compiled(fn: ca.Function, name: str, flags: tuple[str, ...]) -> ca.Function:
     with tempfile.TemporaryDirectory(prefix="ilc_opt_jit_") as folder:
-        options = {
-            "flags": list(FLAGS),
-            "directory": os.path.join(folder, ""),
-            "cleanup": False,
-        }
+        options = {"flags": list(flags), "directory": os.path.join(folder, ""), "cleanup": False}
         inputs = fn.mx_in()
         return ca.Function(
             name,
