@@ -3,8 +3,9 @@
 A *step* is a CasADi function of one sample, ``(s, a_1, ..., a_k) -> (s_next,
 b_1, ..., b_l)`` (a recursion, carried state ``s``) or ``(a_1, ...) -> (b_1,
 ...)`` (a map). :class:`Chunked` runs it over ``N`` samples with one CasADi
-``mapaccum`` (or ``map``) of a fixed :data:`CHUNK` samples, built once per
-step whatever ``N``, and called ``ceil(N / CHUNK)`` times; the last call is
+``mapaccum`` (or ``map``) of a fixed :data:`CHUNK` samples (compiled; at most
+:data:`INTERPRETED_CHUNK` interpreted), built once per step whatever ``N``, and
+called ``ceil(N / CHUNK)`` times; the last call is
 padded with zeros and its padding dropped. Memory is O(N) for the signals and
 O(CHUNK) for CasADi; no function of the full trial length is ever built.
 
@@ -42,6 +43,11 @@ from .errors import DimensionError
 
 #: Samples per compiled chunk.
 CHUNK = 500
+#: Samples per interpreted chunk, at most. CasADi (3.7) builds a ``mapaccum`` of fewer
+#: than 100 calls in about 2 ms and one of 100 to 500 in about 14 ms; interpreted, both
+#: run a sample in the same time. Norm-optimal ILC's first update at N = 2000 (three
+#: steps, none compiled) went from 109 to 83 ms.
+INTERPRETED_CHUNK = 99
 #: A step is compiled once it has run (counting the call about to run) more than this
 #: many samples in the process. Measured break-even on the Hummingbird closed loop
 #: (15 states): a linear sweep step compiles in 0.25-0.6 s and then saves 2.3 µs a
@@ -134,7 +140,13 @@ class Chunked:
     compile_after : int, optional
         Overrides :data:`COMPILE_AFTER` for this object.
     chunk : int, optional
-        Samples per chunk; default :data:`CHUNK` (read when the object is made).
+        Samples per compiled chunk; default :data:`CHUNK` (read when the object is
+        made). An interpreted chunk has at most :data:`INTERPRETED_CHUNK`.
+
+    Attributes
+    ----------
+    size : int
+        Samples of the chunk last prepared by :meth:`function`.
     """
 
     def __init__(
@@ -151,6 +163,7 @@ class Chunked:
         step = ca.Function(step.name(), ins, [ca.densify(o) for o in step.call(ins)])
         self.step, self.recursive = step, recursive
         self.chunk = CHUNK if chunk is None else int(chunk)
+        self.size = min(self.chunk, INTERPRETED_CHUNK)
         self.jit = compiler_available() if jit is None else bool(jit)
         self.compile_after = COMPILE_AFTER if compile_after is None else int(compile_after)
         self._key = hashlib.sha1(step.serialize().encode()).hexdigest()
@@ -173,30 +186,40 @@ class Chunked:
         return self.__dict__.get("_compiled", False)
 
     def function(self, samples: int) -> ca.Function:
-        """The chunk to run ``samples`` more samples with (compiled once the count calls for it)."""
+        """The chunk to run ``samples`` more samples with (compiled once the count calls for it);
+        :attr:`size` is then its samples."""
         with _LOCK:
             done = _SAMPLES.get(self._key, 0) + samples
             _SAMPLES[self._key] = done
             compiled = self.jit and done > self.compile_after
-            key = (self._key, self.chunk, compiled)
-            if key in _CHUNKS:
-                _CHUNKS.move_to_end(key)
-                self._compiled = compiled
-                return _CHUNKS[key]
-            if self.recursive:
-                fn = self.step.mapaccum("chunk", self.chunk)
-            else:
-                fn = self.step.map("chunk", "serial", self.chunk, [], [])
-            if compiled:
-                try:
-                    fn = compile_c(fn, "chunk_jit")
-                except RuntimeError:  # no working compiler or headers: interpret
-                    self.jit, key = False, (self._key, self.chunk, False)
-            _CHUNKS[key] = fn
-            self._compiled = key[2]
-            while len(_CHUNKS) > CACHE_SIZE:
-                _CHUNKS.popitem(last=False)
+            fn = self._chunk(compiled)
+            if compiled and fn is None:  # no working compiler or headers: interpret
+                self.jit, compiled = False, False
+                fn = self._chunk(False)
+            self._compiled = compiled
             return fn
+
+    def _chunk(self, compiled: bool) -> ca.Function | None:
+        """The cached or new chunk (``None`` when compiling fails); under the lock."""
+        size = self.chunk if compiled else min(self.chunk, INTERPRETED_CHUNK)
+        key = (self._key, size, compiled)
+        self.size = size
+        if key in _CHUNKS:
+            _CHUNKS.move_to_end(key)
+            return _CHUNKS[key]
+        if self.recursive:
+            fn = self.step.mapaccum("chunk", size)
+        else:
+            fn = self.step.map("chunk", "serial", size, [], [])
+        if compiled:
+            try:
+                fn = compile_c(fn, "chunk_jit")
+            except RuntimeError:
+                return None
+        _CHUNKS[key] = fn
+        while len(_CHUNKS) > CACHE_SIZE:
+            _CHUNKS.popitem(last=False)
+        return fn
 
     def __call__(
         self,
@@ -234,7 +257,7 @@ class Chunked:
             state after that sample).
         """
         fn = self.function(N if planned is None else planned)
-        C, first = self.chunk, int(self.recursive)
+        C, first = self.size, int(self.recursive)
         outs = [np.empty((N, k)) for k in self._out_sizes]
         held, data = [], []  # data: contiguous, alive while the buffer points into it
         for a, k in zip(inputs, self._in_sizes[first:], strict=True):

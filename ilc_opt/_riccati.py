@@ -53,9 +53,9 @@ from .errors import SolverError
 TAIL_TOL = 1e-14
 
 
-def _cholesky_solve(M, rhs) -> tuple:
-    """``(M⁻¹ rhs, min pivot)`` by an explicit Cholesky ``M = L Lᵀ`` (lower triangle of ``M``),
-    entry by entry (``M`` is ``m × m``, ``m`` the number of inputs)."""
+def _cholesky_inverse(M) -> tuple:
+    """``(L⁻¹, min pivot)`` of an explicit Cholesky ``M = L Lᵀ`` (lower triangle of ``M``),
+    entry by entry (``M`` is ``m × m``, ``m`` the number of inputs): ``M⁻¹ = L⁻ᵀ L⁻¹``."""
     m = M.shape[0]
     L = [[0] * m for _ in range(m)]
     pivot = None
@@ -65,16 +65,12 @@ def _cholesky_solve(M, rhs) -> tuple:
         L[j][j] = ca.sqrt(d)
         for i in range(j + 1, m):
             L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), 0)) / L[j][j]
-    cols = []
-    for c in range(rhs.shape[1]):
-        y = []
-        for i in range(m):  # L y = b
-            y.append((rhs[i, c] - sum((L[i][k] * y[k] for k in range(i)), 0)) / L[i][i])
-        z = [None] * m
-        for i in range(m - 1, -1, -1):  # Lᵀ z = y
-            z[i] = (y[i] - sum((L[k][i] * z[k] for k in range(i + 1, m)), 0)) / L[i][i]
-        cols.append(ca.vertcat(*z))
-    return ca.horzcat(*cols), pivot
+    inv = [[0] * m for _ in range(m)]
+    for c in range(m):  # L inv[:, c] = e_c, forwards
+        for i in range(c, m):
+            rest = sum((L[i][k] * inv[k][c] for k in range(c, i)), 0)
+            inv[i][c] = ((1 if i == c else 0) - rest) / L[i][i]
+    return ca.vertcat(*(ca.horzcat(*row) for row in inv)), pivot
 
 
 def _symmetric(M):
@@ -137,8 +133,8 @@ class RiccatiCore:
         PB = ca.mtimes(P, B)
         Ruu = R + ca.mtimes([Dt.T, Q, Dt]) + ca.mtimes(B.T, PB)
         Sxu = ca.mtimes([Ct.T, Q, Dt]) + ca.mtimes(A.T, PB)
-        K, pivot = _cholesky_solve(Ruu, Sxu.T)
-        Rinv, _ = _cholesky_solve(Ruu, ca.DM.eye(m))
+        Linv, pivot = _cholesky_inverse(Ruu)
+        K, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Sxu.T)), ca.mtimes(Linv.T, Linv)
         P_prev = _symmetric(ca.mtimes([Ct.T, Q, Ct]) + ca.mtimes([A.T, P, A]) - ca.mtimes(Sxu, K))
         step = ca.Function(
             "riccati_step", [Pv, *syms], [ca.vec(P_prev), ca.vec(K), ca.vec(Rinv), pivot]

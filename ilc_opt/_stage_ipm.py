@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ._jit import Chunked
-from ._riccati import _cholesky_solve
+from ._riccati import _cholesky_inverse
 from ._stage_qp import StageQP
 from ._sweep import sample_matrix
 
@@ -116,8 +116,8 @@ class _Steps:
         PA, PB = ca.mtimes(Pm, A), ca.mtimes(Pm, B)
         Huu = Ht[n:, n:] + ca.mtimes(B.T, PB)
         Hux = Ht[n:, :n] + ca.mtimes(B.T, PA)
-        Kneg, pivot = _cholesky_solve(Huu, Hux)
-        Rinv, _ = _cholesky_solve(Huu, ca.DM.eye(m))
+        Linv, pivot = _cholesky_inverse(Huu)
+        Kneg, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Hux)), ca.mtimes(Linv.T, Linv)
         P_prev = Ht[:n, :n] + ca.mtimes(A.T, PA) - ca.mtimes(Hux.T, Kneg)
         P_prev = ca.vertcat(*(P_prev[i, j] for i, j in zip(*upper, strict=True)))
         factor = ca.Function(
