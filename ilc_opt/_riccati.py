@@ -13,9 +13,9 @@ the LQ-tracking form with a cross term)::
 
 one sample per step of a CasADi function with an explicit Cholesky
 factorisation of ``Ruu(i) = L Lᵀ`` (``m × m``; the pivots are returned, and a
-pivot ``≤ 0`` is the loss of positive definiteness the error names), the
-upper triangle of ``P(i)`` computed and mirrored (``P`` stays exactly
-symmetric). The step runs in compiled fixed-size chunks
+pivot ``≤ 0`` is the loss of positive definiteness the error names), only the
+upper triangle of ``P(i)`` computed, and passed from sample to sample (``P``
+stays exactly symmetric, half the data per sample). The step runs in compiled fixed-size chunks
 (:class:`~ilc_opt._jit.Chunked`). Each trial then runs two chunked sweeps:
 backwards from ``ξ(N) = 0``::
 
@@ -78,6 +78,41 @@ def _symmetric(M):
     return ca.triu(M) + ca.triu(M, False).T
 
 
+def symmetric_symbol(sym: type, name: str, n: int) -> tuple:
+    """``(v, P)``: a symmetric ``n × n`` symbol ``P`` read from the vector ``v``.
+
+    For ``SX`` ``v`` holds the upper triangle (numpy's ``triu_indices`` order, half
+    the data per sample); for ``MX`` all of ``P`` (column-major). :func:`packed`
+    writes a matrix back in the same layout.
+    """
+    if sym is not ca.SX:
+        v = sym.sym(name, n * n)
+        return v, ca.reshape(v, n, n)
+    upper = np.triu_indices(n)
+    at = np.empty((n, n), dtype=int)
+    at[upper] = np.arange(upper[0].size)
+    at[upper[::-1]] = at[upper]  # the mirror
+    v = ca.SX.sym(name, upper[0].size)
+    return v, ca.reshape(v[at.T.reshape(-1).tolist()], n, n)  # column-major
+
+
+def packed(M, sym: type):
+    """A symmetric ``M`` (only its upper triangle read) in :func:`symmetric_symbol`'s layout."""
+    if sym is not ca.SX:
+        return ca.vec(_symmetric(M))
+    i, j = np.triu_indices(M.shape[0])
+    return ca.vec(M)[(j * M.shape[0] + i).tolist()]  # column-major positions
+
+
+def unpacked(v: np.ndarray, n: int) -> np.ndarray:
+    """The ``n × n`` matrix of a vector in :func:`symmetric_symbol`'s layout (numpy)."""
+    if v.size == n * n:
+        return v.reshape(n, n).T
+    P = np.zeros((n, n))
+    P[np.triu_indices(n)] = v
+    return P + np.triu(P, 1).T
+
+
 class RiccatiCore:
     """Riccati gains (once) and the per-trial sweeps of causal norm-optimal ILC.
 
@@ -127,22 +162,21 @@ class RiccatiCore:
         n, m, N = self.n, self.m, self.N
         sym = symbols(n)
         (A, B, Ct, Dt), syms = self._matrices(sym)
-        Pv = sym.sym("P", n * n)
-        P = ca.reshape(Pv, n, n)
+        Pv, P = symmetric_symbol(sym, "P", n)
         Q, R = ca.DM(self.Q), ca.DM(self.R)
         PB = ca.mtimes(P, B)
         Ruu = R + ca.mtimes([Dt.T, Q, Dt]) + ca.mtimes(B.T, PB)
         Sxu = ca.mtimes([Ct.T, Q, Dt]) + ca.mtimes(A.T, PB)
         Linv, pivot = _cholesky_inverse(Ruu)
         K, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Sxu.T)), ca.mtimes(Linv.T, Linv)
-        P_prev = _symmetric(ca.mtimes([Ct.T, Q, Ct]) + ca.mtimes([A.T, P, A]) - ca.mtimes(Sxu, K))
+        P_prev = ca.mtimes([Ct.T, Q, Ct]) + ca.mtimes([A.T, P, A]) - ca.mtimes(Sxu, K)
         step = ca.Function(
-            "riccati_step", [Pv, *syms], [ca.vec(P_prev), ca.vec(K), ca.vec(Rinv), pivot]
+            "riccati_step", [Pv, *syms], [packed(P_prev, sym), ca.vec(K), ca.vec(Rinv), pivot]
         )
         run = Chunked(step, jit=self.jit)
         # One chunk per call, so that no P(i) of more than a chunk is ever held.
         K, Rinv = np.empty((N, m * n)), np.empty((N, m * m))
-        P, end, last = np.zeros(n * n), N, None
+        P, end, last = np.zeros(Pv.numel()), N, None
         while end > 0:
             size = min(run.chunk, end)
             data = [M[end - size : end] for M in self._data]

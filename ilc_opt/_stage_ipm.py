@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ._jit import Chunked
-from ._riccati import _cholesky_inverse
+from ._riccati import _cholesky_inverse, packed, symmetric_symbol, unpacked
 from ._stage_qp import StageQP
 from ._sweep import sample_matrix
 
@@ -106,12 +106,8 @@ class _Steps:
         else:
             self.lead = None
             H, D = sample_matrix(hd_syms[0], nw, nw), sample_matrix(hd_syms[1], nc, nw)
-        # P(t) travels as its upper triangle (numpy's triu order): half the data per sample.
-        upper = np.triu_indices(n)
-        P, sig = S.sym("P", upper[0].size), S.sym("sigma", nc)
-        Pm = S(n, n)
-        for k, (i, j) in enumerate(zip(*upper, strict=True)):
-            Pm[i, j] = Pm[j, i] = P[k]
+        P, Pm = symmetric_symbol(S, "P", n)  # the upper triangle: half the data per sample
+        sig = S.sym("sigma", nc)
         Ht = H + ca.mtimes([D.T, ca.diag(sig), D])
         PA, PB = ca.mtimes(Pm, A), ca.mtimes(Pm, B)
         Huu = Ht[n:, n:] + ca.mtimes(B.T, PB)
@@ -119,7 +115,7 @@ class _Steps:
         Linv, pivot = _cholesky_inverse(Huu)
         Kneg, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Hux)), ca.mtimes(Linv.T, Linv)
         P_prev = Ht[:n, :n] + ca.mtimes(A.T, PA) - ca.mtimes(Hux.T, Kneg)
-        P_prev = ca.vertcat(*(P_prev[i, j] for i, j in zip(*upper, strict=True)))
+        P_prev = packed(P_prev, S)
         factor = ca.Function(
             "ipm_factor",
             [P, sig, *hd_syms, *ab_syms],
@@ -201,8 +197,7 @@ class RiccatiIPM:
         N, n, m = self.qp.N, self.qp.n, self.qp.m
         run = self.steps.factor
         K, Rinv = np.empty((N - 1, m * n)), np.empty((N - 1, m * m))
-        upper = np.triu_indices(n)
-        P, end = self._tilde(N, sigma)[:n, :n][upper], N - 1
+        P, end = self._tilde(N, sigma)[:n, :n][np.triu_indices(n)], N - 1
         merged = sigma[1:N]
         lead = self.steps.lead
         if lead is not None:
@@ -221,9 +216,7 @@ class RiccatiIPM:
                 return None
             K[end - size : end], Rinv[end - size : end] = Kc, Rc
             P, end = Ps[0], end - size
-        B0, P1 = self._B(0), np.zeros((n, n))
-        P1[upper] = P
-        P1 = P1 + np.triu(P1, 1).T
+        B0, P1 = self._B(0), unpacked(P, n)
         Huu0 = self._tilde(0, sigma)[n:, n:] + B0.T @ P1 @ B0
         try:
             L = np.linalg.cholesky(Huu0)
