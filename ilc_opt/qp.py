@@ -284,7 +284,7 @@ def workspace(solver: str, settings: dict[str, Any]) -> Any:
 
     OSQP (:class:`OSQPWorkspace`), PIQP's sparse backend
     (:class:`PIQPWorkspace`) and the constrained laws' own ``"riccati"``
-    (:class:`~ilc_opt._riccati_qp.RiccatiWorkspace`, whose ``solve`` also takes
+    (``ilc_opt._riccati_qp.RiccatiWorkspace``, whose ``solve`` also takes
     the law's ``stages``) keep their set-up while the matrices stay the
     same; other backends are set up by every :func:`solve_qp` call.
 

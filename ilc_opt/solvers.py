@@ -35,10 +35,14 @@ SOLVER_EXTRAS = {
 DEFAULT_SOLVER = "piqp"
 
 #: The backend of the constrained laws (every :class:`~ilc_opt.laws._qp.QPLaw`) unless
-#: ``solver=`` names another: ilc-opt's own interior-point method with one Riccati
-#: sweep per iteration on the stage-wise trial QP, PIQP behind it for a QP that is
-#: not stage-wise or a run that stops short (:mod:`ilc_opt._riccati_qp`). It needs
-#: the law's stage structure, so :func:`~ilc_opt.qp.solve_qp` does not take it.
+#: ``solver=`` names another: ilc-opt's own interior-point method (Mehrotra's
+#: predictor-corrector) with one Riccati sweep per iteration on the stage-wise trial
+#: QP, PIQP (:data:`PIQP_DEFAULTS`) behind it for a QP that is not stage-wise or a
+#: run that stops short (module ``ilc_opt._riccati_qp``). Its ``solver_settings``:
+#: ``eps_abs`` (1e-8) and ``eps_rel`` (1e-9) on the residuals, ``eps_gap_abs`` and
+#: ``eps_gap_rel`` (1e-10) on the gap, ``max_iter`` (40), and ``fallback`` (PIQP's
+#: settings). It needs the law's stage structure, so :func:`~ilc_opt.qp.solve_qp`
+#: does not take it.
 LAW_SOLVER = "riccati"
 
 #: OSQP settings used unless the user passes ``solver_settings``. ILC costs are very

@@ -52,10 +52,9 @@ class QPLaw(LiftedLaw):
         :class:`~ilc_opt.ConstraintSet` on the law's model); nothing by
         default.
     solver : str
-        ``"riccati"`` (:data:`~ilc_opt.solvers.LAW_SOLVER`, the default: an
+        ``"riccati"`` (the default, :data:`~ilc_opt.solvers.LAW_SOLVER`: an
         interior-point method with one Riccati sweep per iteration, PIQP behind
-        it, :mod:`ilc_opt._riccati_qp`) or a qpsolvers backend; checked here
-        (:func:`~ilc_opt.qp.check_solver`).
+        it) or a qpsolvers backend; checked here (:func:`~ilc_opt.qp.check_solver`).
     solver_settings : dict, optional
         Checked against the backend's settings (:func:`~ilc_opt.qp.solver_settings`).
     prediction : NonlinearPrediction, optional
