@@ -23,7 +23,7 @@ backwards from ``ξ(N) = 0``::
     ξ(i) = Aᵀ ξ(i+1) + C̃ᵀ Q e_k(i) − K(i)ᵀ g(i),
 
 and forwards from ``x(0) = 0``: ``Δu(i) = −K(i) x(i) + k(i)``,
-``x(i+1) = A x(i) + B Δu(i)``.
+``x(i+1) = A x(i) + B Δu(i)``, with the output change ``(G Δu)(i) = C̃ x(i) + D̃ Δu(i)``.
 
 **Stationary tail.** For a constant model ``P(i)`` converges backwards to
 the stationary solution, asymptotically geometrically. The recursion runs one
@@ -223,16 +223,19 @@ class RiccatiCore:
         back = ca.Function("feedforward_step", back_in, [xi_prev, ca.mtimes(Rinv, g)])
         x, kff = sym.sym("x", n), sym.sym("k", m)
         du = -ca.mtimes(K, x) + kff
-        fwd_in = [x, kv, kff, *syms[:2]]
-        fwd = ca.Function("state_step", fwd_in, [ca.mtimes(A, x) + ca.mtimes(B, du), du])
+        change = ca.mtimes(Ct, x) + ca.mtimes(Dt, du)  # (G Δu)(i), on the lifted grid
+        fwd_in = [x, kv, kff, *syms]
+        fwd = ca.Function("state_step", fwd_in, [ca.mtimes(A, x) + ca.mtimes(B, du), du, change])
         return Chunked(back, jit=self.jit), Chunked(fwd, jit=self.jit)
 
-    def step(self, e: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``Δu*`` ``(m, N)`` for the error ``e`` ``(p, N)`` and the last input ``u`` ``(m, N)``."""
+    def step(self, e: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Δu*, G Δu*)``, ``(m, N)`` and ``(p, N)``, for the error ``e`` ``(p, N)`` and the
+        last input ``u`` ``(m, N)``; ``G Δu*`` is the forward sweep's own output
+        ``C̃(i) x(i) + D̃(i) Δu(i)`` (no separate product with ``G``)."""
         N, n = self.N, self.n
         extra = [] if self.S is None else [(self.S @ u).T]
         _, k = self._backward(
             [e.T, *extra, self.K, self.Rinv, *self._data], N, np.zeros(n), reverse=True
         )
-        _, du = self._forward([self.K, k, *self._data[:2]], N, np.zeros(n))
-        return du.T
+        _, du, change = self._forward([self.K, k, *self._data], N, np.zeros(n))
+        return du.T, change.T

@@ -171,8 +171,12 @@ def test_riccati_is_the_dense_solve(kind, path, rng):
     Q, R, S = np.diag(rng.uniform(1, 3, p)), 0.1 * np.eye(m), 0.05 * np.eye(m)
     e, u = rng.standard_normal((p, N)), rng.standard_normal((m, N))
     law = NormOptimalILC(model, Q, R, S=S, method="riccati", allow_singular=True)
-    du = law.update(u, e).u - u
+    res = law.update(u, e)
+    du = res.u - u
     close(du, _dense_norm_optimal(model, N, e, u, Q, R, S))
+    # The predicted error comes from the forward sweep's own G Δu: the dense product's.
+    Gdu = (reference_G(model, N) @ du.T.reshape(-1)).reshape(N, p).T
+    np.testing.assert_allclose(res.predicted_error_norm, np.linalg.norm(e - Gdu), rtol=1e-10)
 
 
 def test_stationary_tail_is_taken_and_exact(rng):

@@ -254,14 +254,14 @@ class NormOptimalILC(LiftedLaw):
         op = self.operator(e.shape[1])
         method = self.method_for(op.N)
         step = self._lifted_step if method == "lifted" else self._riccati_step
-        du = step(e, u, op)
-        at_optimum = e - op.matvec(du)
+        du, change = step(e, u, op)  # change: G Δu*, from the Riccati sweep (else None)
+        at_optimum = e - (op.matvec(du) if change is None else change)
         with np.errstate(over="ignore"):  # a huge error gives an infinite cost, not a warning
             cost = float(np.sum(at_optimum * (self._Q @ at_optimum)) + np.sum(du * (self._R @ du)))
             if self._S is not None:
                 cost += float(np.sum((u + du) * (self._S @ (u + du))))
         du = self.alpha * du
-        predicted = e - op.matvec(du) if self.alpha != 1.0 else at_optimum
+        predicted = e - self.alpha * (e - at_optimum) if self.alpha != 1.0 else at_optimum
         return UpdateResult(
             u=u + du,
             predicted_error_norm=safe_norm(predicted),
@@ -285,12 +285,12 @@ class NormOptimalILC(LiftedLaw):
             self._lifted[N] = _LiftedFactor(G=G, factor=factor)
         return self._lifted[N]
 
-    def _lifted_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> np.ndarray:
+    def _lifted_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> tuple:
         lifted = self._lifted_factor(op.N)
         rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
         if self._S is not None:
             rhs = rhs - to_lifted(self._S @ u)  # − S̄ u_k
-        return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs)
+        return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs), None
 
     # -- causal (Riccati) form ------------------------------------------------
     def _shifted_output(self, N: int) -> tuple[np.ndarray, ...]:
@@ -313,5 +313,5 @@ class NormOptimalILC(LiftedLaw):
             )
         return self._riccati[N]
 
-    def _riccati_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> np.ndarray:
+    def _riccati_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> tuple:
         return self._riccati_core(op.N).step(e, u)
