@@ -70,14 +70,15 @@ START_FLOOR = 1e-2
 
 #: Samples a step runs before it is compiled (:class:`~ilc_opt._jit.Chunked`): fewer
 #: than the sweeps' 100 000, as each solve runs every step some ten times. On the
-#: benchmark's rotor-limit QP (15 states) the factorisation step interprets at about
-#: 47 µs a stage and runs compiled at about 4 µs, after a compile of about 2 s: at
-#: N = 2000 the third solve is compiled.
-COMPILE_AFTER = 50_000
+#: benchmark's rotor-limit QP (15 states) the three steps compile in about 3 s; a
+#: trial at N = 2000 then takes 0.16 s against 0.65 s interpreted, so with
+#: :data:`PLANNED_ITERATIONS` a run at N ≥ 1700 is compiled from its first
+#: factorisation, shorter ones after a few trials (N = 400: the sixth).
+COMPILE_AFTER = 20_000
 
 #: Factorisations a run is counted as when its first is made: a run compiles its
-#: factorisation step at once when it will pass :data:`COMPILE_AFTER` (N ≥ 4200),
-#: rather than part way through.
+#: factorisation step at once when it will pass :data:`COMPILE_AFTER`, rather than
+#: part way through.
 PLANNED_ITERATIONS = 12
 
 #: Fraction of the step to the boundary of ``s, λ > 0`` taken.
