@@ -188,6 +188,10 @@ class Chunked:
     def function(self, samples: int) -> ca.Function:
         """The chunk to run ``samples`` more samples with (compiled once the count calls for it);
         :attr:`size` is then its samples."""
+        return self._prepared(samples)[0]
+
+    def _prepared(self, samples: int) -> tuple[ca.Function, int]:
+        """:meth:`function` and the chunk's samples, decided together under the lock."""
         with _LOCK:
             done = _SAMPLES.get(self._key, 0) + samples
             _SAMPLES[self._key] = done
@@ -197,7 +201,7 @@ class Chunked:
                 self.jit, compiled = False, False
                 fn = self._chunk(False)
             self._compiled = compiled
-            return fn
+            return fn, self.size
 
     def _chunk(self, compiled: bool) -> ca.Function | None:
         """The cached or new chunk (``None`` when compiling fails); under the lock."""
@@ -256,8 +260,8 @@ class Chunked:
             output of the step run on sample ``t`` (for the carried state: the
             state after that sample).
         """
-        fn = self.function(N if planned is None else planned)
-        C, first = self.size, int(self.recursive)
+        fn, C = self._prepared(N if planned is None else planned)
+        first = int(self.recursive)
         outs = [np.empty((N, k)) for k in self._out_sizes]
         held, data = [], []  # data: contiguous, alive while the buffer points into it
         for a, k in zip(inputs, self._in_sizes[first:], strict=True):
