@@ -31,7 +31,7 @@ import scipy.sparse as sp
 from ._piqp import PIQPWorkspace, _same
 from ._qpdata import _CONSTRAINTS, _result
 from ._stage_ipm import IPM_DEFAULTS, RiccatiIPM, _Steps
-from ._stage_qp import StageQP, stage_qp
+from ._stage_qp import StageQP, box_sides, stage_qp
 
 __all__ = ["RiccatiWorkspace"]
 
@@ -182,15 +182,13 @@ def _duals(qp: StageQP, lam, costates, norms, lb, ub) -> dict[str, np.ndarray]:
     """Multipliers of the preconditioned problem (unit rows, scaled objective), as
     :func:`~ilc_opt.qp.solve_qp` reports them."""
     norm_G, norm_A = norms
-    k = norm_G.size
-    rows = np.zeros(k + sum(int(np.isfinite(b).sum()) for b in (ub, lb) if b is not None))
+    k, sides = norm_G.size, list(box_sides(lb, ub))
+    rows = np.zeros(k + sum(at.size for _, at, _ in sides))
     rows[qp.row_of[qp.mask]] = lam[qp.mask] / qp.row_scale[qp.mask]
-    box, at = np.zeros(qp.var_stage.size), k
-    for sign, b in ((1.0, ub), (-1.0, lb)):
-        if b is not None:
-            finite = np.flatnonzero(np.isfinite(b))
-            box[finite] += sign * rows[at : at + finite.size]
-            at += finite.size
+    box, start = np.zeros(qp.var_stage.size), k
+    for sign, at, _ in sides:
+        box[at] += sign * rows[start : start + at.size]
+        start += at.size
     eq = np.zeros(qp.x_index.size)
     if norm_A.size:
         # Row r of the dynamics defines state variable m N + r; its multiplier is minus

@@ -38,7 +38,7 @@ import numpy as np
 from ._jit import Chunked
 from ._riccati import _cholesky_inverse, packed, symmetric_symbol, unpacked
 from ._stage_qp import StageQP
-from ._sweep import sample_matrix
+from ._sweep import flat, sample_matrix
 
 __all__ = ["IPM_DEFAULTS", "RiccatiIPM"]
 
@@ -179,8 +179,8 @@ class RiccatiIPM:
         self.settings = {**IPM_DEFAULTS, **settings}
         self.steps = _Steps(qp) if steps is None else steps
         N = qp.N
-        self._ab = [] if qp.A.ndim == 2 else [_rows(qp.A[1:N]), _rows(qp.B[1:N])]
-        self._hd = [] if qp.const else [_rows(qp.H[1:N]), _rows(qp.D[1:N])]
+        self._ab = [] if qp.A.ndim == 2 else [flat(qp.A[1:N]), flat(qp.B[1:N])]
+        self._hd = [] if qp.const else [flat(qp.H[1:N]), flat(qp.D[1:N])]
         self.iterations = 0
         #: Samples the run's factorisations are counted as, at the first (``Chunked``).
         self._planned = PLANNED_ITERATIONS * N
@@ -265,22 +265,23 @@ class RiccatiIPM:
         if gains is None:
             return None
         w = self.solve(gains, qp.h)
+        Hw = apply("H", w)
         if not mask.any():  # no inequality: that Newton step (Σ = 0) is the optimum
-            rho, costates = self.reduced_gradient(apply("H", w) + qp.h)
-            scale = max(_amax(apply("H", w)), _amax(qp.h))
-            ok = _amax(rho) <= cfg["eps_abs"] + cfg["eps_rel"] * scale
+            rho, costates = self.reduced_gradient(Hw + qp.h)
+            ok = _amax(rho) <= cfg["eps_abs"] + cfg["eps_rel"] * max(_amax(Hw), _amax(qp.h))
             return w, np.zeros_like(qp.d), costates, ok
         # Nocedal & Wright's start (§16.6): slacks shifted positive, unit multipliers,
         # then their affine-scaling step taken whole and its magnitudes floored.
-        s = np.where(mask, qp.d - apply("D", w), 1.0)
+        Dw = apply("D", w)
+        s = np.where(mask, qp.d - Dw, 1.0)
         s = s + max(-1.5 * float(s[mask].min(initial=0.0)), 0.0)
         s = np.where(mask, s + 0.5 * float(s[mask].mean()), 1.0)
         lam = mask * 1.0
         gains = self.factor(np.where(mask, lam / s, 0.0))
         if gains is None:
             return None
-        r_d = apply("H", w) + qp.h + apply("D", lam, transpose=True)
-        r_p = np.where(mask, apply("D", w) + s - qp.d, 0.0)
+        r_d = Hw + qp.h + apply("D", lam, transpose=True)
+        r_p = np.where(mask, Dw + s - qp.d, 0.0)
         _, ds, dl = self._newton(gains, r_d, r_p, s, lam, s * lam)
         s = np.where(mask, np.maximum(np.abs(s + ds), START_FLOOR), 1.0)
         lam = np.where(mask, np.maximum(np.abs(lam + dl), START_FLOOR), 0.0)
@@ -356,11 +357,6 @@ class RiccatiIPM:
             ddl = np.where(qp.mask, -lam * dds / s, 0.0)
             dw, ds, dl = dw + ddw, ds + dds, dl + ddl
         return dw, ds, dl
-
-
-def _rows(M: np.ndarray) -> np.ndarray:
-    """A stack ``(T, r, c)`` as time-major data rows ``(T, r c)``."""
-    return np.ascontiguousarray(M).reshape(M.shape[0], -1)
 
 
 def _amax(a: np.ndarray) -> float:

@@ -29,11 +29,12 @@ so only the input columns matter) and stage ``N`` apart.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["StageQP", "stage_qp"]
+__all__ = ["StageQP", "box_sides", "stage_qp"]
 
 
 @dataclass
@@ -178,7 +179,7 @@ class _Layout:
         const = bool(np.all(A == A[:1]) and np.all(B == B[:1]))
         return cls(stage, pos, is_input, x_index, v_index, n_x, n, m, memory, A, B, const)
 
-    @property
+    @cached_property
     def AB(self) -> np.ndarray:
         """``[A_t B_t]``: ``(n, n + m)`` for a constant model, else ``(N, n, n + m)``."""
         if self.const_ab:
@@ -301,24 +302,28 @@ def _constant(M: np.ndarray) -> bool:
     return bool(np.all(M[2:-1] == M[1]))
 
 
-def _box_rows(lb, ub, size: int) -> list:
-    """``z_i ≤ ub_i`` and ``−z_i ≤ −lb_i`` for the finite bounds, as rows."""
-    rows = []
-    for sign, b in ((1.0, ub), (-1.0, lb)):
-        if b is not None:
-            at = np.flatnonzero(np.isfinite(b))
-            ones = (np.full(at.size, sign), (np.arange(at.size), at))
-            rows.append(sp.coo_matrix(ones, shape=(at.size, size)))
-    return rows
-
-
-def _bounds(h, lb, ub) -> np.ndarray:
-    """The right-hand sides of ``[G; box rows]`` (:func:`_box_rows`)."""
-    parts = [] if h is None else [np.asarray(h, float)]
+def box_sides(lb, ub):
+    """``(sign, indices, bounds)`` of the finite upper, then lower bounds: the box rows
+    ``sign · z_i ≤ sign · b_i`` that follow ``G``'s rows, in this order everywhere."""
     for sign, b in ((1.0, ub), (-1.0, lb)):
         if b is not None:
             b = np.asarray(b, float)
-            parts.append(sign * b[np.isfinite(b)])
+            at = np.flatnonzero(np.isfinite(b))
+            yield sign, at, b[at]
+
+
+def _box_rows(lb, ub, size: int) -> list:
+    """The box rows (:func:`box_sides`) as sparse rows."""
+    return [
+        sp.coo_matrix((np.full(at.size, sign), (np.arange(at.size), at)), shape=(at.size, size))
+        for sign, at, _ in box_sides(lb, ub)
+    ]
+
+
+def _bounds(h, lb, ub) -> np.ndarray:
+    """The right-hand sides of ``[G; box rows]`` (:func:`box_sides`)."""
+    parts = [] if h is None else [np.asarray(h, float)]
+    parts += [sign * b for sign, _, b in box_sides(lb, ub)]
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
