@@ -56,7 +56,7 @@ nb_merge_streams = True
 def _documented(domain, target: str) -> str | None:
     """The documented name ``target`` refers to: itself, its public alias ``ilc_opt.X``,
     the full name of the public ``X`` (``ilc_opt.<module>.X``) or the one ilc_opt object
-    of that name (``ilc_opt.qp.OSQP_DEFAULTS``, re-exported from ``ilc_opt.solvers``)."""
+    of that name (``ilc_opt.qp.solve.OSQP_DEFAULTS``, re-exported from ``ilc_opt.qp.settings``)."""
     name = target.rsplit(".", 1)[-1]
     module = ilc_opt._EXPORTS.get(name)
     for candidate in (target, f"ilc_opt.{name}", module and f"ilc_opt.{module}.{name}"):

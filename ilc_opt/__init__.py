@@ -11,14 +11,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ._version import __version__ as __version__
+from ilc_opt._version import __version__ as __version__
 
 #: Public name -> the module (of this package) that defines it.
 _EXPORTS = {
-    # .constraints
-    "ConstraintSet": "constraints",
-    "SignalConstraint": "signal_constraint",
-    # .errors
+    "ConstraintSet": "constraints.rows",
+    "SignalConstraint": "constraints.signal",
     "ArgumentError": "errors",
     "BoundsError": "errors",
     "CSVFormatError": "errors",
@@ -33,23 +31,16 @@ _EXPORTS = {
     "ParameterError": "errors",
     "SolverError": "errors",
     "StepSizeError": "errors",
-    # .experiment
     "Experiment": "experiment",
-    # .feedback
-    "PID": "feedback",
-    "closed_loop": "feedback",
-    # .guard
-    "DivergenceGuard": "guard",
-    # .history
-    "History": "history",
-    "TrialRecord": "_records",
-    # .interop
-    "ClosedLoopILC": "interop",
-    "closed_loop_ilc": "interop",
-    # .io.csv
+    "PID": "systems.feedback",
+    "closed_loop": "systems.feedback",
+    "DivergenceGuard": "loop.guard",
+    "History": "loop.history",
+    "TrialRecord": "loop.records",
+    "ClosedLoopILC": "plants.interop",
+    "closed_loop_ilc": "plants.interop",
     "read_signals": "io.csv",
     "write_signals": "io.csv",
-    # .laws
     "ButterworthQ": "laws",
     "ConstrainedNormOptimalILC": "laws",
     "CustomCostILC": "laws",
@@ -63,34 +54,27 @@ _EXPORTS = {
     "PTypeILC": "laws",
     "QFiltered": "laws",
     "RelinearizedLaw": "laws",
-    "Bounds": "laws",
+    "Bounds": "constraints.bounds",
     "Law": "laws",
     "LawWrapper": "laws",
     "UpdateLaw": "laws",
     "UpdateResult": "laws",
     "make_law": "laws",
     "model_inverse": "laws",
-    # .lifted
-    "LiftedOperator": "lifted",
-    "from_lifted": "lifted",
-    "lifted_matrix": "lifted",
-    "to_lifted": "lifted",
-    # .linear
-    "LinearModel": "linear",
-    # .model
-    "Model": "model",
-    "Trajectory": "model",
-    # .perturbed
-    "PerturbedPlant": "perturbed",
-    # .prediction
-    "NonlinearPrediction": "prediction",
-    # .plant
-    "LinearPlant": "linear_plant",
-    "Plant": "plant",
-    "SimulatedPlant": "plant",
-    "TrialData": "plant",
-    # .runner
-    "run_trials": "runner",
+    "LiftedOperator": "lifted.operator",
+    "from_lifted": "lifted.operator",
+    "lifted_matrix": "lifted.operator",
+    "to_lifted": "lifted.operator",
+    "LinearModel": "systems.linear",
+    "Model": "systems.model",
+    "Trajectory": "systems.model",
+    "PerturbedPlant": "plants.perturbed",
+    "NonlinearPrediction": "qp.nonlinear_prediction",
+    "LinearPlant": "plants.linear",
+    "Plant": "plants.base",
+    "SimulatedPlant": "plants.base",
+    "TrialData": "plants.base",
+    "run_trials": "loop.runner",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DimensionError, NonFiniteError, ParameterError
+from ilc_opt.errors import DimensionError, NonFiniteError, ParameterError
 
 
 def real_array(value: object, name: str) -> np.ndarray:
@@ -249,3 +249,21 @@ def per_sample_matrices(A: np.ndarray, B: Any, C: Any, D: Any) -> tuple[np.ndarr
     p, m = C.shape[1], B.shape[2]
     D = np.zeros((T, p, m)) if D is None else stack(D, p, m, "D")
     return A, B, C, D
+
+
+def short(value: Any) -> str:
+    """A value for a ``repr``: numbers as they are, arrays by shape (never their entries)."""
+    if isinstance(value, np.ndarray):
+        if value.ndim == 0:
+            return f"{float(value):g}"
+        if value.ndim == 2 and value.shape[0] == value.shape[1] and value.size:
+            c = float(value[0, 0])
+            if np.array_equal(value, c * np.eye(value.shape[0])):
+                return f"{c:g}·I"
+        return f"array{value.shape}"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if callable(value) and hasattr(value, "__qualname__"):
+        return value.__qualname__
+    text = repr(value)
+    return text if len(text) <= 80 else f"{type(value).__name__}(...)"

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .errors import ParameterError
+from ilc_opt.errors import ParameterError
 
 __all__ = ["import_object", "one_line", "search_path"]
 

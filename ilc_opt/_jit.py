@@ -39,7 +39,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .errors import DimensionError
+from ilc_opt.errors import DimensionError
 
 #: Samples per compiled chunk.
 CHUNK = 500

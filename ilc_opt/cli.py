@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
-from .errors import ILCError
+from ilc_opt.errors import ILCError
 
 __all__ = ["Command", "add_quiet", "deprecated", "main", "say"]
 
@@ -142,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="ilc-opt", description="Optimisation-centric iterative learning control."
     )
-    from ._version import __version__
+    from ilc_opt._version import __version__
 
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -164,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ilc-opt {name}: interrupted (Ctrl-C){state}", file=sys.stderr)
         return 130
     except (ILCError, OSError) as exc:
-        from ._imports import one_line
+        from ilc_opt._imports import one_line
 
         print(f"ilc-opt {name}: error: {one_line(exc, 2000)}", file=sys.stderr)
         return 2

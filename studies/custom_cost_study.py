@@ -24,7 +24,7 @@ import numpy as np
 
 from ilc_opt import History, make_law, run_trials
 from ilc_opt.cli import Command
-from ilc_opt.plotting import pyplot, save_figure
+from ilc_opt.loop.plots import pyplot, save_figure
 
 from .hummingbird_setup import PaperSetup, bench
 from .report import roughness, write_results

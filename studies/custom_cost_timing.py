@@ -6,7 +6,7 @@ outputs; :mod:`ilc_opt.studies.hummingbird_setup`) and times, in the same
 run and on the same random ``(u_k, e_k)``:
 
 - :class:`~ilc_opt.CustomCostILC` with ``cost(ctx) = q ‖e_next‖² + r ‖Δu‖²``
-  (no inequality: its KKT system, factorised once, ``ilc_opt.laws._kkt``);
+  (no inequality: its KKT system, factorised once, ``ilc_opt.laws.custom._kkt``);
 - :class:`~ilc_opt.ConstrainedNormOptimalILC` ``(model, q, r)`` without
   constraints: the built-in law that solves the same sparse QP with the same
   backend (PIQP);

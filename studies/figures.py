@@ -2,7 +2,7 @@
 convergence with the PID line (Fig. 8), inputs and rotor speeds against their
 limits, and the figures of ``relinearize`` and ``robustness``.
 
-Every figure draws a law in its one style (:func:`ilc_opt.plotting.law_style`:
+Every figure draws a law in its one style (:func:`ilc_opt.loop.plots.law_style`:
 one colour, marker and label per law), labels every axis with its unit, puts
 its legend beside the axes, and draws open markers so that curves that
 coincide both show.
@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ilc_opt.loop.plots import law_style, line_keywords, outside_legend, pyplot, save_figure
 from ilc_opt.models.hummingbird import HummingbirdParams
-from ilc_opt.plotting import law_style, line_keywords, outside_legend, pyplot, save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from .hummingbird_setup import StudyResult

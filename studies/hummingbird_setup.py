@@ -69,7 +69,6 @@ from ilc_opt import (
     model_inverse,
     run_trials,
 )
-from ilc_opt.feedback import PID
 from ilc_opt.laws import LAWS
 from ilc_opt.models.hummingbird import (
     HummingbirdParams,
@@ -78,6 +77,7 @@ from ilc_opt.models.hummingbird import (
     rotor_smoothness,
     rotor_speed_limits,
 )
+from ilc_opt.systems.feedback import PID
 
 
 @dataclass(frozen=True)

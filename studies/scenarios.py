@@ -39,7 +39,7 @@ documented sizes (:class:`Perturbations`):
 
 The disturbances enter as constant states of the augmented model (``ḋ = 0``,
 body torque ``τ + d``, :func:`~ilc_opt.models.hummingbird.attitude_model`)
-whose initial value the plant wrapper (:class:`~ilc_opt.perturbed.PerturbedPlant`)
+whose initial value the plant wrapper (:class:`~ilc_opt.plants.perturbed.PerturbedPlant`)
 sets per trial, so a trial-varying draw needs no recompilation.
 """
 
@@ -146,7 +146,7 @@ def build_scenario(
     Returns
     -------
     Plant
-        A :class:`~ilc_opt.SimulatedPlant` or :class:`~ilc_opt.perturbed.PerturbedPlant`.
+        A :class:`~ilc_opt.SimulatedPlant` or :class:`~ilc_opt.plants.perturbed.PerturbedPlant`.
 
     Raises
     ------

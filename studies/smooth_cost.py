@@ -18,7 +18,7 @@ write the cost ourselves::
   change in time of the whole feedforward torque (not of the update).
 
 In code this is a few lines of CasADi, handed to
-:class:`~ilc_opt.laws.custom_cost.CustomCostILC` (see :func:`smooth_cost`)::
+:class:`~ilc_opt.laws.custom.law.CustomCostILC` (see :func:`smooth_cost`)::
 
     def cost(e, u, u_prev):
         tracking = sum(w[c] * ca.sumsqr(e[c, :]) for c in range(3))
@@ -76,7 +76,7 @@ def smooth_cost(weights: SmoothWeights) -> Callable[[ca.MX, ca.MX, ca.MX], ca.MX
     Returns
     -------
     callable
-        ``cost(e, u, u_prev)`` for :class:`~ilc_opt.laws.custom_cost.CustomCostILC`.
+        ``cost(e, u, u_prev)`` for :class:`~ilc_opt.laws.custom.law.CustomCostILC`.
     """
     w = [float(c) for c in weights.channels]
     rho, gamma = float(weights.rho), float(weights.gamma)

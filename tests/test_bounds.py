@@ -9,7 +9,7 @@ import pytest
 from conftest import random_stable_model
 
 import ilc_opt as io
-from ilc_opt.laws.bounds import gather_bounds
+from ilc_opt.constraints.bounds import gather_bounds
 
 N = 30
 MODEL = random_stable_model(np.random.default_rng(5), n=3, m=2, p=2)

@@ -16,7 +16,7 @@ import scipy.optimize
 
 import ilc_opt as io
 from ilc_opt import DimensionError, LinearPlant, ModelError, lifted_matrix, run_trials
-from ilc_opt.laws.custom_cost import CustomCostILC
+from ilc_opt.laws.custom.law import CustomCostILC
 from ilc_opt.models import double_mass_servo as servo
 
 N = 24

@@ -20,7 +20,7 @@ from ilc_opt import (
     lifted_matrix,
     run_trials,
 )
-from ilc_opt.laws.custom_cost import CustomCostILC
+from ilc_opt.laws.custom.law import CustomCostILC
 from ilc_opt.laws.norm_optimal import NormOptimalILC
 
 N = 30

@@ -2,7 +2,7 @@
 
 With fixed QP matrices the problem of one trial length is built once and every
 trial only evaluates its vectors (linear term, constraint values and bounds at
-``z = 0``) through :class:`~ilc_opt.laws._casadi.Evaluator`. These tests check
+``z = 0``) through :class:`~ilc_opt.laws.custom._casadi.Evaluator`. These tests check
 the kept parts against independent computations: each trial's update against
 a dense equality-constrained least-squares solve by NumPy, with data that
 changes every trial, and the evaluator against a plain CasADi call.
@@ -16,8 +16,8 @@ import casadi as ca
 import numpy as np
 
 from ilc_opt import lifted_matrix
-from ilc_opt.laws._casadi import Evaluator, at_zero_of
-from ilc_opt.laws.custom_cost import CustomCostILC
+from ilc_opt.laws.custom._casadi import Evaluator, at_zero_of
+from ilc_opt.laws.custom.law import CustomCostILC
 
 
 def vec(signal: np.ndarray) -> np.ndarray:

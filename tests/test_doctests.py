@@ -44,6 +44,6 @@ def test_docstring_examples_pass(name):
 
 
 def test_doctests_are_collected():
-    assert "ilc_opt.linear" in MODULES and "ilc_opt.models.hummingbird" in MODULES
+    assert "ilc_opt.systems.linear" in MODULES and "ilc_opt.models.hummingbird" in MODULES
     assert "ilc_opt.laws.gradient" in MODULES
-    assert _run("ilc_opt.linear").attempted > 0
+    assert _run("ilc_opt.systems.linear").attempted > 0

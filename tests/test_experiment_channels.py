@@ -14,11 +14,11 @@ import numpy as np
 
 from ilc_opt import LinearModel, LinearPlant, run_trials
 from ilc_opt._imports import import_object
-from ilc_opt._ltv import clock_response
 from ilc_opt.cli import main
 from ilc_opt.experiment import Experiment
 from ilc_opt.io.csv import read_signals, write_signals
 from ilc_opt.laws import make_law
+from ilc_opt.lifted.ltv import clock_response
 
 N, DT = 30, 0.1
 RIG = """

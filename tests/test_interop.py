@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ilc_opt import GradientILC, LinearModel, LinearPlant, ModelError, run_trials
-from ilc_opt.interop import closed_loop_ilc
+from ilc_opt.plants.interop import closed_loop_ilc
 
 control = pytest.importorskip("control")
 

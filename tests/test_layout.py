@@ -106,7 +106,9 @@ def test_import_has_no_heavy_or_upward_imports():
     assert "ilc_opt" in loaded
     assert not [m for m in loaded if m.startswith("matplotlib")], loaded
     assert not [
-        m for m in loaded if m.startswith(("ilc_opt.models", "ilc_opt.studies", "ilc_opt.plotting"))
+        m
+        for m in loaded
+        if m.startswith(("ilc_opt.models", "ilc_opt.studies", "ilc_opt.loop.plots"))
     ], loaded
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt.lifted
+import ilc_opt.lifted.operator
 from ilc_opt import (
     DimensionError,
     LiftedOperator,
@@ -120,10 +120,10 @@ def test_norm_dense_path(system):
 def test_norm_matrix_free_path(system, monkeypatch):
     model, _ = system
     exact = np.linalg.norm(lifted_matrix(model, N), 2)
-    monkeypatch.setattr(ilc_opt._norm, "DENSE_NORM_MAX", 10)
+    monkeypatch.setattr(ilc_opt.lifted._norm, "DENSE_NORM_MAX", 10)
     # Forming the dense matrix on this path would defeat its purpose.
     monkeypatch.setattr(
-        ilc_opt.lifted, "lifted_matrix", lambda *a: pytest.fail("dense G was formed")
+        ilc_opt.lifted.operator, "lifted_matrix", lambda *a: pytest.fail("dense G was formed")
     )
     bound = LiftedOperator(model, N).norm_bound()
     assert bound.lower <= exact * (1 + 1e-12) and exact <= bound.value <= 1.1 * exact
@@ -189,7 +189,7 @@ def test_norm_at_bench_size_uses_the_matrix_free_path(hb_model, hb_pid):
     plant = SimulatedPlant(hb_model, hb_pid, np.zeros((3, bench_N)))
     model = plant.linear_model()
     op = LiftedOperator(model, bench_N)
-    assert max(op.shape) > ilc_opt._norm.DENSE_NORM_MAX
+    assert max(op.shape) > ilc_opt.lifted._norm.DENSE_NORM_MAX
     G = lifted_matrix(model, bench_N)
     axes = [G[i::3, i::3] for i in range(3)]
     off = G.copy()

@@ -16,7 +16,7 @@ import qpsolvers
 import scipy.sparse as sp
 
 import ilc_opt as io
-from ilc_opt.qp import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
+from ilc_opt.qp.solve import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
 from ilc_opt.studies.benchmark.qp_battery import (
     cost,
     dense_reference,
@@ -135,7 +135,7 @@ def _random_qp(seed: int, n: int = 30):
 
 def test_paired_rows_describe_the_same_set():
     """Pairs merged (each band once), nothing dropped: the same points satisfy both forms."""
-    from ilc_opt.qp import paired_rows
+    from ilc_opt.qp.solve import paired_rows
 
     _, _, G, h, *_ = _random_qp(0)
     G2, h_l, h_u, upper, lower = paired_rows(G, h)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import ilc_opt as io
-import ilc_opt.lifted
+import ilc_opt.lifted.operator
 
 
 @pytest.fixture
@@ -114,8 +114,8 @@ def test_lifted_matrix_refuses_what_cannot_fit_in_memory(model, monkeypatch):
     """Regression: a 298 GiB MemoryError. Now a ParameterError before any allocation."""
     with pytest.raises(io.ParameterError, match=r"GiB.*LiftedOperator"):
         io.lifted_matrix(model, 2_000_000)
-    monkeypatch.setattr(ilc_opt.lifted, "_available_memory", lambda: 1000)
+    monkeypatch.setattr(ilc_opt.lifted.operator, "_available_memory", lambda: 1000)
     with pytest.raises(io.ParameterError, match="needs"):
         io.lifted_matrix(model, 10)  # 3.2 kB > 1 kB available
-    monkeypatch.setattr(ilc_opt.lifted, "_available_memory", lambda: None)
+    monkeypatch.setattr(ilc_opt.lifted.operator, "_available_memory", lambda: None)
     assert io.lifted_matrix(model, 10).shape == (20, 20)

@@ -13,11 +13,11 @@ import pytest
 import scipy.sparse as sp
 
 import ilc_opt as io
-from ilc_opt._qpdata import _precondition
-from ilc_opt._riccati_qp import RiccatiWorkspace
-from ilc_opt._stage_ipm import RiccatiIPM, _Steps
-from ilc_opt._stage_qp import stage_qp
-from ilc_opt.qp import solve_qp, solver_settings
+from ilc_opt.qp.backends._stage_ipm import RiccatiIPM, _Steps
+from ilc_opt.qp.backends.stagewise import RiccatiWorkspace
+from ilc_opt.qp.result import _precondition
+from ilc_opt.qp.solve import solve_qp, solver_settings
+from ilc_opt.qp.stages import stage_qp
 from ilc_opt.studies.benchmark.qp_battery import cost, dense_reference, random_case, violation
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from ilc_opt import DivergenceGuard, History
+from ilc_opt.loop.plots import LAW_STYLES, law_style
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speeds
-from ilc_opt.plotting import LAW_STYLES, law_style
 from ilc_opt.studies.report import CONSTRAINTS_TUTORIAL, diverged_at, law_notes
 
 N = 10

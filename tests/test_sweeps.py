@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from ilc_opt import LiftedOperator, LinearModel, NormOptimalILC, _jit
-from ilc_opt._riccati import RiccatiCore
+from ilc_opt.lifted.riccati import RiccatiCore
 
 RTOL = 1e-10
 

@@ -35,11 +35,11 @@ import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..cli import Command, say
-from ..errors import ExperimentError
-from ..io.atomic import check_regular
-from .lock import exclusive
-from .store import STATE, input_file, reading_log
+from ilc_opt.cli import Command, say
+from ilc_opt.errors import ExperimentError
+from ilc_opt.experiment.lock import exclusive
+from ilc_opt.experiment.store import STATE, input_file, reading_log
+from ilc_opt.io.atomic import check_regular
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 
@@ -53,7 +53,7 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
-        from .._imports import one_line
+        from ilc_opt._imports import one_line
 
         raise ExperimentError(f"{path}: cannot write it ({one_line(exc)})") from exc
 
@@ -109,7 +109,7 @@ def _init(args: argparse.Namespace) -> int:
     try:
         with contextlib.suppress(OSError):  # a FIFO, /dev/zero: at once (the rest: read_config)
             check_regular(args.config, "a TOML configuration")
-        from .experiment import Experiment
+        from ilc_opt.experiment.experiment import Experiment
 
         exp = Experiment.create(args.experiment, args.config)
     except KeyboardInterrupt:
@@ -188,7 +188,7 @@ def _step(args: argparse.Namespace) -> int:
             before = _committed(args.experiment)
             with reading_log(args.measured):  # a FIFO, /dev/zero: at once, before the imports
                 check_regular(args.measured, "the log")  # (its size: checked by the step)
-            from .experiment import Experiment
+            from ilc_opt.experiment.experiment import Experiment
 
             exp = Experiment(args.experiment)
             result = exp.step(
@@ -350,13 +350,13 @@ def _reading(run):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from .experiment import Experiment
+    from ilc_opt.experiment.experiment import Experiment
 
     exp = Experiment(args.experiment)
     say(status_table(exp))
     if exp.trials == 0:
         return 0
-    from ..plotting import save_figure
+    from ilc_opt.loop.plots import save_figure
 
     ax = exp.history().plot_convergence(channels=len(exp.output_names) > 1)
     ax.set_title(f"{exp.path.name}: {exp.law}")
@@ -377,7 +377,7 @@ def _export_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from .experiment import Experiment
+    from ilc_opt.experiment.experiment import Experiment
 
     exp = Experiment(args.experiment)
     out = args.out or exp.path / "history.npz"

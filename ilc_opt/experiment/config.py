@@ -48,15 +48,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .._imports import import_object, one_line, search_path
-from ..errors import FileFormatError, ILCError, ModelError, ParameterError
-from ..guard import DivergenceGuard
-from ..io.atomic import read_bounded
-from ..laws.base import constructor_parameters
-from ..laws.bounds import BOUND_KEYS
-from ..laws.registry import LAWS, law_class, make_law
-from ..linear import LinearModel
-from .toml_values import is_number, is_numeric, plain, positive, unknown, wrong_type
+from ilc_opt._imports import import_object, one_line, search_path
+from ilc_opt.constraints.bounds import BOUND_KEYS
+from ilc_opt.errors import FileFormatError, ILCError, ModelError, ParameterError
+from ilc_opt.experiment.toml_values import (
+    is_number,
+    is_numeric,
+    plain,
+    positive,
+    unknown,
+    wrong_type,
+)
+from ilc_opt.io.atomic import read_bounded
+from ilc_opt.laws.base import constructor_parameters
+from ilc_opt.laws.registry import LAWS, law_class, make_law
+from ilc_opt.loop.guard import DivergenceGuard
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["ExperimentConfig", "read_config"]
 

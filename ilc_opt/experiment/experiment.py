@@ -8,17 +8,17 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import compact_degrees, relative_degrees
-from .._imports import one_line
-from .._ltv import channel_windows, output_clock
-from ..errors import ExperimentError, FileFormatError
-from ..history import History
-from ..io.csv import parse_signals
-from .config import ExperimentConfig, read_config
-from .schema import CONFIG_SCHEMA, check
-from .setup import CONFIG, CONFIG_FORMAT, initial_files
-from .step import StepResult, record_step
-from .store import Store, input_file, log_file, probe_input_file, probe_log_file
+from ilc_opt._checks import compact_degrees, relative_degrees
+from ilc_opt._imports import one_line
+from ilc_opt.errors import ExperimentError, FileFormatError
+from ilc_opt.experiment.config import ExperimentConfig, read_config
+from ilc_opt.experiment.schema import CONFIG_SCHEMA, check
+from ilc_opt.experiment.setup import CONFIG, CONFIG_FORMAT, initial_files
+from ilc_opt.experiment.step import StepResult, record_step
+from ilc_opt.experiment.store import Store, input_file, log_file, probe_input_file, probe_log_file
+from ilc_opt.io.csv import parse_signals
+from ilc_opt.lifted.ltv import channel_windows, output_clock
+from ilc_opt.loop.history import History
 
 __all__ = ["Experiment", "StepResult"]
 

@@ -15,8 +15,8 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
-from .._imports import one_line
-from ..errors import ExperimentError
+from ilc_opt._imports import one_line
+from ilc_opt.errors import ExperimentError
 
 __all__ = ["exclusive", "flock", "holds_lock", "open_folder", "remove_stale_staging"]
 

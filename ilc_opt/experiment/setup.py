@@ -25,7 +25,7 @@ largest magnitude (that factor alone for a zero reference).
 Output files (the reference, the logs, ``model_check.csv``) hold every output
 on one clock, ``y(min r_i) ... y(N-1+max r_i)``: ``N`` rows when the outputs
 share their relative degree, a few more when they do not; each output is
-tracked on its own window of them (:func:`~ilc_opt._ltv.output_clock`).
+tracked on its own window of them (:func:`~ilc_opt.lifted.ltv.output_clock`).
 """
 
 from __future__ import annotations
@@ -37,16 +37,16 @@ from typing import Any
 
 import numpy as np
 
-from .._imports import one_line
-from .._ltv import channel_windows, clock_response
-from .._version import __version__
-from ..errors import ILCError, ModelError, ParameterError
-from ..io.atomic import read_bounded
-from ..io.csv import format_signals, max_csv_bytes, read_signals
-from ..laws.wrapper import as_law
-from ..linear import LinearModel
-from .config import MAX_CONFIG_BYTES, ExperimentConfig
-from .store import dump_json, input_file, now, sha256
+from ilc_opt._imports import one_line
+from ilc_opt._version import __version__
+from ilc_opt.errors import ILCError, ModelError, ParameterError
+from ilc_opt.experiment.config import MAX_CONFIG_BYTES, ExperimentConfig
+from ilc_opt.experiment.store import dump_json, input_file, now, sha256
+from ilc_opt.io.atomic import read_bounded
+from ilc_opt.io.csv import format_signals, max_csv_bytes, read_signals
+from ilc_opt.laws.wrapper import as_law
+from ilc_opt.lifted.ltv import channel_windows, clock_response
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = [
     "CONFIG",

@@ -13,17 +13,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._checks import check_finite, safe_norm
-from .._imports import one_line
-from .._ltv import output_clock
-from ..errors import DimensionError, ExperimentError, ILCError, NonFiniteError
-from ..guard import scaled_step
-from ..io.atomic import read_bounded
-from ..io.csv import format_signals, max_csv_bytes
-from ..laws.registry import law_class
-from ..linear import LinearModel
-from .setup import changed_modules, check_model
-from .store import (
+from ilc_opt._checks import check_finite, safe_norm
+from ilc_opt._imports import one_line
+from ilc_opt.errors import DimensionError, ExperimentError, ILCError, NonFiniteError
+from ilc_opt.experiment.setup import changed_modules, check_model
+from ilc_opt.experiment.store import (
     STATE,
     input_file,
     log_file,
@@ -33,9 +27,15 @@ from .store import (
     reading_log,
     sha256,
 )
+from ilc_opt.io.atomic import read_bounded
+from ilc_opt.io.csv import format_signals, max_csv_bytes
+from ilc_opt.laws.registry import law_class
+from ilc_opt.lifted.ltv import output_clock
+from ilc_opt.loop.guard import scaled_step
+from ilc_opt.systems.linear import LinearModel
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .experiment import Experiment
+    from ilc_opt.experiment.experiment import Experiment
 
 __all__ = ["StepResult", "record_step"]
 

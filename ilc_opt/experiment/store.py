@@ -54,11 +54,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from .._imports import one_line
-from ..errors import ExperimentError, FileFormatError
-from ..io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
-from .lock import exclusive, flock, holds_lock, open_folder, remove_stale_staging
-from .schema import STATE_SCHEMA, check
+from ilc_opt._imports import one_line
+from ilc_opt.errors import ExperimentError, FileFormatError
+from ilc_opt.experiment.lock import exclusive, flock, holds_lock, open_folder, remove_stale_staging
+from ilc_opt.experiment.schema import STATE_SCHEMA, check
+from ilc_opt.io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
 
 __all__ = [
     "Store",

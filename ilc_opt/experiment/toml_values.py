@@ -7,8 +7,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..errors import ParameterError
-from .schema import json_kind
+from ilc_opt.errors import ParameterError
+from ilc_opt.experiment.schema import json_kind
 
 __all__ = ["is_numeric", "plain", "positive", "unknown", "wrong_type"]
 

@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import BinaryIO
 
-from ..errors import FileFormatError
+from ilc_opt.errors import FileFormatError
 
 __all__ = [
     "TEMP_SUFFIX",

@@ -62,9 +62,9 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_signal, positive_float
-from ..errors import CSVFormatError, FileFormatError, ParameterError
-from .atomic import read_bounded, write_atomic
+from ilc_opt._checks import as_signal, positive_float
+from ilc_opt.errors import CSVFormatError, FileFormatError, ParameterError
+from ilc_opt.io.atomic import read_bounded, write_atomic
 
 __all__ = [
     "CELL_BYTES",

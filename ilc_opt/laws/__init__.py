@@ -1,21 +1,21 @@
 """Update laws, one file each, on the :class:`Law` base (any :class:`UpdateLaw` works too)."""
 
-from .base import Law, UpdateLaw, UpdateResult
-from .bounds import Bounds
-from .constrained import ConstrainedNormOptimalILC
-from .custom_cost import CustomCostILC
-from .filter import FilterILC, PDTypeILC, model_inverse
-from .gradient import GradientILC
-from .lifted_law import LiftedLaw
-from .model_free import ModelFreeGradientILC
-from .norm_optimal import NormOptimalILC
-from .optimal_gain import OptimalGainGradientILC
-from .projected_gradient import ProjectedGradientILC
-from .ptype import PTypeILC
-from .qfilter import ButterworthQ, QFiltered
-from .registry import LAWS, make_law
-from .relinearized import RelinearizedLaw
-from .wrapper import LawWrapper, as_law
+from ilc_opt.constraints.bounds import Bounds
+from ilc_opt.laws.base import Law, UpdateLaw, UpdateResult
+from ilc_opt.laws.constrained.norm_optimal import ConstrainedNormOptimalILC
+from ilc_opt.laws.constrained.projected_gradient import ProjectedGradientILC
+from ilc_opt.laws.custom.law import CustomCostILC
+from ilc_opt.laws.filter import FilterILC, PDTypeILC, model_inverse
+from ilc_opt.laws.gradient import GradientILC
+from ilc_opt.laws.lifted_law import LiftedLaw
+from ilc_opt.laws.model_free import ModelFreeGradientILC
+from ilc_opt.laws.norm_optimal import NormOptimalILC
+from ilc_opt.laws.optimal_gain import OptimalGainGradientILC
+from ilc_opt.laws.ptype import PTypeILC
+from ilc_opt.laws.qfilter import ButterworthQ, QFiltered
+from ilc_opt.laws.registry import LAWS, make_law
+from ilc_opt.laws.relinearized import RelinearizedLaw
+from ilc_opt.laws.wrapper import LawWrapper, as_law
 
 __all__ = [
     "LAWS",

@@ -18,9 +18,9 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from .._checks import as_signal, real_array
-from ..errors import ArgumentError, DimensionError, NonFiniteError
-from ..linear import LinearModel
+from ilc_opt._checks import as_signal, real_array, short
+from ilc_opt.errors import ArgumentError, DimensionError, NonFiniteError
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = [
     "Law",
@@ -28,7 +28,6 @@ __all__ = [
     "UpdateResult",
     "constructor_parameters",
     "finite_result",
-    "short",
 ]
 
 
@@ -356,24 +355,6 @@ def _same(value: Any, default: Any) -> bool:
         return bool(value == default)
     except Exception:  # an object whose == is not a truth value
         return False
-
-
-def short(value: Any) -> str:
-    """A value for a ``repr``: numbers as they are, arrays by shape (never their entries)."""
-    if isinstance(value, np.ndarray):
-        if value.ndim == 0:
-            return f"{float(value):g}"
-        if value.ndim == 2 and value.shape[0] == value.shape[1] and value.size:
-            c = float(value[0, 0])
-            if np.array_equal(value, c * np.eye(value.shape[0])):
-                return f"{c:g}·I"
-        return f"array{value.shape}"
-    if isinstance(value, float):
-        return f"{value:g}"
-    if callable(value) and hasattr(value, "__qualname__"):
-        return value.__qualname__
-    text = repr(value)
-    return text if len(text) <= 80 else f"{type(value).__name__}(...)"
 
 
 def timed(start: float) -> float:

@@ -14,11 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_signal, check_finite, positive_float, positive_int, real_array
-from ..errors import DimensionError, ModelError, ParameterError
-from ..linear import LinearModel, require_model
-from .base import Law, UpdateResult
-from .lti import (
+from ilc_opt._checks import as_signal, check_finite, positive_float, positive_int, real_array
+from ilc_opt.errors import DimensionError, ModelError, ParameterError
+from ilc_opt.laws.base import Law, UpdateResult
+from ilc_opt.laws.lti import (
     FrequencyCheck,
     as_filter,
     filter_response,
@@ -27,7 +26,8 @@ from .lti import (
     transposed,
     unit_circle_poles,
 )
-from .qfilter import ButterworthQ
+from ilc_opt.laws.qfilter import ButterworthQ
+from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["FilterILC", "PDTypeILC", "model_inverse"]
 

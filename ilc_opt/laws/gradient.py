@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import safe_norm
-from ..errors import ParameterError, StepSizeError
-from ..lifted import LiftedOperator
-from ..linear import LinearModel
-from .base import UpdateResult
-from .lifted_law import LiftedLaw
+from ilc_opt._checks import safe_norm
+from ilc_opt.errors import ParameterError, StepSizeError
+from ilc_opt.laws.base import UpdateResult
+from ilc_opt.laws.lifted_law import LiftedLaw
+from ilc_opt.lifted.operator import LiftedOperator
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["GradientILC", "checked_gain", "describe_bounds", "parse_beta"]
 

@@ -6,11 +6,11 @@ import warnings
 
 import numpy as np
 
-from .._ltv import shifted_output
-from ..errors import ILCWarning, ModelError
-from ..lifted import LiftedOperator
-from ..linear import RELATIVE_DEGREE_TOL, LinearModel, require_model
-from .base import Law
+from ilc_opt.errors import ILCWarning, ModelError
+from ilc_opt.laws.base import Law
+from ilc_opt.lifted.ltv import shifted_output
+from ilc_opt.lifted.operator import LiftedOperator
+from ilc_opt.systems.linear import RELATIVE_DEGREE_TOL, LinearModel, require_model
 
 __all__ = ["LiftedLaw", "check_decoupling"]
 

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ModelError
-from ..linear import LinearModel
+from ilc_opt.errors import ModelError
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = [
     "FrequencyCheck",

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import as_signal, check_finite, positive_float, positive_int, safe_norm
-from ..errors import DimensionError, ParameterError
-from .base import Law, UpdateResult
-from .gradient import parse_beta
+from ilc_opt._checks import as_signal, check_finite, positive_float, positive_int, safe_norm
+from ilc_opt.errors import DimensionError, ParameterError
+from ilc_opt.laws.base import Law, UpdateResult
+from ilc_opt.laws.gradient import parse_beta
 
 __all__ = ["ModelFreeGradientILC"]
 

@@ -8,14 +8,14 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from .._checks import positive_int, safe_norm, weight_matrix
-from .._ltv import shifted_output
-from .._riccati import RiccatiCore
-from ..errors import ParameterError, SolverError
-from ..lifted import LiftedOperator, from_lifted, lifted_matrix, to_lifted
-from ..linear import LinearModel
-from .base import UpdateResult
-from .lifted_law import LiftedLaw
+from ilc_opt._checks import positive_int, safe_norm, weight_matrix
+from ilc_opt.errors import ParameterError, SolverError
+from ilc_opt.laws.base import UpdateResult
+from ilc_opt.laws.lifted_law import LiftedLaw
+from ilc_opt.lifted.ltv import shifted_output
+from ilc_opt.lifted.operator import LiftedOperator, from_lifted, lifted_matrix, to_lifted
+from ilc_opt.lifted.riccati import RiccatiCore
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["NormOptimalILC", "relaxation"]
 
@@ -296,7 +296,7 @@ class NormOptimalILC(LiftedLaw):
     def _shifted_output(self, N: int) -> tuple[np.ndarray, ...]:
         """Per-sample ``(A, B, C̃, D̃)`` with ``y_c(r_c+i) = C̃_i[c] x(i) + D̃_i[c] Δu(i)``.
 
-        Each output ``c`` on its own samples (:func:`~ilc_opt._ltv.shifted_output`),
+        Each output ``c`` on its own samples (:func:`~ilc_opt.lifted.ltv.shifted_output`),
         stacked ``(N, rows, cols)`` (broadcast views for a constant model).
         """
         return (*self.model.matrices(N)[:2], *shifted_output(self.model, N))

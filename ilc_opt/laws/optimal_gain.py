@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import positive_float, safe_norm
-from ..linear import LinearModel
-from .base import UpdateResult
-from .lifted_law import LiftedLaw
+from ilc_opt._checks import positive_float, safe_norm
+from ilc_opt.laws.base import UpdateResult
+from ilc_opt.laws.lifted_law import LiftedLaw
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["OptimalGainGradientILC"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .filter import FilterILC
+from ilc_opt.laws.filter import FilterILC
 
 __all__ = ["PTypeILC"]
 

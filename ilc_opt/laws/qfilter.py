@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._checks import positive_float, positive_int
-from ..errors import ParameterError
-from .base import UpdateLaw, UpdateResult
-from .wrapper import LawWrapper
+from ilc_opt._checks import positive_float, positive_int
+from ilc_opt.errors import ParameterError
+from ilc_opt.laws.base import UpdateLaw, UpdateResult
+from ilc_opt.laws.wrapper import LawWrapper
 
 __all__ = ["ButterworthQ", "QFiltered"]
 

@@ -11,20 +11,20 @@ import inspect
 from types import MappingProxyType
 from typing import Any
 
-from .._imports import import_object
-from ..errors import ParameterError
-from ..linear import LinearModel
-from .base import Law, UpdateLaw, constructor_parameters
-from .bounds import gather_bounds
-from .constrained import ConstrainedNormOptimalILC
-from .custom_cost import CustomCostILC
-from .filter import FilterILC, PDTypeILC
-from .gradient import GradientILC
-from .model_free import ModelFreeGradientILC
-from .norm_optimal import NormOptimalILC
-from .optimal_gain import OptimalGainGradientILC
-from .projected_gradient import ProjectedGradientILC
-from .ptype import PTypeILC
+from ilc_opt._imports import import_object
+from ilc_opt.constraints.bounds import gather_bounds
+from ilc_opt.errors import ParameterError
+from ilc_opt.laws.base import Law, UpdateLaw, constructor_parameters
+from ilc_opt.laws.constrained.norm_optimal import ConstrainedNormOptimalILC
+from ilc_opt.laws.constrained.projected_gradient import ProjectedGradientILC
+from ilc_opt.laws.custom.law import CustomCostILC
+from ilc_opt.laws.filter import FilterILC, PDTypeILC
+from ilc_opt.laws.gradient import GradientILC
+from ilc_opt.laws.model_free import ModelFreeGradientILC
+from ilc_opt.laws.norm_optimal import NormOptimalILC
+from ilc_opt.laws.optimal_gain import OptimalGainGradientILC
+from ilc_opt.laws.ptype import PTypeILC
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["LAWS", "law_class", "law_parameters", "make_law"]
 
@@ -97,7 +97,7 @@ def make_law(name: str, model: LinearModel | None, **hyper: Any) -> UpdateLaw:
         ``Q=100.0, R=1e-4`` for ``"norm_optimal"``, or
         ``bounds=Bounds(u_max=0.8)`` for a constrained law (which also
         takes ``bounds`` as a dict, and ``u_min`` ... ``y_max`` as keywords
-        of their own: :func:`~ilc_opt.laws.bounds.gather_bounds`). The
+        of their own: :func:`~ilc_opt.constraints.bounds.gather_bounds`). The
         hyper-parameters of the law's ``callable_keys`` (``cost`` and
         ``constraints`` for ``"custom"``) may be references
         ``"module:function"``, imported here.

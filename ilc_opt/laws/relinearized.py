@@ -7,12 +7,13 @@ from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
-from ..errors import ArgumentError, DimensionError, ModelError
-from ..linear import LinearModel
-from .base import UpdateLaw, UpdateResult, short, timed
-from .bounds import Bounds
-from .registry import law_class, make_law
-from .wrapper import LawWrapper
+from ilc_opt._checks import short
+from ilc_opt.constraints.bounds import Bounds
+from ilc_opt.errors import ArgumentError, DimensionError, ModelError
+from ilc_opt.laws.base import UpdateLaw, UpdateResult, timed
+from ilc_opt.laws.registry import law_class, make_law
+from ilc_opt.laws.wrapper import LawWrapper
+from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["RelinearizedLaw"]
 

@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ArgumentError
-from .base import Law, UpdateResult, short
+from ilc_opt._checks import short
+from ilc_opt.errors import ArgumentError
+from ilc_opt.laws.base import Law, UpdateResult
 
 __all__ = ["LawWrapper", "as_law"]
 

@@ -84,7 +84,7 @@ def _ours(law: str, model, rotors, settings=None):
 
 
 def _dense(law: str, impl: str, model, mu, rotors):
-    from ilc_opt.qp import solver_settings
+    from ilc_opt.qp.solve import solver_settings
 
     from . import dense as bl
 

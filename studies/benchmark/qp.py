@@ -1,10 +1,10 @@
 """``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
 Three measurements, each for the laws' default ``"riccati"`` (ilc-opt's
-Riccati interior point, PIQP behind it, :mod:`ilc_opt._riccati_qp`) and every
+Riccati interior point, PIQP behind it, :mod:`ilc_opt.qp.backends.stagewise`) and every
 installed backend among PIQP, Clarabel and OSQP, at the settings the laws use
 by default
-(:func:`ilc_opt.qp.solver_settings`):
+(:func:`ilc_opt.qp.solve.solver_settings`):
 
 1. **Does it solve?** The two cases where OSQP once stopped without a
    solution (:func:`~ilc_opt.studies.benchmark.qp_battery.tiny_siso`,

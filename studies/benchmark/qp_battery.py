@@ -333,7 +333,7 @@ def sparse_reference(case: Case) -> tuple[float, np.ndarray]:
     ``y(t+1) = C x(t+1)`` (every model of :func:`random_case` has ``CB ≠ 0``,
     relative degree 1) and the signal ``s(t) = C_s x(t) + D_s Δu(t)``
     (relative degree 0). Written here from ``A, B, C, D`` with scipy.sparse,
-    not with ilc-opt's :class:`~ilc_opt.qp.SparsePrediction`.
+    not with ilc-opt's :class:`~ilc_opt.qp.solve.SparsePrediction`.
     """
     import scipy.sparse as sp
 

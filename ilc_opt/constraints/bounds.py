@@ -1,0 +1,269 @@
+"""The bounds of a constrained law, one value object validated once.
+
+:class:`Bounds` gathers what the constrained laws
+(:class:`~ilc_opt.ConstrainedNormOptimalILC`, :class:`~ilc_opt.ProjectedGradientILC`)
+keep the next trial within: input bounds and rates, output bounds and
+:class:`~ilc_opt.SignalConstraint` s on logged signals. What can be checked
+without the model is checked here, once (types, NaN, negative rates, a lower
+bound above its upper bound); the shapes against the model and the trial
+length are checked by :class:`~ilc_opt.ConstraintSet` when the law uses them.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ilc_opt._checks import real_array, short
+from ilc_opt.constraints.signal import SignalConstraint
+from ilc_opt.errors import (
+    ArgumentError,
+    BoundsError,
+    DimensionError,
+    InfeasibleError,
+    ParameterError,
+)
+
+__all__ = ["BOUND_KEYS", "Bounds", "bounds_argument", "gather_bounds"]
+
+#: The numeric fields of :class:`Bounds` (the keywords the constrained laws took before).
+BOUND_KEYS = ("u_min", "u_max", "du_max", "y_min", "y_max")
+
+
+@dataclass(frozen=True, eq=False)
+class Bounds:
+    """What the next trial of a constrained law must keep within.
+
+    With ``u`` the next input, ``y`` its predicted outputs and ``Δ_t`` the
+    difference between consecutive samples::
+
+        u_min ≤ u ≤ u_max,   |Δ_t u| ≤ du_max,   y_min ≤ y ≤ y_max,
+
+    and every :class:`~ilc_opt.SignalConstraint` of ``signals``. ``None``
+    leaves a side unbounded; ``±inf`` entries leave single samples free.
+
+    Parameters
+    ----------
+    u_min, u_max : float or array_like, optional
+        Bounds on the next input: a scalar, one value per input channel or
+        ``(m, N)``.
+    du_max : float or array_like, optional
+        Bound on ``|u(t+1) − u(t)|``, non-negative: a scalar, per channel or
+        ``(m, N-1)``.
+    y_min, y_max : float or array_like, optional
+        Bounds on the predicted outputs, shaped like the input bounds (``p``
+        rows).
+    signals : sequence of SignalConstraint
+        Bounds and rate limits on other logged signals (e.g. rotor speeds
+        through ``u_total``).
+
+    Raises
+    ------
+    ArgumentError
+        When a bound is not numbers (a string, ``True``, a complex value) or
+        an entry of ``signals`` is not a :class:`~ilc_opt.SignalConstraint`.
+    BoundsError
+        When a bound holds NaN or ``du_max`` a negative value.
+    InfeasibleError
+        When a lower bound exceeds its upper bound (no input can meet both).
+    DimensionError
+        When a bound is a ragged sequence, or a pair of bounds has shapes
+        that cannot be compared.
+
+    Examples
+    --------
+    >>> from ilc_opt import Bounds
+    >>> Bounds(u_min=-1.0, u_max=1.0, du_max=0.1)
+    Bounds(u_min=-1, u_max=1, du_max=0.1)
+    """
+
+    u_min: Any = None
+    u_max: Any = None
+    du_max: Any = None
+    y_min: Any = None
+    y_max: Any = None
+    signals: tuple[SignalConstraint, ...] = ()
+
+    def __post_init__(self) -> None:
+        for key in BOUND_KEYS:
+            value = getattr(self, key)
+            if value is not None:
+                object.__setattr__(self, key, _numbers(value, key))
+        object.__setattr__(self, "signals", _signal_constraints(self.signals))
+        if self.du_max is not None and np.any(self.du_max < 0):
+            raise BoundsError(f"du_max: expected non-negative rate bounds, got {self.du_max}")
+        for low, high in (("u_min", "u_max"), ("y_min", "y_max")):
+            _ordered(getattr(self, low), getattr(self, high), low, high)
+
+    @property
+    def empty(self) -> bool:
+        """``True`` when nothing is bounded."""
+        return all(getattr(self, k) is None for k in BOUND_KEYS) and not self.signals
+
+    @property
+    def bounds_outputs(self) -> bool:
+        """``True`` when ``y_min`` or ``y_max`` is given (the law needs ``y``)."""
+        return self.y_min is not None or self.y_max is not None
+
+    def keywords(self) -> dict[str, Any]:
+        """The keyword arguments of :class:`~ilc_opt.ConstraintSet` for these bounds."""
+        return {**{k: getattr(self, k) for k in BOUND_KEYS}, "constraints": self.signals}
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Bounds):
+            return NotImplemented
+        same = all(
+            (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+            for a, b in ((getattr(self, k), getattr(other, k)) for k in BOUND_KEYS)
+        )
+        return same and self.signals == other.signals
+
+    __hash__ = None  # type: ignore[assignment]  # equal bounds hold arrays
+
+    def __repr__(self) -> str:
+        parts = [
+            f"{f.name}={short(getattr(self, f.name))}"
+            for f in fields(self)
+            if f.name in BOUND_KEYS and getattr(self, f.name) is not None
+        ]
+        if self.signals:
+            parts.append(f"signals=[{', '.join(c.name for c in self.signals)}]")
+        return f"Bounds({', '.join(parts)})"
+
+
+def _numbers(value: Any, key: str) -> np.ndarray:
+    if isinstance(value, bool | np.bool_):
+        raise ArgumentError(f"{key}: expected a number or an array of numbers, got {value!r}")
+    try:
+        arr = real_array(value, key)
+    except DimensionError:
+        raise
+    except ParameterError as exc:
+        raise ArgumentError(str(exc)) from None
+    if np.isnan(arr).any():
+        raise BoundsError(f"{key}: expected numbers or ±inf, got NaN")
+    arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
+
+def _signal_constraints(signals: Any) -> tuple[SignalConstraint, ...]:
+    if isinstance(signals, SignalConstraint):
+        signals = (signals,)
+    if isinstance(signals, str | bytes | Mapping) or not isinstance(signals, Iterable):
+        raise ArgumentError(f"signals: expected a sequence of SignalConstraint, got {signals!r}")
+    out = tuple(signals)
+    for i, c in enumerate(out):
+        if not isinstance(c, SignalConstraint):
+            raise ArgumentError(f"signals[{i}]: expected a SignalConstraint, got {c!r}")
+    return out
+
+
+def _ordered(low: np.ndarray | None, high: np.ndarray | None, kl: str, kh: str) -> None:
+    """Refuse ``low > high`` where both are given and their shapes can be compared now."""
+    if low is None or high is None:
+        return
+    if low.ndim and high.ndim and low.shape != high.shape:
+        return  # (rows,) against (rows, N): ConstraintSet compares them once N is known
+    lo, hi = (np.atleast_1d(a) for a in np.broadcast_arrays(low, high))
+    crossed = np.argwhere(lo > hi)
+    if crossed.size:
+        where = tuple(int(i) for i in crossed[0])
+        lo, hi = lo[where], hi[where]
+        where = where if low.ndim or high.ndim else ()
+        raise InfeasibleError(
+            f"{kl}/{kh}: lower bound {lo:g} exceeds upper bound {hi:g}"
+            f"{f' at index {where}' if where else ''}; no input can meet it"
+        )
+
+
+def bounds_argument(bounds: Bounds | None, legacy: dict[str, Any], who: str) -> Bounds:
+    """``bounds``, or the :class:`Bounds` of the keywords the constrained laws took before.
+
+    Parameters
+    ----------
+    bounds : Bounds or None
+        The law's ``bounds`` argument.
+    legacy : dict
+        Keywords ``u_min``, ``u_max``, ``du_max``, ``y_min``, ``y_max`` and
+        ``constraints`` (the signal constraints) passed directly: still
+        accepted, with a :class:`DeprecationWarning`.
+    who : str
+        The law's class name, for messages.
+
+    Raises
+    ------
+    ArgumentError
+        When ``bounds`` is not a :class:`Bounds`, a keyword is not one of
+        the old bound keywords, or both ``bounds`` and old keywords are given.
+    """
+    unknown = [k for k in legacy if k not in (*BOUND_KEYS, "constraints")]
+    if unknown:
+        raise ArgumentError(f"{who}: got an unexpected keyword argument {unknown[0]!r}")
+    if legacy:
+        if bounds is not None:
+            raise ArgumentError(
+                f"{who}: expected bounds=Bounds(...) or the old keywords {sorted(legacy)}, got both"
+            )
+        warnings.warn(
+            f"{who}: the keywords {', '.join(sorted(legacy))} are deprecated; pass "
+            f"bounds=Bounds(...) (signal constraints as Bounds(signals=...))",
+            DeprecationWarning,
+            stacklevel=4,
+        )
+        legacy = dict(legacy)
+        signals = legacy.pop("constraints", ())
+        return Bounds(**legacy, signals=signals)
+    if bounds is None:
+        return Bounds()
+    if not isinstance(bounds, Bounds):
+        raise ArgumentError(f"bounds: expected a Bounds or None, got {type(bounds).__name__}")
+    return bounds
+
+
+def gather_bounds(hyper: dict[str, Any]) -> dict[str, Any]:
+    """Plain hyper-parameters of a bounded law with the bounds gathered into one :class:`Bounds`.
+
+    ``bounds`` may be a :class:`Bounds` or a mapping of its fields (a TOML
+    table ``[law.bounds]``), and the numeric fields may stand as keys of their
+    own (``u_max = 0.8`` in ``[law]``, as experiments were first written);
+    given both ways they are refused.
+
+    Parameters
+    ----------
+    hyper : dict
+        Hyper-parameters by name.
+
+    Returns
+    -------
+    dict
+        ``hyper`` without the fields, with ``bounds`` a :class:`Bounds` when
+        any was given.
+
+    Raises
+    ------
+    ArgumentError
+        When a field is given both in ``bounds`` and on its own, or
+        ``bounds`` is neither a :class:`Bounds` nor a mapping.
+    """
+    hyper = dict(hyper)
+    flat = {k: hyper.pop(k) for k in BOUND_KEYS if k in hyper}
+    given = hyper.get("bounds")
+    if not flat and (given is None or isinstance(given, Bounds)):
+        return hyper
+    if isinstance(given, Bounds):
+        raise ArgumentError(
+            f"bounds: expected the bounds in bounds=Bounds(...) or as keywords, got both "
+            f"(keywords {sorted(flat)})"
+        )
+    if given is not None and not isinstance(given, Mapping):
+        raise ArgumentError(f"bounds: expected a Bounds or a mapping, got {given!r}")
+    table = dict(given or {})
+    twice = sorted(set(table) & set(flat))
+    if twice:
+        raise ArgumentError(f"{twice[0]}: expected it in bounds or on its own, got both")
+    return {**hyper, "bounds": Bounds(**table, **flat)}

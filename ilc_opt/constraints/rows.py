@@ -1,0 +1,393 @@
+"""Linear constraints on the next trial: input bounds, rates, outputs, logged signals.
+
+Every constraint is linear in the input change ``Δu = u_{k+1} − u_k``, and the
+prediction of each constrained signal starts from what the last trial
+measured: ``s_{k+1} = s_k + G_s Δu``. So model error in the free response
+(the response to the reference, disturbances) does not accumulate.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ilc_opt._checks import as_signal
+from ilc_opt.constraints.measures import ConstraintMeasures
+from ilc_opt.constraints.signal import SignalConstraint, per_sample_bound
+from ilc_opt.errors import DimensionError, InfeasibleError, ModelError, ParameterError
+from ilc_opt.qp.solve import SparsePrediction
+from ilc_opt.systems.linear import LinearModel
+
+__all__ = ["ConstraintSet"]
+
+
+class ConstraintSet(ConstraintMeasures):
+    """The constraints of a constrained law, as sparse rows on the QP variables.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The law's model (ILC signal to outputs), for ``y_min``/``y_max``.
+    u_min, u_max : float or array_like, optional
+        Bounds on the next ILC input: scalar, per channel or ``(m, N)``.
+    du_max : float or array_like, optional
+        Bound on ``|u(t+1) − u(t)|`` within the next trial, non-negative: scalar,
+        per channel or ``(m, N-1)`` (one per pair of consecutive samples).
+    y_min, y_max : float or array_like, optional
+        Bounds on the predicted outputs ``y_k + G Δu``.
+    constraints : sequence of SignalConstraint
+        Bounds (and rate limits) on other logged signals of the closed loop.
+    """
+
+    def __init__(
+        self,
+        model: LinearModel,
+        *,
+        u_min: Any = None,
+        u_max: Any = None,
+        du_max: Any = None,
+        y_min: Any = None,
+        y_max: Any = None,
+        constraints: Sequence[SignalConstraint] = (),
+    ) -> None:
+        self.model = model
+        self.u_min, self.u_max, self.du_max = u_min, u_max, du_max
+        self.y_min, self.y_max = y_min, y_max
+        self.constraints = tuple(constraints)
+        for c in self.constraints:
+            if not isinstance(c, SignalConstraint):
+                raise ModelError(f"constraints: expected SignalConstraint objects, got {c!r}")
+            same_dt = c.model.dt is not None and np.isclose(c.model.dt, model.dt, rtol=1e-9, atol=0)
+            if c.model.n_inputs != model.n_inputs or not same_dt:
+                raise DimensionError(
+                    f"{c.name}: its model takes {c.model.n_inputs} inputs at "
+                    f"dt={c.model.dt}, the law's takes {model.n_inputs} at dt={model.dt}"
+                )
+            c.transform()
+
+    @property
+    def empty(self) -> bool:
+        """``True`` when nothing is bounded."""
+        return (
+            all(v is None for v in (self.u_min, self.u_max, self.du_max, self.y_min, self.y_max))
+            and not self.constraints
+        )
+
+    @property
+    def bounds_outputs(self) -> bool:
+        """``True`` when ``y_min`` or ``y_max`` is given."""
+        return self.y_min is not None or self.y_max is not None
+
+    def with_models(
+        self, model: LinearModel, signal_models: Sequence[LinearModel]
+    ) -> ConstraintSet:
+        """The same bounds on other models: ``model`` for the outputs, one per constraint.
+
+        Used to pose the constraints on a linearisation along a predicted trial
+        (:class:`~ilc_opt.NonlinearPrediction`).
+
+        Parameters
+        ----------
+        model : LinearModel
+            Replaces the law's model (for the output bounds).
+        signal_models : sequence of LinearModel
+            One per :class:`SignalConstraint`, in order, replacing its model.
+
+        Returns
+        -------
+        ConstraintSet
+        """
+        if len(signal_models) != len(self.constraints):
+            raise DimensionError(
+                f"with_models: expected {len(self.constraints)} signal models, "
+                f"got {len(signal_models)}"
+            )
+        return ConstraintSet(
+            model,
+            u_min=self.u_min,
+            u_max=self.u_max,
+            du_max=self.du_max,
+            y_min=self.y_min,
+            y_max=self.y_max,
+            constraints=[
+                replace(c, model=m) for c, m in zip(self.constraints, signal_models, strict=True)
+            ],
+        )
+
+    def check_signals(self, logged: Sequence[str] | None) -> None:
+        """Refuse a constraint on a signal the plant does not log.
+
+        Parameters
+        ----------
+        logged : sequence of str or None
+            The names the plant logs (``plant.signal_names``); ``None`` when
+            the plant does not say, and nothing is checked.
+
+        Raises
+        ------
+        DimensionError
+            Naming the constraint, its signal and the logged names.
+        """
+        if logged is None:
+            return
+        for c in self.constraints:
+            if c.signal not in logged:
+                raise DimensionError(
+                    f"{c.name}: constrains signal {c.signal!r}, but the plant logs only "
+                    f"{sorted(logged)}"
+                )
+
+    def _pairs(self, N: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        m, p = self.model.n_inputs, self.model.n_outputs
+        out = [
+            (
+                "u",
+                per_sample_bound(self.u_min, m, N, "u_min", -np.inf),
+                per_sample_bound(self.u_max, m, N, "u_max", np.inf),
+            ),
+            (
+                "y",
+                per_sample_bound(self.y_min, p, N, "y_min", -np.inf),
+                per_sample_bound(self.y_max, p, N, "y_max", np.inf),
+            ),
+        ]
+        for c in self.constraints:
+            rows = c.transform()[0].shape[0]
+            out.append(
+                (
+                    c.name,
+                    per_sample_bound(c.lower, rows, N, f"{c.name}.lower", -np.inf),
+                    per_sample_bound(c.upper, rows, N, f"{c.name}.upper", np.inf),
+                )
+            )
+        if self.du_max is not None and np.any(
+            per_sample_bound(self.du_max, m, N - 1, "du_max", 0) < 0
+        ):
+            raise ParameterError(f"du_max: expected non-negative rate bounds, got {self.du_max}")
+        for name, lo, hi in out:
+            bad = np.argwhere(lo > hi)
+            if bad.size:
+                i, t = bad[0]
+                raise InfeasibleError(
+                    f"{name}: lower bound {lo[i, t]:g} exceeds upper bound {hi[i, t]:g} at "
+                    f"channel {i}, sample {t}; no input can meet it"
+                )
+        return out
+
+    def check_initial(self, u0: np.ndarray) -> None:
+        """Refuse a first input outside the input bounds, before any trial or solve.
+
+        Parameters
+        ----------
+        u0 : ndarray, shape (m, N)
+            The input of the first trial (a 2-D float array; ``N`` also sets
+            the length of ``(m, N)`` bounds).
+
+        Raises
+        ------
+        InfeasibleError
+            When ``u0`` is outside ``[u_min, u_max]`` (beyond ``1e-12``), its
+            rate ``|u0(t+1) − u0(t)|`` exceeds ``du_max``, or a lower bound
+            exceeds its upper bound.
+        """
+        u0 = np.asarray(u0, dtype=float)
+        if u0.ndim != 2 or u0.shape[0] != self.model.n_inputs:
+            raise DimensionError(f"u0: expected shape ({self.model.n_inputs}, N), got {u0.shape}")
+        m, N = u0.shape
+        _, lo, hi = self._pairs(N)[0]
+        bad = np.argwhere((u0 < lo - 1e-12) | (u0 > hi + 1e-12))
+        if bad.size:
+            i, t = bad[0]
+            raise InfeasibleError(
+                f"u0: expected the first input within [u_min, u_max], got {u0[i, t]:g} outside "
+                f"[{lo[i, t]:g}, {hi[i, t]:g}] at channel {i}, sample {t}"
+            )
+        if self.du_max is not None and N > 1:
+            rate = per_sample_bound(self.du_max, m, N - 1, "du_max", np.inf)
+            bad = np.argwhere(np.abs(np.diff(u0, axis=1)) > rate + 1e-12)
+            if bad.size:
+                i, t = bad[0]
+                raise InfeasibleError(f"u0: its rate exceeds du_max at channel {i}, sample {t}")
+
+    def models(self) -> list[LinearModel]:
+        """The models whose predictions the constraints need (for :class:`SparsePrediction`)."""
+        out = [self.model] if self.bounds_outputs else []
+        return out + [c.model for c in self.constraints]
+
+    def structure(self, pred: SparsePrediction) -> tuple:
+        """Trial-independent rows: the rate differences and one map per bounded signal.
+
+        Build it once per trial length (and model) and pass it to :meth:`rows`.
+
+        Parameters
+        ----------
+        pred : SparsePrediction
+            The QP variables of one trial of ``N = pred.N`` samples; it must
+            have registered every model of :meth:`models`.
+
+        Returns
+        -------
+        tuple
+            ``(diff, maps, steps)``: ``diff``, sparse ``((N-1) m, N m)``,
+            takes the time-major ``Δu`` to its sample-to-sample differences;
+            ``maps`` holds one sparse matrix on ``z`` per signal, the outputs
+            first (``M z = G Δu``, or ``None`` when they are not bounded),
+            then one per :class:`SignalConstraint` (``(I_N ⊗ T) G_s Δu``);
+            ``steps`` one per constraint, the time difference of its rows
+            (``None`` without a rate limit).
+        """
+        N, m = pred.N, self.model.n_inputs
+        step = sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N)
+        diff = sp.kron(step, sp.eye(m), format="csr")
+        maps = [pred.output_map(self.model) if self.bounds_outputs else None]
+        steps = []
+        for c in self.constraints:
+            T, _ = c.transform()
+            maps.append(sp.kron(sp.eye(N), T, format="csr") @ pred.output_map(c.model))
+            rows = T.shape[0]
+            steps.append(None if c.rate is None else sp.kron(step, sp.eye(rows), format="csr"))
+        return diff, maps, steps
+
+    def values(self, c: SignalConstraint, signal: np.ndarray) -> np.ndarray:
+        """``T s + c`` of a constraint for a signal ``(q, N)``: the constrained rows.
+
+        Parameters
+        ----------
+        c : SignalConstraint
+            The constraint.
+        signal : ndarray, shape (q, N)
+            Its signal.
+
+        Returns
+        -------
+        ndarray, shape (rows, N)
+        """
+        T, off = c.transform()
+        return T @ signal + off[:, None]
+
+    def rows(
+        self,
+        pred: SparsePrediction,
+        structure: tuple,
+        u: np.ndarray,
+        y: np.ndarray | None,
+        signals: dict[str, np.ndarray] | None,
+        margins: dict[int, np.ndarray] | None = None,
+        backoff: float = 0.0,
+    ) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray, np.ndarray]:
+        """``(G, h, lb, ub)`` for ``G z ≤ h`` and ``lb ≤ Δu ≤ ub`` at the current trial.
+
+        Rows whose bound is infinite are left out.
+
+        Parameters
+        ----------
+        pred : SparsePrediction
+            The QP variables ``z = [Δu; X_1; ...]`` of one trial, the one
+            :meth:`structure` was built from.
+        structure : tuple
+            What :meth:`structure` returned for ``pred``.
+        u : ndarray, shape (m, N)
+            The input about which the QP is posed (the last trial's ``u_k``);
+            the bounds act on ``u + Δu``.
+        y : ndarray, shape (p, N) or None
+            The outputs at ``u`` (measured, or predicted), from which the
+            output bounds predict ``y + G Δu``. Required when ``y_min`` or
+            ``y_max`` bounds anything, ignored otherwise.
+        signals : dict of str to ndarray or None
+            The signals at ``u``, each ``(k, N)``; every
+            :class:`SignalConstraint` predicts from ``signals[c.signal]``
+            and linearises a ``rate_of`` there. Required when there are
+            signal constraints, ignored otherwise.
+        margins : dict of int to ndarray, optional
+            Tightening: key 0 shrinks the output bounds, key ``i ≥ 1`` those
+            of constraint ``i − 1``, each by its values (per row, or
+            ``(rows, N)``) from both sides; a margin is capped at 45 % of the
+            band it shrinks, so the band never closes.
+        backoff : float
+            A further shrink of every finite output and signal band by this
+            fraction of its width from both sides, and of every signal rate
+            limit by this fraction of itself: the QP's solution then keeps the
+            true bounds even when its prediction is off by up to that much
+            (the sequential QPs pass their tolerance).
+
+        Returns
+        -------
+        G : scipy.sparse.csr_matrix or None
+            Inequality rows on ``z``; ``None`` when only the input bounds
+            constrain the trial.
+        h : ndarray or None
+            Their right-hand sides; ``None`` with ``G``.
+        lb, ub : ndarray, shape (pred.size,)
+            Box bounds on ``z``: ``u_min − u`` and ``u_max − u`` on the
+            ``Δu`` part (time-major), ``∓inf`` on the states.
+
+        Raises
+        ------
+        DimensionError
+            When ``y`` or a constrained signal is needed but missing, or a
+            signal has the wrong shape.
+        InfeasibleError
+            When a lower bound exceeds its upper bound.
+        """
+        N, m = pred.N, self.model.n_inputs
+        pairs = self._pairs(N)
+        diff, maps, steps = structure
+        lb = np.full(pred.size, -np.inf)
+        ub = np.full(pred.size, np.inf)
+        _, ulo, uhi = pairs[0]
+        lb[: m * N] = (ulo - u).T.reshape(-1)
+        ub[: m * N] = (uhi - u).T.reshape(-1)
+        pad = lambda M: sp.hstack(  # noqa: E731 - a map on Δu, widened to z
+            [M, sp.csr_matrix((M.shape[0], pred.size - m * N))], format="csr"
+        )
+        blocks: list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = []
+        if self.du_max is not None:
+            rate = per_sample_bound(self.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
+            du_k = diff @ u.T.reshape(-1)
+            blocks.append((pad(diff), -rate - du_k, rate - du_k))
+        margins = margins or {}
+        for i, ((name, lo, hi), M) in enumerate(zip(pairs[1:], maps, strict=True)):
+            c = None if i == 0 else self.constraints[i - 1]
+            if M is None:
+                continue
+            if c is None:
+                if y is None:
+                    raise DimensionError(f"{name}: needs the measured outputs y of the last trial")
+                now = as_signal(y, self.model.n_outputs, N, "y")
+            else:
+                now = self.values(c, self._signal(c, signals, N))
+            if i in margins:
+                lo, hi = _tightened(lo, hi, margins[i])
+            if backoff > 0:
+                lo, hi = _tightened(lo, hi, backoff * np.where(np.isfinite(hi - lo), hi - lo, 0.0))
+            if not (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
+                base = now.T.reshape(-1)
+                blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
+            rate = None if c is None else c.rateper_sample_bound(N)
+            if rate is not None:
+                phi, slope = c.rated(now)
+                change = np.diff(phi, axis=1).T.reshape(-1)
+                bound = (1.0 - backoff) * rate.T.reshape(-1)
+                R = steps[i - 1] @ sp.diags(slope.T.reshape(-1)) @ M
+                blocks.append((sp.csr_matrix(R), -bound - change, bound - change))
+        if not blocks:
+            return None, None, lb, ub
+        G_rows, h_rows = [], []
+        for M, lo, hi in blocks:
+            up, down = np.isfinite(hi), np.isfinite(lo)
+            G_rows += [M[up], -M[down]]
+            h_rows += [hi[up], -lo[down]]
+        return sp.vstack(G_rows, format="csr"), np.concatenate(h_rows), lb, ub
+
+
+def _tightened(lo: np.ndarray, hi: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``[lo + d, hi − d]`` with ``d = min(margin, 0.45 (hi − lo))`` (finite bands only)."""
+    d = np.broadcast_to(np.asarray(margin, dtype=float).reshape(lo.shape[0], -1), lo.shape)
+    d = np.maximum(d, 0.0)
+    band = hi - lo
+    d = np.where(np.isfinite(band), np.minimum(d, 0.45 * band), d)
+    return lo + d, hi - d

@@ -1,0 +1,105 @@
+"""Projected gradient ILC: the gradient step of eq 25, then projection onto the constraints."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ilc_opt._checks import safe_norm
+from ilc_opt.constraints.bounds import Bounds
+from ilc_opt.laws.base import UpdateResult
+from ilc_opt.laws.constrained.base import Posed, QPLaw
+from ilc_opt.laws.gradient import checked_gain, describe_bounds, parse_beta
+from ilc_opt.systems.linear import LinearModel
+
+__all__ = ["ProjectedGradientILC"]
+
+
+class ProjectedGradientILC(QPLaw):
+    """``u_{k+1} = Π_C(u_k + β Gᵀ e_k)``: a gradient step, then the closest feasible input.
+
+    The projection ``Π_C(v) = argmin_{u ∈ C} ‖u − v‖²`` onto the constraint set
+    ``C`` (input bounds and rates, predicted outputs and logged signals, all
+    linear in ``u``) is one sparse QP per trial. With a convex ``C`` that
+    holds the solution, projected gradient descent with
+    ``0 < β < 2/σ̄(G)²`` decreases ``½‖e‖²`` on the model monotonically.
+
+    As for :class:`~ilc_opt.ConstrainedNormOptimalILC`, the bounds hold on
+    the prediction of the next trial: the linear model's, or with
+    ``prediction=NonlinearPrediction(plant)`` the nonlinear model's (then
+    ``C`` is the set of inputs whose simulated trial keeps the bounds, and
+    the projection a short sequence of QPs); ``tighten=True`` shrinks the
+    bounds by the last trial's prediction error.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The discrete model the law trusts.
+    beta : float, optional
+        Learning gain; default ``1/σ̄(G)²``, checked like :class:`GradientILC`.
+    bounds : Bounds, optional
+        The constraint set ``C``, as for
+        :class:`~ilc_opt.ConstrainedNormOptimalILC`; a sequence of
+        :class:`~ilc_opt.SignalConstraint` in its place (the old third
+        argument ``constraints``) is deprecated.
+    allow_divergent : bool
+        Accept a ``beta`` outside ``(0, 2/σ̄(G)²)``.
+    **options
+        ``solver``, ``solver_settings``, ``allow_singular``, ``prediction``
+        and ``tighten``, as for :class:`~ilc_opt.ConstrainedNormOptimalILC`.
+    """
+
+    name = "projected_gradient"
+    _needs_outputs = False
+
+    def __init__(
+        self,
+        model: LinearModel,
+        beta: float | None = None,
+        bounds: Bounds | None = None,
+        *,
+        allow_divergent: bool = False,
+        **options: Any,
+    ) -> None:
+        if bounds is not None and not isinstance(bounds, Bounds):  # the old `constraints`
+            options["constraints"], bounds = bounds, None
+        super().__init__(model, bounds=bounds, **options)
+        self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
+
+    def _repr_note(self) -> str:
+        return f"; {describe_bounds(self)}"
+
+    def _update(self, u, e, y, signals) -> UpdateResult:
+        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``.
+
+        The projected input, the gain ``β`` as ``step``, the predicted error
+        norm ``‖e − G Δu‖``, the solver status, and in ``info`` the solver's
+        result (``"qp"``). Raises :class:`~ilc_opt.StepSizeError` when
+        ``beta`` is outside ``(0, 2/σ̄(G)²)`` and ``allow_divergent`` is
+        false, and as :class:`~ilc_opt.ConstrainedNormOptimalILC` does for the
+        QP.
+        """
+        op = self.operator(e.shape[1])
+        beta = checked_gain(op, self.beta, self.allow_divergent)
+        step = beta * op.rmatvec(e)
+        if self.constraint_set.empty:  # nothing to project onto: the gradient step
+            return UpdateResult(
+                u=u + step,
+                step=beta,
+                predicted_error_norm=safe_norm(e - op.matvec(step)),
+                status="unconstrained",
+                info={"unprojected": u + step, **op.norm_bound().info()},
+            )
+        result = self._solve(u, e, y, signals, u + step, {"step": beta, **op.norm_bound().info()})
+        result.info["unprojected"] = u + step
+        return result
+
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray):
+        """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``."""
+        mN = posed.u.size
+        n_free = posed.pred.size - mN
+        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
+        q = np.concatenate([2 * (posed.u - target).T.reshape(-1), np.zeros(n_free)])
+        return P, q

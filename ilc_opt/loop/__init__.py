@@ -1,0 +1,2 @@
+"""The trial loop: :func:`~ilc_opt.loop.runner.run_trials`, the divergence guard,
+:class:`~ilc_opt.loop.history.History`, its records and its plots."""

@@ -1,0 +1,264 @@
+"""Run ILC trial by trial: :func:`run_trials`, which returns a :class:`~ilc_opt.History`."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ilc_opt._checks import (
+    as_signal,
+    check_finite,
+    positive_int,
+    relative_degrees,
+    safe_norm,
+)
+from ilc_opt.errors import DimensionError, ILCError, NonFiniteError, ParameterError
+from ilc_opt.laws.base import Law, UpdateLaw
+from ilc_opt.laws.wrapper import as_law
+from ilc_opt.loop.guard import DivergenceGuard, scaled_step
+from ilc_opt.loop.history import History
+from ilc_opt.plants.base import Plant, TrialData
+
+__all__ = ["run_trials"]
+
+
+def run_trials(
+    plant: Plant,
+    law: UpdateLaw,
+    reference: Any,
+    trials: int,
+    u0: Any = None,
+    *,
+    save_to: str | os.PathLike | None = None,
+    guard: DivergenceGuard | None = None,
+    progress: bool = False,
+    callback: Callable[[int, History], Any] | None = None,
+) -> History:
+    """Run ``trials`` trials of ILC and return their :class:`History`.
+
+    Trial 1 uses ``u0`` (zeros by default); after each trial but the last the
+    law computes the next input from the trial's input, error
+    ``e = reference − y``, outputs and logged signals.
+
+    Parameters
+    ----------
+    plant : Plant
+        Runs a trial: ``plant.run(u)`` with ``u`` shaped ``(m, N)``.
+    law : UpdateLaw
+        Computes the next input.
+    reference : array_like, shape (p, N)
+        The target on the output samples of the time convention (for
+        relative degree 1: ``y(1) ... y(N)``).
+    trials : int
+        Number of trials, at least 1.
+    u0 : array_like, shape (m, N), optional
+        Input of the first trial.
+    save_to : path, optional
+        Where to :meth:`History.save` the history when the run ends, also
+        when a law fails part-way.
+    guard : DivergenceGuard, optional
+        Fall back to the best input so far (or stop) when the error grows;
+        the trials where it acted are in ``metadata["guard_events"]`` and the
+        step scale of every update in ``metadata["step_scales"]``.
+    progress : bool
+        Show a bar of the trials on stderr (:func:`~ilc_opt.progress.progress_bar`:
+        only when stderr is a terminal).
+    callback : callable, optional
+        ``callback(trial, history)`` after each trial, with ``history`` the
+        trials run so far (``trial`` of them). Returning ``True`` stops the run
+        there: the History returned then holds those trials and
+        ``metadata["stopped"]`` says so.
+
+    Raises
+    ------
+    ParameterError
+        When ``plant`` or ``law`` is ``None`` or lacks ``run`` / ``update``.
+    DimensionError
+        When the reference, ``u0`` or the law's model do not fit the plant
+        (sizes, or the relative degree of each output: the samples the plant
+        reports), or the law constrains a signal the plant does not log
+        (before any trial).
+    NonFiniteError
+        When a trial's outputs or a law's next input hold NaN or inf; the
+        run stops there instead of learning from it.
+    ILCError
+        Any error of the law (an infeasible QP, a solver failure) ends the
+        run: the error, re-raised with the trial number in its message,
+        carries the trials so far as ``error.history`` (saved to
+        ``save_to`` if given).
+    """
+    if plant is None or not callable(getattr(plant, "run", None)):
+        raise ParameterError(
+            f"plant: expected a Plant (an object with run(u), n_inputs and n_outputs), "
+            f"got {plant!r}"
+        )
+    law = as_law(law)  # a law of the UpdateLaw protocol alone: given Law's hooks
+    trials = positive_int(trials, "trials")
+    model = law.model
+    if model is not None and (model.n_inputs, model.n_outputs) != (plant.n_inputs, plant.n_outputs):
+        raise DimensionError(
+            f"run_trials: the law's model has {model.n_inputs} inputs and {model.n_outputs} "
+            f"outputs, but the plant has {plant.n_inputs} inputs and {plant.n_outputs} outputs"
+        )
+    delays = relative_degrees(
+        getattr(plant, "relative_degree", 1), plant.n_outputs, "plant.relative_degree"
+    )
+    if model is not None and model.relative_degrees != delays:
+        raise DimensionError(
+            f"run_trials: the plant reports its outputs on the samples of relative degrees "
+            f"{delays} (output i on y_i(r_i) ... y_i(N-1+r_i)), but the law's model has "
+            f"{model.relative_degrees}: its G would be shifted against the measurements"
+        )
+    reference = as_signal(reference, plant.n_outputs, None, "reference")
+    N = reference.shape[1]
+    u = np.zeros((plant.n_inputs, N)) if u0 is None else as_signal(u0, plant.n_inputs, N, "u0")
+    law.check_initial(u)  # constraint sets that cannot be met: before any trial
+    law.check_plant(plant)  # constraints on signals the plant does not log: the same
+    probing = law.needs_probes
+    if probing and not getattr(plant, "supports_probes", True):
+        raise ParameterError(
+            f"run_trials: the law {law.name!r} measures its gradient with probe experiments "
+            f"(plant.run with other inputs between trials), but the plant "
+            f"{type(plant).__name__} says it cannot run them (supports_probes = False)"
+        )
+    probes: dict[str, list] = {"inputs": [], "outputs": [], "counts": []}
+    inputs, outputs, logs, updates, norms = [], [], [], [], []
+    scale, events, scales, stopped = 1.0, [], [], None
+    if callback is not None and not callable(callback):
+        raise ParameterError(f"callback: expected a callable(trial, history), got {callback!r}")
+
+    def finish(save: bool = True) -> History:
+        """The trials so far as a History, with the guard's record, saved if asked."""
+        history = _history(plant, law, reference, inputs, outputs, logs, updates)
+        if probing:
+            history.add_probes(probes["inputs"], probes["outputs"], probes["counts"])
+        if guard is not None:
+            history.metadata.update(guard_events=list(events), step_scales=list(scales))
+        if stopped is not None:
+            history.metadata["stopped"] = stopped
+        if save and save_to is not None:
+            history.save(save_to)
+        return history
+
+    from ilc_opt.progress import progress_bar
+
+    bar = progress_bar(trials, law.name, progress, unit="trial", leave=False)
+    try:
+        for k in range(1, trials + 1):
+            data, y = _measure(plant, u, reference.shape, f"trial {k}")
+            inputs.append(u)
+            outputs.append(y)
+            logs.append(data.signals)
+            bar.update(1)
+            if callback is not None and _stops(callback(k, finish(save=False))):
+                stopped = f"trial {k}: the callback returned True"
+                break
+            if k == trials:
+                break
+            j = k  # the trial the next input is computed from
+            if guard is not None:
+                norms.append(safe_norm(reference - y))
+                decision = guard.decide(norms, scale)
+                if decision.diverged:
+                    events.append(k)
+                if decision.stop:
+                    stopped = decision.message
+                    break
+                j, scale = decision.base_trial, decision.scale
+            u_base, y_base = inputs[j - 1], outputs[j - 1]
+            try:
+                asked = None
+                if probing:  # the experiments the law asks for, before its update
+                    asked = _run_probes(plant, law, (u_base, y_base), reference, k, probes)
+                e = reference - y_base
+                result = law.update(u_base, e, y=y_base, signals=logs[j - 1], probes=asked)
+                check_finite(result.u, f"next input after trial {k} ({law.name})")
+            except ILCError as exc:
+                exc.history, exc.trial = finish(), k
+                exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
+                raise
+            u = scaled_step(u_base, np.asarray(result.u, dtype=float), scale)
+            updates.append(result)
+            scales.append(scale)
+    finally:
+        bar.close()
+    return finish()
+
+
+def _measure(
+    plant: Plant, u: np.ndarray, shape: tuple[int, ...], what: str
+) -> tuple[TrialData, np.ndarray]:
+    """``plant.run(u)`` and its outputs as floats, refused unless shaped ``shape`` and finite.
+
+    The one check of what a plant returns, for trials and for probe experiments
+    alike; ``what`` names the experiment in the messages.
+    """
+    data = plant.run(u)
+    y = np.asarray(data.y, dtype=float)
+    if y.shape != shape:
+        raise DimensionError(f"{what}: expected plant outputs of shape {shape}, got {y.shape}")
+    try:
+        check_finite(y, f"{what} outputs")
+    except NonFiniteError as exc:
+        raise NonFiniteError(f"{exc}; stopping instead of learning from it") from None
+    return data, y
+
+
+def _stops(answer: Any) -> bool:
+    """A callback's answer: ``True`` (a Python or NumPy bool) stops the run, anything else not."""
+    return isinstance(answer, bool | np.bool_) and bool(answer)
+
+
+def _run_probes(
+    plant: Plant,
+    law: Law,
+    trial: tuple[np.ndarray, np.ndarray],
+    reference: np.ndarray,
+    k: int,
+    record: dict[str, list],
+) -> list[np.ndarray]:
+    """Run the probe experiments ``law.probe`` asks for after trial ``k``; their outputs.
+
+    ``trial`` is the input and outputs the update starts from; the probes'
+    inputs, outputs and their number are appended to ``record``.
+    """
+    (u, y), outputs = trial, []
+    try:
+        while (v := law.probe(u, reference - y, y, outputs)) is not None:
+            _, y_probe = _measure(plant, v, y.shape, f"trial {k}, probe {len(outputs) + 1}")
+            record["inputs"].append(np.asarray(v, dtype=float))
+            record["outputs"].append(y_probe)
+            outputs.append(y_probe)
+    finally:  # the probes run so far are in the history, also when one fails
+        record["counts"].append(len(outputs))
+    return outputs
+
+
+def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
+    trials = len(inputs)
+    nan = np.full(trials, np.nan)
+    steps, predicted, times = nan.copy(), nan.copy(), nan.copy()
+    for i, res in enumerate(updates):
+        steps[i] = np.nan if res.step is None else res.step
+        predicted[i] = np.nan if res.predicted_error_norm is None else res.predicted_error_norm
+        times[i] = res.solve_time
+    names = set.intersection(*(set(s) for s in logs)) if logs else set()
+    outputs_arr = np.stack(outputs)
+    return History(
+        inputs=np.stack(inputs),
+        outputs=outputs_arr,
+        errors=reference[None] - outputs_arr,
+        reference=reference,
+        signals={n: np.stack([s[n] for s in logs]) for n in sorted(names)},
+        steps=steps,
+        predicted_error_norms=predicted,
+        update_times=times,
+        dt=getattr(plant, "dt", None),
+        relative_degree=getattr(plant, "relative_degree", 1),
+        input_names=tuple(getattr(plant, "input_names", ())),
+        output_names=tuple(getattr(plant, "output_names", ())),
+        law=law.name,
+    )

@@ -1,0 +1,1 @@
+"""QP backends, one file each: PIQP's workspace and the stage-wise interior point."""

@@ -1,0 +1,199 @@
+"""The ``"riccati"`` backend of the constrained laws: a structured interior point, PIQP behind it.
+
+A trial's sparse QP (:class:`~ilc_opt.qp.solve.SparsePrediction`) is, stage by
+stage, an optimal-control QP. :class:`RiccatiWorkspace` reads it so
+(:func:`~ilc_opt.qp.stages.stage_qp`) and solves it by Mehrotra's
+interior-point method with one Riccati factorisation per iteration
+(:class:`~ilc_opt.qp.backends._stage_ipm.RiccatiIPM`): O(N) work with a small constant,
+against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
+
+It solves what PIQP solves: a QP that is not stage-wise (an input-rate
+bound or a smoothness weight couples neighbouring inputs), or an
+interior-point run that stops short of the tolerances (iteration limit, a
+Riccati pivot lost), goes to PIQP (:class:`~ilc_opt.qp.backends.piqp.PIQPWorkspace`,
+:data:`~ilc_opt.qp.settings.PIQP_DEFAULTS`), whose failures are typed
+(:class:`~ilc_opt.InfeasibleError`, :class:`~ilc_opt.SolverError`). The
+result says which one solved (``QPResult.solver``).
+
+Across trials of one size the structure (stage matrices, compiled steps) is
+kept while ``P``, ``G``, the dynamics and which bounds are finite stay the
+same; only the linear term and the bounds are read again.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, RiccatiIPM, _Steps
+from ilc_opt.qp.backends.piqp import PIQPWorkspace, _same
+from ilc_opt.qp.result import _CONSTRAINTS, _result
+from ilc_opt.qp.stages import StageQP, box_sides, stage_qp
+
+__all__ = ["RiccatiWorkspace"]
+
+
+class RiccatiWorkspace:
+    """One constrained-law QP kept across trials (module docstring).
+
+    Parameters
+    ----------
+    fallback : dict, optional
+        PIQP settings of the fallback (:data:`~ilc_opt.qp.settings.PIQP_DEFAULTS`
+        by default).
+    **settings
+        :data:`~ilc_opt.qp.backends._stage_ipm.IPM_DEFAULTS` overrides.
+
+    Attributes
+    ----------
+    fallbacks : int
+        Solves that went to PIQP.
+    """
+
+    def __init__(self, fallback: dict[str, Any] | None = None, **settings: Any) -> None:
+        from ilc_opt.qp.settings import PIQP_DEFAULTS
+
+        self.settings = {**IPM_DEFAULTS, **settings}
+        self.fallback = PIQPWorkspace(**(PIQP_DEFAULTS if fallback is None else fallback))
+        self.fallbacks = 0
+        self._key: tuple | None = None
+        self._qp: StageQP | None = None
+        self._steps: tuple[tuple, _Steps] | None = None
+        self._norms: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def _stages(self, stages, P, q, G, h, lb, ub, A) -> StageQP | None:
+        """The stage form, its structure kept while the matrices stay the same (and the
+        largest entry of each row of ``G`` and ``A``, for the multipliers)."""
+        finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
+        P, G = _canonical(P), _canonical(G)  # own copies: the caller's may be sorted later
+        key = (stages, P, G, finite)
+        old = self._key
+        if (
+            old is not None
+            and old[0] is stages
+            and _same(old[1], P)
+            and _same(old[2], G)
+            and old[3] == finite
+            and self._qp is not None
+        ):
+            return self._qp.with_vectors(q, h, lb, ub)
+        self._key = key
+        self._qp = stage_qp(stages, P, q, G, h, lb, ub)
+        self._norms = tuple(_row_norms(M) for M in (G, A))
+        return self._qp
+
+    def _compiled(self, qp: StageQP) -> _Steps:
+        """The per-stage steps of ``qp``, built again only when its constants change."""
+        consts = (qp.A, qp.B) if qp.A.ndim == 2 else ()
+        consts += (qp.H, qp.D) if qp.const else ()
+        key = (qp.n, qp.m, qp.d.shape[1], qp.A.ndim, qp.const, *(c.tobytes() for c in consts))
+        if self._steps is None or self._steps[0] != key:
+            self._steps = (key, _Steps(qp))
+        return self._steps[1]
+
+    def solve(
+        self,
+        P: sp.spmatrix,
+        q: np.ndarray,
+        *,
+        stages: Any,
+        initvals: np.ndarray | None = None,
+        **data: Any,
+    ) -> Any:
+        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``G z ≤ h``, ``stages``' dynamics, ``lb ≤ z ≤ ub``.
+
+        Parameters
+        ----------
+        P, q, **data
+            As :func:`~ilc_opt.qp.solve.solve_qp` (``A z = b`` must be ``stages.dynamics()``).
+        stages : SparsePrediction
+            Whose variables ``z`` are.
+        initvals : ndarray, optional
+            Ignored (the interior-point method starts from its own point).
+
+        Returns
+        -------
+        QPResult
+            ``solver`` is ``"riccati"``, or ``"piqp"`` when PIQP solved it.
+
+        Raises
+        ------
+        InfeasibleError, SolverError
+            From PIQP, when neither solves it.
+        """
+        start = time.perf_counter()
+        unknown = sorted(set(data) - set(_CONSTRAINTS))
+        if unknown:
+            raise TypeError(f"RiccatiWorkspace.solve: unexpected keyword arguments {unknown}")
+        G, h, A, _, lb, ub = (data.get(k) for k in _CONSTRAINTS)
+        # The objective scaled to a unit largest Hessian entry as every backend does; the
+        # rows are scaled by the stage form itself (after moving them to their stage).
+        P2 = sp.csc_matrix(P)
+        scale = float(np.abs(P2.data).max()) if P2.nnz else 1.0
+        scale = scale if scale > 0 else 1.0
+        P2, q2 = P2 / scale, np.asarray(q, dtype=float) / scale
+        qp = self._stages(stages, P2, q2, G, h, lb, ub, A)
+        if qp is not None and qp.N > 2:
+            ipm = RiccatiIPM(qp, self._compiled(qp), **self.settings)
+            built = time.perf_counter()
+            out = ipm.run()
+            w, lam, costates, converged = out if out is not None else (None,) * 3 + (False,)
+            if converged and np.all(np.isfinite(w)):
+                z = qp.to_z(w)
+                duals = _duals(qp, lam, costates, self._norms, lb, ub)
+                solved = time.perf_counter() - built
+                return _result(
+                    z,
+                    P2,
+                    q2,
+                    scale,
+                    "solved",
+                    "riccati",
+                    built - start,
+                    solved,
+                    duals,
+                    ipm.iterations,
+                )
+        self.fallbacks += 1
+        return self.fallback.solve(P, q, initvals=initvals, **data)
+
+
+def _canonical(M) -> sp.csr_matrix | None:
+    """A CSR copy of ``M`` with sorted indices and no duplicates (``None`` stays)."""
+    if M is None:
+        return None
+    M = sp.csr_matrix(M, copy=True)
+    M.sum_duplicates()
+    return M
+
+
+def _row_norms(M) -> np.ndarray:
+    """The largest magnitude in each row of ``M`` (1 for an empty row); none for ``None``."""
+    if M is None or M.shape[0] == 0:
+        return np.zeros(0)
+    norms = np.asarray(abs(sp.csr_matrix(M)).max(axis=1).todense()).reshape(-1)
+    return np.where(norms > 0, norms, 1.0)
+
+
+def _duals(qp: StageQP, lam, costates, norms, lb, ub) -> dict[str, np.ndarray]:
+    """Multipliers of the preconditioned problem (unit rows, scaled objective), as
+    :func:`~ilc_opt.qp.solve.solve_qp` reports them."""
+    norm_G, norm_A = norms
+    k, sides = norm_G.size, list(box_sides(lb, ub))
+    rows = np.zeros(k + sum(at.size for _, at, _ in sides))
+    rows[qp.row_of[qp.mask]] = lam[qp.mask] / qp.row_scale[qp.mask]
+    box, start = np.zeros(qp.var_stage.size), k
+    for sign, at, _ in sides:
+        box[at] += sign * rows[start : start + at.size]
+        start += at.size
+    eq = np.zeros(qp.x_index.size)
+    if norm_A.size:
+        # Row r of the dynamics defines state variable m N + r; its multiplier is minus
+        # that state's costate (times the row's scale, as the rows are preconditioned).
+        eq[qp.x_index - qp.v_index.size] = -costates[:, : qp.n_x]
+        eq = eq * norm_A
+    no_box = lb is None and ub is None
+    return {"ineq": rows[:k] * norm_G, "eq": eq, "box": np.zeros(0) if no_box else box}

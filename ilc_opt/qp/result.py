@@ -1,0 +1,176 @@
+"""What every QP backend path shares: the result, the preconditioning, the typed failure.
+
+:func:`~ilc_opt.qp.solve.solve_qp`, :class:`~ilc_opt.qp.solve.OSQPWorkspace` and
+:class:`~ilc_opt.qp.solve.PIQPWorkspace` all precondition the data the same way,
+return a :class:`QPResult` and, when a solve ends without a solution, let a
+feasibility LP (:func:`infeasibility`) decide which error to raise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ilc_opt.errors import InfeasibleError, SolverError
+
+__all__ = ["INFEASIBLE_TOL", "QPResult", "infeasibility"]
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """What :func:`solve_qp` found.
+
+    Attributes
+    ----------
+    x : ndarray
+        The primal solution.
+    objective : float
+        ``½ xᵀ P x + qᵀ x`` at ``x``.
+    status : str
+        The solver's status string.
+    solver : str
+        The qpsolvers backend used.
+    build_time, solve_time : float
+        Seconds spent setting up and solving.
+    duals : dict
+        Multipliers: ``"ineq"`` (``G x ≤ h``), ``"eq"`` (``A x = b``) and
+        ``"box"`` (``lb ≤ x ≤ ub``), as qpsolvers reports them.
+    iterations : int or None
+        The solver's iterations, where it reports them (PIQP, OSQP).
+    """
+
+    x: np.ndarray
+    objective: float
+    status: str
+    solver: str
+    build_time: float
+    solve_time: float
+    duals: dict[str, np.ndarray] = field(default_factory=dict)
+    iterations: int | None = None
+
+
+#: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
+_CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+
+
+def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
+    """Rows of ``M x (≤ or =) rhs`` divided by their largest entry (same solution set)."""
+    if M is None or rhs is None or M.shape[0] == 0:
+        return M, rhs
+    M = sp.csr_matrix(M)
+    norms = np.asarray(abs(M).max(axis=1).todense()).reshape(-1)
+    norms[norms == 0] = 1.0
+    inv = sp.diags(1.0 / norms)
+    return inv @ M, rhs / norms
+
+
+def _workspace_data(who: str, P, q, data: dict):
+    """A workspace's ``solve`` arguments checked and preconditioned:
+    ``(P, q, G, h, A, b, lb, ub, scale)`` (see :func:`_precondition`)."""
+    unknown = sorted(set(data) - set(_CONSTRAINTS))
+    if unknown:
+        raise TypeError(f"{who}.solve: unexpected keyword arguments {unknown}")
+    G, h, A, b, lb, ub = (data.get(k) for k in _CONSTRAINTS)
+    P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
+    return P, q, G, h, A, b, lb, ub, scale
+
+
+def _precondition(P, q, G, h, A, b):
+    """Equivalent, better-scaled data: unit rows in ``G`` and ``A``, objective scaled
+    to a unit largest Hessian entry. Returns the data and the objective scale."""
+    G, h = _row_scaled(G, h)
+    A, b = _row_scaled(A, b)
+    P = sp.csc_matrix(P)
+    scale = float(abs(P).max()) if P.nnz else 1.0
+    scale = scale if scale > 0 else 1.0
+    return P / scale, q / scale, G, h, A, b, scale
+
+
+#: Least relative violation, in the feasibility LP of :func:`infeasibility`, that
+#: counts as "the constraints cannot all hold".
+INFEASIBLE_TOL = 1e-7
+
+
+def infeasibility(
+    G: sp.spmatrix | None,
+    h: np.ndarray | None,
+    A: sp.spmatrix | None,
+    b: np.ndarray | None,
+    lb: np.ndarray | None,
+    ub: np.ndarray | None,
+    n: int,
+) -> float:
+    """The least relative violation ``s`` with which the constraints can hold.
+
+    Solves the linear program ``min s`` s.t. ``G x − s (1 + |h|) ≤ h``,
+    ``A x = b``, ``lb ≤ x ≤ ub``, ``s ≥ 0`` by HiGHS (``scipy.optimize.linprog``),
+    whatever QP backend failed: ``s = 0`` when a feasible point exists. Rows
+    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does).
+
+    Returns
+    -------
+    float
+        ``s`` (``inf`` when even the equalities and box cannot hold).
+    """
+    from scipy.optimize import linprog
+
+    k = 0 if G is None or h is None else h.size
+    c = np.zeros(n + 1)
+    c[-1] = 1.0
+    A_ub = b_ub = A_eq = b_eq = None
+    if k:
+        slack = sp.csr_matrix(-(1 + np.abs(h))[:, None])
+        A_ub = sp.hstack([sp.csr_matrix(G), slack], format="csr")
+        b_ub = h
+    if A is not None and b is not None and b.size:
+        A_eq = sp.hstack([sp.csr_matrix(A), sp.csr_matrix((b.size, 1))], format="csr")
+        b_eq = b
+    lo = np.full(n, -np.inf) if lb is None else lb
+    hi = np.full(n, np.inf) if ub is None else ub
+    bounds = np.column_stack([np.append(lo, 0.0), np.append(hi, np.inf)])
+    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if res.status == 2:  # the equalities and box alone cannot hold
+        return float("inf")
+    if res.status != 0:
+        return float("nan")
+    return float(res.x[-1])
+
+
+def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverError:
+    """The typed error for a solve that ended without a solution.
+
+    Whatever the backend said, a feasibility LP (:func:`infeasibility`)
+    decides: :class:`InfeasibleError` when no point meets the constraints,
+    :class:`SolverError` (with the backend's status) when one does.
+    """
+    gap = infeasibility(data["G"], data["h"], data["A"], data["b"], data["lb"], data["ub"], n)
+    if gap > INFEASIBLE_TOL:
+        return InfeasibleError(
+            f"{solver}: the constraints cannot all hold (status: {status}; the least "
+            f"relative violation with which they can is {gap:.3g})"
+        )
+    return SolverError(
+        f"{solver}: no solution (status: {status}), although the constraints can hold; "
+        f"try another solver= or its solver_settings"
+    )
+
+
+def _result(
+    x, P, q, scale, status, solver, build_time, solve_time, duals, iterations=None
+) -> QPResult:
+    """The solution ``x`` of the problem with objective ``scale · (P, q)`` (``P``, ``q``
+    preconditioned); the duals belong to the preconditioned problem (rows and
+    objective scaled)."""
+    return QPResult(
+        x=x,
+        objective=float(scale * (0.5 * x @ (P @ x) + q @ x)),
+        status=status,
+        solver=solver,
+        build_time=float(build_time),
+        solve_time=float(solve_time),
+        duals=duals,
+        iterations=iterations,
+    )

@@ -1,0 +1,71 @@
+"""Markov parameters ``h_0 = D``, ``h_k = C A^(k-1) B`` of a linear model, by matrix products.
+
+:func:`markov_parameters` (constant models) doubles the block row
+``W = [B, AB, ..., A^(k-1) B]`` (``n × k m``): ``W`` followed by ``A^k W``
+is the row up to ``A^(2k-1) B``, one matrix product (GEMM) per doubling, and
+one more, ``C W``, gives every ``h_k``. Once ``‖A^k‖_F < MARKOV_FLOOR``
+(``1e-40``) every later block ``A^(qk+j) B = (A^k)^q A^j B`` is below
+``1e-40`` times the largest block already in ``W`` (``‖A^k‖_2 ≤ ‖A^k‖_F``),
+so those parameters are set to zero instead of grinding through denormal
+numbers (about 30 times slower arithmetic).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ilc_opt.errors import ModelError
+
+#: ``h_k`` is set to zero from the first doubling where ``‖A^k‖_F`` is below this.
+MARKOV_FLOOR = 1e-40
+
+
+def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
+    """``h_0 ... h_(count-1)`` of a constant model, shape ``(count, p, m)`` (module docstring)."""
+    p, m = D.shape
+    need = count - 1
+    W, Ak = B, A
+    while W.shape[1] < need * m and np.linalg.norm(Ak) >= MARKOV_FLOOR:
+        W = np.hstack([W, Ak @ W])
+        Ak = Ak @ Ak
+    k = min(W.shape[1] // m, need)
+    out = np.zeros((count, p, m))
+    out[0] = D
+    if k:
+        out[1 : k + 1] = (C @ W[:, : k * m]).reshape(p, k, m).transpose(1, 0, 2)
+    return out
+
+
+def ltv_markov_rows(A, B, C, D, count: int) -> np.ndarray:
+    """``max_t ‖row i of h_k(t)‖`` as a ``(count, p)`` array, for per-sample matrices
+    ``(T, ·, ·)``, with ``h_k(t) = C_(t+k) A_(t+k-1) ... A_(t+1) B_t``."""
+    T = A.shape[0]
+    out = np.zeros((count, C.shape[1]))
+    out[0] = np.linalg.norm(D, axis=2).max(axis=0)
+    P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
+    for k in range(1, min(count, T)):
+        h = np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
+        out[k] = np.linalg.norm(h, axis=2).max(axis=0) if len(h) else 0.0
+        P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+    return out
+
+
+def first_nonzero_rows(rows: np.ndarray, tol: float, names) -> tuple[int, ...]:
+    """Per output ``i``, the first ``k`` whose ``rows[k, i]`` exceeds ``tol`` times the
+    largest ``rows[:, i]`` (``LinearModel.relative_degrees``).
+
+    Raises
+    ------
+    ModelError
+        Naming every output whose rows are all zero (no input moves it).
+    """
+    scale = rows.max(axis=0)
+    nonzero = rows > tol * scale
+    dead = [i for i in range(rows.shape[1]) if not scale[i] > 0 or not nonzero[:, i].any()]
+    if dead:
+        listed = ", ".join(f"{names[i]} (output {i})" for i in dead)
+        raise ModelError(
+            f"relative_degree: every Markov parameter row of {listed} is zero, so no "
+            f"input moves it (pass relative_degree= to the model to give it a delay anyway)"
+        )
+    return tuple(int(np.argmax(nonzero[:, i])) for i in range(rows.shape[1]))
