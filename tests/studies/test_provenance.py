@@ -15,7 +15,7 @@ import ilc_opt
 from ilc_opt.cli import main
 from ilc_opt.studies.provenance import PROVENANCE_KEYS, provenance, write_results
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_provenance_records_version_commit_command_settings_and_date(tmp_path):

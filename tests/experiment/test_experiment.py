@@ -29,7 +29,7 @@ from ilc_opt.experiment import Experiment
 from ilc_opt.io.csv import read_signals, write_signals
 from ilc_opt.laws import make_law
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 N, DT = 25, 0.05
 
 RIG = """
