@@ -248,14 +248,14 @@ def _type_checking_nodes(tree: ast.AST) -> set[int]:
     return skip
 
 
-def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+def import_graph(modules: dict[str, Path], type_only: bool = False) -> dict[str, set[str]]:
     """Module -> the modules of ``modules`` it imports when run (functions' imports included,
-    ``TYPE_CHECKING`` blocks not)."""
+    ``TYPE_CHECKING`` blocks only with ``type_only``)."""
     graph = {}
     for name, path in modules.items():
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        skip, found = _type_checking_nodes(tree), set()
+        skip, found = set() if type_only else _type_checking_nodes(tree), set()
         for node in ast.walk(tree):
             if id(node) in skip:
                 continue
@@ -322,6 +322,156 @@ def test_no_import_cycle(name):
     assert len(modules) >= 10
     found = cycles(import_graph(modules))
     assert not found, f"{name}: modules that import each other: {found}"
+
+
+def unit(module: str) -> str:
+    """The package of ``ilc_opt`` (or the root module) that ``module`` belongs to:
+    ``ilc_opt.qp.backends.piqp`` -> ``ilc_opt.qp``, ``ilc_opt.errors`` -> itself."""
+    return ".".join(module.split(".")[:2])
+
+
+def package_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """``graph`` with the modules of one top-level package (sub-packages included) merged
+    into one node; a package's imports of itself are left out."""
+    out: dict[str, set[str]] = {}
+    for module, imported in graph.items():
+        out.setdefault(unit(module), set()).update(unit(m) for m in imported)
+    return {node: targets - {node} for node, targets in out.items()}
+
+
+def test_the_package_graph_merges_subpackages_and_sees_type_only_imports(tmp_path):
+    pkg = tmp_path / "ilc_opt"
+    (pkg / "qp" / "backends").mkdir(parents=True)
+    (pkg / "lifted").mkdir()
+    for init in ("", "qp", "qp/backends", "lifted"):
+        (pkg / init / "__init__.py").write_text("")
+    (pkg / "errors.py").write_text("")
+    (pkg / "qp" / "backends" / "ipm.py").write_text("from ilc_opt.lifted.core import f\n")
+    (pkg / "qp" / "result.py").write_text("from .backends import ipm\nfrom .. import errors\n")
+    (pkg / "lifted" / "core.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ilc_opt.qp.result import R\n"
+    )
+    modules = package_modules("ilc_opt", pkg)
+    assert cycles(package_graph(import_graph(modules))) == []
+    graph = package_graph(import_graph(modules, type_only=True))
+    assert graph["ilc_opt.qp"] == {"ilc_opt.lifted", "ilc_opt.errors"}
+    assert cycles(graph) == [["ilc_opt.lifted", "ilc_opt.qp"]]
+
+
+def test_no_import_cycle_between_packages_type_only_imports_included():
+    """A circle that only type hints close is one concept cut in two; inside one package a
+    ``TYPE_CHECKING`` import may close a loop (:func:`test_no_import_cycle`)."""
+    graph = package_graph(import_graph(package_modules("ilc_opt", PACKAGE), type_only=True))
+    assert {"ilc_opt.qp", "ilc_opt.laws", "ilc_opt.errors"} <= set(graph)
+    found = cycles(graph)
+    assert not found, f"packages of ilc_opt that import each other: {found}"
+
+
+def root_modules(folder: Path) -> list[str]:
+    """The modules directly in ``folder`` (not in its sub-packages)."""
+    return sorted(p.name for p in folder.glob("*.py"))
+
+
+def test_root_module_count_ignores_subpackages(tmp_path):
+    (tmp_path / "laws").mkdir()
+    for name in ("__init__.py", "errors.py", "laws/__init__.py", "laws/gradient.py"):
+        (tmp_path / name).write_text("")
+    assert root_modules(tmp_path) == ["__init__.py", "errors.py"]
+
+
+#: The most modules at the root of ``ilc_opt/``: the face and small shared helpers.
+MAX_ROOT_MODULES = 10
+
+
+def test_the_root_of_the_toolkit_holds_few_modules():
+    found = root_modules(PACKAGE)
+    assert "__init__.py" in found and "errors.py" in found
+    assert len(found) <= MAX_ROOT_MODULES, f"{len(found)} modules at ilc_opt/'s root: {found}"
+
+
+def private_imports(modules: dict[str, Path]) -> list[tuple[str, int, str]]:
+    """``(module, line, what)`` for every import of a private module or ``_name`` from
+    outside the package that owns it.
+
+    A private module ``pkg._x`` is owned by ``pkg``; a ``_name`` of the module ``pkg.m``
+    by ``pkg`` (of a package ``__init__``, by that package). The owner and the packages
+    below it may import it: the root's private helpers (``ilc_opt._checks``) serve every
+    package of ``ilc_opt``. Dunder names (``__version__``) are not private.
+    """
+    found = []
+    for name, path in modules.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                targets = [alias.name.split(".") for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                parts = package.split(".")
+                base = parts[: len(parts) - node.level + 1] if node.level else []
+                mod = [*base, *(node.module.split(".") if node.module else [])]
+                targets = [[*mod, alias.name] for alias in node.names]
+            else:
+                continue
+            for target in targets:
+                k = next((i for i, p in enumerate(target) if _is_private(p)), None)
+                if k is None:
+                    continue
+                owner = ".".join(target[:k])  # the package holding the private module
+                if ".".join(target[: k + 1]) not in modules:  # a _name of module `owner`
+                    is_package = owner in modules and modules[owner].name == "__init__.py"
+                    owner = owner if is_package else owner.rpartition(".")[0]
+                if name != owner and not name.startswith(owner + "."):
+                    found.append((name, node.lineno, ".".join(target[: k + 1])))
+    return found
+
+
+def _is_private(part: str) -> bool:
+    return part.startswith("_") and not part.startswith("__")
+
+
+def test_the_private_import_finder(tmp_path):
+    pkg = tmp_path / "ilc_opt"
+    for sub in ("qp/backends", "lifted"):
+        (pkg / sub).mkdir(parents=True)
+    for init in ("", "qp", "qp/backends", "lifted"):
+        (pkg / init / "__init__.py").write_text("")
+    (pkg / "_checks.py").write_text("")
+    (pkg / "lifted" / "core.py").write_text("from ilc_opt._checks import f\n_h = 1\n")
+    (pkg / "qp" / "backends" / "_ipm.py").write_text(
+        "from ilc_opt.lifted.core import _h\nfrom .. import _settings\nfrom . import __doc__\n"
+    )
+    (pkg / "qp" / "_settings.py").write_text("from .backends._ipm import g\n")
+    (pkg / "qp" / "backends" / "piqp.py").write_text("from ._ipm import _same\n")
+    (pkg / "qp" / "solve.py").write_text("import ilc_opt.lifted.core\nfrom .backends import _ipm\n")
+    found = private_imports(package_modules("ilc_opt", pkg))
+    assert found == [
+        ("ilc_opt.qp._settings", 1, "ilc_opt.qp.backends._ipm"),
+        ("ilc_opt.qp.backends._ipm", 1, "ilc_opt.lifted.core._h"),
+        ("ilc_opt.qp.solve", 2, "ilc_opt.qp.backends._ipm"),
+    ]
+
+
+#: Private imports across packages that the QP redesign (``qp/`` and ``constraints/``
+#: reworked) removes, each with its way out. An entry that no longer occurs fails the test
+#: too: remove it.
+KNOWN_PRIVATE_IMPORTS: dict[tuple[str, str], str] = {
+    ("ilc_opt.qp.settings", "ilc_opt.qp.backends._stage_ipm"): (
+        "qp redesign: the stage-wise interior point's settings defined in qp/settings.py"
+    ),
+}
+
+
+def test_no_private_import_from_another_package():
+    modules = {
+        n: p for name, folder in PACKAGES.items() for n, p in package_modules(name, folder).items()
+    }
+    found = private_imports(modules)
+    new = [
+        f"{m}:{line}: {what}" for m, line, what in found if (m, what) not in KNOWN_PRIVATE_IMPORTS
+    ]
+    assert not new, "private to another package:\n" + "\n".join(new)
+    stale = set(KNOWN_PRIVATE_IMPORTS) - {(m, what) for m, _, what in found}
+    assert not stale, f"no longer imported, remove from KNOWN_PRIVATE_IMPORTS: {sorted(stale)}"
 
 
 def test_importing_every_toolkit_module_loads_no_study_and_no_model():

@@ -64,7 +64,8 @@ def checked_gain(op: LiftedOperator, beta: float | None, allow_divergent: bool) 
 
 def describe_bounds(law: LiftedLaw) -> str:
     """The certified ``σ̄`` of every trial length the law has met, for its ``repr``."""
-    done = [f"N={N}: {op._bound}" for N, op in sorted(law._operators.items()) if op._bound]
+    ops = sorted(law._operators.items())
+    done = [f"N={N}: {op.known_bound}" for N, op in ops if op.known_bound is not None]
     return "; ".join(done) if done else "σ̄(G) not computed yet"
 
 

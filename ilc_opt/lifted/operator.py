@@ -31,7 +31,7 @@ import scipy.sparse.linalg
 
 from ilc_opt._checks import as_signal, as_vector, positive_float, positive_int
 from ilc_opt.errors import DimensionError, ModelError, ParameterError
-from ilc_opt.lifted import _norm, ltv
+from ilc_opt.lifted import ltv, sigma
 from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = [
@@ -43,7 +43,7 @@ __all__ = [
     "to_lifted",
 ]
 
-NormBound = _norm.NormBound
+NormBound = sigma.NormBound
 
 # Trial length from which constant models use the FFT convolution (measured: faster
 # than the compiled sweeps from a few hundred samples on for n ≈ 10).
@@ -232,7 +232,7 @@ class LiftedOperator:
         self.N = positive_int(N, "N")
         self.relative_degrees = model.relative_degrees
         self._norm: float | None = None  # a value set here is used as given
-        self._bound: _norm.NormBound | None = None
+        self._bound: sigma.NormBound | None = None
         self._estimate: float | None = None
         if method not in ("auto", "sweep", "fft"):
             raise ParameterError(f"method: expected 'auto', 'sweep' or 'fft', got {method!r}")
@@ -324,13 +324,13 @@ class LiftedOperator:
         else:
             L = 2 * self.N - 1
             gf = scipy.fft.rfft(shifted_markov(self.model, self.N), n=L, axis=0)
-        return _norm.circulant_bound(gf), _norm.circulant_start(gf, L, self.N)
+        return sigma.circulant_bound(gf), sigma.circulant_start(gf, L, self.N)
 
-    def norm_bound(self) -> _norm.NormBound:
+    def norm_bound(self) -> sigma.NormBound:
         """``σ̄(G)`` certified from both sides, computed once, then cached.
 
         ``value`` is never below the largest singular value of this ``G`` and
-        at most 10 % above it (:func:`ilc_opt.lifted._norm.certified_norm`): a dense SVD
+        at most 10 % above it (:func:`ilc_opt.lifted.sigma.certified_norm`): a dense SVD
         for small lifted sizes, otherwise Lanczos for a proven lower bound
         and, for the upper one, the block-circulant embedding of ``G`` (one
         FFT) or the finite-horizon bounded-real Riccati test.
@@ -341,11 +341,17 @@ class LiftedOperator:
             ``value``, ``lower``, ``method`` and the work done.
         """
         if self._norm is not None and (self._bound is None or self._bound.value != self._norm):
-            self._bound = _norm.NormBound(self._norm, 0.0, "given")
+            self._bound = sigma.NormBound(self._norm, 0.0, "given")
         if self._bound is None:
-            self._bound = _norm.certified_norm(self)
+            self._bound = sigma.certified_norm(self)
             self._norm = self._bound.value
         return self._bound
+
+    @property
+    def known_bound(self) -> sigma.NormBound | None:
+        """The bound :meth:`norm_bound` gives, if it costs nothing: once computed or given
+        (:meth:`assume_norm`); ``None`` before (it is not computed here)."""
+        return self.norm_bound() if self._norm is not None else None
 
     def assume_norm(self, value: float) -> None:
         """Use ``value`` as ``σ̄(G)`` from now on, instead of certifying it.
@@ -376,10 +382,10 @@ class LiftedOperator:
         """``σ̄(G)`` estimated to Lanczos convergence, without a certificate (cached).
 
         For scales, not for guarantees: a step size that must keep the law
-        monotone uses :meth:`norm` (:func:`ilc_opt.lifted._norm.estimate_norm`).
+        monotone uses :meth:`norm` (:func:`ilc_opt.lifted.sigma.estimate_norm`).
         """
         if self._estimate is None:
-            self._estimate = _norm.estimate_norm(self)
+            self._estimate = sigma.estimate_norm(self)
         return self._estimate
 
     def norm(self) -> float:

@@ -120,7 +120,7 @@ def test_norm_dense_path(system):
 def test_norm_matrix_free_path(system, monkeypatch):
     model, _ = system
     exact = np.linalg.norm(lifted_matrix(model, N), 2)
-    monkeypatch.setattr(ilc_opt.lifted._norm, "DENSE_NORM_MAX", 10)
+    monkeypatch.setattr(ilc_opt.lifted.sigma, "DENSE_NORM_MAX", 10)
     # Forming the dense matrix on this path would defeat its purpose.
     monkeypatch.setattr(
         ilc_opt.lifted.operator, "lifted_matrix", lambda *a: pytest.fail("dense G was formed")
@@ -189,7 +189,7 @@ def test_norm_at_bench_size_uses_the_matrix_free_path(hb_model, hb_pid):
     plant = SimulatedPlant(hb_model, hb_pid, np.zeros((3, bench_N)))
     model = plant.linear_model()
     op = LiftedOperator(model, bench_N)
-    assert max(op.shape) > ilc_opt.lifted._norm.DENSE_NORM_MAX
+    assert max(op.shape) > ilc_opt.lifted.sigma.DENSE_NORM_MAX
     G = lifted_matrix(model, bench_N)
     axes = [G[i::3, i::3] for i in range(3)]
     off = G.copy()

@@ -15,8 +15,8 @@ import pytest
 import scipy.sparse.linalg
 
 import ilc_opt as io
-import ilc_opt.lifted._norm
-from ilc_opt.lifted._norm import bounded_real, circulant_bound
+import ilc_opt.lifted.sigma
+from ilc_opt.lifted.sigma import bounded_real, circulant_bound
 
 
 def svds_norm(op: io.LiftedOperator) -> float:
@@ -160,7 +160,7 @@ def test_bound_against_the_dense_svd(name, rng):
         assert model.relative_degree == 2
     N = 300  # a lifted size above the dense-SVD threshold: the matrix-free path
     op = io.LiftedOperator(model, N)
-    assert max(op.shape) > ilc_opt.lifted._norm.DENSE_NORM_MAX
+    assert max(op.shape) > ilc_opt.lifted.sigma.DENSE_NORM_MAX
     bound = assert_certified(op, dense_norm(model, N))
     assert bound.method in ("circulant bound", "bounded-real Riccati")
     if model.is_time_varying:
