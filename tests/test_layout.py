@@ -93,6 +93,28 @@ def test_models_never_import_studies():
     assert not bad, "models/ must not import studies/:\n" + "\n".join(bad)
 
 
+TESTS = ROOT / "tests"
+
+
+def test_core_tests_import_no_study():
+    """A test of the toolkit stands on the toolkit: only ``tests/studies/`` (and this
+    file, which reads the studies' source) may import a study."""
+    here = Path(__file__).resolve()
+    files = [
+        f
+        for f in sorted(TESTS.rglob("*.py"))
+        if "studies" not in f.relative_to(TESTS).parts[:1] and f != here
+    ]
+    assert len(files) >= 10
+    bad = [
+        f"{f.relative_to(ROOT)}:{line}: {mod}"
+        for f in files
+        for line, mod in imported_modules(f, ROOT)
+        if forbidden(mod, ("studies",))
+    ]
+    assert not bad, "move to tests/studies/ or use a helper of the tests:\n" + "\n".join(bad)
+
+
 def test_import_has_no_heavy_or_upward_imports():
     code = (
         "import json, sys, ilc_opt\n"

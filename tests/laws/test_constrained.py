@@ -349,25 +349,3 @@ def test_a_biproper_signal_is_predicted_on_its_own_grid(make_model, rng):
     np.testing.assert_allclose(first.info["predicted_signals"]["V"], measured, atol=1e-12)
     assert np.abs(hist.signals["V"][1:]).max() <= 0.3 + 1e-7
     assert np.isclose(np.abs(hist.signals["V"][1:]).max(), 0.3, atol=1e-6)  # it binds
-
-
-def test_adaptive_tightening_keeps_the_rotor_limits_with_the_hover_model_alone():
-    """The Hummingbird step with the hover linearisation only: plain predictions let the
-    rotors clip in every trial from the second; bounds shrunk by the last trial's
-    misprediction keep them from the third (the first with a measured misprediction)."""
-    from ilc_opt.models.hummingbird import rotor_speed_limits
-    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
-    from ilc_opt.studies.report import saturated_samples
-
-    setup = PaperSetup()
-    ref = setup.references()["step"]
-    plant = bench(setup, ref)
-    model, rotors = plant.linear_model(), rotor_speed_limits(plant.linear_model("u_total"))
-    clipped = {}
-    for tighten in (False, True):
-        law = io.ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, tighten=tighten, bounds=io.Bounds(signals=[rotors])
-        )
-        clipped[tighten] = saturated_samples(io.run_trials(plant, law, ref, 6))
-    assert np.all(clipped[False][1:] > 0)
-    assert np.all(clipped[True][2:] == 0)

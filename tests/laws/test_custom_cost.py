@@ -386,18 +386,3 @@ def test_run_trials_error_decreases_monotonically(problem):
 
 
 # -- the tutorial study -------------------------------------------------------------------------
-def test_custom_cost_study_gives_a_smoother_input():
-    from ilc_opt.studies.custom_cost_study import run, table
-    from ilc_opt.studies.report import roughness
-
-    histories = run(trials=3)
-    assert set(histories) == {"custom", "norm_optimal"}
-    custom, norm_opt = histories["custom"], histories["norm_optimal"]
-    assert roughness(custom.inputs[-1]) < roughness(norm_opt.inputs[-1])
-    # Independent roughness: the sample-to-sample change written out.
-    u = custom.inputs[-1]
-    assert roughness(u) == pytest.approx(np.sqrt(np.sum((u[:, 1:] - u[:, :-1]) ** 2)))
-    for hist in histories.values():
-        assert np.all(np.diff(hist.error_norms) < 0), hist.error_norms
-    text = table(histories)
-    assert "custom" in text and "norm_optimal" in text

@@ -86,17 +86,3 @@ def test_missing_or_extra_probes_are_refused(square_model, rng):
         law.update(u, e)
     with pytest.raises(ParameterError, match="beta: expected a positive"):
         ModelFreeGradientILC(-1.0)
-
-
-def test_converges_monotonically_on_the_nonlinear_hummingbird():
-    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
-
-    setup = PaperSetup()
-    reference = setup.references()["sine"]  # the paper's trajectory I
-    plant = bench(setup, reference)
-    law = ModelFreeGradientILC(None, probe_scale=0.1, power_iterations=5)
-    hist = run_trials(plant, law, reference, 6)
-    norms = hist.error_norms
-    assert np.all(np.diff(norms) < 0)
-    assert norms[-1] < 0.1 * norms[0]
-    assert hist.experiments == 6 + law.probe_count(3, 3, first=True) + 4 * 9

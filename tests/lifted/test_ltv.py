@@ -115,27 +115,6 @@ def test_linearize_along_matches_finite_differences_of_the_simulator(rng):
     np.testing.assert_allclose(lin.C[1], np.eye(3, 6), atol=1e-12)
 
 
-def test_linearisation_along_a_trial_predicts_it_better_than_hover():
-    """On a 30° sinusoid the trial-linearised closed loop predicts the response to a
-    small input change to first order; the hover model does not."""
-    from dataclasses import replace
-
-    from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
-
-    setup = replace(PaperSetup(), amplitude_deg=30.0)
-    ref = setup.references()["sine"]
-    plant = bench(setup, ref)
-    base = plant.run(np.zeros((3, setup.N)))
-    dv = 2e-4 * np.sin(np.linspace(0, 6, setup.N))[None] * np.ones((3, 1))
-    actual = plant.run(dv).y - base.y
-    along = io.LiftedOperator(plant.linear_model_along(base.signals), setup.N).matvec(dv)
-    hover = io.LiftedOperator(plant.linear_model(), setup.N).matvec(dv)
-    err_along = np.linalg.norm(actual - along) / np.linalg.norm(actual)
-    err_hover = np.linalg.norm(actual - hover) / np.linalg.norm(actual)
-    assert err_along < 0.02
-    assert err_along < err_hover / 5
-
-
 def test_relinearized_law_refuses_what_it_cannot_use(make_model):
     model = make_model(n=3, m=2, p=2)
     with pytest.raises(io.ModelError, match="linear_model_along"):
@@ -148,16 +127,3 @@ def test_relinearized_law_refuses_what_it_cannot_use(make_model):
     law = io.RelinearizedLaw(Fake(), lambda m: io.GradientILC(m))
     with pytest.raises(io.DimensionError, match="signals"):
         law.update(np.zeros((2, 5)), np.zeros((2, 5)))
-
-
-def test_relinearisation_study_shortened():
-    from ilc_opt.studies.relinearization import run_relinearization
-
-    result = run_relinearization(
-        amplitudes=(30.0,),
-        trials=3,
-        laws=("constrained_norm_optimal", "constrained_norm_optimal_relinearized"),
-    )[30.0]
-    hover = result["constrained_norm_optimal"]
-    relin = result["constrained_norm_optimal_relinearized"]
-    assert relin.error_norms[-1] < hover.error_norms[-1] / 3

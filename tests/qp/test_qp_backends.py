@@ -1,6 +1,6 @@
 """Backend conformance of the constrained QP: every installed backend, against independent solves.
 
-The references (``ilc_opt.studies.benchmark.qp_battery``) are Clarabel at tight
+The references (``qp_cases``, beside this file) are Clarabel at tight
 tolerances on formulations written apart from ilc-opt's QP code: the dense
 condensed problem (lifted ``G``) and the states-as-variables problem built from
 ``A, B, C, D`` directly. A backend either returns the optimum (cost within
@@ -14,10 +14,7 @@ import numpy as np
 import pytest
 import qpsolvers
 import scipy.sparse as sp
-
-import ilc_opt as io
-from ilc_opt.qp.solve import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
-from ilc_opt.studies.benchmark.qp_battery import (
+from qp_cases import (
     cost,
     dense_reference,
     double_mass_servo,
@@ -26,6 +23,9 @@ from ilc_opt.studies.benchmark.qp_battery import (
     tiny_siso,
     violation,
 )
+
+import ilc_opt as io
+from ilc_opt.qp.solve import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
 
 BACKENDS = [s for s in ("piqp", "clarabel", "osqp") if s in qpsolvers.available_solvers]
 SEEDS = range(12)

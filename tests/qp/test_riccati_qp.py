@@ -3,7 +3,7 @@
 Independent references: the sparse QP itself evaluated on dynamics-feasible
 points (the stage form must be the same function), a dense condensed solve of
 each Newton system, Clarabel on the dense condensed constrained problem
-(``qp_battery.dense_reference``) and PIQP on the same sparse QP.
+(``qp_cases.dense_reference``) and PIQP on the same sparse QP.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from qp_cases import cost, dense_reference, random_case, violation
 
 import ilc_opt as io
 from ilc_opt.qp.backends._stage_ipm import RiccatiIPM, _Steps
@@ -18,7 +19,6 @@ from ilc_opt.qp.backends.stagewise import RiccatiWorkspace
 from ilc_opt.qp.result import _precondition
 from ilc_opt.qp.solve import solve_qp, solver_settings
 from ilc_opt.qp.stages import stage_qp
-from ilc_opt.studies.benchmark.qp_battery import cost, dense_reference, random_case, violation
 
 
 def _captured(law, u, e, y=None, signals=None) -> dict:
