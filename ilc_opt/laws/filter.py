@@ -58,6 +58,9 @@ class FilterILC(Law):
     ``|Q(e^{jω})|²``); a :class:`~ilc_opt.ButterworthQ` uses
     ``filtfilt``'s odd-extension padding instead.
 
+    Each :meth:`~ilc_opt.Law.update`: ``Q(u + q^lead L e)``; no model: ``step`` and
+    ``predicted_error_norm`` are ``None``.
+
     Parameters
     ----------
     L : float, array_like or LinearModel

@@ -77,6 +77,13 @@ class GradientILC(LiftedLaw):
     ``0 < β < 2 / σ̄(G)²``. (Correction 3 to the paper, which states
     ``2 / σ̄(G)``: the eigenvalues of ``β G Gᵀ`` are ``β σᵢ²``.)
 
+    Each :meth:`~ilc_opt.Law.update`: ``u + β Gᵀ e`` (eq 25), with the predicted
+    ``‖(I − β G Gᵀ) e‖`` (eq 28).
+
+    ``step`` is the gain ``β``; ``info`` holds the certified ``σ̄`` (``"sigma_max"``),
+    its proven lower bound (``"sigma_lower"``) and how it was obtained
+    (``"sigma_method"``). Raises :class:`~ilc_opt.StepSizeError` as :meth:`gain` does.
+
     Parameters
     ----------
     model : LinearModel
@@ -159,13 +166,7 @@ class GradientILC(LiftedLaw):
         return checked_gain(self.operator(N), self.beta, self.allow_divergent)
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """``u + β Gᵀ e`` (eq 25), with the predicted ``‖(I − β G Gᵀ) e‖`` (eq 28).
-
-        ``step`` is the gain ``β``; ``info`` holds the certified ``σ̄``
-        (``"sigma_max"``), its proven lower bound (``"sigma_lower"``) and how
-        it was obtained (``"sigma_method"``). Raises
-        :class:`~ilc_opt.StepSizeError` as :meth:`gain` does.
-        """
+        """``u + β Gᵀ e`` (eq 25), with the predicted ``‖(I − β G Gᵀ) e‖`` (eq 28)."""
         op = self.operator(e.shape[1])
         beta = self.gain(op.N)
         with np.errstate(over="ignore", invalid="ignore"):  # overflow: refused below

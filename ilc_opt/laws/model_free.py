@@ -52,6 +52,15 @@ class ModelFreeGradientILC(Law):
     (power_iterations − 1) m p`` extra experiments, once. ``β = 1/σ̂²`` is
     at least ``1/σ̄²`` and converges monotonically while ``σ̂² > σ̄²/2``.
 
+    Each :meth:`~ilc_opt.Law.update`: ``u + β Gᵀ e`` with ``Gᵀ e`` from the probes'
+    outputs (``signals`` ignored).
+
+    ``probes`` are the outputs of the experiments :meth:`probe` asked for, in order;
+    ``step`` is ``β``, and ``info`` holds the number of probes (``"probes"``) and the
+    estimate ``σ̂²`` (``"sigma2_estimate"``) once ``β`` was estimated. A missing ``y``
+    and fewer or more probe outputs than the law asked for are a ``ParameterError``, a
+    probe output that is not ``(p, N)`` a ``DimensionError``.
+
     Parameters
     ----------
     beta : float or None
@@ -184,15 +193,7 @@ class ModelFreeGradientILC(Law):
         return self._replay(u, e, self._measured(y), list(outputs))[0]
 
     def _update(self, u, e, y, signals, probes=()) -> UpdateResult:
-        """``u + β Gᵀ e`` with ``Gᵀ e`` from the probes' outputs (``signals`` ignored).
-
-        ``probes`` are the outputs of the experiments :meth:`probe` asked
-        for, in order; ``step`` is ``β``, and ``info`` holds the number of
-        probes (``"probes"``) and the estimate ``σ̂²`` (``"sigma2_estimate"``)
-        once ``β`` was estimated. A missing ``y`` and fewer or more probe
-        outputs than the law asked for are a ``ParameterError``, a probe
-        output that is not ``(p, N)`` a ``DimensionError``.
-        """
+        """``u + β Gᵀ e`` with ``Gᵀ e`` from the probes' outputs (``signals`` ignored)."""
         y = self._measured(y)
         probes = list(probes)
         pending, done = self._replay(u, e, y, probes)

@@ -81,6 +81,14 @@ class NormOptimalILC(LiftedLaw):
     ``Q = q I``, ``R = r I`` and the SVD ``G = U Σ Vᵀ``,
     ``e_{k+1} = U diag(1 − α σᵢ² q / (σᵢ² q + r)) Uᵀ e_k`` (see :meth:`contraction`).
 
+    Each :meth:`~ilc_opt.Law.update`: ``u + α Δu*`` with ``Δu*`` minimising
+    ``‖e − G Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S``.
+
+    The predicted ``‖e − α G Δu*‖`` (2-norm) and, in ``info``, the implementation used
+    (``"method"``) and the minimal cost ``J(Δu*)`` (``"cost"``). Raises
+    :class:`~ilc_opt.SolverError` when ``GᵀQ̄G + R̄`` (lifted) or ``Ruu(i)`` (Riccati)
+    is not numerically positive definite.
+
     Parameters
     ----------
     model : LinearModel
@@ -244,13 +252,7 @@ class NormOptimalILC(LiftedLaw):
         return 1.0 - self.alpha * sigma**2 * self._q / (sigma**2 * self._q + self._r)
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """``u + α Δu*`` with ``Δu*`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S``.
-
-        The predicted ``‖e − α G Δu*‖`` (2-norm) and, in ``info``, the
-        implementation used (``"method"``) and the minimal cost ``J(Δu*)``
-        (``"cost"``). Raises :class:`~ilc_opt.SolverError` when ``GᵀQ̄G + R̄``
-        (lifted) or ``Ruu(i)`` (Riccati) is not numerically positive definite.
-        """
+        """``u + α Δu*`` with ``Δu*`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S``."""
         op = self.operator(e.shape[1])
         method = self.method_for(op.N)
         step = self._lifted_step if method == "lifted" else self._riccati_step

@@ -28,6 +28,12 @@ class OptimalGainGradientILC(LiftedLaw):
 
     so the error norm of the trusted model decreases monotonically.
 
+    Each :meth:`~ilc_opt.Law.update`: one step with the gain of eq 34; one adjoint and
+    one forward simulation.
+
+    The next input ``u + β_k Gᵀ e``, the gain ``β_k`` as ``step`` and the predicted
+    error norm ``‖(I − β_k G Gᵀ) e‖`` (eq 30).
+
     Parameters
     ----------
     model : LinearModel
@@ -54,11 +60,7 @@ class OptimalGainGradientILC(LiftedLaw):
         self.w = w
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """One step with the gain of eq 34; one adjoint and one forward simulation.
-
-        The next input ``u + β_k Gᵀ e``, the gain ``β_k`` as ``step`` and the
-        predicted error norm ``‖(I − β_k G Gᵀ) e‖`` (eq 30).
-        """
+        """One step with the gain of eq 34; one adjoint and one forward simulation."""
         op = self.operator(e.shape[1])
         s = float(np.max(np.abs(e)))
         scale = s if s > 0 else 1.0

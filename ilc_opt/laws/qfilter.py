@@ -93,6 +93,12 @@ class QFiltered(LawWrapper):
     The wrapped law's model, hooks (``check_initial``, ``check_plant``) and
     traits are the filtered law's (:class:`~ilc_opt.LawWrapper`).
 
+    Each :meth:`~ilc_opt.Law.update`: the inner law's update (given the probes, if it
+    runs any), its next input filtered.
+
+    ``info["unfiltered"]`` is the inner law's input; no predicted error (the model's
+    prediction was for the unfiltered input).
+
     Parameters
     ----------
     law : UpdateLaw
@@ -119,11 +125,7 @@ class QFiltered(LawWrapper):
         return self.q.filter(u)
 
     def _update(self, u, e, y, signals, probes=None) -> UpdateResult:
-        """The inner law's update (given the probes, if it runs any), its next input filtered.
-
-        ``info["unfiltered"]`` is the inner law's input; no predicted error
-        (the model's prediction was for the unfiltered input).
-        """
+        """The inner law's update (given the probes, if it runs any), its next input filtered."""
         extra = {} if probes is None else {"probes": probes}
         res = self._inner.update(u, e, y=y, signals=signals, **extra)
         info = {**res.info, "unfiltered": res.u}

@@ -39,6 +39,12 @@ class RelinearizedLaw(LawWrapper):
     point), when the plant has one; otherwise the law has no model and no
     checks before the first trial.
 
+    Each :meth:`~ilc_opt.Law.update`: linearise along the trial of ``signals``
+    (required), build the law, and update.
+
+    The inner law's result; ``info["setup_time"]`` is the time spent linearising and
+    building the law (``solve_time`` includes it).
+
     Parameters
     ----------
     plant : SimulatedPlant
@@ -117,11 +123,7 @@ class RelinearizedLaw(LawWrapper):
         return f"RelinearizedLaw({parts})"
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """Linearise along the trial of ``signals`` (required), build the law, and update.
-
-        The inner law's result; ``info["setup_time"]`` is the time spent
-        linearising and building the law (``solve_time`` includes it).
-        """
+        """Linearise along the trial of ``signals`` (required), build the law, and update."""
         start = time.perf_counter()
         if not signals:
             raise DimensionError("RelinearizedLaw: needs the logged signals of the last trial")

@@ -41,9 +41,10 @@ RATE_TOL, RATE_ITERATIONS = 1e-7, 30
 class QPLaw(LiftedLaw):
     """Base of the laws that solve one sparse QP (or a short sequence of them) per trial.
 
-    Subclasses build the objective with :meth:`_objective` and call
-    :meth:`_solve`; :attr:`_needs_outputs` says whether the objective needs
-    the sparse prediction of the law's own outputs.
+    Subclasses give ``_objective(posed, u_k, target) -> (P, q)``: ``½ zᵀ P z + qᵀ z`` of
+    the :class:`Posed` QP in ``z = [u' − u; X_1; …]``; their ``_update`` calls ``_solve(u,
+    e, y, signals, target, extra, alpha)``, which poses, tightens (:meth:`margins`) and
+    solves it and returns ``u + α (u* − u)``. ``_needs_outputs``: the objective reads ``posed.M``.
 
     Parameters
     ----------

@@ -56,6 +56,18 @@ class ConstrainedNormOptimalILC(QPLaw):
     monotonically whenever ``u_k`` is feasible, since ``Δu = 0`` is, and
     ``u_k + α Δu*`` is feasible for ``0 < α ≤ 1`` (the set is convex).
 
+    Each :meth:`~ilc_opt.Law.update`: solve this trial's QP (or sequence of QPs) and
+    step ``u_k + α Δu*``.
+
+    The predicted error norm, the solver status and, in ``info``: ``"qp"`` (the solver's
+    result of the last QP), ``"prediction"`` (kind, iterations and, for a nonlinear
+    prediction, the mismatch and violation per iteration), ``"predicted_outputs"`` and
+    ``"predicted_signals"`` (the next trial as the law predicts it) and ``"margins"``
+    (tightening). Raises :class:`~ilc_opt.InfeasibleError` when the constraints cannot
+    all hold, :class:`~ilc_opt.SolverError` when the solver stops without a solution,
+    and :class:`~ilc_opt.DimensionError` when ``y`` or a constrained signal is needed
+    but missing.
+
     Parameters
     ----------
     model : LinearModel
@@ -182,17 +194,5 @@ class ConstrainedNormOptimalILC(QPLaw):
         return P, q
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """Solve this trial's QP (or sequence of QPs) and step ``u_k + α Δu*``.
-
-        The predicted error norm, the solver status and, in ``info``:
-        ``"qp"`` (the solver's result of the last QP), ``"prediction"``
-        (kind, iterations and, for a nonlinear prediction, the mismatch and
-        violation per iteration), ``"predicted_outputs"`` and
-        ``"predicted_signals"`` (the next trial as the law predicts it) and
-        ``"margins"`` (tightening). Raises :class:`~ilc_opt.InfeasibleError`
-        when the constraints cannot all hold, :class:`~ilc_opt.SolverError`
-        when the solver stops without a solution, and
-        :class:`~ilc_opt.DimensionError` when ``y`` or a constrained signal is
-        needed but missing.
-        """
+        """Solve this trial's QP (or sequence of QPs) and step ``u_k + α Δu*``."""
         return self._solve(u, e, y, signals, None, {}, self.alpha)

@@ -33,6 +33,15 @@ class ProjectedGradientILC(QPLaw):
     the projection a short sequence of QPs); ``tighten=True`` shrinks the
     bounds by the last trial's prediction error.
 
+    Each :meth:`~ilc_opt.Law.update`: gradient step, then the projection QP;
+    ``info["unprojected"]`` is ``u + β Gᵀ e``.
+
+    The projected input, the gain ``β`` as ``step``, the predicted error norm
+    ``‖e − G Δu‖``, the solver status, and in ``info`` the solver's result (``"qp"``).
+    Raises :class:`~ilc_opt.StepSizeError` when ``beta`` is outside ``(0, 2/σ̄(G)²)``
+    and ``allow_divergent`` is false, and as :class:`~ilc_opt.ConstrainedNormOptimalILC`
+    does for the QP.
+
     Parameters
     ----------
     model : LinearModel
@@ -72,15 +81,7 @@ class ProjectedGradientILC(QPLaw):
         return f"; {describe_bounds(self)}"
 
     def _update(self, u, e, y, signals) -> UpdateResult:
-        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``.
-
-        The projected input, the gain ``β`` as ``step``, the predicted error
-        norm ``‖e − G Δu‖``, the solver status, and in ``info`` the solver's
-        result (``"qp"``). Raises :class:`~ilc_opt.StepSizeError` when
-        ``beta`` is outside ``(0, 2/σ̄(G)²)`` and ``allow_divergent`` is
-        false, and as :class:`~ilc_opt.ConstrainedNormOptimalILC` does for the
-        QP.
-        """
+        """Gradient step, then the projection QP; ``info["unprojected"]`` is ``u + β Gᵀ e``."""
         op = self.operator(e.shape[1])
         beta = checked_gain(op, self.beta, self.allow_divergent)
         step = beta * op.rmatvec(e)

@@ -71,9 +71,9 @@ _NLP_INFEASIBLE = ("Infeasible_Problem_Detected",)
 class TrialContext:
     """The whole next trial, as CasADi expressions, each shaped ``(channels, N)``.
 
-    Column ``i`` of an output-side signal is the sample ``y(r + i)`` of the
-    time convention (each output at its own delay), column ``i`` of an input
-    the sample ``u(i)``.
+    What a one-parameter cost or constraint of :class:`~ilc_opt.CustomCostILC` is given.
+    Column ``i`` of an output-side signal is the sample ``y(r + i)`` of the time
+    convention (each output at its own delay), column ``i`` of an input the sample ``u(i)``.
 
     Attributes
     ----------

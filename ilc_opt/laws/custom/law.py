@@ -102,6 +102,15 @@ class CustomCostILC(LiftedLaw):
     solve with the KKT factorisation kept from the first trial.
     :meth:`kind` builds ahead of the first trial and reports the choice.
 
+    Each :meth:`~ilc_opt.Law.update`: solve this trial's problem for ``u_{k+1}``; ``y``
+    and ``signals`` are read when the problem uses them (``DimensionError`` when one it
+    uses is missing).
+
+    The predicted ``‖e_k − G Δu‖`` (2-norm), the solver status and, in ``info``,
+    ``"kind"`` (``"qp"`` or ``"nlp"``), ``"objective"`` (the cost at the solution),
+    ``"build_time"`` (seconds spent building the problem in this call, 0 once built) and
+    ``"iterations"`` (NLP) or ``"qp"`` (the :class:`~ilc_opt.qp.solve.QPResult`).
+
     Parameters
     ----------
     model : LinearModel
@@ -220,12 +229,6 @@ class CustomCostILC(LiftedLaw):
     def _update(self, u, e, y, signals) -> UpdateResult:
         """Solve this trial's problem for ``u_{k+1}``; ``y`` and ``signals`` are read
         when the problem uses them (``DimensionError`` when one it uses is missing).
-
-        The predicted ``‖e_k − G Δu‖`` (2-norm), the solver status and, in
-        ``info``, ``"kind"`` (``"qp"`` or ``"nlp"``), ``"objective"`` (the
-        cost at the solution), ``"build_time"`` (seconds spent building the
-        problem in this call, 0 once built) and ``"iterations"`` (NLP) or
-        ``"qp"`` (the :class:`~ilc_opt.qp.solve.QPResult`).
         """
         op = self.operator(e.shape[1])
         N = op.N
