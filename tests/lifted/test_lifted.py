@@ -117,6 +117,20 @@ def test_norm_dense_path(system):
     assert exact <= bound.value <= exact * (1 + 2e-9)
 
 
+def test_the_known_bound_is_never_computed_for_it(system):
+    """``known_bound``: nothing before ``norm_bound``, its value after, the given value
+    after ``assume_norm``; never a computation of its own."""
+    model, _ = system
+    op = LiftedOperator(model, N)
+    assert op.known_bound is None  # asking computes nothing (else it would be known now)
+    exact = np.linalg.norm(lifted_matrix(model, N), 2)
+    bound = op.norm_bound()
+    assert op.known_bound is bound and exact <= bound.value
+    given = LiftedOperator(model, N)
+    given.assume_norm(2 * exact)
+    assert given.known_bound.value == 2 * exact and given.known_bound.method == "given"
+
+
 def test_norm_matrix_free_path(system, monkeypatch):
     model, _ = system
     exact = np.linalg.norm(lifted_matrix(model, N), 2)
