@@ -458,7 +458,9 @@ def test_the_private_import_finder(tmp_path):
     for init in ("", "qp", "qp/backends", "lifted"):
         (pkg / init / "__init__.py").write_text("")
     (pkg / "_checks.py").write_text("")
-    (pkg / "lifted" / "core.py").write_text("from ilc_opt._checks import f\n_h = 1\n")
+    (pkg / "lifted" / "core.py").write_text(
+        "from ilc_opt._checks import f\n_h = 1\ndef g():\n    import ilc_opt.qp.backends._ipm\n"
+    )
     (pkg / "qp" / "backends" / "_ipm.py").write_text(
         "from ilc_opt.lifted.core import _h\nfrom .. import _settings\nfrom . import __doc__\n"
     )
@@ -467,6 +469,7 @@ def test_the_private_import_finder(tmp_path):
     (pkg / "qp" / "solve.py").write_text("import ilc_opt.lifted.core\nfrom .backends import _ipm\n")
     found = private_imports(package_modules("ilc_opt", pkg))
     assert found == [
+        ("ilc_opt.lifted.core", 4, "ilc_opt.qp.backends._ipm"),
         ("ilc_opt.qp._settings", 1, "ilc_opt.qp.backends._ipm"),
         ("ilc_opt.qp.backends._ipm", 1, "ilc_opt.lifted.core._h"),
         ("ilc_opt.qp.solve", 2, "ilc_opt.qp.backends._ipm"),
