@@ -195,12 +195,9 @@ class PaperSetup:
         if name == "projected_gradient":
             return {"bounds": bounds, **extra}
         if name == "custom":
-            from .smooth_cost import SmoothWeights, smooth_cost
+            from .smooth_cost import custom_cost
 
-            # The smooth-feedforward cost scaled to the norm-optimal weights:
-            # w = (Q, Q, Q/10), ρ = R, γ = 10 R.
-            weights = SmoothWeights((self.Q, self.Q, self.Q / 10), rho=self.R, gamma=10 * self.R)
-            return {"cost": smooth_cost(weights)}
+            return {"cost": custom_cost(self)}
         return {}  # gradient: the default gain
 
     def law(self, name: str, plant: SimulatedPlant) -> Any:

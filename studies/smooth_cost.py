@@ -36,10 +36,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 
-__all__ = ["SmoothWeights", "smooth_cost"]
+__all__ = ["SmoothWeights", "custom_cost", "smooth_cost"]
 
 
 @dataclass(frozen=True)
@@ -83,3 +84,19 @@ def smooth_cost(weights: SmoothWeights) -> Callable[[ca.MX, ca.MX, ca.MX], ca.MX
         return tracking + rho * ca.sumsqr(u - u_prev) + gamma * ca.sumsqr(rate)
 
     return cost
+
+
+def custom_cost(setup: Any) -> Callable[[ca.MX, ca.MX, ca.MX], ca.MX]:
+    """The cost of the ``custom`` law of ``ilc-opt compare``: the smooth-feedforward cost
+    scaled to the setup's norm-optimal weights, ``w = (Q, Q, Q/10)``, ``ρ = R``, ``γ = 10 R``.
+
+    Parameters
+    ----------
+    setup : PaperSetup
+        Gives ``Q`` and ``R`` (any object with these two; this module imports no setup,
+        which imports it).
+    """
+    weights = SmoothWeights(
+        channels=(setup.Q, setup.Q, setup.Q / 10), rho=setup.R, gamma=10 * setup.R
+    )
+    return smooth_cost(weights)
