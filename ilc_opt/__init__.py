@@ -72,8 +72,9 @@ _EXPORTS = {
     "NonlinearPrediction": "qp.nonlinear_prediction",
     "LinearPlant": "plants.linear",
     "Plant": "plants.base",
-    "SimulatedPlant": "plants.base",
+    "SimulatedPlant": "plants.simulated",
     "TrialData": "plants.base",
+    "as_plant": "plants.adapter",
     "run_trials": "loop.runner",
 }
 

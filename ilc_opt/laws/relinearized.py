@@ -13,6 +13,7 @@ from ilc_opt.errors import ArgumentError, DimensionError, ModelError
 from ilc_opt.laws.base import UpdateLaw, UpdateResult, timed
 from ilc_opt.laws.registry import law_class, make_law
 from ilc_opt.laws.wrapper import LawWrapper
+from ilc_opt.plants.adapter import as_plant
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["RelinearizedLaw"]
@@ -36,13 +37,15 @@ class RelinearizedLaw(LawWrapper):
 
     The model, hooks (``check_initial``, ``check_plant``) and traits passed on
     are those of the law built on ``plant.linear_model()`` (the operating
-    point), when the plant has one; otherwise the law has no model and no
-    checks before the first trial.
+    point), when the plant has one (not ``None``); otherwise the law has no
+    model and no checks before the first trial.
 
     Parameters
     ----------
     plant : SimulatedPlant
-        Anything with ``linear_model_along(signals[, output]) -> LinearModel``.
+        A :class:`~ilc_opt.Plant` whose ``can_linearise`` is true (a user's
+        plant object through :func:`~ilc_opt.as_plant`: one with
+        ``linear_model_along(signals[, output]) -> LinearModel``).
     law : str or callable
         A key of :data:`~ilc_opt.laws.LAWS`, built with
         :func:`~ilc_opt.make_law` and ``hyper``; or a factory
@@ -54,7 +57,9 @@ class RelinearizedLaw(LawWrapper):
     Raises
     ------
     ModelError
-        When ``plant`` has no ``linear_model_along``.
+        When ``plant`` does not linearise along a trial (``can_linearise``).
+    ParameterError
+        When ``plant`` is not a plant (:func:`~ilc_opt.as_plant`).
     ArgumentError
         When ``law`` is neither a law name nor a callable, a factory is
         given hyper-parameters, or the law runs probe experiments
@@ -67,7 +72,8 @@ class RelinearizedLaw(LawWrapper):
     def __init__(
         self, plant: Any, law: str | Callable[[LinearModel], UpdateLaw], **hyper: Any
     ) -> None:
-        if not hasattr(plant, "linear_model_along"):
+        plant = as_plant(plant)
+        if not plant.can_linearise:
             raise ModelError(
                 f"RelinearizedLaw: expected a plant with linear_model_along(), got "
                 f"{type(plant).__name__}"
@@ -82,8 +88,8 @@ class RelinearizedLaw(LawWrapper):
                 f"not with a factory (give the factory its own)"
             )
         self.plant, self.factory, self.hyper_parameters = plant, law, dict(hyper)
-        linear_model = getattr(plant, "linear_model", None)
-        super().__init__(self._build(linear_model()) if callable(linear_model) else _Unbuilt())
+        model = plant.linear_model()
+        super().__init__(_Unbuilt() if model is None else self._build(model))
         if self._inner.needs_probes:
             raise ArgumentError(
                 f"law: expected a law that trusts a model, got {self._inner.name!r}, which "

@@ -1,7 +1,7 @@
 """A discrete linear plant with named signal models (:class:`LinearPlant`).
 
 ``y = G u + free response + offset``, on the toolkit's time grid; it follows
-the :class:`~ilc_opt.plants.base.Plant` protocol.
+a :class:`~ilc_opt.plants.base.Plant`.
 """
 
 from __future__ import annotations
@@ -13,13 +13,13 @@ import numpy as np
 from ilc_opt._checks import as_signal, as_vector
 from ilc_opt.errors import DimensionError, ModelError
 from ilc_opt.lifted.operator import LiftedOperator
-from ilc_opt.plants.base import TrialData
+from ilc_opt.plants.base import Plant, TrialData
 from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["LinearPlant"]
 
 
-class LinearPlant:
+class LinearPlant(Plant):
     """A discrete linear plant: ``y = G u + free response of x0 + offset``, and named signals.
 
     **What it logs, on which grid.** ``run(u)`` returns the outputs
@@ -101,6 +101,11 @@ class LinearPlant:
         return self.model.relative_degree
 
     @property
+    def time_varying(self) -> bool:  # type: ignore[override]
+        """Whether the model is time-varying (``LinearModel.is_time_varying``)."""
+        return self.model.is_time_varying
+
+    @property
     def signal_names(self) -> tuple[str, ...]:
         """The names of the signals :meth:`run` logs (those given as ``signals``)."""
         return tuple(self.signals)
@@ -126,7 +131,7 @@ class LinearPlant:
             self._operators[key] = LiftedOperator(model, N)
         return self._operators[key]
 
-    def run(self, u: Any) -> TrialData:
+    def run(self, u: Any, x0: Any = None) -> TrialData:
         """Outputs ``y(r) ... y(N-1+r)`` and the named signals for ILC input ``u``.
 
         Parameters
@@ -134,6 +139,10 @@ class LinearPlant:
         u : array_like, shape (m, N)
             The ILC input ``u(0) ... u(N-1)`` (1-D when ``m = 1``). When an
             ``offset`` was given, ``N`` must be its number of samples.
+        x0 : array_like, optional
+            The state this trial starts from (a reset error, e.g. drawn by a
+            :class:`~ilc_opt.PerturbedPlant`); default the plant's ``x0``. The
+            named signals do not depend on the initial state.
 
         Returns
         -------
@@ -146,7 +155,8 @@ class LinearPlant:
         u = as_signal(u, self.n_inputs, N, "u")
         N = u.shape[1]
         op = self.operator(N)
-        y = op.matvec(u) + op.free_response(self.x0)
+        x0 = self.x0 if x0 is None else as_vector(x0, self.model.n_states, "x0")
+        y = op.matvec(u) + op.free_response(x0)
         if self.offset is not None:
             y = y + self.offset
         logged = {}

@@ -15,6 +15,7 @@ from typing import Any
 
 from ilc_opt._checks import positive_float, positive_int
 from ilc_opt.errors import ModelError, ParameterError
+from ilc_opt.plants.adapter import as_plant
 
 __all__ = ["NonlinearPrediction"]
 
@@ -74,11 +75,11 @@ class NonlinearPrediction:
     """
 
     def __init__(self, plant: Any, *, max_iterations: int = 50, tol: float = 1e-7) -> None:
-        missing = [a for a in ("run", "linear_model_along") if not hasattr(plant, a)]
-        if missing:
+        plant = as_plant(plant)
+        if not plant.can_linearise:
             raise ModelError(
                 f"NonlinearPrediction: expected a plant with run() and linear_model_along() "
-                f"(a SimulatedPlant), got {type(plant).__name__} without {missing}"
+                f"(a SimulatedPlant), got {type(plant).__name__}, whose can_linearise is False"
             )
         self.plant = plant
         self.max_iterations = positive_int(max_iterations, "max_iterations")
@@ -107,7 +108,7 @@ class NonlinearPrediction:
                 f"NonlinearPrediction: cannot linearise signals {bad} along a trial; "
                 f"it predicts the outputs and {list(LINEARIZABLE)}"
             )
-        sizes = (getattr(self.plant, "n_inputs", None), getattr(self.plant, "n_outputs", None))
+        sizes = (self.plant.n_inputs, self.plant.n_outputs)
         if sizes != (n_inputs, n_outputs):
             raise ModelError(
                 f"NonlinearPrediction: the plant has (inputs, outputs) = {sizes}, the law's "

@@ -65,8 +65,13 @@ HYPER = {
 LINEAR = io.LinearPlant(MODEL)
 
 
-class Plant:
+class Plant(io.Plant):
     """Linearises along any trial to the model itself (and ``s`` to ``IDENT``)."""
+
+    n_inputs, n_outputs, can_linearise = M, P, True
+
+    def run(self, u):  # pragma: no cover - the relinearising laws only linearise it
+        return LINEAR.run(u)
 
     def linear_model(self, output="y"):
         return MODEL if output == "y" else IDENT

@@ -142,6 +142,11 @@ def test_relinearized_law_refuses_what_it_cannot_use(make_model):
         io.RelinearizedLaw(io.LinearPlant(model), lambda m: io.GradientILC(m))
 
     class Fake:
+        n_inputs = n_outputs = 2
+
+        def run(self, u):  # pragma: no cover - never reached
+            return io.TrialData(y=u)
+
         def linear_model_along(self, signals):  # pragma: no cover - never reached
             return model
 
