@@ -195,14 +195,15 @@ class FilterILC(Law):
         Parameters
         ----------
         plant : Plant or LinearModel
-            Anything with a ``dt`` (none: nothing to check).
+            Its ``dt`` (``None``, the :class:`~ilc_opt.Plant` default: nothing
+            to check).
 
         Raises
         ------
         ModelError
             When both have a sample time and they differ.
         """
-        dt = getattr(plant, "dt", None)
+        dt = plant.dt
         if self.dt is not None and dt is not None and not np.isclose(dt, self.dt, rtol=1e-9):
             raise ModelError(
                 f"{type(self).__name__}: its filters have dt={self.dt}, but the plant has dt={dt}"

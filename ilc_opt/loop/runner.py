@@ -15,11 +15,12 @@ from ilc_opt._checks import (
     relative_degrees,
     safe_norm,
 )
-from ilc_opt.errors import DimensionError, ILCError, NonFiniteError, ParameterError
+from ilc_opt.errors import DimensionError, ILCError, ParameterError
 from ilc_opt.laws.base import Law, UpdateLaw
 from ilc_opt.laws.wrapper import as_law
 from ilc_opt.loop.guard import DivergenceGuard, scaled_step
 from ilc_opt.loop.history import History
+from ilc_opt.plants.adapter import as_plant
 from ilc_opt.plants.base import Plant, TrialData
 
 __all__ = ["run_trials"]
@@ -90,11 +91,7 @@ def run_trials(
         carries the trials so far as ``error.history`` (saved to
         ``save_to`` if given).
     """
-    if plant is None or not callable(getattr(plant, "run", None)):
-        raise ParameterError(
-            f"plant: expected a Plant (an object with run(u), n_inputs and n_outputs), "
-            f"got {plant!r}"
-        )
+    plant = as_plant(plant)  # a user's plant object: given Plant's traits and trial check
     law = as_law(law)  # a law of the UpdateLaw protocol alone: given Law's hooks
     trials = positive_int(trials, "trials")
     model = law.model
@@ -103,9 +100,7 @@ def run_trials(
             f"run_trials: the law's model has {model.n_inputs} inputs and {model.n_outputs} "
             f"outputs, but the plant has {plant.n_inputs} inputs and {plant.n_outputs} outputs"
         )
-    delays = relative_degrees(
-        getattr(plant, "relative_degree", 1), plant.n_outputs, "plant.relative_degree"
-    )
+    delays = relative_degrees(plant.relative_degree, plant.n_outputs, "plant.relative_degree")
     if model is not None and model.relative_degrees != delays:
         raise DimensionError(
             f"run_trials: the plant reports its outputs on the samples of relative degrees "
@@ -118,7 +113,7 @@ def run_trials(
     law.check_initial(u)  # constraint sets that cannot be met: before any trial
     law.check_plant(plant)  # constraints on signals the plant does not log: the same
     probing = law.needs_probes
-    if probing and not getattr(plant, "supports_probes", True):
+    if probing and not plant.supports_probes:
         raise ParameterError(
             f"run_trials: the law {law.name!r} measures its gradient with probe experiments "
             f"(plant.run with other inputs between trials), but the plant "
@@ -191,20 +186,11 @@ def run_trials(
 def _measure(
     plant: Plant, u: np.ndarray, shape: tuple[int, ...], what: str
 ) -> tuple[TrialData, np.ndarray]:
-    """``plant.run(u)`` and its outputs as floats, refused unless shaped ``shape`` and finite.
-
-    The one check of what a plant returns, for trials and for probe experiments
-    alike; ``what`` names the experiment in the messages.
-    """
-    data = plant.run(u)
-    y = np.asarray(data.y, dtype=float)
-    if y.shape != shape:
-        raise DimensionError(f"{what}: expected plant outputs of shape {shape}, got {y.shape}")
-    try:
-        check_finite(y, f"{what} outputs")
-    except NonFiniteError as exc:
-        raise NonFiniteError(f"{exc}; stopping instead of learning from it") from None
-    return data, y
+    """:meth:`Plant.trial <ilc_opt.Plant.trial>` (input ``(m, N)``, outputs ``shape`` =
+    ``(p, N)``, both finite) and its outputs, for trials and probe experiments alike;
+    ``what`` names the experiment in the messages."""
+    data = plant.trial(u, shape[1], what=what)
+    return data, data.y
 
 
 def _stops(answer: Any) -> bool:
@@ -256,9 +242,9 @@ def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
         steps=steps,
         predicted_error_norms=predicted,
         update_times=times,
-        dt=getattr(plant, "dt", None),
-        relative_degree=getattr(plant, "relative_degree", 1),
-        input_names=tuple(getattr(plant, "input_names", ())),
-        output_names=tuple(getattr(plant, "output_names", ())),
+        dt=plant.dt,
+        relative_degree=plant.relative_degree,
+        input_names=tuple(plant.input_names),
+        output_names=tuple(plant.output_names),
         law=law.name,
     )

@@ -134,9 +134,9 @@ class QPLaw(LiftedLaw):
     def check_plant(self, plant: Any) -> None:
         """Refuse, before any trial, constraints on signals ``plant`` does not log.
 
-        :func:`~ilc_opt.run_trials` calls it with its plant. A plant that has no
-        ``signal_names`` is not checked (the first update then names what is
-        missing).
+        :func:`~ilc_opt.run_trials` calls it with its plant. A plant whose
+        ``signal_names`` is ``None`` (the :class:`~ilc_opt.Plant` default: not
+        declared) is not checked (the first update then names what is missing).
 
         Parameters
         ----------
@@ -148,7 +148,7 @@ class QPLaw(LiftedLaw):
         DimensionError
             Naming the signal and the plant's logged signals.
         """
-        self.constraint_set.check_signals(getattr(plant, "signal_names", None))
+        self.constraint_set.check_signals(plant.signal_names)
 
     def prepared(self, N: int) -> Posed:
         """The QP of the law's own model for trials of ``N`` samples (built once per ``N``).
