@@ -47,7 +47,10 @@ def run_trials(
     Parameters
     ----------
     plant : Plant
-        Runs a trial: ``plant.run(u)`` with ``u`` shaped ``(m, N)``.
+        Runs a trial: ``plant.run(u)`` with ``u`` shaped ``(m, N)``, through
+        :meth:`Plant.trial <ilc_opt.Plant.trial>` (its outputs checked); a
+        user's object that is no :class:`~ilc_opt.Plant` through
+        :func:`~ilc_opt.as_plant`.
     law : UpdateLaw
         Computes the next input.
     reference : array_like, shape (p, N)
@@ -76,7 +79,8 @@ def run_trials(
     Raises
     ------
     ParameterError
-        When ``plant`` or ``law`` is ``None`` or lacks ``run`` / ``update``.
+        When ``plant`` is no plant (:func:`~ilc_opt.as_plant`: it lacks ``run``,
+        ``n_inputs`` or ``n_outputs``) or ``law`` is ``None`` or lacks ``update``.
     DimensionError
         When the reference, ``u0`` or the law's model do not fit the plant
         (sizes, or the relative degree of each output: the samples the plant

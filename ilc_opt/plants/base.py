@@ -12,7 +12,7 @@ and probe experiments go through it. A user's object that is not a
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import ABCMeta, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -92,7 +92,7 @@ class TrialData:
         return self if y is self.y else TrialData(y=y, signals=self.signals)
 
 
-class Plant(ABC):
+class Plant(metaclass=ABCMeta):  # an ABC (not "Bases: abc.ABC" in the docs)
     """Base of the plants: what runs one trial, and every trait read of it, with its default.
 
     A subclass sets ``n_inputs`` and ``n_outputs`` and implements
