@@ -10,9 +10,10 @@ laws that wrap another. The runner never needs to know which law it holds.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from ilc_opt._checks import as_signal, real_array, short
 from ilc_opt.errors import ArgumentError, DimensionError, NonFiniteError
-from ilc_opt.systems.linear import LinearModel
+from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = [
     "Law",
@@ -126,6 +127,17 @@ class Law:
     :meth:`update` times it (``solve_time``) and refuses a next input or
     diagnostic that is not finite.
 
+    The model is coerced here, once, for every law: a subclass whose
+    constructor has a parameter ``model`` receives it as a discrete
+    :class:`~ilc_opt.LinearModel`, whatever model was passed — a
+    ``LinearModel`` as it is, a python-control ``StateSpace``,
+    ``TransferFunction`` or any system ``control.ss`` converts through
+    :meth:`~ilc_opt.LinearModel.from_statespace` (its channel names kept). A
+    continuous system or a non-model is refused with a
+    :class:`~ilc_opt.ModelError` naming the law, ``None`` with a
+    :class:`~ilc_opt.ParameterError` unless the parameter's default is
+    ``None``.
+
     Attributes
     ----------
     name : str
@@ -167,6 +179,13 @@ class Law:
     bounded: ClassVar[bool] = False
     callable_keys: ClassVar[tuple[str, ...]] = ()
     model: LinearModel | None = None
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Wrap a constructor that takes ``model`` so it receives a :class:`LinearModel`."""
+        super().__init_subclass__(**kwargs)
+        init = vars(cls).get("__init__")
+        if init is not None and "model" in inspect.signature(init).parameters:
+            cls.__init__ = _coercing_model(init)
 
     def update(
         self,
@@ -323,6 +342,27 @@ class Law:
         parts = [] if self.model is None else [repr(self.model)]
         parts += [f"{k}={short(v)}" for k, v in self.hyper().items()]
         return f"{type(self).__name__}({', '.join(parts)}{self._repr_note()})"
+
+
+def _coercing_model(init: Callable[..., None]) -> Callable[..., None]:
+    """``init`` called with its ``model`` argument as :func:`require_model` returns it."""
+    signature = inspect.signature(init)
+    optional = signature.parameters["model"].default is None
+
+    @functools.wraps(init)
+    def __init__(self: Law, *args: Any, **kwargs: Any) -> None:
+        try:
+            bound = signature.bind(self, *args, **kwargs)
+        except TypeError:  # wrong arguments: the constructor itself says which
+            bound = None
+        if bound is not None and "model" in bound.arguments:
+            model = bound.arguments["model"]
+            if not (model is None and optional):
+                bound.arguments["model"] = require_model(model, type(self).__name__)
+            return init(*bound.args, **bound.kwargs)
+        return init(self, *args, **kwargs)
+
+    return __init__
 
 
 def constructor_parameters(cls: type) -> dict[str, inspect.Parameter]:

@@ -10,7 +10,7 @@ from ilc_opt.errors import ILCWarning, ModelError
 from ilc_opt.laws.base import Law
 from ilc_opt.lifted.ltv import shifted_output
 from ilc_opt.lifted.operator import LiftedOperator
-from ilc_opt.systems.linear import RELATIVE_DEGREE_TOL, LinearModel, require_model
+from ilc_opt.systems.linear import RELATIVE_DEGREE_TOL, LinearModel
 
 __all__ = ["LiftedLaw", "check_decoupling"]
 
@@ -87,8 +87,9 @@ class LiftedLaw(Law):
 
     Parameters
     ----------
-    model : LinearModel
-        The discrete model the law trusts.
+    model : LinearModel or python-control system
+        The discrete model the law trusts (a python-control system is
+        converted by the :class:`~ilc_opt.Law` base).
     allow_singular : bool
         Accept a model whose outputs cannot be steered independently (a
         rank-deficient decoupling matrix) with a warning, instead of raising
@@ -96,7 +97,7 @@ class LiftedLaw(Law):
     """
 
     def __init__(self, model: LinearModel, *, allow_singular: bool = False) -> None:
-        self.model = require_model(model, type(self).__name__)
+        self.model = model
         self.allow_singular = bool(allow_singular)
         check_decoupling(self.model, type(self).__name__, self.allow_singular)
         self._operators: dict[int, LiftedOperator] = {}

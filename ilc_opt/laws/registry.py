@@ -2,31 +2,39 @@
 
 The names are the law keys of ``ilc-opt compare`` and of the ``[law]`` table
 of an experiment's TOML file (``ilc-opt init``), so a law can be chosen from
-text: ``make_law("norm_optimal", model, Q=100.0, R=1e-4)``.
+text: ``make_law("norm_optimal", model, Q=100.0, R=1e-4)``. Each law's entry
+may come with example hyper-parameters (:func:`example_hyper`): what
+:func:`ilc_opt.testing.check_law` and the conformance tests build it with, and
+what a study falls back to for a law it has no settings of its own for.
 """
 
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from types import MappingProxyType
 from typing import Any
 
+import numpy as np
+
 from ilc_opt._imports import import_object
-from ilc_opt.constraints.bounds import gather_bounds
+from ilc_opt.constraints.bounds import Bounds, gather_bounds
+from ilc_opt.constraints.signal import SignalConstraint
 from ilc_opt.errors import ParameterError
 from ilc_opt.laws.base import Law, UpdateLaw, constructor_parameters
 from ilc_opt.laws.constrained.norm_optimal import ConstrainedNormOptimalILC
 from ilc_opt.laws.constrained.projected_gradient import ProjectedGradientILC
 from ilc_opt.laws.custom.law import CustomCostILC
-from ilc_opt.laws.filter import FilterILC, PDTypeILC
+from ilc_opt.laws.filter import FilterILC, PDTypeILC, model_inverse
 from ilc_opt.laws.gradient import GradientILC
 from ilc_opt.laws.model_free import ModelFreeGradientILC
 from ilc_opt.laws.norm_optimal import NormOptimalILC
 from ilc_opt.laws.optimal_gain import OptimalGainGradientILC
 from ilc_opt.laws.ptype import PTypeILC
-from ilc_opt.systems.linear import LinearModel
+from ilc_opt.laws.qfilter import ButterworthQ
+from ilc_opt.systems.linear import LinearModel, require_model
 
-__all__ = ["LAWS", "law_class", "law_parameters", "make_law"]
+__all__ = ["LAWS", "example_hyper", "law_class", "law_parameters", "make_law"]
 
 #: Law name → class, in the table order of ``ilc-opt compare``.
 LAWS = MappingProxyType(
@@ -43,6 +51,98 @@ LAWS = MappingProxyType(
         "model_free_gradient": ModelFreeGradientILC,
     }
 )
+
+
+#: The name of the logged signal the example constraints bound: the input itself
+#: (``s = u``), as :func:`ilc_opt.testing.check_law` passes it.
+EXAMPLE_SIGNAL = "s"
+
+
+def _quadratic(e: Any, u: Any, u_prev: Any) -> Any:
+    """``‖e‖² + 0.1 ‖u − u_prev‖²``: the example cost of the custom law."""
+    import casadi as ca
+
+    return ca.sumsqr(e) + 0.1 * ca.sumsqr(u - u_prev)
+
+
+def _inverse_gain(model: LinearModel, scale: float) -> np.ndarray:
+    """``scale · h₁⁺``: a fraction of the pseudo-inverse of the first Markov parameter ``CB``."""
+    return scale * np.linalg.pinv(model.markov_parameters(2)[1])
+
+
+def _input_signal(model: LinearModel) -> LinearModel:
+    """The model of ``s = u``, logged with each input sample (relative degree 0)."""
+    m = model.n_inputs
+    return LinearModel(np.zeros((1, 1)), np.zeros((1, m)), np.zeros((m, 1)), np.eye(m), model.dt)
+
+
+def _constrained(model: LinearModel) -> dict[str, Any]:
+    signal = SignalConstraint(EXAMPLE_SIGNAL, _input_signal(model), lower=-5.0, upper=5.0)
+    return {
+        "Q": 1.0,
+        "R": 0.1,
+        "bounds": Bounds(u_min=-10.0, u_max=10.0, y_max=50.0, signals=(signal,)),
+    }
+
+
+#: Law name → its example hyper-parameters on a model; a law missing here needs none.
+_EXAMPLES: dict[str, Callable[[LinearModel], dict[str, Any]]] = {
+    "optimal_gain": lambda model: {"w": 1e-3},
+    "p_type": lambda model: {"gain": _inverse_gain(model, 0.5)},
+    "norm_optimal": lambda model: {"Q": 1.0, "R": 0.1},
+    "constrained_norm_optimal": _constrained,
+    "projected_gradient": lambda model: {"bounds": Bounds(u_min=-10.0, u_max=10.0)},
+    "custom": lambda model: {"cost": _quadratic},
+    "filter": lambda model: {
+        "L": model_inverse(model, 0.5),
+        "lead": 1,
+        "Q": {"cutoff": 2.0, "dt": model.dt},
+    },
+    "pd_type": lambda model: {
+        "kp": _inverse_gain(model, 0.5),
+        "kd": _inverse_gain(model, 0.05),
+        "Q": ButterworthQ(2.0, model.dt),
+        "dt": model.dt,
+    },
+    # beta=None: the first update also estimates the step size by power iteration
+    "model_free_gradient": lambda model: {"probe_scale": 0.5, "power_iterations": 3},
+}
+
+
+def example_hyper(name: str, model: Any) -> dict[str, Any]:
+    """Hyper-parameters that build a working example of the law ``name`` on ``model``.
+
+    Small, well-posed values (not tuned for any plant): ``Q = 1``,
+    ``R = 0.1`` for the norm-optimal laws, ``w = 10⁻³`` for the optimal gain,
+    half the inverse of the first Markov parameter ``h₁ = CB`` as a P-type
+    gain (``p_type``, ``pd_type`` with ``kd = h₁⁺/20``), half the model's
+    inverse as a filter, the cost ``‖e‖² + 0.1 ‖u − u_prev‖²`` of the custom
+    law, and for the constrained laws ``|u| ≤ 10``, ``y ≤ 50`` and, on
+    ``constrained_norm_optimal``, ``|s| ≤ 5`` on the logged signal
+    :data:`EXAMPLE_SIGNAL` ``s = u``. ``{}`` for a law whose constructor
+    needs no hyper-parameter.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`LAWS`.
+    model : LinearModel or python-control system
+        The discrete model the law will be built on (the gains are taken
+        from it; ``m`` inputs, ``p`` outputs).
+
+    Returns
+    -------
+    dict
+        Keyword arguments for :func:`make_law` (or the law's class).
+
+    Raises
+    ------
+    ParameterError
+        When ``name`` is not a law.
+    """
+    law_class(name)
+    example = _EXAMPLES.get(name)
+    return {} if example is None else example(require_model(model, "example_hyper"))
 
 
 def law_class(name: Any) -> type[Law]:
