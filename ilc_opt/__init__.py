@@ -26,6 +26,7 @@ _EXPORTS = {
     "ILCError": "errors",
     "ILCWarning": "errors",
     "InfeasibleError": "errors",
+    "LawCheckError": "errors",
     "ModelError": "errors",
     "NonFiniteError": "errors",
     "ParameterError": "errors",

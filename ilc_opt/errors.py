@@ -19,6 +19,7 @@ __all__ = [
     "ILCError",
     "ILCWarning",
     "InfeasibleError",
+    "LawCheckError",
     "ModelError",
     "NonFiniteError",
     "ParameterError",
@@ -89,6 +90,21 @@ class SolverError(ILCError, RuntimeError):
 
 class InfeasibleError(SolverError):
     """The constraints of an optimisation problem cannot all hold."""
+
+
+class LawCheckError(ILCError, RuntimeError):
+    """A law fails a conformance check of :func:`ilc_opt.testing.check_law`.
+
+    Attributes
+    ----------
+    check : str
+        The check it fails: one of :data:`ilc_opt.testing.CHECKS`, or
+        ``"build"`` when the law could not be built.
+    """
+
+    def __init__(self, message: str, check: str) -> None:
+        super().__init__(message)
+        self.check = check
 
 
 class ILCWarning(UserWarning):

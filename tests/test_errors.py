@@ -26,6 +26,7 @@ BUILTIN = {
     ilc_opt.BoundsError: ValueError,
     ilc_opt.CSVFormatError: ValueError,
     ilc_opt.InfeasibleError: RuntimeError,
+    ilc_opt.LawCheckError: RuntimeError,
     DimensionError: ValueError,
     NonFiniteError: ValueError,
     ParameterError: ValueError,

@@ -1,19 +1,16 @@
 """Every law of the registry and every wrapper against the same contract.
 
-In the manner of scikit-learn's ``parametrize_with_checks``: each check runs on
-each law, so a law added to :data:`ilc_opt.laws.LAWS` is checked without a new
-test (it only needs an entry in ``HYPER`` when it has required
-hyper-parameters; a law that runs probe experiments gets them, run on a
-linear plant of the model about the trial, by :func:`updated`). The answers
-are independent of the laws' code: a zero
-error must leave the input where it is (every law here minimises a cost whose
-minimum at ``e = 0`` is ``Δu = 0``, or adds a multiple of ``e``), the arrays
-passed in are compared with copies taken before, the shapes with the model's.
+In the manner of scikit-learn's ``parametrize_with_checks``: each check of
+:func:`ilc_opt.testing.check_law` runs on each law, so a law added to
+:data:`ilc_opt.laws.LAWS` is checked without a new test (built with the
+example hyper-parameters its registry entry holds,
+:func:`~ilc_opt.laws.registry.example_hyper`). What the checks hold the laws
+to is independent of the laws' code (see :mod:`ilc_opt.testing`); this file
+adds what only the registry and the wrappers can be asked: names, traits,
+hooks passed on, and every model-based law run on python-control systems.
 """
 
 from __future__ import annotations
-
-import copy
 
 import casadi as ca
 import numpy as np
@@ -22,46 +19,19 @@ from conftest import random_stable_model
 
 import ilc_opt as io
 from ilc_opt.laws import LAWS, Law, LawWrapper, as_law, make_law
+from ilc_opt.laws.base import constructor_parameters
+from ilc_opt.laws.registry import example_hyper
+from ilc_opt.testing import CHECKS, check_law
 
 N = 60
 MODEL = random_stable_model(np.random.default_rng(11), n=3, m=2, p=2)
 M, P = MODEL.n_inputs, MODEL.n_outputs
+#: The constrained law's example: input, output and signal bounds, ``s = u`` within ±5.
+CONSTRAINED = example_hyper("constrained_norm_optimal", MODEL)
 #: s = u, logged with each input sample (relative degree 0).
-IDENT = io.LinearModel(np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), np.eye(M), MODEL.dt)
-SIGNAL = io.SignalConstraint("s", IDENT, lower=-5.0, upper=5.0)
+IDENT = CONSTRAINED["bounds"].signals[0].model
 
-
-def quadratic(e, u, u_prev):
-    return ca.sumsqr(e) + 0.1 * ca.sumsqr(u - u_prev)
-
-
-#: Hyper-parameters of each law for the checks (a law without required ones needs none).
-HYPER = {
-    "optimal_gain": {"w": 1e-3},
-    "p_type": {"gain": 0.5 * np.linalg.pinv(MODEL.markov_parameters(2)[1])},
-    "norm_optimal": {"Q": 1.0, "R": 0.1},
-    "constrained_norm_optimal": {
-        "Q": 1.0,
-        "R": 0.1,
-        "bounds": io.Bounds(u_min=-10.0, u_max=10.0, y_max=50.0, signals=(SIGNAL,)),
-    },
-    "projected_gradient": {"bounds": io.Bounds(u_min=-10.0, u_max=10.0)},
-    "custom": {"cost": quadratic},
-    "filter": {
-        "L": io.model_inverse(MODEL, 0.5),
-        "lead": 1,
-        "Q": {"cutoff": 2.0, "dt": MODEL.dt},
-    },
-    "pd_type": {
-        "kp": 0.5 * np.linalg.pinv(MODEL.markov_parameters(2)[1]),
-        "kd": 0.05 * np.linalg.pinv(MODEL.markov_parameters(2)[1]),
-        "Q": io.ButterworthQ(2.0, MODEL.dt),
-        "dt": MODEL.dt,
-    },
-    # beta=None: the first update also estimates the step size by power iteration
-    "model_free_gradient": {"probe_scale": 0.5, "power_iterations": 3},
-}
-#: The plant the probe experiments run on.
+#: A linear plant of the model (the probe experiments of the model-free law run on it).
 LINEAR = io.LinearPlant(MODEL)
 
 
@@ -76,17 +46,7 @@ class Plant:
 
 
 def _law(name):
-    return make_law(name, MODEL, **HYPER.get(name, {}))
-
-
-def updated(law, u, e, y=None, signals=None):
-    """``law.update``, given the probes it asks for: ``y + G (v − u)`` of each probe input ``v``."""
-    outputs = []
-    if law.needs_probes:
-        base = LINEAR.run(u).y
-        while (v := law.probe(u, e, y, outputs)) is not None:
-            outputs.append(y + LINEAR.run(v).y - base)
-    return law.update(u, e, y=y, signals=signals, probes=outputs)
+    return make_law(name, MODEL, **example_hyper(name, MODEL))
 
 
 WRAPPERS = {
@@ -95,7 +55,7 @@ WRAPPERS = {
         _law("constrained_norm_optimal"), cutoff=2.0, dt=0.1
     ),
     "relinearized(constrained)": lambda: io.RelinearizedLaw(
-        Plant(), "constrained_norm_optimal", **HYPER["constrained_norm_optimal"]
+        Plant(), "constrained_norm_optimal", **CONSTRAINED
     ),
     "relinearized(factory)": lambda: io.RelinearizedLaw(
         Plant(), lambda model: io.NormOptimalILC(model, 1.0, 0.1)
@@ -110,16 +70,51 @@ VARIANTS = {
         signal_models={"s": IDENT},
     ),
 }
-CASES = {**{name: (lambda name=name: _law(name)) for name in LAWS}, **VARIANTS, **WRAPPERS}
-#: Each case's hyper-parameters, which its repr must show.
+#: A registry law is checked as its class (built per check with its example
+#: hyper-parameters); a variant or a wrapper by a factory.
+CASES = {**LAWS, **VARIANTS, **WRAPPERS}
+#: What the repr of a variant or a wrapper must show (a registry law's: its hyper-parameters).
 SHOWN = {
-    **{name: HYPER.get(name, {}) for name in LAWS},
     "custom(ctx, y and signals)": {"cost": None, "constraints": None, "signal_models": None},
     "q_filtered(norm_optimal)": {"cutoff": 2.0, "Q": 1.0},
     "q_filtered(constrained)": {"cutoff": 2.0, "bounds": None},
     "relinearized(constrained)": {"law": None, "Q": 1.0, "bounds": None},
     "relinearized(factory)": {"law": None},
 }
+MODEL_BASED = [name for name, cls in LAWS.items() if "model" in constructor_parameters(cls)]
+
+
+def checked(case, check, model=MODEL):
+    """``check_law`` of one case and one check; a check that does not apply is skipped, with why."""
+    outcome = check_law(CASES[case], model=model, checks=[check])[check]
+    if outcome != "passed":
+        pytest.skip(outcome)
+
+
+@pytest.mark.parametrize("check", CHECKS)
+@pytest.mark.parametrize("case", list(CASES))
+def test_every_law_passes_every_check(case, check):
+    checked(case, check)
+
+
+@pytest.mark.parametrize("case", list(SHOWN))
+def test_repr_of_a_variant_or_wrapper_shows_what_it_was_built_with(case):
+    text = repr(CASES[case]())
+    for key in SHOWN[case]:
+        assert f"{key}=" in text, (key, text)
+
+
+@pytest.mark.parametrize("system", ["transfer_function", "state_space"])
+@pytest.mark.parametrize("name", MODEL_BASED)
+def test_every_model_based_law_passes_the_checks_on_a_python_control_system(name, system):
+    control = pytest.importorskip("control")
+    if system == "transfer_function":  # SISO: python-control turns a MIMO TF into a SS with slycot
+        sys_ = control.c2d(control.tf([2.0], [1.0, 0.6, 4.0]), 0.1)
+    else:
+        sys_ = control.ss(MODEL.A, MODEL.B, MODEL.C, MODEL.D, MODEL.dt)
+    # it builds on the system (its model a LinearModel: "traits") and updates in its shapes
+    outcomes = check_law(LAWS[name], model=sys_, checks=("traits", "result", "wrong_shape"))
+    assert set(outcomes.values()) == {"passed"}
 
 
 def signals_of(name):
@@ -128,80 +123,6 @@ def signals_of(name):
     e = 0.1 * rng.standard_normal((P, N))
     y = 0.05 * rng.standard_normal((P, N))
     return u, e, y, {"s": u.copy()}
-
-
-parametrize = pytest.mark.parametrize("case", list(CASES))
-
-
-@parametrize
-def test_the_next_input_has_the_inputs_shape_and_a_finite_result(case):
-    u, e, y, signals = signals_of(case)
-    result = updated(CASES[case](), u, e, y, signals)
-    assert isinstance(result, io.UpdateResult)
-    assert result.u.shape == (M, N) and np.all(np.isfinite(result.u))
-    for value in (result.step, result.predicted_error_norm):
-        assert value is None or np.isfinite(value)
-    assert np.isfinite(result.solve_time) and result.solve_time >= 0
-    assert isinstance(result.status, str) and isinstance(result.info, dict)
-
-
-@parametrize
-def test_the_arrays_passed_in_are_not_changed(case):
-    u, e, y, signals = signals_of(case)
-    before = copy.deepcopy((u, e, y, signals))
-    updated(CASES[case](), u, e, y, signals)
-    for now, then in zip((u, e, y), before[:3], strict=True):
-        np.testing.assert_array_equal(now, then)
-    assert signals.keys() == before[3].keys()
-    np.testing.assert_array_equal(signals["s"], before[3]["s"])
-
-
-@parametrize
-def test_a_zero_error_leaves_the_input_where_it_is(case):
-    u, e, y, signals = signals_of(case)
-    result = updated(CASES[case](), u, np.zeros_like(e), y, signals)
-    np.testing.assert_allclose(result.u, u, atol=1e-6)
-
-
-@parametrize
-def test_y_and_signals_are_accepted_and_ignored_by_laws_that_do_not_read_them(case):
-    u, e, y, signals = signals_of(case)
-    law = CASES[case]()
-    with_both = updated(law, u, e, y, signals)
-    if law.needs_y or law.needs_signals:
-        return  # they read them: their own tests check what for
-    without = CASES[case]().update(u, e)
-    np.testing.assert_array_equal(with_both.u, without.u)
-
-
-@parametrize
-def test_a_wrong_shape_is_a_dimension_error(case):
-    u, e, y, signals = signals_of(case)
-    law = CASES[case]()
-    with pytest.raises(io.DimensionError):
-        law.update(u, np.zeros((P + 1, N)), y=y, signals=signals)
-    with pytest.raises(io.DimensionError):
-        law.update(u[:, :-1], e, y=y, signals=signals)
-    with pytest.raises(io.DimensionError, match="y"):
-        law.update(u, e, y=y.T, signals=signals)
-
-
-@parametrize
-def test_nan_in_the_error_is_refused(case):
-    u, e, y, signals = signals_of(case)
-    e[1, 7] = np.nan
-    with pytest.raises(io.NonFiniteError):
-        CASES[case]().update(u, e, y=y, signals=signals)
-
-
-@parametrize
-def test_repr_shows_the_hyper_parameters_and_no_array(case):
-    law = CASES[case]()
-    text = repr(law)
-    for key in SHOWN[case]:
-        assert f"{key}=" in text, (key, text)
-    assert "\n" not in text and len(text) < 600, text
-    assert "[[" not in text  # no matrix written out
 
 
 def test_every_law_has_its_key_as_name_and_the_names_are_unique():
@@ -310,9 +231,7 @@ def test_relinearized_law_poses_its_signal_constraints_along_the_trial():
             asked.append(output)
             return along if output == "s" else MODEL
 
-    law = io.RelinearizedLaw(
-        Along(), "constrained_norm_optimal", **HYPER["constrained_norm_optimal"]
-    )
+    law = io.RelinearizedLaw(Along(), "constrained_norm_optimal", **CONSTRAINED)
     assert law._inner.bounds.signals[0].model is IDENT  # before any trial: the operating point
     u, e, y, signals = signals_of("relinearized")
     law.update(u, e, y=y, signals=signals)
