@@ -70,6 +70,7 @@ from ilc_opt import (
     run_trials,
 )
 from ilc_opt.laws import LAWS
+from ilc_opt.laws.registry import example_hyper
 from ilc_opt.models.hummingbird import (
     HummingbirdParams,
     attitude_model,
@@ -157,6 +158,9 @@ class PaperSetup:
     ) -> dict[str, Any]:
         """The hyper-parameters of the law ``name`` (a key of :data:`~ilc_opt.laws.LAWS`).
 
+        A law of the registry without settings of this study (a new one) gets
+        the registry's example (:func:`~ilc_opt.laws.registry.example_hyper`).
+
         Parameters
         ----------
         name : str
@@ -198,7 +202,8 @@ class PaperSetup:
             from .smooth_cost import custom_cost
 
             return {"cost": custom_cost(self)}
-        return {}  # gradient: the default gain
+        # gradient: the default gain; a law without settings here: the registry's example
+        return example_hyper(name, model)
 
     def law(self, name: str, plant: SimulatedPlant) -> Any:
         """``make_law(name, plant.linear_model(), **self.hyper(name, plant))``."""
@@ -281,4 +286,4 @@ def run_laws(
 
 
 #: The laws that bound the rotor speeds.
-CONSTRAINED_LAWS = ("constrained_norm_optimal", "projected_gradient")
+CONSTRAINED_LAWS = tuple(name for name, cls in LAWS.items() if cls.bounded)

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -79,4 +84,22 @@ def test_one_style_per_law_and_variants_keep_the_colour():
         variant = law_style("gradient" + suffix)
         assert variant["color"] == base["color"] and variant["marker"] == base["marker"]
         assert variant["ls"] != base["ls"] and variant["label"] != base["label"]
-    assert law_style("someone_elses_law") == law_style("someone_elses_law")
+
+
+def test_a_law_without_an_entry_gets_a_generated_style_the_same_in_every_process():
+    """A new law needs no entry in the style table: its style is generated from its name."""
+    names = [f"law_{i}" for i in range(12)]
+    script = (
+        "import json, sys; from ilc_opt.loop.plots import law_style; "
+        "print(json.dumps([law_style(n) for n in sys.argv[1:]]))"
+    )
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}  # another str hash than this process's
+    run = subprocess.run(
+        [sys.executable, "-c", script, *names], env=env, capture_output=True, text=True, check=True
+    )
+    generated = [law_style(name) for name in names]
+    assert json.loads(run.stdout) == generated
+    table = {style["color"] for style in LAW_STYLES.values()}
+    assert not table & {style["color"] for style in generated}  # never a tabled law's colour
+    assert len({style["color"] for style in generated}) > 1  # not one style for all
+    assert [style["label"] for style in generated] == names
