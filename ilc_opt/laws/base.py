@@ -138,6 +138,10 @@ class Law:
     :class:`~ilc_opt.ParameterError` unless the parameter's default is
     ``None``.
 
+    :func:`ilc_opt.testing.check_law` runs a law, a subclass of this or any
+    :class:`UpdateLaw`, through the conformance checks every law of the
+    toolkit passes.
+
     Attributes
     ----------
     name : str

@@ -78,8 +78,9 @@ class GradientILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel
-        The discrete model the law trusts (ILC signal to outputs).
+    model : LinearModel or python-control system
+        The discrete model the law trusts (ILC signal to outputs); a
+        python-control system is converted (:class:`~ilc_opt.Law`).
     beta : float, optional
         Learning gain. Default ``1 / σ̄²``, computed for each trial length.
     allow_divergent : bool

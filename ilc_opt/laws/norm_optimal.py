@@ -83,8 +83,9 @@ class NormOptimalILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel
-        The discrete model the law trusts (ILC signal to outputs).
+    model : LinearModel or python-control system
+        The discrete model the law trusts (ILC signal to outputs); a
+        python-control system is converted (:class:`~ilc_opt.Law`).
     Q : float or array_like, shape (p, p)
         Error weight per sample: a positive scalar (``Q = q I``) or a
         symmetric positive semi-definite matrix.

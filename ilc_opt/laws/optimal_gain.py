@@ -30,8 +30,9 @@ class OptimalGainGradientILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel
-        The discrete model the law trusts.
+    model : LinearModel or python-control system
+        The discrete model the law trusts; a python-control system is
+        converted (:class:`~ilc_opt.Law`).
     w : float
         Weight on ``β²`` in eq 31, ``w > 0`` (keeps the step bounded as
         ``e_k → 0``).

@@ -189,8 +189,9 @@ def make_law(name: str, model: LinearModel | None, **hyper: Any) -> UpdateLaw:
         ``"p_type"``, ``"norm_optimal"``, ``"constrained_norm_optimal"``,
         ``"projected_gradient"``, ``"custom"``, ``"filter"``, ``"pd_type"`` or
         ``"model_free_gradient"``.
-    model : LinearModel or None
-        The model the law trusts; ignored by the laws that take none
+    model : LinearModel, python-control system or None
+        The model the law trusts (a python-control system is converted,
+        :class:`~ilc_opt.Law`); ignored by the laws that take none
         (``"p_type"``, ``"filter"``, ``"pd_type"``, ``"model_free_gradient"``).
     **hyper
         The constructor's keyword arguments (see each law's class), e.g.

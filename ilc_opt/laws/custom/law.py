@@ -104,9 +104,10 @@ class CustomCostILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel
+    model : LinearModel or python-control system
         The discrete model the law trusts (ILC signal to outputs), constant
-        or time-varying.
+        or time-varying; a python-control system is converted
+        (:class:`~ilc_opt.Law`).
     cost : callable
         ``cost(ctx)`` or ``cost(e, u, u_prev)`` returning a scalar CasADi
         expression.
