@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ilc_opt._checks import positive_int
 from ilc_opt.errors import (
     ArgumentError,
     DimensionError,
@@ -76,7 +77,7 @@ class _Case:
     """How to get a fresh law, the model of its shapes, and one trial's arrays."""
 
     def __init__(self, law: Any, model: Any, hyper: Any, N: int) -> None:
-        self.N = N
+        self.N = positive_int(N, "N")
         self.hyper: Mapping[str, Any] | None = None
         if isinstance(law, type):
             self.model = example_model() if model is None else require_model(model, "model")
@@ -363,9 +364,10 @@ def check_law(
           as given, a python-control system included) when its constructor
           takes ``model``, else ``law(**hyper)``;
         - a factory: a function of no argument returning a fresh law.
-    model : LinearModel or python-control system, optional
+    model : LinearModel or control system, optional
         The discrete model a class is built on and the arrays are shaped
-        by (``m`` inputs, ``p`` outputs). Default: the law's own model, else
+        by (``m`` inputs, ``p`` outputs). An instance or a factory's law
+        with a model of its own is checked on that one. Default:
         :func:`example_model`.
     hyper : dict or callable, optional
         For a class: its hyper-parameters, or a function of the
@@ -373,7 +375,7 @@ def check_law(
         Default: :func:`~ilc_opt.laws.registry.example_hyper` for a class of
         the registry, else ``{}``.
     N : int
-        Samples per trial.
+        Samples per trial, positive.
     checks : iterable of str, optional
         The checks to run (default: all of :data:`CHECKS`, in order).
     skip : iterable of str

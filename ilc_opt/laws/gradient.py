@@ -78,7 +78,7 @@ class GradientILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law trusts (ILC signal to outputs); a
         python-control system is converted (:class:`~ilc_opt.Law`).
     beta : float, optional

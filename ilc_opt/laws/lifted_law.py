@@ -87,7 +87,7 @@ class LiftedLaw(Law):
 
     Parameters
     ----------
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law trusts (a python-control system is
         converted by the :class:`~ilc_opt.Law` base).
     allow_singular : bool

@@ -83,7 +83,7 @@ class NormOptimalILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law trusts (ILC signal to outputs); a
         python-control system is converted (:class:`~ilc_opt.Law`).
     Q : float or array_like, shape (p, p)

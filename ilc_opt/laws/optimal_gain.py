@@ -30,7 +30,7 @@ class OptimalGainGradientILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law trusts; a python-control system is
         converted (:class:`~ilc_opt.Law`).
     w : float

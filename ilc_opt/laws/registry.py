@@ -53,8 +53,8 @@ LAWS = MappingProxyType(
 )
 
 
-#: The name of the logged signal the example constraints bound: the input itself
-#: (``s = u``), as :func:`ilc_opt.testing.check_law` passes it.
+#: The logged signal the example constraints bound, the input itself (``s = u``),
+#: under the name :func:`ilc_opt.testing.check_law` passes it with.
 EXAMPLE_SIGNAL = "s"
 
 
@@ -126,7 +126,7 @@ def example_hyper(name: str, model: Any) -> dict[str, Any]:
     ----------
     name : str
         A key of :data:`LAWS`.
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law will be built on (the gains are taken
         from it; ``m`` inputs, ``p`` outputs).
 
@@ -189,7 +189,7 @@ def make_law(name: str, model: LinearModel | None, **hyper: Any) -> UpdateLaw:
         ``"p_type"``, ``"norm_optimal"``, ``"constrained_norm_optimal"``,
         ``"projected_gradient"``, ``"custom"``, ``"filter"``, ``"pd_type"`` or
         ``"model_free_gradient"``.
-    model : LinearModel, python-control system or None
+    model : LinearModel, control system or None
         The model the law trusts (a python-control system is converted,
         :class:`~ilc_opt.Law`); ignored by the laws that take none
         (``"p_type"``, ``"filter"``, ``"pd_type"``, ``"model_free_gradient"``).

@@ -104,7 +104,7 @@ class CustomCostILC(LiftedLaw):
 
     Parameters
     ----------
-    model : LinearModel or python-control system
+    model : LinearModel or control system
         The discrete model the law trusts (ILC signal to outputs), constant
         or time-varying; a python-control system is converted
         (:class:`~ilc_opt.Law`).
