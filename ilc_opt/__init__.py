@@ -26,6 +26,7 @@ _EXPORTS = {
     "ILCError": "errors",
     "ILCWarning": "errors",
     "InfeasibleError": "errors",
+    "LawCheckError": "errors",
     "ModelError": "errors",
     "NonFiniteError": "errors",
     "ParameterError": "errors",
@@ -72,8 +73,9 @@ _EXPORTS = {
     "NonlinearPrediction": "qp.nonlinear_prediction",
     "LinearPlant": "plants.linear",
     "Plant": "plants.base",
-    "SimulatedPlant": "plants.base",
+    "SimulatedPlant": "plants.simulated",
     "TrialData": "plants.base",
+    "as_plant": "plants.adapter",
     "run_trials": "loop.runner",
 }
 
