@@ -90,12 +90,12 @@ def test_every_plant_class_subclasses_plant(module, name):
     assert issubclass(cls, Plant), f"{module}.{name} is not a Plant"
 
 
-def test_the_plants_the_models_and_studies_build_are_plants(make_model):
+def test_the_plants_the_models_build_are_plants(make_model):
+    """The example rig's plant, a study's, is checked in tests/studies/."""
     from ilc_opt.models.double_mass_servo import ilc_plant
-    from ilc_opt.studies.example_experiment.rig import plant as rig_plant
 
     model = make_model(n=2, m=1, p=1)
     controller = make_model(n=1, m=1, p=1, relative_degree=0)
     loop = closed_loop_ilc(model, controller, np.zeros((1, 10)))
-    for plant in (ilc_plant()[0], rig_plant(), loop.plant()):
+    for plant in (ilc_plant()[0], loop.plant()):
         assert isinstance(plant, Plant), type(plant).__name__

@@ -1,5 +1,5 @@
-"""Laws on the studies' Hummingbird bench and the studies that compare them (moved here
-from the law and lifted tests: a core test imports no study)."""
+"""Laws and plants on the studies' benches, and the studies that compare laws (moved here
+from the law, lifted and plant tests: a core test imports no study)."""
 
 from __future__ import annotations
 
@@ -95,3 +95,9 @@ def test_relinearisation_study_shortened():
     hover = result["constrained_norm_optimal"]
     relin = result["constrained_norm_optimal_relinearized"]
     assert relin.error_norms[-1] < hover.error_norms[-1] / 3
+
+
+def test_the_example_rigs_plant_is_a_plant():
+    from ilc_opt.studies.example_experiment.rig import plant as rig_plant
+
+    assert isinstance(rig_plant(), io.Plant)
