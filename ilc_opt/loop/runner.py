@@ -8,18 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt._checks import (
-    as_signal,
-    check_finite,
-    positive_int,
-    relative_degrees,
-    safe_norm,
-)
+from ilc_opt._checks import as_signal, check_finite, positive_int, relative_degrees, safe_norm
 from ilc_opt.errors import DimensionError, ILCError, NonFiniteError, ParameterError
-from ilc_opt.laws.base import Law, UpdateLaw
+from ilc_opt.laws.base import UpdateLaw
 from ilc_opt.laws.wrapper import as_law
-from ilc_opt.loop.guard import DivergenceGuard, scaled_step
+from ilc_opt.loop.guard import DivergenceGuard
 from ilc_opt.loop.history import History
+from ilc_opt.loop.step import Trial, trial_step
 from ilc_opt.plants.base import Plant, TrialData
 
 __all__ = ["run_trials"]
@@ -41,7 +36,10 @@ def run_trials(
 
     Trial 1 uses ``u0`` (zeros by default); after each trial but the last the
     law computes the next input from the trial's input, error
-    ``e = reference − y``, outputs and logged signals.
+    ``e = reference − y``, outputs and logged signals, by the one trial step
+    :func:`~ilc_opt.loop.step.trial_step` (the guard's decision, the probes,
+    the update, its checks and ``u_j + s (L(u_j) − u_j)``), as ``ilc-opt step``
+    does.
 
     Parameters
     ----------
@@ -143,6 +141,9 @@ def run_trials(
             history.save(save_to)
         return history
 
+    def recorded(j: int) -> Trial:
+        return Trial(inputs[j - 1], outputs[j - 1], logs[j - 1])
+
     from ilc_opt.progress import progress_bar
 
     bar = progress_bar(trials, law.name, progress, unit="trial", leave=False)
@@ -152,36 +153,33 @@ def run_trials(
             inputs.append(u)
             outputs.append(y)
             logs.append(data.signals)
+            norms.append(safe_norm(reference - y))
             bar.update(1)
             if callback is not None and _stops(callback(k, finish(save=False))):
                 stopped = f"trial {k}: the callback returned True"
                 break
             if k == trials:
                 break
-            j = k  # the trial the next input is computed from
-            if guard is not None:
-                norms.append(safe_norm(reference - y))
-                decision = guard.decide(norms, scale)
-                if decision.diverged:
-                    events.append(k)
-                if decision.stop:
-                    stopped = decision.message
-                    break
-                j, scale = decision.base_trial, decision.scale
-            u_base, y_base = inputs[j - 1], outputs[j - 1]
+            run_probe, ran = _probe_runner(plant, reference.shape, k, probes)
             try:
-                asked = None
-                if probing:  # the experiments the law asks for, before its update
-                    asked = _run_probes(plant, law, (u_base, y_base), reference, k, probes)
-                e = reference - y_base
-                result = law.update(u_base, e, y=y_base, signals=logs[j - 1], probes=asked)
-                check_finite(result.u, f"next input after trial {k} ({law.name})")
+                step = trial_step(
+                    law, reference, norms, recorded, guard=guard, scale=scale, run_probe=run_probe
+                )
             except ILCError as exc:
+                if probing:  # the probes run so far are in the history, also when one fails
+                    probes["counts"].append(ran())
                 exc.history, exc.trial = finish(), k
                 exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
                 raise
-            u = scaled_step(u_base, np.asarray(result.u, dtype=float), scale)
-            updates.append(result)
+            if step.decision is not None and step.decision.diverged:
+                events.append(k)
+            if step.stopped:
+                stopped = step.message
+                break
+            if probing:
+                probes["counts"].append(ran())
+            u, scale = step.next_input, step.scale
+            updates.append(step.update)
             scales.append(scale)
     finally:
         bar.close()
@@ -212,29 +210,22 @@ def _stops(answer: Any) -> bool:
     return isinstance(answer, bool | np.bool_) and bool(answer)
 
 
-def _run_probes(
-    plant: Plant,
-    law: Law,
-    trial: tuple[np.ndarray, np.ndarray],
-    reference: np.ndarray,
-    k: int,
-    record: dict[str, list],
-) -> list[np.ndarray]:
-    """Run the probe experiments ``law.probe`` asks for after trial ``k``; their outputs.
+def _probe_runner(
+    plant: Plant, shape: tuple[int, ...], k: int, record: dict[str, list]
+) -> tuple[Callable[[np.ndarray, int], np.ndarray], Callable[[], int]]:
+    """``run_probe(v, K)`` for the probes after trial ``k``, and the count of those it ran.
 
-    ``trial`` is the input and outputs the update starts from; the probes'
-    inputs, outputs and their number are appended to ``record``.
+    Each probe's input and outputs are appended to ``record``.
     """
-    (u, y), outputs = trial, []
-    try:
-        while (v := law.probe(u, reference - y, y, outputs)) is not None:
-            _, y_probe = _measure(plant, v, y.shape, f"trial {k}, probe {len(outputs) + 1}")
-            record["inputs"].append(np.asarray(v, dtype=float))
-            record["outputs"].append(y_probe)
-            outputs.append(y_probe)
-    finally:  # the probes run so far are in the history, also when one fails
-        record["counts"].append(len(outputs))
-    return outputs
+    before = len(record["inputs"])
+
+    def run_probe(v: np.ndarray, K: int) -> np.ndarray:
+        _, y_probe = _measure(plant, v, shape, f"trial {k}, probe {K}")
+        record["inputs"].append(v)
+        record["outputs"].append(y_probe)
+        return y_probe
+
+    return run_probe, lambda: len(record["inputs"]) - before
 
 
 def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
