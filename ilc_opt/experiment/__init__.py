@@ -23,9 +23,13 @@ the user's modules from their folder again. The model is checked against
 modules against their digests at init (:mod:`ilc_opt.experiment.setup`), so
 an edited factory or cost cannot silently change a running experiment.
 The laws hold no state between trials except caches and solver warm starts;
-a warm-started law (``warm_started`` of :class:`~ilc_opt.Law`) is first passed the
-recorded trials again, so the rebuilt law computes what one kept alive by
-:func:`~ilc_opt.run_trials` would. What ``init`` checks is in
+a warm-started law (``warm_started`` of :class:`~ilc_opt.Law`) is kept in the
+store after each update and loaded by the next step, or, where it cannot be
+kept (an older store, a law that does not pickle), rebuilt and passed the
+recorded trials again (:mod:`ilc_opt.experiment.law_state`), so the law
+computes what one kept alive by :func:`~ilc_opt.run_trials` would. Between
+two trials a step follows :func:`~ilc_opt.loop.step.trial_step`, as
+:func:`~ilc_opt.run_trials` does. What ``init`` checks is in
 :mod:`ilc_opt.experiment.setup`.
 
 **The divergence guard.** With a ``[guard]`` table in the TOML file, each
@@ -41,7 +45,8 @@ trial's input. Both are recorded in ``state.json`` (``guard.events``,
 ``stopped``).
 
 **Modules.** :mod:`~ilc_opt.experiment.experiment` (:class:`Experiment`),
-:mod:`~ilc_opt.experiment.step` (one step), :mod:`~ilc_opt.experiment.config`
+:mod:`~ilc_opt.experiment.step` (one step), :mod:`~ilc_opt.experiment.law_state`
+(the warm-started law kept between steps), :mod:`~ilc_opt.experiment.config`
 (the TOML file), :mod:`~ilc_opt.experiment.setup` (what ``init`` checks and
 records), :mod:`~ilc_opt.experiment.store` (the store's layout and commits),
 :mod:`~ilc_opt.experiment.lock` (one step at a time),

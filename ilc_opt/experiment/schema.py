@@ -175,6 +175,8 @@ STATE_SCHEMA = {
     "stopped?": nullable({"trial": COUNT, "message": TEXT}),
     "probes?": [_PROBE],
     "pending?": nullable(_PENDING),
+    # the kept warm-started law: its file, the updates it has made (experiment.law_state)
+    "law_state?": {"file": TEXT, "updates": COUNT},
 }
 
 #: ``config.json`` (see :mod:`ilc_opt.experiment.setup`).

@@ -2,20 +2,26 @@
 
 ``record_step`` is the work of :meth:`Experiment.step
 <ilc_opt.experiment.Experiment.step>` under the store's lock; the rules it
-follows are in :mod:`ilc_opt.experiment`.
+follows are in :mod:`ilc_opt.experiment`. What follows a log (the guard's
+decision, a probe asked for, the update and its scaled step) is
+:func:`~ilc_opt.loop.step.trial_step`, the step of :func:`~ilc_opt.run_trials`,
+given the recorded trials; the law it updates comes from
+:mod:`~ilc_opt.experiment.law_state` when it is warm-started.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ilc_opt._checks import check_finite, safe_norm
+from ilc_opt._checks import safe_norm
 from ilc_opt._imports import one_line
-from ilc_opt.errors import DimensionError, ExperimentError, ILCError, NonFiniteError
+from ilc_opt.errors import ExperimentError, ILCError, NonFiniteError
+from ilc_opt.experiment.law_state import keep_law, prune, step_law
 from ilc_opt.experiment.setup import changed_modules, check_model
 from ilc_opt.experiment.store import (
     STATE,
@@ -29,9 +35,9 @@ from ilc_opt.experiment.store import (
 )
 from ilc_opt.io.atomic import read_bounded
 from ilc_opt.io.csv import format_signals, max_csv_bytes
-from ilc_opt.laws.registry import law_class
+from ilc_opt.laws.base import Law
 from ilc_opt.lifted.ltv import output_clock
-from ilc_opt.loop.guard import scaled_step
+from ilc_opt.loop.step import Trial, TrialStep, trial_step
 from ilc_opt.systems.linear import LinearModel
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -189,20 +195,17 @@ def record_step(
             f"{measured}: expected a finite error norm, got ‖e‖ = {norm}; this log is not "
             f"recorded (lower the [limits] of the experiment)"
         )
-    guard, decision, event = exp.config.divergence_guard(), None, None
-    scale, base = exp.step_scale, k
-    if guard is not None:  # the decision of run_trials, from the recorded norms
-        decision = guard.decide([log["error_norm"] for log in exp.logs] + [norm], scale)
-        scale, base = decision.scale, decision.base_trial
-        if decision.diverged:
-            event = {**decision.event(guard), "recorded": now()}
-    u_base, y_base = (u, y) if base == k else (exp.input(base), exp.output(base))
-    stop = decision is not None and decision.stop
-    outcome = None
-    model = _model(exp)  # checked on every step, a stopping one too
-    if not stop:
-        failure = (k, raw, measured, f"trial {k - 1}")
-        outcome = _next(exp, model, (u_base, y_base), reference, [], scale, failure)
+    guard, failure = exp.config.divergence_guard(), (k, raw, measured, f"trial {k - 1}")
+
+    def recorded(j: int) -> Trial:
+        return Trial(u, y) if j == k else Trial(exp.input(j), exp.output(j))
+
+    so_far = [log["error_norm"] for log in exp.logs] + [norm]
+    step, law = _next(exp, failure, changed, so_far, recorded, exp.step_scale)
+    decision, stop, base, scale = step.decision, step.stopped, step.base_trial, step.scale
+    event = None
+    if decision is not None and decision.diverged:
+        event = {**decision.event(guard), "recorded": now()}
     _, state = exp.store.snapshot()
     state["trials"] = k
     digests = (digest, data_digest)
@@ -221,15 +224,15 @@ def record_step(
     files = {log_file(k): raw}
     state["files"][log_file(k)] = digest
     predicted, asked = None, None
-    if outcome is None:  # stopped: no update after this trial
+    if stop:  # no update after this trial
         update = {"trial": k, "step": None, "predicted_error_norm": None}
         update.update(status="stopped by the divergence guard", solve_time=None)
-    elif outcome[0] == "probe":
+    elif step.probe_input is not None:
         asked, update = 1, None
-        _add_file(state, files, probe_input_file(k, 1), _signal_bytes(exp, outcome[1]))
+        _add_file(state, files, probe_input_file(k, 1), _signal_bytes(exp, step.probe_input))
         state["pending"] = {"trial": k, "probe": 1, "base_trial": base, "scale": scale}
     else:
-        update, predicted = _update_record(exp, state, files, k, outcome[1:], 0)
+        update, predicted = _update_record(exp, state, files, k, step, law)
     if guard is not None:
         if update is not None and not stop:
             update.update(base_trial=base, scale=scale)
@@ -242,6 +245,7 @@ def record_step(
     if update is not None:
         state["updates"].append(update)
     exp.store.commit(state, files)
+    prune(exp)
     return StepResult(
         trial=k,
         error_norms=np.array([log["error_norm"] for log in state["logs"]]),
@@ -264,11 +268,13 @@ def _probe_step(
     """Record the log of the awaited probe; commit the next probe's input or the update."""
     raw, y_probe, digest, data_digest = log
     k, K, base, scale = (pending[key] for key in ("trial", "probe", "base_trial", "scale"))
-    reference = exp.reference()
     outputs = [exp.probe_output(k, j) for j in range(1, K)] + [y_probe]
-    trial = (exp.input(base), exp.output(base))
     failure = (k, raw, measured, f"probe {K} after trial {k} (awaited)")
-    outcome = _next(exp, _model(exp), trial, reference, outputs, scale, failure)
+    norms = [log["error_norm"] for log in exp.logs]
+    recorded = lambda j: Trial(exp.input(j), exp.output(j))  # noqa: E731
+    step, law = _next(
+        exp, failure, changed, norms, recorded, scale, base_trial=base, probes=outputs
+    )
     _, state = exp.store.snapshot()
     record = _log_record(measured, (digest, data_digest), force, changed, trial=k, probe=K)
     state.setdefault("probes", []).append(record)
@@ -276,17 +282,18 @@ def _probe_step(
     files = {probe_log_file(k, K): raw}
     state["files"][probe_log_file(k, K)] = digest
     predicted, asked = None, None
-    if outcome[0] == "probe":
+    if step.probe_input is not None:
         asked = K + 1
-        _add_file(state, files, probe_input_file(k, asked), _signal_bytes(exp, outcome[1]))
+        _add_file(state, files, probe_input_file(k, asked), _signal_bytes(exp, step.probe_input))
         state["pending"] = {**pending, "probe": asked}
     else:
-        update, predicted = _update_record(exp, state, files, k, outcome[1:], K)
+        update, predicted = _update_record(exp, state, files, k, step, law)
         if exp.config.guard is not None:
             update.update(base_trial=base, scale=scale)
         state["updates"].append(update)
         del state["pending"]
     exp.store.commit(state, files)
+    prune(exp)
     return StepResult(
         trial=k,
         error_norms=np.array([entry["error_norm"] for entry in state["logs"]]),
@@ -299,38 +306,31 @@ def _probe_step(
 
 def _next(
     exp: Experiment,
-    model: LinearModel,
-    trial: tuple[np.ndarray, np.ndarray],
-    reference: np.ndarray,
-    outputs: list[np.ndarray],
-    scale: float,
     failure: tuple[int, bytes, Path, str],
-) -> tuple[str, Any] | tuple[str, Any, Any]:
-    """The law's next request: ``("probe", input)`` or ``("update", result, next input)``.
+    changed: list[dict[str, str]],
+    error_norms: list[float],
+    trial: Callable[[int], Trial],
+    scale: float,
+    **resumed: Any,
+) -> tuple[TrialStep, Law | None]:
+    """The :func:`~ilc_opt.loop.step.trial_step` after a log, and the law it updated.
 
-    ``trial`` is the input and outputs the update starts from, ``outputs`` the
-    probes recorded for it so far; a failing law is recorded (``failure``:
-    the trial, the log's bytes, its file, where the store stays) and re-raised.
+    The model is checked on every step, a stopping one too; the law is built
+    only when an update is due (:func:`~ilc_opt.experiment.law_state.step_law`).
+    A failing law is recorded (``failure``: the trial, the log's bytes, its
+    file, where the store stays) and re-raised.
     """
-    (u_base, y_base), (k, raw, measured, stays) = trial, failure
-    law = exp.config.build_law(model)
+    model, reference, used = _model(exp), exp.reference(), []
+    guard = exp.config.divergence_guard()
+    k, raw, measured, stays = failure
+    used: list[Law] = []
+
+    def build() -> Law:
+        used.append(step_law(exp, model, reference, changed))
+        return used[0]
+
     try:
-        law = _warmed(exp, law, model, reference)
-        e_base = reference - y_base
-        if law.needs_probes:
-            request = law.probe(u_base, e_base, y_base, outputs)
-            if request is not None:
-                request = np.asarray(request, dtype=float)
-                check_finite(request, "probe input")
-                return ("probe", request)
-        result = law.update(u_base, e_base, y=y_base, signals={}, probes=outputs)
-        u_next = np.asarray(result.u, dtype=float)
-        if u_next.shape != u_base.shape:
-            raise DimensionError(f"next input: expected shape {u_base.shape}, got {u_next.shape}")
-        check_finite(u_next, "next input")
-        if exp.config.guard is not None:  # as run_trials: u_base + s (L(u_base) − u_base)
-            u_next = scaled_step(u_base, u_next, scale)
-        return ("update", result, u_next)
+        step = trial_step(build, reference, error_norms, trial, guard=guard, scale=scale, **resumed)
     except (Exception, SystemExit) as exc:  # the law, or the user's code in it
         _record_failure(exp, k, exc, raw, measured)
         message = (
@@ -341,6 +341,7 @@ def _next(
             exc.args = (message,)
             raise
         raise ExperimentError(message) from exc
+    return step, used[0] if used else None
 
 
 def _log_record(
@@ -381,11 +382,14 @@ def _update_record(
     state: dict[str, Any],
     files: dict[str, bytes],
     k: int,
-    outcome: tuple[Any, np.ndarray],
-    probes: int,
+    step: TrialStep,
+    law: Law | None,
 ) -> tuple[dict[str, Any], float | None]:
-    """The update record of trial ``k`` and its predicted norm; the next input added to files."""
-    result, u_next = outcome
+    """The update record of trial ``k`` and its predicted norm; the next input added to files.
+
+    A warm-started law's state after the update is added too (:func:`keep_law`).
+    """
+    result, probes = step.update, len(step.probes)
     predicted = _finite(result.predicted_error_norm)
     update = {
         "trial": k,
@@ -395,7 +399,9 @@ def _update_record(
         "solve_time": float(result.solve_time),
         **({"probes": probes} if probes else {}),
     }
-    _add_file(state, files, input_file(k + 1), _signal_bytes(exp, u_next))
+    _add_file(state, files, input_file(k + 1), _signal_bytes(exp, step.next_input))
+    if law is not None and law.warm_started:
+        keep_law(state, files, law, len(state["updates"]) + 1)
     return update, predicted
 
 
@@ -404,23 +410,6 @@ def _model(exp: Experiment) -> LinearModel:
     names = (exp.input_names, exp.output_names, exp.relative_degree)
     stored = exp._read_outputs("model_check.csv", windows=False)
     return check_model(exp.config.build_model(), exp.config, names, stored)
-
-
-def _warmed(exp: Experiment, law: Any, model: LinearModel, reference: np.ndarray) -> Any:
-    """``law``, a warm-started one first passed the recorded trials (results discarded)."""
-    if law_class(exp.law).warm_started:
-        try:
-            for update in exp.updates:  # from the trial each update was computed from
-                j = update.get("base_trial", update["trial"])
-                y = exp.output(j)
-                probes = [
-                    exp.probe_output(update["trial"], K)
-                    for K in range(1, update.get("probes", 0) + 1)
-                ]
-                law.update(exp.input(j), reference - y, y=y, signals={}, probes=probes)
-        except ILCError:  # these updates succeeded before; if not now, start cold
-            law = exp.config.build_law(model)
-    return law
 
 
 def _record_failure(

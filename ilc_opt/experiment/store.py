@@ -12,6 +12,8 @@ Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.io.csv` layout):
       inputs/trial_NNNN_probe_K.csv    the input of probe experiment K after trial NNNN
       measured/trial_NNNN_probe_K.csv  its log, byte for byte
       failed/error_NNNN.csv    the log of a step whose law failed, byte for byte
+      law/state_NNNN.pkl       a warm-started law after its NNNN-th update, kept for the
+                               next step (:mod:`ilc_opt.experiment.law_state`)
       state.json               the commit record: trials, checksums, updates, errors,
                                the divergence guard's step scale, events and stop,
                                the probes recorded and the one awaited,
@@ -72,7 +74,7 @@ __all__ = [
 
 FORMAT, VERSION = "ilc-opt-experiment", 2
 STATE = "state.json"
-FOLDERS = ("inputs", "measured", "failed")
+FOLDERS = ("inputs", "measured", "failed", "law")
 #: Largest file of a store that is read (signal files are far smaller).
 MAX_FILE_BYTES = 1 << 30
 #: Largest JSON file of a store that is read.
@@ -176,6 +178,11 @@ def _check_state(state: Any) -> None:
     for rec in state.get("probes", []):
         needed += [probe_input_file(rec["trial"], rec["probe"])]
         needed += [probe_log_file(rec["trial"], rec["probe"])]
+    law = state.get("law_state")
+    if law is not None:
+        if law["updates"] > len(state["updates"]):
+            raise ValueError(f"law_state.updates: expected at most {len(state['updates'])}")
+        needed.append(law["file"])
     if pending is not None:
         if pending["trial"] != k or not 1 <= pending["base_trial"] <= k:
             raise ValueError(f"pending.trial: expected the last trial {k}, got {pending['trial']}")

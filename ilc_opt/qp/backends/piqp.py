@@ -119,6 +119,15 @@ class PIQPWorkspace:
         self._solver: Any = None
         self._matrices: tuple | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without PIQP's C solver: the next solve sets it up afresh.
+
+        PIQP starts every solve from its own point, so a workspace set up
+        again gives the solution of one kept, bit for bit (an experiment keeps
+        a warm-started law between steps this way, :mod:`ilc_opt.experiment.law_state`).
+        """
+        return {**self.__dict__, "_solver": None, "_matrices": None}
+
     def _setup(self, piqp: Any) -> Any:
         solver = piqp.SparseSolver()
         for key, value in self.settings.items():
