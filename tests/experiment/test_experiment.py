@@ -63,6 +63,7 @@ def cost(e, u, u_prev):
 """
 
 NORM_OPTIMAL = 'name = "norm_optimal"\nQ = 100.0\nR = 0.01\n'
+WARM_STARTED = 'name = "constrained_norm_optimal"\nQ = 100.0\nR = 0.01\nu_max = 2.0\n'
 
 
 class Bench:
@@ -337,14 +338,28 @@ def _reference_step(bench: Bench, log: Path, tmp: Path) -> dict[str, bytes]:
     copy = tmp / "reference_store"
     shutil.copytree(bench.exp, copy)
     assert cli("step", copy, log) == 0
-    return {k: v for k, v in listed(copy).items() if k != "state.json"}
+    return recorded_files(copy)
 
 
-@pytest.mark.parametrize("stop", [Killed, KeyboardInterrupt], ids=["killed", "ctrl_c"])
-def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch, capsys, stop):
+def recorded_files(folder: Path) -> dict[str, bytes | None]:
+    """The listed files but state.json with their bytes; a kept law's state only by name.
+
+    (Its pickle holds which of its CasADi chunks this process compiled, not what it
+    computes: the next input's file holds that.)"""
+    files = listed(folder)
+    return {k: None if k.startswith("law/") else v for k, v in files.items() if k != "state.json"}
+
+
+@pytest.mark.parametrize(
+    ("stop", "law"),
+    [(Killed, NORM_OPTIMAL), (KeyboardInterrupt, NORM_OPTIMAL), (Killed, WARM_STARTED)],
+    ids=["killed", "ctrl_c", "killed_keeping_a_warm_started_law"],
+)
+def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch, capsys, stop, law):
     """Stopped at every open (writes, and the reads that check integrity), fsync, rename and
     lock call: the store opens, at its last complete state or the new one, and Ctrl-C says
-    which in one line."""
+    which in one line. A warm-started law's kept state is one more file of the commit."""
+    bench.write(law)
     assert cli("init", bench.exp, "--config", bench.toml) == 0
     assert cli("step", bench.exp, bench.trial()) == 0
     log = bench.trial("trial2.csv")
@@ -399,8 +414,7 @@ def test_step_killed_at_every_write_in_process(bench, tmp_path, monkeypatch, cap
             assert cli("step", bench.exp, log) == 0  # repeatable, to the same result
         else:  # stopped after state.json's rename: the step is complete
             assert cli("step", bench.exp, log) == 2  # and a repeat is a duplicate
-        got = {k: v for k, v in listed(bench.exp).items() if k != "state.json"}
-        assert got == expected, f"stopped at call {at}"
+        assert recorded_files(bench.exp) == expected, f"stopped at call {at}"
         assert not list(bench.exp.rglob("*.tmp"))
         for rel in set(snapshot(bench.exp)) - set(pristine):  # back to trial 1
             (bench.exp / rel).unlink()
@@ -455,8 +469,7 @@ def test_step_killed_by_os_exit_at_every_fsync_and_holding_the_lock(bench, tmp_p
         if exp.trials == 1:  # the last complete state, garbage aside; the step repeats (the
             assert listed(store) == before  # dead process's lock went with it)
             assert cli("step", store, log) == 0
-        got = {k: v for k, v in listed(store).items() if k != "state.json"}
-        assert got == expected and not list(store.rglob("*.tmp"))
+        assert recorded_files(store) == expected and not list(store.rglob("*.tmp"))
     assert outcomes == [1, 1, 1, 1, 1, 2, 1]  # committed by state.json's rename
 
 
