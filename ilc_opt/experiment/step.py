@@ -320,8 +320,7 @@ def _next(
     A failing law is recorded (``failure``: the trial, the log's bytes, its
     file, where the store stays) and re-raised.
     """
-    model, reference, used = _model(exp), exp.reference(), []
-    guard = exp.config.divergence_guard()
+    model, reference, guard = _model(exp), exp.reference(), exp.config.divergence_guard()
     k, raw, measured, stays = failure
     used: list[Law] = []
 
