@@ -10,6 +10,8 @@ default backend must return the optimum on every case.
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 import qpsolvers
@@ -183,6 +185,20 @@ def test_the_piqp_workspace_keeps_its_setup_while_the_matrices_stay():
     assert ws.setups == 2
     expected = solve_qp(other, q, **data, **solver_settings("piqp", None))
     np.testing.assert_allclose(moved.x, expected.x, atol=1e-9)
+
+
+def test_a_pickled_piqp_workspace_sets_up_again_to_the_same_bits():
+    """Pickled without PIQP's C solver (an experiment keeps a law so): the next solve sets
+    PIQP up afresh and gives the kept workspace's answer, bit for bit."""
+    P, q, G, h, A, b, lb, ub = _random_qp(5)
+    data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
+    ws = PIQPWorkspace(**solver_settings("piqp", None))
+    ws.solve(P, q, **data)
+    copy = pickle.loads(pickle.dumps(ws))
+    kept = ws.solve(P, -q, **{**data, "h": h + 0.05})
+    again = copy.solve(P, -q, **{**data, "h": h + 0.05})
+    assert (ws.setups, copy.setups) == (1, 2)  # updated, and set up afresh
+    np.testing.assert_array_equal(again.x, kept.x)
 
 
 def test_the_constrained_law_sets_piqp_up_once_and_matches_fresh_laws():
