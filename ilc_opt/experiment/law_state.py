@@ -8,7 +8,7 @@ that rebuilds the law from the configuration would have to pass it every
 recorded trial again: trial ``K`` would cost ``K`` updates.
 
 Instead, the step that updates a warm-started law keeps the law itself, after
-its update, as ``law/state_NNNN.pkl`` (a :mod:`pickle`, ``NNNN`` the number of
+its update, as ``law/state_NNNN.pkl`` (a ``pickle``, ``NNNN`` the number of
 updates it has made), listed with its SHA-256 in ``state.json``
 (``law_state``: the file and that number) and committed with the trial's
 other files, the earlier one then unlisted and deleted. The next step
