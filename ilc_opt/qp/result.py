@@ -1,13 +1,18 @@
-"""What every QP backend path shares: the result, the preconditioning, the typed failure.
+"""What every QP backend shares: its record, the result, the preconditioning, the typed failure.
 
-:func:`~ilc_opt.qp.solve.solve_qp`, :class:`~ilc_opt.qp.solve.OSQPWorkspace` and
-:class:`~ilc_opt.qp.solve.PIQPWorkspace` all precondition the data the same way,
-return a :class:`QPResult` and, when a solve ends without a solution, let a
-feasibility LP (:func:`infeasibility`) decide which error to raise.
+Each module of :mod:`ilc_opt.qp.backends` describes its backend in one
+:class:`Backend`; :data:`ilc_opt.qp.settings.BACKENDS` gathers them by name, and
+:func:`~ilc_opt.qp.solve.solve_qp` and :func:`~ilc_opt.qp.solve.workspace` look
+the backend up there (qpsolvers' ``solve_function[name]`` pattern). Every backend
+preconditions the data the same way, returns a :class:`QPResult` and, when a
+solve ends without a solution, lets a feasibility LP (:func:`infeasibility`)
+decide which error to raise; a kept workspace compares its matrices with
+:func:`same_matrix`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,7 +21,15 @@ import scipy.sparse as sp
 
 from ilc_opt.errors import InfeasibleError, SolverError
 
-__all__ = ["INFEASIBLE_TOL", "QPResult", "infeasibility"]
+__all__ = [
+    "CONSTRAINTS",
+    "INFEASIBLE_TOL",
+    "Backend",
+    "QPResult",
+    "infeasibility",
+    "same_matrix",
+    "split_data",
+]
 
 
 @dataclass(frozen=True)
@@ -52,8 +65,50 @@ class QPResult:
     iterations: int | None = None
 
 
-#: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
-_CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+@dataclass(frozen=True)
+class Backend:
+    """One QP backend, as the dispatch table holds it.
+
+    Attributes
+    ----------
+    name : str
+        The ``solver=`` name.
+    extra : str
+        What to install to get it (named when it is missing).
+    solve : callable
+        ``solve(P, q, *, G, h, A, b, lb, ub, initvals, **settings) -> QPResult``:
+        one solve of ``min ½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``,
+        ``lb ≤ x ≤ ub``; ``None`` for a backend that needs a law's stage-wise QP.
+    workspace : callable or None
+        ``workspace(settings)``: a solver object kept across trials of one size,
+        or ``None`` when the backend is set up by every solve.
+    defaults : mapping
+        Settings used unless the user passes others.
+    setting_names : callable
+        ``setting_names() -> set of str or None``: the settings it accepts
+        (``None``: it cannot be asked, nothing is checked).
+    renamed : mapping
+        Old setting names refused with their new name.
+    """
+
+    name: str
+    extra: str
+    solve: Callable[..., Any] | None
+    workspace: Callable[[dict[str, Any]], Any] | None = None
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    setting_names: Callable[[], set[str] | None] = lambda: None
+    renamed: Mapping[str, str] = field(default_factory=dict)
+
+
+#: The constraint arguments of :func:`solve_qp` and of every workspace's ``solve``.
+CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+
+
+def split_data(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Keyword arguments of a solve split into the constraints (:data:`CONSTRAINTS`) and
+    the backend's settings."""
+    data = {k: v for k, v in kwargs.items() if k in CONSTRAINTS}
+    return data, {k: v for k, v in kwargs.items() if k not in CONSTRAINTS}
 
 
 def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
@@ -67,13 +122,29 @@ def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
     return inv @ M, rhs / norms
 
 
+def same_matrix(a: sp.spmatrix | None, b: sp.spmatrix | None) -> bool:
+    """``True`` when two sparse matrices have the same pattern and values (or are both ``None``).
+
+    What a workspace compares to decide whether its set-up can be kept.
+    """
+    if a is None or b is None:
+        return a is None and b is None
+    return (
+        a.shape == b.shape
+        and a.nnz == b.nnz
+        and np.array_equal(a.indptr, b.indptr)
+        and np.array_equal(a.indices, b.indices)
+        and np.array_equal(a.data, b.data)
+    )
+
+
 def _workspace_data(who: str, P, q, data: dict):
     """A workspace's ``solve`` arguments checked and preconditioned:
     ``(P, q, G, h, A, b, lb, ub, scale)`` (see :func:`_precondition`)."""
-    unknown = sorted(set(data) - set(_CONSTRAINTS))
+    unknown = sorted(set(data) - set(CONSTRAINTS))
     if unknown:
         raise TypeError(f"{who}.solve: unexpected keyword arguments {unknown}")
-    G, h, A, b, lb, ub = (data.get(k) for k in _CONSTRAINTS)
+    G, h, A, b, lb, ub = (data.get(k) for k in CONSTRAINTS)
     P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
     return P, q, G, h, A, b, lb, ub, scale
 

@@ -1,30 +1,48 @@
-"""The QP backends: their names, the extras that install them, their default settings
-and the checks of a user's ``solver`` and ``solver_settings``."""
+"""The dispatch table of QP backends, and the checks of a user's ``solver`` and settings.
+
+:data:`BACKENDS` holds one :class:`~ilc_opt.qp.result.Backend` per backend of
+:mod:`ilc_opt.qp.backends` (qpsolvers' ``solve_function[name]`` pattern); any other
+installed qpsolvers backend is served through qpsolvers
+(:func:`~ilc_opt.qp.backends.via_qpsolvers.generic`). :func:`backend` looks a
+name up, :func:`check_solver` refuses an unknown or missing one, and
+:func:`solver_settings` fills in a backend's defaults and refuses settings it
+does not know.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
 from ilc_opt.errors import ParameterError, SolverError
+from ilc_opt.qp.backends.osqp import OSQP, OSQP_DEFAULTS
+from ilc_opt.qp.backends.piqp import PIQP, PIQP_DEFAULTS
+from ilc_opt.qp.backends.stagewise import STAGEWISE
+from ilc_opt.qp.backends.via_qpsolvers import CLARABEL, CLARABEL_DEFAULTS, generic
+from ilc_opt.qp.result import Backend
 
 __all__ = [
+    "BACKENDS",
     "CLARABEL_DEFAULTS",
     "DEFAULT_SOLVER",
     "LAW_SOLVER",
     "OSQP_DEFAULTS",
     "PIQP_DEFAULTS",
+    "SOLVER_ALIASES",
     "SOLVER_EXTRAS",
+    "backend",
     "check_solver",
     "solver_settings",
 ]
 
-#: Extras that bring optional qpsolvers backends (pyproject ``[project.optional-dependencies]``).
-SOLVER_EXTRAS = {
-    "osqp": "ilc-opt (osqp is a dependency)",
-    "piqp": "ilc-opt (piqp is a dependency)",
-    "clarabel": "ilc-opt[solvers]",
-}
+#: The backends by ``solver=`` name.
+BACKENDS: dict[str, Backend] = {b.name: b for b in (STAGEWISE, PIQP, OSQP, CLARABEL)}
 
+#: Names that scripts and experiment stores written before may hold, and the backend
+#: each names now (``"riccati"`` was the stage-wise backend's name before 0.1.0).
+SOLVER_ALIASES = {"riccati": "stagewise"}
+
+#: What installs each listed backend.
+SOLVER_EXTRAS = {name: b.extra for name, b in BACKENDS.items()}
 
 #: The backend of every QP-based law unless ``solver=`` names another. PIQP
 #: (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
@@ -43,79 +61,29 @@ DEFAULT_SOLVER = "piqp"
 #: ``eps_gap_rel`` (1e-10) on the gap, ``max_iter`` (40), and ``fallback`` (PIQP's
 #: settings). It needs the law's stage structure, so :func:`~ilc_opt.qp.solve.solve_qp`
 #: does not take it.
-LAW_SOLVER = "riccati"
-
-#: OSQP settings used unless the user passes ``solver_settings``. ILC costs are very
-#: flat in some directions, so OSQP's own tolerances can stop far from the optimum
-#: while it reports "solved"; tighter tolerances with polishing and refinement steps
-#: reach it, for more time. OSQP can still stop without a solution on a feasible
-#: problem (``ilc-opt benchmark-qp`` counts how often), which is why it is not the
-#: default.
-OSQP_DEFAULTS = {
-    "eps_abs": 1e-7,
-    "eps_rel": 1e-7,
-    "max_iter": 100_000,
-    "polishing": True,
-    "polish_refine_iter": 30,
-}
-
-#: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
-#: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
-#: can leave a box-constrained projection short of the exact clip.
-PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
-
-#: Clarabel settings used unless the user passes ``solver_settings``: gaps and
-#: feasibility of 1e-11 (Clarabel's own defaults are 1e-8, at which it can report
-#: "Solved" with a cost measurably above the optimum; ``ilc-opt benchmark-qp``).
-CLARABEL_DEFAULTS = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
-
-#: Settings renamed in osqp 1.0, refused with the new name.
-_OSQP_RENAMED = {"polish": "polishing", "warm_start": "warm_starting"}
-
-
-def _setting_names(solver: str) -> set[str] | None:
-    """The settings a backend accepts, or ``None`` where it cannot be asked."""
-    common = {"verbose"}
-    if solver == LAW_SOLVER:
-        from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS
-
-        return set(IPM_DEFAULTS) | {"fallback"}
-    if solver == "osqp":
-        import osqp
-
-        names = {k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_")}
-        return names | common | {"solver_type", "cg_preconditioner"}
-    if solver == "piqp":
-        import piqp
-
-        settings = piqp.SparseSolver().settings
-        return {k for k in dir(settings) if not k.startswith("_")} | common | {"backend"}
-    if solver == "clarabel":
-        import clarabel
-
-        settings = clarabel.DefaultSettings()
-        return {k for k in dir(settings) if not k.startswith("_")} - {"default"} | common
-    return None
+LAW_SOLVER = STAGEWISE.name
 
 
 def check_solver(solver: Any) -> str:
-    """Refuse a backend name that qpsolvers does not know or that is not installed.
+    """The backend's name, refused when qpsolvers does not know it or it is not installed.
 
     Parameters
     ----------
     solver : str
-        A qpsolvers backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``, or
-        :data:`LAW_SOLVER` (``"riccati"``, the constrained laws' own).
+        A backend name, e.g. ``"piqp"``, ``"osqp"``, ``"clarabel"``, any
+        qpsolvers backend, or :data:`LAW_SOLVER` (``"stagewise"``, the
+        constrained laws' own; ``"riccati"``, its name before, is read as it,
+        :data:`SOLVER_ALIASES`).
 
     Returns
     -------
     str
-        ``solver``.
+        The backend's name (an alias replaced by the name).
 
     Raises
     ------
     ParameterError
-        When qpsolvers has no backend of that name.
+        When there is no backend of that name.
     SolverError
         When the backend exists but is not installed (the message names the
         package to install).
@@ -123,12 +91,14 @@ def check_solver(solver: Any) -> str:
     import qpsolvers
     import qpsolvers.solvers
 
+    solver = SOLVER_ALIASES.get(solver, solver) if isinstance(solver, str) else solver
     if solver == LAW_SOLVER:
         return solver
     installed = sorted(qpsolvers.available_solvers)
     if not isinstance(solver, str) or not hasattr(qpsolvers.solvers, f"{solver}_solve_problem"):
         raise ParameterError(
-            f"solver: expected a qpsolvers backend name (installed: {installed}), got {solver!r}"
+            f"solver: expected {LAW_SOLVER!r} or a qpsolvers backend name (installed: "
+            f"{installed}), got {solver!r}"
         )
     if solver not in installed:
         extra = SOLVER_EXTRAS.get(solver, f"the {solver!r} package")
@@ -136,6 +106,24 @@ def check_solver(solver: Any) -> str:
             f"solver: {solver!r} is not installed; install {extra}. Installed: {installed}"
         )
     return solver
+
+
+def backend(solver: Any) -> Backend:
+    """The table's entry of ``solver`` (checked by :func:`check_solver`).
+
+    Parameters
+    ----------
+    solver : str
+        The backend's name.
+
+    Returns
+    -------
+    Backend
+        Its entry of :data:`BACKENDS`, or for another qpsolvers backend one that
+        calls it through qpsolvers.
+    """
+    solver = check_solver(solver)
+    return BACKENDS.get(solver) or generic(solver)
 
 
 def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, Any]:
@@ -153,24 +141,22 @@ def solver_settings(solver: str, settings: dict[str, Any] | None) -> dict[str, A
         accept (osqp 0.6 names such as ``polish`` are refused with their osqp 1.x
         name).
     """
-    check_solver(solver)
+    entry = backend(solver)
     if settings is not None and not isinstance(settings, dict):
         raise ParameterError(f"solver_settings: expected a dict, got {type(settings).__name__}")
     settings = dict(settings or {})
-    if solver == "osqp":
-        old = sorted(set(settings) & set(_OSQP_RENAMED))
-        if old:
-            new = [_OSQP_RENAMED[k] for k in old]
-            raise ParameterError(
-                f"solver_settings: osqp 1.x renamed {old} to {new}; pass the new names"
-            )
-    known = _setting_names(solver)
+    old = sorted(set(settings) & set(entry.renamed))
+    if old:
+        new = [entry.renamed[k] for k in old]
+        raise ParameterError(
+            f"solver_settings: {entry.name} 1.x renamed {old} to {new}; pass the new names"
+        )
+    known = entry.setting_names()
     if known is not None:
         unknown = sorted(set(settings) - known)
         if unknown:
             raise ParameterError(
-                f"solver_settings: {solver} has no settings {unknown}; it accepts {sorted(known)}"
+                f"solver_settings: {entry.name} has no settings {unknown}; it accepts "
+                f"{sorted(known)}"
             )
-    defaults = {"osqp": OSQP_DEFAULTS, "piqp": PIQP_DEFAULTS, "clarabel": CLARABEL_DEFAULTS}
-    defaults = defaults.get(solver, {})
-    return {**defaults, **settings}
+    return {**entry.defaults, **settings}

@@ -1,6 +1,6 @@
 """``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
-Three measurements, each for the laws' default ``"riccati"`` (ilc-opt's
+Three measurements, each for the laws' default ``"stagewise"`` (ilc-opt's
 Riccati interior point, PIQP behind it, :mod:`ilc_opt.qp.backends.stagewise`) and every
 installed backend among PIQP, Clarabel and OSQP, at the settings the laws use
 by default
@@ -42,15 +42,15 @@ from ..report import write_results
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
-#: The laws' own ``"riccati"`` (the default) and the qpsolvers backends.
-BACKENDS = ("riccati", "piqp", "clarabel", "osqp")
+#: The laws' own ``"stagewise"`` (the default) and the qpsolvers backends.
+BACKENDS = ("stagewise", "piqp", "clarabel", "osqp")
 TOL = 1e-6
 
 
 def _installed() -> list[str]:
     import qpsolvers
 
-    return [s for s in BACKENDS if s == "riccati" or s in qpsolvers.available_solvers]
+    return [s for s in BACKENDS if s == "stagewise" or s in qpsolvers.available_solvers]
 
 
 def _one(case, solver: str, J_ref: float) -> dict:

@@ -478,6 +478,14 @@ def test_bounds_as_a_table_or_as_keys_of_law_build_the_same_law(bench):
     assert laws[0].bounds == laws[1].bounds == Bounds(u_max=0.8, du_max=0.3)
 
 
+def test_an_experiment_written_with_the_solver_riccati_builds_the_stagewise_law(bench):
+    from ilc_opt.experiment.config import read_config
+
+    head = 'name = "constrained_norm_optimal"\nQ = 100.0\nR = 0.01\nu_max = 0.8\n'
+    bench.write(head + 'solver = "riccati"\n')  # the backend's name before 0.1.0
+    assert read_config(bench.toml).build_law(bench.model).solver == "stagewise"
+
+
 @pytest.mark.parametrize(
     ("law", "top", "model", "needle"),
     [

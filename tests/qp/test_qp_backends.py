@@ -99,7 +99,7 @@ def _infeasible(solver):
     return [io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=solver, bounds=b) for b in sets]
 
 
-@pytest.mark.parametrize("solver", [*BACKENDS, "riccati"])
+@pytest.mark.parametrize("solver", [*BACKENDS, "stagewise"])
 def test_infeasible_sets_raise_infeasible_error_whatever_the_backend(solver):
     z = np.zeros((1, 50))
     for law in _infeasible(solver):

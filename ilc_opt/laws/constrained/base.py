@@ -17,7 +17,7 @@ from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.constrained._parts import Damping, Posed, block_diag_weight
 from ilc_opt.laws.lifted_law import LiftedLaw
 from ilc_opt.qp.nonlinear_prediction import NonlinearPrediction
-from ilc_opt.qp.settings import LAW_SOLVER
+from ilc_opt.qp.settings import LAW_SOLVER, check_solver
 from ilc_opt.qp.solve import (
     OSQP_DEFAULTS,
     QPResult,
@@ -54,9 +54,10 @@ class QPLaw(LiftedLaw):
         :class:`~ilc_opt.ConstraintSet` on the law's model); nothing by
         default.
     solver : str
-        ``"riccati"`` (the default, :data:`~ilc_opt.qp.settings.LAW_SOLVER`: an
+        ``"stagewise"`` (the default, :data:`~ilc_opt.qp.settings.LAW_SOLVER`: an
         interior-point method with one Riccati sweep per iteration, PIQP behind
-        it) or a qpsolvers backend; checked here (:func:`~ilc_opt.qp.solve.check_solver`).
+        it; ``"riccati"``, its name before, is read as it) or a qpsolvers
+        backend; checked here (:func:`~ilc_opt.qp.settings.check_solver`).
     solver_settings : dict, optional
         Checked against the backend's settings (:func:`~ilc_opt.qp.solve.solver_settings`).
     prediction : NonlinearPrediction, optional
@@ -91,8 +92,8 @@ class QPLaw(LiftedLaw):
         super().__init__(model, allow_singular=allow_singular)
         self.bounds = bounds_argument(bounds, legacy, type(self).__name__)
         self.constraint_set = ConstraintSet(model, **self.bounds.keywords())
-        self.solver_settings = checked_settings(solver, solver_settings)
-        self.solver = solver
+        self.solver = check_solver(solver)
+        self.solver_settings = checked_settings(self.solver, solver_settings)
         if prediction is not None:
             if not isinstance(prediction, NonlinearPrediction):
                 raise ParameterError(
@@ -287,7 +288,7 @@ class QPLaw(LiftedLaw):
         eq = Aeq.shape[0] > 0
         data = dict(G=G, h=h, A=Aeq if eq else None, b=np.zeros(Aeq.shape[0]) if eq else None)
         data.update(lb=lb, ub=ub, initvals=self._warm.get(N))
-        # One workspace per size, kept across trials; "riccati" keeps one for the sequential
+        # One workspace per size, kept across trials; "stagewise" keeps one for the sequential
         # QPs too (it reads their stages from the prediction and rebuilds what changed).
         key = N if posed.cached else (-N if self.solver == LAW_SOLVER else None)
         if key is not None and key not in self._workspaces:

@@ -77,7 +77,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         ``signals``, e.g. rotor speeds through ``u_total``; see
         ``ilc_opt.models.hummingbird.rotor_speed_limits``).
     **options
-        Of :class:`~ilc_opt.laws.constrained.base.QPLaw`: ``solver`` (``"riccati"`` by
+        Of :class:`~ilc_opt.laws.constrained.base.QPLaw`: ``solver`` (``"stagewise"`` by
         default: a Riccati interior point on the stage-wise QP, PIQP behind it;
         or any installed qpsolvers backend, refused here when unknown or not
         installed), ``solver_settings`` (checked against the backend's; for

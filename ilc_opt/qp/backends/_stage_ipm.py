@@ -40,9 +40,9 @@ from ilc_opt.lifted.riccati import _cholesky_inverse, packed, symmetric_symbol, 
 from ilc_opt.qp.stages import StageQP
 from ilc_opt.systems.sweep import flat, sample_matrix
 
-__all__ = ["IPM_DEFAULTS", "RiccatiIPM"]
+__all__ = ["IPM_DEFAULTS", "StageIPM"]
 
-#: Tolerances and iteration limit of :class:`RiccatiIPM` (on the scaled problem: unit
+#: Tolerances and iteration limit of :class:`StageIPM` (on the scaled problem: unit
 #: largest Hessian entry and row coefficients): those the constrained laws give PIQP
 #: (``PIQP_DEFAULTS``, its ``eps_abs``, ``eps_rel`` and a duality gap of 1e-10). The
 #: random cases of ``qp_battery`` took 6-16 iterations; a run at the limit (an
@@ -161,7 +161,7 @@ def _leaders(D: np.ndarray) -> np.ndarray:
     return lead
 
 
-class RiccatiIPM:
+class StageIPM:
     """Mehrotra's predictor–corrector method on a :class:`StageQP` (module docstring).
 
     Parameters

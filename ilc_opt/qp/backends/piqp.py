@@ -1,4 +1,4 @@
-"""PIQP called directly: two-sided rows, and one solver object kept across trials.
+"""PIQP: its defaults and settings; its sparse solver called directly and kept across trials.
 
 Two things the generic qpsolvers path cannot do, and what each is worth on the
 rotor-limit QP of the benchmark (Hummingbird loop, n = 15, N = 2000, measured
@@ -13,21 +13,33 @@ with PIQP's own timers):
   symbolic factorisation of the KKT matrix) and, while the matrices stay the
   same, only updates the vectors (``SparseSolver.update``) on later trials.
 
-The solution is the same problem's: rows are only regrouped, never dropped.
-"""
+The solution is the same problem's: rows are only regrouped, never dropped."""
 
 from __future__ import annotations
 
-import time
-import warnings
+from time import perf_counter
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.qp.result import _failed, _result, _workspace_data
+from ilc_opt.qp.backends.via_qpsolvers import quiet, solve_via_qpsolvers
+from ilc_opt.qp.result import (
+    Backend,
+    QPResult,
+    _failed,
+    _result,
+    _workspace_data,
+    same_matrix,
+    split_data,
+)
 
-__all__ = ["PIQPWorkspace", "paired_rows"]
+__all__ = ["PIQP", "PIQP_DEFAULTS", "PIQPWorkspace", "paired_rows"]
+
+#: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
+#: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
+#: can leave a box-constrained projection short of the exact clip.
+PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
 
 def paired_rows(
@@ -82,19 +94,6 @@ def paired_rows(
     return sp.csc_matrix(G[rows]), h_l, h[rows], rows, lower
 
 
-def _same(a: sp.csc_matrix | None, b: sp.csc_matrix | None) -> bool:
-    """``True`` when the two sparse matrices have the same pattern and values."""
-    if a is None or b is None:
-        return a is None and b is None
-    return (
-        a.shape == b.shape
-        and a.nnz == b.nnz
-        and np.array_equal(a.indptr, b.indptr)
-        and np.array_equal(a.indices, b.indices)
-        and np.array_equal(a.data, b.data)
-    )
-
-
 class PIQPWorkspace:
     """One PIQP sparse problem kept across solves: set up once, then only the vectors change.
 
@@ -138,7 +137,7 @@ class PIQPWorkspace:
         """
         import piqp
 
-        start = time.perf_counter()
+        start = perf_counter()
         P, q, G, h, A, b, lb, ub, scale = _workspace_data("PIQPWorkspace", P, q, data)
         n = q.size
         if G is not None and h is not None and h.size:
@@ -154,10 +153,11 @@ class PIQPWorkspace:
             self._solver is not None
             and self._matrices is not None
             and self._matrices[3] == given
-            and all(_same(x, y) for x, y in zip(matrices[:3], self._matrices[:3], strict=True))
+            and all(
+                same_matrix(x, y) for x, y in zip(matrices[:3], self._matrices[:3], strict=True)
+            )
         )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with quiet(False):
             if fresh:
                 self._solver = self._setup(piqp)
                 self._solver.setup(Pu, q, A, b, G2, h_l, h_u, lb, ub)
@@ -165,7 +165,7 @@ class PIQPWorkspace:
                 self.setups += 1
             else:
                 self._solver.update(c=q, b=b, h_l=h_l, h_u=h_u, x_l=lb, x_u=ub)
-            built = time.perf_counter()
+            built = perf_counter()
             status = self._solver.solve()
         res = self._solver.result
         x = np.array(res.x, dtype=float)
@@ -184,8 +184,45 @@ class PIQPWorkspace:
             else np.zeros(0)
         )
         duals = {"ineq": z, "eq": np.asarray(res.y) if A is not None else np.zeros(0), "box": box}
-        solved = time.perf_counter() - built
+        solved = perf_counter() - built
         iterations = int(res.info.iter)
         return _result(
             x, P, q, scale, str(status), "piqp", built - start, solved, duals, iterations
         )
+
+
+def _solve(
+    P: sp.spmatrix, q: np.ndarray, *, initvals: Any = None, **data_and_settings: Any
+) -> QPResult:
+    """One solve: PIQP's sparse backend directly (a fresh :class:`PIQPWorkspace`), its dense
+    one (``backend="dense"``) through qpsolvers."""
+    data, settings = split_data(data_and_settings)
+    if settings.get("backend", "sparse") != "sparse":
+        return solve_via_qpsolvers("piqp", P, q, initvals=initvals, **data, **settings)
+    return _workspace(settings).solve(P, q, initvals=initvals, **data)
+
+
+def _workspace(settings: dict[str, Any]) -> PIQPWorkspace | None:
+    """A kept sparse solver; none for the dense backend (set up by every solve)."""
+    if settings.get("backend", "sparse") != "sparse":
+        return None
+    return PIQPWorkspace(**{k: v for k, v in settings.items() if k != "backend"})
+
+
+def _setting_names() -> set[str]:
+    import piqp
+
+    settings = piqp.SparseSolver().settings
+    return {k for k in dir(settings) if not k.startswith("_")} | {"verbose", "backend"}
+
+
+#: PIQP (Schwan, Jiang, Kuhn, Jones, "PIQP: a proximal interior-point quadratic
+#: programming solver", IEEE CDC 2023), the default of :func:`~ilc_opt.qp.solve.solve_qp`.
+PIQP = Backend(
+    "piqp",
+    "ilc-opt (piqp is a dependency)",
+    _solve,
+    workspace=_workspace,
+    defaults=PIQP_DEFAULTS,
+    setting_names=_setting_names,
+)

@@ -1,10 +1,10 @@
-"""The ``"riccati"`` backend of the constrained laws: a structured interior point, PIQP behind it.
+"""The ``"stagewise"`` backend of the constrained laws: a structured interior point, PIQP behind it.
 
 A trial's sparse QP (:class:`~ilc_opt.qp.solve.SparsePrediction`) is, stage by
-stage, an optimal-control QP. :class:`RiccatiWorkspace` reads it so
+stage, an optimal-control QP. :class:`StagewiseWorkspace` reads it so
 (:func:`~ilc_opt.qp.stages.stage_qp`) and solves it by Mehrotra's
 interior-point method with one Riccati factorisation per iteration
-(:class:`~ilc_opt.qp.backends._stage_ipm.RiccatiIPM`): O(N) work with a small constant,
+(:class:`~ilc_opt.qp.backends._stage_ipm.StageIPM`): O(N) work with a small constant,
 against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
 
 It solves what PIQP solves: a QP that is not stage-wise (an input-rate
@@ -28,15 +28,15 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, RiccatiIPM, _Steps
-from ilc_opt.qp.backends.piqp import PIQPWorkspace, _same
-from ilc_opt.qp.result import _CONSTRAINTS, _result
+from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, StageIPM, _Steps
+from ilc_opt.qp.backends.piqp import PIQP_DEFAULTS, PIQPWorkspace
+from ilc_opt.qp.result import CONSTRAINTS, Backend, _result, same_matrix
 from ilc_opt.qp.stages import StageQP, box_sides, stage_qp
 
-__all__ = ["RiccatiWorkspace"]
+__all__ = ["STAGEWISE", "StagewiseWorkspace"]
 
 
-class RiccatiWorkspace:
+class StagewiseWorkspace:
     """One constrained-law QP kept across trials (module docstring).
 
     Parameters
@@ -54,8 +54,6 @@ class RiccatiWorkspace:
     """
 
     def __init__(self, fallback: dict[str, Any] | None = None, **settings: Any) -> None:
-        from ilc_opt.qp.settings import PIQP_DEFAULTS
-
         self.settings = {**IPM_DEFAULTS, **settings}
         self.fallback = PIQPWorkspace(**(PIQP_DEFAULTS if fallback is None else fallback))
         self.fallbacks = 0
@@ -74,8 +72,8 @@ class RiccatiWorkspace:
         if (
             old is not None
             and old[0] is stages
-            and _same(old[1], P)
-            and _same(old[2], G)
+            and same_matrix(old[1], P)
+            and same_matrix(old[2], G)
             and old[3] == finite
             and self._qp is not None
         ):
@@ -117,7 +115,7 @@ class RiccatiWorkspace:
         Returns
         -------
         QPResult
-            ``solver`` is ``"riccati"``, or ``"piqp"`` when PIQP solved it.
+            ``solver`` is ``"stagewise"``, or ``"piqp"`` when PIQP solved it.
 
         Raises
         ------
@@ -125,10 +123,10 @@ class RiccatiWorkspace:
             From PIQP, when neither solves it.
         """
         start = time.perf_counter()
-        unknown = sorted(set(data) - set(_CONSTRAINTS))
+        unknown = sorted(set(data) - set(CONSTRAINTS))
         if unknown:
-            raise TypeError(f"RiccatiWorkspace.solve: unexpected keyword arguments {unknown}")
-        G, h, A, _, lb, ub = (data.get(k) for k in _CONSTRAINTS)
+            raise TypeError(f"StagewiseWorkspace.solve: unexpected keyword arguments {unknown}")
+        G, h, A, _, lb, ub = (data.get(k) for k in CONSTRAINTS)
         # The objective scaled to a unit largest Hessian entry as every backend does; the
         # rows are scaled by the stage form itself (after moving them to their stage).
         P2 = sp.csc_matrix(P)
@@ -137,7 +135,7 @@ class RiccatiWorkspace:
         P2, q2 = P2 / scale, np.asarray(q, dtype=float) / scale
         qp = self._stages(stages, P2, q2, G, h, lb, ub, A)
         if qp is not None and qp.N > 2:
-            ipm = RiccatiIPM(qp, self._compiled(qp), **self.settings)
+            ipm = StageIPM(qp, self._compiled(qp), **self.settings)
             built = time.perf_counter()
             out = ipm.run()
             w, lam, costates, converged = out if out is not None else (None,) * 3 + (False,)
@@ -151,7 +149,7 @@ class RiccatiWorkspace:
                     q2,
                     scale,
                     "solved",
-                    "riccati",
+                    "stagewise",
                     built - start,
                     solved,
                     duals,
@@ -197,3 +195,15 @@ def _duals(qp: StageQP, lam, costates, norms, lb, ub) -> dict[str, np.ndarray]:
         eq = eq * norm_A
     no_box = lb is None and ub is None
     return {"ineq": rows[:k] * norm_G, "eq": eq, "box": np.zeros(0) if no_box else box}
+
+
+#: ilc-opt's own interior point on the stage-wise QP of a constrained law: it needs the
+#: law's stages, so it has no one-off ``solve`` (:func:`~ilc_opt.qp.solve.solve_qp`
+#: refuses it), only a workspace.
+STAGEWISE = Backend(
+    "stagewise",
+    "ilc-opt (it is ilc-opt's own)",
+    None,
+    workspace=lambda settings: StagewiseWorkspace(**settings),
+    setting_names=lambda: set(IPM_DEFAULTS) | {"fallback"},
+)

@@ -1,4 +1,4 @@
-"""The constrained laws' ``"riccati"`` backend: the stage form, the Riccati solve, the method.
+"""The constrained laws' ``"stagewise"`` backend: the stage form, the Riccati solve, the method.
 
 Independent references: the sparse QP itself evaluated on dynamics-feasible
 points (the stage form must be the same function), a dense condensed solve of
@@ -13,8 +13,8 @@ import pytest
 import scipy.sparse as sp
 
 import ilc_opt as io
-from ilc_opt.qp.backends._stage_ipm import RiccatiIPM, _Steps
-from ilc_opt.qp.backends.stagewise import RiccatiWorkspace
+from ilc_opt.qp.backends._stage_ipm import StageIPM, _Steps
+from ilc_opt.qp.backends.stagewise import StagewiseWorkspace
 from ilc_opt.qp.result import _precondition
 from ilc_opt.qp.solve import solve_qp, solver_settings
 from ilc_opt.qp.stages import stage_qp
@@ -24,18 +24,18 @@ from ilc_opt.studies.benchmark.qp_battery import cost, dense_reference, random_c
 def _captured(law, u, e, y=None, signals=None) -> dict:
     """The QP the law hands its workspace (and the workspace's result), by a spy."""
     seen = {}
-    original = RiccatiWorkspace.solve
+    original = StagewiseWorkspace.solve
 
     def spy(self, P, q, *, stages, **data):
         seen.update(P=P, q=q, stages=stages, **data)
         seen["result"] = original(self, P, q, stages=stages, **data)
         return seen["result"]
 
-    RiccatiWorkspace.solve = spy
+    StagewiseWorkspace.solve = spy
     try:
         law.update(u, e, y=y, signals=signals)
     finally:
-        RiccatiWorkspace.solve = original
+        StagewiseWorkspace.solve = original
     return seen
 
 
@@ -97,10 +97,10 @@ def test_the_stage_form_is_the_same_qp_on_every_dynamics_feasible_point():
     np.testing.assert_allclose(qp.d[qp.mask] * qp.row_scale[qp.mask], bounds[qp.row_of[qp.mask]])
 
 
-def test_the_riccati_solve_is_the_dense_condensed_solve():
+def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():
     law, u, e, y, s = _two_block_law(N=25)
     qp = _stage_form(_captured(law, u, e, y, s))[0]
-    ipm = RiccatiIPM(qp)
+    ipm = StageIPM(qp)
     rng = np.random.default_rng(1)
     sigma = qp.mask * rng.uniform(0.0, 10.0, qp.mask.shape)
     g = rng.standard_normal(qp.h.shape)
@@ -131,7 +131,7 @@ def test_random_cases_reach_the_dense_optimum(seed):
     assert violation(case, res.u) <= 1e-7
     # Every case is stage-wise (input rates carry the last input) and solved by the
     # interior point itself, never handed on.
-    assert _stage_form(seen)[0] is not None and seen["result"].solver == "riccati"
+    assert _stage_form(seen)[0] is not None and seen["result"].solver == "stagewise"
 
 
 def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
@@ -139,7 +139,7 @@ def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
     law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
     seen = _captured(law, case.u, case.e, case.y, case.signals)
     res = seen["result"]
-    assert res.solver == "riccati"
+    assert res.solver == "stagewise"
     P, q, G, h, A, _, _ = _precondition(
         seen["P"], seen["q"], seen["G"], seen["h"], seen["A"], seen["b"]
     )
@@ -162,7 +162,7 @@ def test_a_time_varying_model_against_piqp():
     bounds = io.Bounds(u_min=-0.3, u_max=0.3, y_max=0.4)
     ours = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds)
     seen = _captured(ours, u, e, y)
-    assert seen["result"].solver == "riccati" and not _stage_form(seen)[0].const
+    assert seen["result"].solver == "stagewise" and not _stage_form(seen)[0].const
     ref = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="piqp")
     a, b = ours.update(u, e, y=y), ref.update(u, e, y=y)
     np.testing.assert_allclose(a.u, b.u, atol=1e-6 * np.abs(b.u).max())
@@ -171,7 +171,7 @@ def test_a_time_varying_model_against_piqp():
 @pytest.mark.parametrize(
     ("options", "solver", "carried"),
     [
-        ({"smoothness": 1e-2}, "riccati", True),  # couples v_t, v_{t+1}: the last input carried
+        ({"smoothness": 1e-2}, "stagewise", True),  # couples v_t, v_{t+1}: the last input carried
         ({"rate": 0.05}, "piqp", None),  # couples x_t, x_{t+1}, x_{t+2}: not stage-wise
     ],
 )
@@ -205,7 +205,7 @@ def test_compiled_and_interpreted_steps_give_the_same_numbers():
     for name in ("factor", "back", "forward"):
         getattr(plain, name).jit = False
         getattr(compiled, name).compile_after = -1
-    a, b = RiccatiIPM(qp, plain).run(), RiccatiIPM(qp, compiled).run()
+    a, b = StageIPM(qp, plain).run(), StageIPM(qp, compiled).run()
     if compiled.factor.compiled:  # a C compiler is there
         np.testing.assert_array_equal(a[0], b[0])
     assert a[3] and b[3]
@@ -222,9 +222,19 @@ def test_the_structure_is_kept_across_trials_and_each_update_equals_a_fresh_law(
     assert ws.fallbacks == 0 and ws._steps is not None
 
 
-def test_riccati_is_refused_where_there_is_no_stage_structure_and_its_settings_are_checked():
+def test_stagewise_is_refused_where_there_is_no_stage_structure_and_its_settings_are_checked():
     with pytest.raises(io.ParameterError, match="stage-wise QP of a constrained law"):
-        solve_qp(sp.eye(2), np.ones(2), solver="riccati")
-    with pytest.raises(io.ParameterError, match="riccati has no settings"):
-        solver_settings("riccati", {"eps_duality_gap_abs": 1e-9})
-    assert solver_settings("riccati", {"max_iter": 80}) == {"max_iter": 80}
+        solve_qp(sp.eye(2), np.ones(2), solver="stagewise")
+    with pytest.raises(io.ParameterError, match="stagewise has no settings"):
+        solver_settings("stagewise", {"eps_duality_gap_abs": 1e-9})
+    assert solver_settings("stagewise", {"max_iter": 80}) == {"max_iter": 80}
+
+
+def test_the_old_name_riccati_is_read_as_stagewise():
+    # Scripts and experiment stores written before the rename name it "riccati".
+    law, u, e, y, s = _two_block_law(N=30, solver="riccati")
+    ref, *_ = _two_block_law(N=30)
+    assert law.solver == "stagewise" and solver_settings("riccati", None) == {}
+    a, b = law.update(u, e, y=y, signals=s), ref.update(u, e, y=y, signals=s)
+    assert a.info["qp"].solver == "stagewise"
+    np.testing.assert_array_equal(a.u, b.u)
