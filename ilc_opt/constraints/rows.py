@@ -278,10 +278,11 @@ class ConstraintSet(ConstraintMeasures):
         signals: dict[str, np.ndarray] | None,
         margins: dict[int, np.ndarray] | None = None,
         backoff: float = 0.0,
-    ) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray, np.ndarray]:
-        """``(G, h, lb, ub)`` for ``G z ≤ h`` and ``lb ≤ Δu ≤ ub`` at the current trial.
+    ) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray]:
+        """``(G, lower, upper, lb, ub)`` for ``lower ≤ G z ≤ upper`` and ``lb ≤ Δu ≤ ub``.
 
-        Rows whose bound is infinite are left out.
+        Each bounded row comes once with both its sides (``∓inf`` where one
+        side is free); rows with neither side finite are left out.
 
         Parameters
         ----------
@@ -319,8 +320,8 @@ class ConstraintSet(ConstraintMeasures):
         G : scipy.sparse.csr_matrix or None
             Inequality rows on ``z``; ``None`` when only the input bounds
             constrain the trial.
-        h : ndarray or None
-            Their right-hand sides; ``None`` with ``G``.
+        lower, upper : ndarray or None
+            Their two sides; ``None`` with ``G``.
         lb, ub : ndarray, shape (pred.size,)
             Box bounds on ``z``: ``u_min − u`` and ``u_max − u`` on the
             ``Δu`` part (time-major), ``∓inf`` on the states.
@@ -375,13 +376,15 @@ class ConstraintSet(ConstraintMeasures):
                 R = steps[i - 1] @ sp.diags(slope.T.reshape(-1)) @ M
                 blocks.append((sp.csr_matrix(R), -bound - change, bound - change))
         if not blocks:
-            return None, None, lb, ub
-        G_rows, h_rows = [], []
-        for M, lo, hi in blocks:
-            up, down = np.isfinite(hi), np.isfinite(lo)
-            G_rows += [M[up], -M[down]]
-            h_rows += [hi[up], -lo[down]]
-        return sp.vstack(G_rows, format="csr"), np.concatenate(h_rows), lb, ub
+            return None, None, None, lb, ub
+        # Each row once, with both its sides; a row with neither finite is left out.
+        finite = [np.isfinite(lo) | np.isfinite(hi) for _, lo, hi in blocks]
+        G = sp.vstack([M[f] for (M, _, _), f in zip(blocks, finite, strict=True)], format="csr")
+        lower, upper = (
+            np.concatenate([block[side][f] for block, f in zip(blocks, finite, strict=True)])
+            for side in (1, 2)
+        )
+        return G, lower, upper, lb, ub
 
 
 def _tightened(lo: np.ndarray, hi: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

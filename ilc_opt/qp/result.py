@@ -27,8 +27,10 @@ __all__ = [
     "Backend",
     "QPResult",
     "infeasibility",
+    "one_sided",
     "same_matrix",
     "split_data",
+    "two_sided_duals",
 ]
 
 
@@ -49,8 +51,10 @@ class QPResult:
     build_time, solve_time : float
         Seconds spent setting up and solving.
     duals : dict
-        Multipliers: ``"ineq"`` (``G x ≤ h``), ``"eq"`` (``A x = b``) and
-        ``"box"`` (``lb ≤ x ≤ ub``), as qpsolvers reports them.
+        Multipliers: ``"ineq"`` (``G x ≤ h``; of two-sided rows ``h_lower ≤ G x ≤ h``
+        one per row, positive where the upper side holds, negative where the
+        lower one does), ``"eq"`` (``A x = b``) and ``"box"`` (``lb ≤ x ≤ ub``), as
+        qpsolvers reports them.
     iterations : int or None
         The solver's iterations, where it reports them (PIQP, OSQP).
     """
@@ -101,7 +105,7 @@ class Backend:
 
 
 #: The constraint arguments of :func:`solve_qp` and of every workspace's ``solve``.
-CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub", "h_lower")
 
 
 def split_data(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -111,15 +115,53 @@ def split_data(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     return data, {k: v for k, v in kwargs.items() if k not in CONSTRAINTS}
 
 
-def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
-    """Rows of ``M x (≤ or =) rhs`` divided by their largest entry (same solution set)."""
+def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None, lower: np.ndarray | None = None):
+    """Rows of ``M x (≤ or =) rhs`` (and ``lower ≤ M x``) divided by their largest entry
+    (same solution set): ``(M, rhs, lower)``."""
     if M is None or rhs is None or M.shape[0] == 0:
-        return M, rhs
+        return M, rhs, lower
     M = sp.csr_matrix(M)
     norms = np.asarray(abs(M).max(axis=1).todense()).reshape(-1)
     norms[norms == 0] = 1.0
     inv = sp.diags(1.0 / norms)
-    return inv @ M, rhs / norms
+    return inv @ M, rhs / norms, None if lower is None else lower / norms
+
+
+def one_sided(
+    G: sp.spmatrix | None, h: np.ndarray | None, h_lower: np.ndarray | None
+) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray, np.ndarray]:
+    """Two-sided rows ``h_lower ≤ G x ≤ h`` as one-sided ones ``G₁ x ≤ h₁``, for a backend
+    (or an LP) that takes only those: the rows with a finite upper side, then the
+    negated rows with a finite lower side.
+
+    Returns
+    -------
+    G1, h1 : sparse matrix and ndarray, or ``None``
+        The one-sided rows (``None`` without rows).
+    up, down : ndarray of int
+        The rows of ``G`` the two parts came from: the multipliers of the two-sided
+        rows are ``y[up] += z[:up.size]`` and ``y[down] −= z[up.size:]``.
+    """
+    if G is None or h is None:
+        return None, None, np.zeros(0, int), np.zeros(0, int)
+    if h_lower is None:
+        return G, h, np.arange(h.size), np.zeros(0, int)
+    G = sp.csr_matrix(G)
+    up, down = np.flatnonzero(np.isfinite(h)), np.flatnonzero(np.isfinite(h_lower))
+    return (
+        sp.vstack([G[up], -G[down]], format="csr"),
+        np.concatenate([h[up], -h_lower[down]]),
+        up,
+        down,
+    )
+
+
+def two_sided_duals(z: np.ndarray, up: np.ndarray, down: np.ndarray, k: int) -> np.ndarray:
+    """The multipliers of ``k`` two-sided rows from those of :func:`one_sided`'s rows."""
+    y = np.zeros(k)
+    np.add.at(y, up, z[: up.size])
+    np.subtract.at(y, down, z[up.size :])
+    return y
 
 
 def same_matrix(a: sp.spmatrix | None, b: sp.spmatrix | None) -> bool:
@@ -144,20 +186,21 @@ def _workspace_data(who: str, P, q, data: dict):
     unknown = sorted(set(data) - set(CONSTRAINTS))
     if unknown:
         raise TypeError(f"{who}.solve: unexpected keyword arguments {unknown}")
-    G, h, A, b, lb, ub = (data.get(k) for k in CONSTRAINTS)
-    P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
-    return P, q, G, h, A, b, lb, ub, scale
+    G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+    P, q, G, h, A, b, scale, h_lower = _precondition(P, q, G, h, A, b, h_lower)
+    return P, q, G, h, A, b, lb, ub, scale, h_lower
 
 
-def _precondition(P, q, G, h, A, b):
+def _precondition(P, q, G, h, A, b, h_lower=None):
     """Equivalent, better-scaled data: unit rows in ``G`` and ``A``, objective scaled
-    to a unit largest Hessian entry. Returns the data and the objective scale."""
-    G, h = _row_scaled(G, h)
-    A, b = _row_scaled(A, b)
+    to a unit largest Hessian entry. Returns the data, the objective scale and the
+    rows' lower sides ``h_lower`` (``h_lower ≤ G x ≤ h``; ``None`` when one-sided)."""
+    G, h, h_lower = _row_scaled(G, h, h_lower)
+    A, b, _ = _row_scaled(A, b)
     P = sp.csc_matrix(P)
     scale = float(abs(P).max()) if P.nnz else 1.0
     scale = scale if scale > 0 else 1.0
-    return P / scale, q / scale, G, h, A, b, scale
+    return P / scale, q / scale, G, h, A, b, scale, h_lower
 
 
 #: Least relative violation, in the feasibility LP of :func:`infeasibility`, that
@@ -173,13 +216,15 @@ def infeasibility(
     lb: np.ndarray | None,
     ub: np.ndarray | None,
     n: int,
+    h_lower: np.ndarray | None = None,
 ) -> float:
     """The least relative violation ``s`` with which the constraints can hold.
 
     Solves the linear program ``min s`` s.t. ``G x − s (1 + |h|) ≤ h``,
     ``A x = b``, ``lb ≤ x ≤ ub``, ``s ≥ 0`` by HiGHS (``scipy.optimize.linprog``),
     whatever QP backend failed: ``s = 0`` when a feasible point exists. Rows
-    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does).
+    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does). Two-sided
+    rows (``h_lower ≤ G x``) are taken as their one-sided pairs (:func:`one_sided`).
 
     Returns
     -------
@@ -188,6 +233,7 @@ def infeasibility(
     """
     from scipy.optimize import linprog
 
+    G, h, _, _ = one_sided(G, h, h_lower)
     k = 0 if G is None or h is None else h.size
     c = np.zeros(n + 1)
     c[-1] = 1.0
@@ -217,7 +263,8 @@ def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverErr
     decides: :class:`InfeasibleError` when no point meets the constraints,
     :class:`SolverError` (with the backend's status) when one does.
     """
-    gap = infeasibility(data["G"], data["h"], data["A"], data["b"], data["lb"], data["ub"], n)
+    G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+    gap = infeasibility(G, h, A, b, lb, ub, n, h_lower)
     if gap > INFEASIBLE_TOL:
         return InfeasibleError(
             f"{solver}: the constraints cannot all hold (status: {status}; the least "

@@ -22,7 +22,6 @@ import scipy.sparse as sp
 from ilc_opt.errors import ParameterError
 from ilc_opt.qp.backends.osqp import OSQPWorkspace as OSQPWorkspace
 from ilc_opt.qp.backends.piqp import PIQPWorkspace as PIQPWorkspace
-from ilc_opt.qp.backends.piqp import paired_rows as paired_rows
 from ilc_opt.qp.prediction import SparsePrediction as SparsePrediction
 from ilc_opt.qp.result import INFEASIBLE_TOL as INFEASIBLE_TOL
 from ilc_opt.qp.result import QPResult as QPResult
@@ -40,7 +39,6 @@ __all__ = [
     "PIQPWorkspace",
     "QPResult",
     "infeasibility",
-    "paired_rows",
     "solve_qp",
     "workspace",
 ]
@@ -56,18 +54,19 @@ def solve_qp(
     b: np.ndarray | None = None,
     lb: np.ndarray | None = None,
     ub: np.ndarray | None = None,
+    h_lower: np.ndarray | None = None,
     solver: str = DEFAULT_SOLVER,
     initvals: np.ndarray | None = None,
     **settings: Any,
 ) -> QPResult:
     """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
 
-    The data are preconditioned first (unit rows in ``G`` and ``A``, the
-    objective scaled to a unit largest Hessian entry), which leaves the
-    solution unchanged and helps first-order solvers such as OSQP. PIQP's
-    sparse backend (the default) is called directly, with opposite rows of
-    ``G`` merged into two-sided ones (:class:`~ilc_opt.qp.solve.PIQPWorkspace`); the
-    other backends go through qpsolvers.
+    With ``h_lower`` the rows are two-sided, ``h_lower ≤ G x ≤ h``. The data are
+    preconditioned first (unit rows in ``G`` and ``A``, the objective scaled to a
+    unit largest Hessian entry), which leaves the solution unchanged and helps
+    first-order solvers such as OSQP. PIQP's sparse backend (the default) and
+    OSQP take two-sided rows as they are (:class:`~ilc_opt.qp.solve.PIQPWorkspace`);
+    the other backends go through qpsolvers, as one-sided pairs.
 
     Parameters
     ----------
@@ -81,6 +80,9 @@ def solve_qp(
         Equalities ``A x = b``.
     lb, ub : ndarray (n,), optional
         Bounds; ``±inf`` where a variable is free.
+    h_lower : ndarray (k,), optional
+        Lower sides of the rows of ``G`` (``−inf`` where a row has none; ``h`` is
+        then ``+inf`` where one has no upper side).
     solver : str
         A qpsolvers backend that is installed (``qpsolvers.available_solvers``);
         :data:`DEFAULT_SOLVER` by default.
@@ -114,7 +116,7 @@ def solve_qp(
             f"solver: {entry.name!r} solves the stage-wise QP of a constrained law (it needs "
             f"the law's dynamics); solve_qp takes a qpsolvers backend, e.g. 'piqp'"
         )
-    data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
+    data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub, "h_lower": h_lower}
     return entry.solve(P, q, initvals=initvals, **data, **settings)
 
 

@@ -16,6 +16,7 @@ import qpsolvers
 import scipy.sparse as sp
 
 import ilc_opt as io
+from ilc_opt.qp.result import one_sided, two_sided_duals
 from ilc_opt.qp.solve import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
 from ilc_opt.studies.benchmark.qp_battery import (
     cost,
@@ -133,23 +134,26 @@ def _random_qp(seed: int, n: int = 30):
     return P, q, G, h, A, A @ x0, x0 - 1.0, x0 + 1.0
 
 
-def test_paired_rows_describe_the_same_set():
-    """Pairs merged (each band once), nothing dropped: the same points satisfy both forms."""
-    from ilc_opt.qp.solve import paired_rows
-
-    _, _, G, h, *_ = _random_qp(0)
-    G2, h_l, h_u, upper, lower = paired_rows(G, h)
-    assert G2.shape[0] == G.shape[0] - 8
-    np.testing.assert_array_equal(G2.toarray(), G.toarray()[upper])
-    paired = lower >= 0
-    assert paired.sum() == 8 and np.all(np.isinf(h_l[~paired]))
-    np.testing.assert_array_equal(G2.toarray()[paired], -G.toarray()[lower[paired]])
-    rng = np.random.default_rng(1)
+@pytest.mark.parametrize("solver", BACKENDS)
+def test_two_sided_rows_are_their_one_sided_pairs(solver):
+    """``h_lower ≤ G x ≤ h`` holds where ``[G; −G] x ≤ [h; −h_lower]`` does, and every
+    backend finds the same solution and multipliers (``y = y_up − y_down``) for both."""
+    P, q, G, h, A, b, lb, ub = _random_qp(0)
+    rng = np.random.default_rng(2)
+    lower = np.where(rng.random(h.size) < 0.6, h - 0.05 - rng.random(h.size), -np.inf)
+    upper = np.where(rng.random(h.size) < 0.2, np.inf, h)
+    G1, h1, up, down = one_sided(G, upper, lower)
+    assert G1.shape[0] == np.isfinite(lower).sum() + np.isfinite(upper).sum()
     for _ in range(200):
         x = rng.standard_normal(G.shape[1]) * 0.05
-        one_sided = bool(np.all(G @ x <= h))
-        two_sided = bool(np.all(G2 @ x <= h_u) and np.all(G2 @ x >= h_l))
-        assert one_sided == two_sided
+        assert bool(np.all(G1 @ x <= h1)) == bool(np.all((lower <= G @ x) & (G @ x <= upper)))
+    data = {"A": A, "b": b, "lb": lb, "ub": ub, "solver": solver, **solver_settings(solver, None)}
+    two = solve_qp(P, q, G=G, h=upper, h_lower=lower, **data)
+    one = solve_qp(P, q, G=G1, h=h1, **data)
+    assert abs(two.objective - one.objective) <= 1e-7 * (1 + abs(one.objective))
+    np.testing.assert_allclose(two.x, one.x, atol=1e-5)
+    y = two_sided_duals(one.duals["ineq"], up, down, h.size)
+    np.testing.assert_allclose(two.duals["ineq"], y, atol=1e-5 * (1 + np.abs(y).max()))
 
 
 @pytest.mark.parametrize("seed", range(4))

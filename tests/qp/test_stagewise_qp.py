@@ -15,7 +15,7 @@ import scipy.sparse as sp
 import ilc_opt as io
 from ilc_opt.qp.backends._stage_ipm import StageIPM, _Steps
 from ilc_opt.qp.backends.stagewise import StagewiseWorkspace
-from ilc_opt.qp.result import _precondition
+from ilc_opt.qp.result import _precondition, one_sided
 from ilc_opt.qp.solve import solve_qp, solver_settings
 from ilc_opt.qp.stages import stage_qp
 from ilc_opt.studies.benchmark.qp_battery import cost, dense_reference, random_case, violation
@@ -40,7 +40,10 @@ def _captured(law, u, e, y=None, signals=None) -> dict:
 
 
 def _stage_form(seen):
-    P, q, G, h, _, _, _ = _precondition(seen["P"], seen["q"], seen["G"], seen["h"], None, None)
+    """The stage form of the captured QP, and its preconditioned data with one-sided rows."""
+    data = (seen[k] for k in ("P", "q", "G", "h"))
+    P, q, G, h, _, _, _, lower = _precondition(*data, None, None, seen["h_lower"])
+    G, h, _, _ = one_sided(G, h, lower)
     return stage_qp(seen["stages"], P, q, G, h, seen["lb"], seen["ub"]), P, q, G, h
 
 
@@ -140,14 +143,17 @@ def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
     seen = _captured(law, case.u, case.e, case.y, case.signals)
     res = seen["result"]
     assert res.solver == "stagewise"
-    P, q, G, h, A, _, _ = _precondition(
-        seen["P"], seen["q"], seen["G"], seen["h"], seen["A"], seen["b"]
-    )
+    data = (seen[k] for k in ("P", "q", "G", "h", "A", "b", "h_lower"))
+    P, q, G, h, A, _, _, lower = _precondition(*data)
     z, y = res.x, res.duals
     grad = P @ z + q + G.T @ y["ineq"] + A.T @ y["eq"] + (y["box"] if y["box"].size else 0)
     assert np.abs(grad).max() <= 1e-7 * (1 + np.abs(q).max())
     size = abs(z @ (P @ z)) + abs(q @ z)  # the gap is held to 1e-10 of the objective's size
-    assert np.all(y["ineq"] >= -1e-12) and abs(y["ineq"] @ (G @ z - h)) <= 1e-9 * (1 + size)
+    # Two-sided rows: a multiplier is positive at the upper side, negative at the lower one.
+    lam, Gz = y["ineq"], G @ z
+    assert np.all(lam[~np.isfinite(h)] <= 1e-12) and np.all(lam[~np.isfinite(lower)] >= -1e-12)
+    gap = np.where(lam > 0, lam * (Gz - h), 0.0) + np.where(lam < 0, -lam * (lower - Gz), 0.0)
+    assert abs(gap.sum()) <= 1e-9 * (1 + size)
 
 
 def test_a_time_varying_model_against_piqp():

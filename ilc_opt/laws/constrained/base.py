@@ -281,13 +281,13 @@ class QPLaw(LiftedLaw):
             on_input = np.zeros(P.shape[0])
             on_input[: posed.u.size] = 2 * rho
             P = P + sp.diags(on_input)
-        G, h, lb, ub = posed.constraints.rows(
+        G, lower, upper, lb, ub = posed.constraints.rows(
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
         Aeq = posed.dynamics
         eq = Aeq.shape[0] > 0
-        data = dict(G=G, h=h, A=Aeq if eq else None, b=np.zeros(Aeq.shape[0]) if eq else None)
-        data.update(lb=lb, ub=ub, initvals=self._warm.get(N))
+        data = dict(G=G, h=upper, h_lower=lower, lb=lb, ub=ub, initvals=self._warm.get(N))
+        data.update(A=Aeq if eq else None, b=np.zeros(Aeq.shape[0]) if eq else None)
         # One workspace per size, kept across trials; "stagewise" keeps one for the sequential
         # QPs too (it reads their stages from the prediction and rebuilds what changed).
         key = N if posed.cached else (-N if self.solver == LAW_SOLVER else None)

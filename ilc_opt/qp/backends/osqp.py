@@ -60,7 +60,7 @@ class OSQPWorkspace:
     def solve(
         self, P: sp.spmatrix, q: np.ndarray, *, initvals: np.ndarray | None = None, **data: Any
     ) -> QPResult:
-        """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
+        """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``h_lower ≤ G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
 
         Returns and raises as :func:`~ilc_opt.qp.solve.solve_qp`.
 
@@ -72,16 +72,18 @@ class OSQPWorkspace:
             Warm start of a fresh set-up only (a kept workspace starts from its
             last solution).
         **data
-            The constraints ``G, h, A, b, lb, ub``, as for :func:`~ilc_opt.qp.solve.solve_qp`.
+            The constraints ``G, h, A, b, lb, ub, h_lower``, as for
+            :func:`~ilc_opt.qp.solve.solve_qp`.
         """
         import osqp
 
         start = perf_counter()
-        P, q, G, h, A, b, lb, ub, scale = _workspace_data("OSQPWorkspace", P, q, data)
+        P, q, G, h, A, b, lb, ub, scale, h_lower = _workspace_data("OSQPWorkspace", P, q, data)
         n = q.size
         rows, lo, hi = [], [], []
         if G is not None and h is not None:
-            rows, lo, hi = [sp.csc_matrix(G)], [np.full(h.size, -np.inf)], [h]
+            rows, hi = [sp.csc_matrix(G)], [h]
+            lo = [np.full(h.size, -np.inf) if h_lower is None else h_lower]
         if A is not None and b is not None:
             rows, lo, hi = [*rows, sp.csc_matrix(A)], [*lo, b], [*hi, b]
         if lb is not None or ub is not None:
@@ -106,7 +108,7 @@ class OSQPWorkspace:
         status = str(res.info.status)
         if res.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(res.x)):
             self._solver = self._P = self._A = None  # start afresh next time
-            data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
+            data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub, "h_lower": h_lower}
             raise _failed("osqp", status, data, n)
         x = np.array(res.x, dtype=float)
         m = 0 if G is None or h is None else h.size

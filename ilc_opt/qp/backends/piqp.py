@@ -5,15 +5,16 @@ rotor-limit QP of the benchmark (Hummingbird loop, n = 15, N = 2000, measured
 with PIQP's own timers):
 
 - **Two-sided rows.** qpsolvers passes ``G x ≤ h`` only, so a band
-  ``lower ≤ g x ≤ upper`` reaches PIQP as two rows ``g x ≤ upper`` and
-  ``−g x ≤ −lower``. :func:`paired_rows` finds such pairs and hands PIQP one row
-  ``h_l ≤ g x ≤ h_u`` (its native form): half the inequality rows in every
-  KKT factorisation (0.69 → 0.47 s per solve).
+  ``lower ≤ g x ≤ upper`` would reach PIQP as two rows ``g x ≤ upper`` and
+  ``−g x ≤ −lower``; the constrained laws pose their bands as one row
+  ``h_lower ≤ g x ≤ h`` (``solve_qp``'s ``h_lower``), handed to PIQP as they are
+  (its native form): half the inequality rows in every KKT factorisation
+  (0.69 → 0.47 s per solve).
 - **Kept set-up.** :class:`PIQPWorkspace` sets PIQP up once (ordering and
   symbolic factorisation of the KKT matrix) and, while the matrices stay the
   same, only updates the vectors (``SparseSolver.update``) on later trials.
 
-The solution is the same problem's: rows are only regrouped, never dropped."""
+The solution is the same problem's: the rows are passed as they come."""
 
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from ilc_opt.qp.result import (
     split_data,
 )
 
-__all__ = ["PIQP", "PIQP_DEFAULTS", "PIQPWorkspace", "paired_rows"]
+__all__ = ["PIQP", "PIQP_DEFAULTS", "PIQPWorkspace"]
 
 #: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
 #: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
@@ -42,64 +43,12 @@ __all__ = ["PIQP", "PIQP_DEFAULTS", "PIQPWorkspace", "paired_rows"]
 PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
 
 
-def paired_rows(
-    G: sp.spmatrix, h: np.ndarray
-) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``G x ≤ h`` regrouped as ``h_l ≤ G₂ x ≤ h_u``, pairing rows that are negatives.
-
-    A row ``g`` with ``−g`` also in ``G`` (``g x ≤ h_i`` and ``−g x ≤ h_j``) becomes
-    one row ``−h_j ≤ g x ≤ h_i``; every other row keeps ``h_l = −inf``. Pairs are
-    found by the exact match ``(G w)_i = −(G w)_j`` for a fixed positive ``w``
-    and then confirmed entry by entry (``G_i + G_j = 0``), so a row is only
-    paired with its exact negative.
-
-    Parameters
-    ----------
-    G : sparse matrix, shape (k, n)
-        Inequality rows.
-    h : ndarray, shape (k,)
-        Their right-hand sides.
-
-    Returns
-    -------
-    G2 : scipy.sparse.csc_matrix, shape (k2, n)
-        The rows, each pair once.
-    h_l, h_u : ndarray, shape (k2,)
-        Their bounds.
-    upper, lower : ndarray of int, shape (k2,)
-        For each row of ``G2``, the row of ``G`` its ``h_u`` came from and the
-        row its ``h_l`` came from (``−1`` when ``h_l = −inf``), to map the
-        multipliers back.
-    """
-    G = sp.csr_matrix(G)
-    k = G.shape[0]
-    w = 1.0 + np.random.default_rng(0).random(G.shape[1])
-    s = G @ w
-    pos, neg = np.flatnonzero(s > 0), np.flatnonzero(s < 0)
-    order = np.argsort(-s[neg], kind="stable")
-    keys = -s[neg][order]
-    at = np.minimum(np.searchsorted(keys, s[pos]), max(keys.size - 1, 0))
-    hit = keys.size > 0
-    found = (keys[at] == s[pos]) if hit else np.zeros(pos.size, bool)
-    up, down = pos[found], neg[order[at[found]]] if hit else np.zeros(0, int)
-    down, first = np.unique(down, return_index=True)  # each row paired at most once
-    up = up[first]
-    if up.size:
-        same = abs(G[up] + G[down]).max(axis=1).toarray().reshape(-1) == 0
-        up, down = up[same], down[same]
-    single = np.setdiff1d(np.arange(k), np.concatenate([up, down]), assume_unique=True)
-    rows = np.concatenate([up, single])
-    h_l = np.concatenate([-h[down], np.full(single.size, -np.inf)])
-    lower = np.concatenate([down, np.full(single.size, -1)])
-    return sp.csc_matrix(G[rows]), h_l, h[rows], rows, lower
-
-
 class PIQPWorkspace:
     """One PIQP sparse problem kept across solves: set up once, then only the vectors change.
 
     :meth:`solve` takes the arguments of :func:`~ilc_opt.qp.solve.solve_qp`, preconditions
-    them the same way, pairs ``G``'s rows into two-sided ones
-    (:func:`paired_rows`) and calls PIQP's ``SparseSolver`` directly. A later
+    them the same way and calls PIQP's ``SparseSolver`` directly, with the rows
+    two-sided (``h_lower ≤ G x ≤ h``; ``h_lower = −inf`` when not given). A later
     call whose ``P``, ``A`` and ``G`` are unchanged only updates ``q``, ``b``, the
     row bounds and the box (``SparseSolver.update``): the KKT ordering and
     symbolic factorisation are kept. A failed solve sets PIQP up afresh next
@@ -129,7 +78,7 @@ class PIQPWorkspace:
     def solve(
         self, P: sp.spmatrix, q: np.ndarray, *, initvals: np.ndarray | None = None, **data: Any
     ) -> Any:
-        """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
+        """Minimise ``½ xᵀ P x + qᵀ x`` s.t. ``h_lower ≤ G x ≤ h``, ``A x = b``, ``lb ≤ x ≤ ub``.
 
         Returns and raises as :func:`~ilc_opt.qp.solve.solve_qp`; ``initvals`` is
         accepted and ignored (PIQP's interior-point iterations start from their
@@ -138,12 +87,12 @@ class PIQPWorkspace:
         import piqp
 
         start = perf_counter()
-        P, q, G, h, A, b, lb, ub, scale = _workspace_data("PIQPWorkspace", P, q, data)
+        P, q, G, h, A, b, lb, ub, scale, h_lower = _workspace_data("PIQPWorkspace", P, q, data)
         n = q.size
+        G2 = h_l = h_u = None
         if G is not None and h is not None and h.size:
-            G2, h_l, h_u, upper, lower = paired_rows(G, h)
-        else:
-            G2, h_l, h_u, upper, lower = None, None, None, np.zeros(0, int), np.zeros(0, int)
+            G2, h_u = sp.csc_matrix(G), h
+            h_l = np.full(h.size, -np.inf) if h_lower is None else h_lower
         A = None if A is None or b is None or not b.size else sp.csc_matrix(A)
         b = None if A is None else b
         Pu = sp.triu(P, format="csc")
@@ -171,13 +120,11 @@ class PIQPWorkspace:
         x = np.array(res.x, dtype=float)
         if status != piqp.PIQP_SOLVED or not np.all(np.isfinite(x)):
             self._solver = self._matrices = None  # start afresh next time
-            data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub}
+            data = {"G": G, "h": h, "A": A, "b": b, "lb": lb, "ub": ub, "h_lower": h_lower}
             raise _failed("piqp", str(status), data, n)
         z = np.zeros(0 if h is None else h.size)
-        if upper.size:
-            z[upper] = res.z_u
-            paired = lower >= 0
-            z[lower[paired]] = np.asarray(res.z_l)[paired]
+        if G2 is not None:
+            z = np.asarray(res.z_u) - np.asarray(res.z_l)
         box = (
             np.asarray(res.z_bu) - np.asarray(res.z_bl)
             if lb is not None or ub is not None

@@ -30,7 +30,14 @@ import scipy.sparse as sp
 
 from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, StageIPM, _Steps
 from ilc_opt.qp.backends.piqp import PIQP_DEFAULTS, PIQPWorkspace
-from ilc_opt.qp.result import CONSTRAINTS, Backend, _result, same_matrix
+from ilc_opt.qp.result import (
+    CONSTRAINTS,
+    Backend,
+    _result,
+    one_sided,
+    same_matrix,
+    two_sided_duals,
+)
 from ilc_opt.qp.stages import StageQP, box_sides, stage_qp
 
 __all__ = ["STAGEWISE", "StagewiseWorkspace"]
@@ -101,7 +108,7 @@ class StagewiseWorkspace:
         initvals: np.ndarray | None = None,
         **data: Any,
     ) -> Any:
-        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``G z ≤ h``, ``stages``' dynamics, ``lb ≤ z ≤ ub``.
+        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``h_lower ≤ G z ≤ h``, the dynamics, ``lb ≤ z ≤ ub``.
 
         Parameters
         ----------
@@ -126,7 +133,9 @@ class StagewiseWorkspace:
         unknown = sorted(set(data) - set(CONSTRAINTS))
         if unknown:
             raise TypeError(f"StagewiseWorkspace.solve: unexpected keyword arguments {unknown}")
-        G, h, A, _, lb, ub = (data.get(k) for k in CONSTRAINTS)
+        G, h, A, _, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+        k = 0 if G is None or h is None else h.size
+        G, h, up, down = one_sided(G, h, h_lower)  # the interior point takes D w ≤ d rows
         # The objective scaled to a unit largest Hessian entry as every backend does; the
         # rows are scaled by the stage form itself (after moving them to their stage).
         P2 = sp.csc_matrix(P)
@@ -142,6 +151,7 @@ class StagewiseWorkspace:
             if converged and np.all(np.isfinite(w)):
                 z = qp.to_z(w)
                 duals = _duals(qp, lam, costates, self._norms, lb, ub)
+                duals["ineq"] = two_sided_duals(duals["ineq"], up, down, k)
                 solved = time.perf_counter() - built
                 return _result(
                     z,

@@ -28,7 +28,9 @@ from ilc_opt.qp.result import (
     _failed,
     _precondition,
     _result,
+    one_sided,
     split_data,
+    two_sided_duals,
 )
 
 __all__ = ["CLARABEL", "CLARABEL_DEFAULTS", "generic", "quiet", "solve_via_qpsolvers"]
@@ -93,14 +95,18 @@ def solve_via_qpsolvers(
     The data are preconditioned first (unit rows, unit largest Hessian
     entry); returns and raises as :func:`~ilc_opt.qp.solve.solve_qp`, whose
     arguments these are (``solver`` the qpsolvers backend; the constraints ``G``,
-    ``h``, ``A``, ``b``, ``lb``, ``ub`` by keyword, the backend's settings beside them).
+    ``h``, ``A``, ``b``, ``lb``, ``ub``, ``h_lower`` by keyword, the backend's settings
+    beside them). Two-sided rows reach qpsolvers as one-sided pairs
+    (:func:`~ilc_opt.qp.result.one_sided`).
     """
     import qpsolvers
 
     start = time.perf_counter()
     data, settings = split_data(data_and_settings)
-    G, h, A, b, lb, ub = (data.get(k) for k in CONSTRAINTS)
-    P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
+    G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+    P, q, G, h, A, b, scale, h_lower = _precondition(P, q, G, h, A, b, h_lower)
+    k = 0 if h is None else h.size
+    G, h, up, down = one_sided(G, h, h_lower)  # qpsolvers takes G x ≤ h only
     G = None if G is None else sp.csc_matrix(G)
     A = None if A is None else sp.csc_matrix(A)
     problem = qpsolvers.Problem(sp.csc_matrix(P), q, G, h, A, b, lb, ub)
@@ -118,7 +124,8 @@ def solve_via_qpsolvers(
     x = np.asarray(solution.x, dtype=float)
     elapsed = time.perf_counter() - start
     solve_time = float(solution.solve_time if solution.solve_time is not None else elapsed)
-    duals = {"ineq": solution.z, "eq": solution.y, "box": solution.z_box}
+    z = solution.z if h_lower is None else two_sided_duals(solution.z, up, down, k)
+    duals = {"ineq": z, "eq": solution.y, "box": solution.z_box}
     return _result(x, P, q, scale, status, solver, solution.build_time or 0.0, solve_time, duals)
 
 
