@@ -72,7 +72,7 @@ def _documented(domain, target: str) -> str | None:
 
 def _unique_suffix(domain, name: str) -> str | None:
     """The one documented ilc_opt object called ``name`` (a name written without its
-    module in a docstring: ``check_decoupling``, ``ConstraintSet.rows``)."""
+    module in a docstring: ``check_decoupling``, ``PosedBounds.rows``)."""
     found = [
         k
         for k, entry in domain.objects.items()

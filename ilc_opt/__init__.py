@@ -15,7 +15,6 @@ from ilc_opt._version import __version__ as __version__
 
 #: Public name -> the module (of this package) that defines it.
 _EXPORTS = {
-    "ConstraintSet": "constraints.rows",
     "SignalConstraint": "constraints.signal",
     "ArgumentError": "errors",
     "BoundsError": "errors",

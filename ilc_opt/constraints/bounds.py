@@ -6,12 +6,14 @@ keep the next trial within: input bounds and rates, output bounds and
 :class:`~ilc_opt.SignalConstraint` s on logged signals. What can be checked
 without the model is checked here, once (types, NaN, negative rates, a lower
 bound above its upper bound); the shapes against the model and the trial
-length are checked by :class:`~ilc_opt.ConstraintSet` when the law uses them.
+length are checked by :class:`~ilc_opt.constraints.rows.PosedBounds` when the law
+uses them. :func:`gather_bounds` is the one normalisation of what a caller hands
+in as bounds (a law's argument, :func:`~ilc_opt.make_law`'s keywords, an
+experiment's ``[law]`` table).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
@@ -24,11 +26,12 @@ from ilc_opt.errors import (
     ArgumentError,
     BoundsError,
     DimensionError,
+    ILCError,
     InfeasibleError,
     ParameterError,
 )
 
-__all__ = ["BOUND_KEYS", "Bounds", "bounds_argument", "gather_bounds"]
+__all__ = ["BOUND_KEYS", "Bounds", "gather_bounds"]
 
 #: The numeric fields of :class:`Bounds` (the keywords the constrained laws took before).
 BOUND_KEYS = ("u_min", "u_max", "du_max", "y_min", "y_max")
@@ -109,10 +112,6 @@ class Bounds:
         """``True`` when ``y_min`` or ``y_max`` is given (the law needs ``y``)."""
         return self.y_min is not None or self.y_max is not None
 
-    def keywords(self) -> dict[str, Any]:
-        """The keyword arguments of :class:`~ilc_opt.ConstraintSet` for these bounds."""
-        return {**{k: getattr(self, k) for k in BOUND_KEYS}, "constraints": self.signals}
-
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Bounds):
             return NotImplemented
@@ -168,7 +167,7 @@ def _ordered(low: np.ndarray | None, high: np.ndarray | None, kl: str, kh: str) 
     if low is None or high is None:
         return
     if low.ndim and high.ndim and low.shape != high.shape:
-        return  # (rows,) against (rows, N): ConstraintSet compares them once N is known
+        return  # (rows,) against (rows, N): PosedBounds compares them once N is known
     lo, hi = (np.atleast_1d(a) for a in np.broadcast_arrays(low, high))
     crossed = np.argwhere(lo > hi)
     if crossed.size:
@@ -181,89 +180,73 @@ def _ordered(low: np.ndarray | None, high: np.ndarray | None, kl: str, kh: str) 
         )
 
 
-def bounds_argument(bounds: Bounds | None, legacy: dict[str, Any], who: str) -> Bounds:
-    """``bounds``, or the :class:`Bounds` of the keywords the constrained laws took before.
+def gather_bounds(
+    hyper: dict[str, Any], *, tables: bool = True, where: tuple[str, str] = ("", "")
+) -> dict[str, Any]:
+    """Hyper-parameters with the bounds gathered into one :class:`Bounds`: the one check of bounds.
 
-    Parameters
-    ----------
-    bounds : Bounds or None
-        The law's ``bounds`` argument.
-    legacy : dict
-        Keywords ``u_min``, ``u_max``, ``du_max``, ``y_min``, ``y_max`` and
-        ``constraints`` (the signal constraints) passed directly: still
-        accepted, with a :class:`DeprecationWarning`.
-    who : str
-        The law's class name, for messages.
-
-    Raises
-    ------
-    ArgumentError
-        When ``bounds`` is not a :class:`Bounds`, a keyword is not one of
-        the old bound keywords, or both ``bounds`` and old keywords are given.
-    """
-    unknown = [k for k in legacy if k not in (*BOUND_KEYS, "constraints")]
-    if unknown:
-        raise ArgumentError(f"{who}: got an unexpected keyword argument {unknown[0]!r}")
-    if legacy:
-        if bounds is not None:
-            raise ArgumentError(
-                f"{who}: expected bounds=Bounds(...) or the old keywords {sorted(legacy)}, got both"
-            )
-        warnings.warn(
-            f"{who}: the keywords {', '.join(sorted(legacy))} are deprecated; pass "
-            f"bounds=Bounds(...) (signal constraints as Bounds(signals=...))",
-            DeprecationWarning,
-            stacklevel=4,
-        )
-        legacy = dict(legacy)
-        signals = legacy.pop("constraints", ())
-        return Bounds(**legacy, signals=signals)
-    if bounds is None:
-        return Bounds()
-    if not isinstance(bounds, Bounds):
-        raise ArgumentError(f"bounds: expected a Bounds or None, got {type(bounds).__name__}")
-    return bounds
-
-
-def gather_bounds(hyper: dict[str, Any]) -> dict[str, Any]:
-    """Plain hyper-parameters of a bounded law with the bounds gathered into one :class:`Bounds`.
-
-    ``bounds`` may be a :class:`Bounds` or a mapping of its fields (a TOML
-    table ``[law.bounds]``), and the numeric fields may stand as keys of their
-    own (``u_max = 0.8`` in ``[law]``, as experiments were first written);
-    given both ways they are refused.
+    What every entry point does with the bounds it is handed: a constrained
+    law with its ``bounds`` argument (``tables=False``: a :class:`Bounds` or
+    ``None``), :func:`~ilc_opt.make_law` with its hyper-parameters, and the
+    experiment's TOML reader with ``[law]`` (``where`` naming its keys). With
+    ``tables``, ``bounds`` may also be a mapping of the fields (a TOML table
+    ``[law.bounds]``), and the numeric fields may stand as keys of their own
+    (``u_max = 0.8`` in ``[law]``, as experiments were first written); given
+    both ways they are refused.
 
     Parameters
     ----------
     hyper : dict
         Hyper-parameters by name.
+    tables : bool
+        Accept a mapping for ``bounds`` and the fields as keys of their own.
+    where : tuple of str
+        Prefixes of the messages naming a key of ``hyper`` and a key of the
+        ``bounds`` mapping (e.g. ``("[law] ", "[law.bounds] ")``).
 
     Returns
     -------
     dict
         ``hyper`` without the fields, with ``bounds`` a :class:`Bounds` when
-        any was given.
+        it was given (``None`` becomes ``Bounds()``) or any field was.
 
     Raises
     ------
     ArgumentError
-        When a field is given both in ``bounds`` and on its own, or
-        ``bounds`` is neither a :class:`Bounds` nor a mapping.
+        When a field is given both in ``bounds`` and on its own, ``bounds``
+        is neither a :class:`Bounds` nor (with ``tables``) a mapping, or a
+        field is not numbers; and as :class:`Bounds` for bad values.
     """
+    at_key, at_table = where
     hyper = dict(hyper)
-    flat = {k: hyper.pop(k) for k in BOUND_KEYS if k in hyper}
+    flat = {k: hyper.pop(k) for k in BOUND_KEYS if k in hyper} if tables else {}
     given = hyper.get("bounds")
-    if not flat and (given is None or isinstance(given, Bounds)):
-        return hyper
-    if isinstance(given, Bounds):
-        raise ArgumentError(
-            f"bounds: expected the bounds in bounds=Bounds(...) or as keywords, got both "
-            f"(keywords {sorted(flat)})"
-        )
-    if given is not None and not isinstance(given, Mapping):
-        raise ArgumentError(f"bounds: expected a Bounds or a mapping, got {given!r}")
+    if isinstance(given, Bounds) or (given is None and not flat):
+        if flat:
+            raise ArgumentError(
+                f"{at_key}bounds: expected the bounds in bounds=Bounds(...) or as keywords, "
+                f"got both (keywords {sorted(flat)})"
+            )
+        return hyper if "bounds" not in hyper else {**hyper, "bounds": given or Bounds()}
+    if not tables or (given is not None and not isinstance(given, Mapping)):
+        kinds = "a Bounds, a mapping or None" if tables else "a Bounds or None"
+        raise ArgumentError(f"{at_key}bounds: expected {kinds}, got {type(given).__name__}")
     table = dict(given or {})
     twice = sorted(set(table) & set(flat))
     if twice:
-        raise ArgumentError(f"{twice[0]}: expected it in bounds or on its own, got both")
-    return {**hyper, "bounds": Bounds(**table, **flat)}
+        raise ArgumentError(
+            f"{at_key}{twice[0]}: expected it in {at_table.strip() or 'bounds'} or on its own, "
+            f"got both"
+        )
+    _named(at_table, table)
+    _named(at_key, flat)
+    return {**hyper, "bounds": _named(at_key, {**table, **flat})}
+
+
+def _named(where: str, fields: dict[str, Any]) -> Bounds:
+    """``Bounds(**fields)``, an error's message prefixed by ``where``."""
+    try:
+        return Bounds(**fields)
+    except ILCError as exc:
+        exc.args = (f"{where}{exc}", *exc.args[1:])
+        raise

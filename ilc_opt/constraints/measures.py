@@ -1,4 +1,4 @@
-"""What a :class:`~ilc_opt.constraints.rows.ConstraintSet` measures on a trial.
+"""What a :class:`~ilc_opt.constraints.rows.PosedBounds` measures on a trial.
 
 How far predicted signals pass their bounds, how far a prediction and a
 measurement disagree, and how far a rate limit's linearisation is from the
@@ -16,7 +16,7 @@ __all__ = ["ConstraintMeasures"]
 
 
 class ConstraintMeasures:
-    """The measurements of :class:`~ilc_opt.constraints.rows.ConstraintSet` (a base it inherits)."""
+    """The measurements of :class:`~ilc_opt.constraints.rows.PosedBounds` (a base it inherits)."""
 
     def violation(
         self, y: np.ndarray | None, signals: dict[str, np.ndarray] | None
@@ -42,9 +42,9 @@ class ConstraintMeasures:
             ``"y"`` (when bounded) and one entry per constraint name.
         """
         out: dict[str, float] = {}
-        for i, c in enumerate((None, *self.constraints)):
+        for i, c in enumerate((None, *self.signals)):
             if c is None:
-                if not self.bounds_outputs or y is None:
+                if not self.bounds.bounds_outputs or y is None:
                     continue
                 name, v = "y", np.asarray(y, dtype=float)
             else:
@@ -56,7 +56,7 @@ class ConstraintMeasures:
             width = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
             width = np.where(width > 0, width, 1.0)
             worst = float(np.max(np.maximum(lo - v, v - hi) / width))
-            rate = None if c is None else c.rateper_sample_bound(v.shape[1])
+            rate = None if c is None else c.rate_bound(v.shape[1])
             if rate is not None:
                 phi, _ = c.rated(v)
                 band = c.rated(hi)[0] - c.rated(lo)[0] if np.all(np.isfinite(width)) else None
@@ -91,9 +91,9 @@ class ConstraintMeasures:
         float
         """
         worst = 0.0
-        for i, c in enumerate((None, *self.constraints)):
+        for i, c in enumerate((None, *self.signals)):
             if c is None:
-                if not self.bounds_outputs or y_a is None or y_b is None:
+                if not self.bounds.bounds_outputs or y_a is None or y_b is None:
                     continue
                 diff = np.asarray(y_a) - np.asarray(y_b)
             else:
@@ -125,7 +125,7 @@ class ConstraintMeasures:
         float
         """
         worst = 0.0
-        for i, c in enumerate(self.constraints, 1):
+        for i, c in enumerate(self.signals, 1):
             if c.rate is None or c.rate_of is None:
                 continue
             N = np.shape(new[c.signal])[-1]

@@ -10,57 +10,36 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt._checks import as_signal
+from ilc_opt.constraints.bounds import Bounds
 from ilc_opt.constraints.measures import ConstraintMeasures
 from ilc_opt.constraints.signal import SignalConstraint, per_sample_bound
-from ilc_opt.errors import DimensionError, InfeasibleError, ModelError, ParameterError
+from ilc_opt.errors import DimensionError, InfeasibleError, ParameterError
 from ilc_opt.qp.solve import SparsePrediction
 from ilc_opt.systems.linear import LinearModel
 
-__all__ = ["ConstraintSet"]
+__all__ = ["PosedBounds"]
 
 
-class ConstraintSet(ConstraintMeasures):
-    """The constraints of a constrained law, as sparse rows on the QP variables.
+class PosedBounds(ConstraintMeasures):
+    """A constrained law's :class:`~ilc_opt.Bounds` posed on its model: sparse rows on the QP.
 
     Parameters
     ----------
     model : LinearModel
         The law's model (ILC signal to outputs), for ``y_min``/``y_max``.
-    u_min, u_max : float or array_like, optional
-        Bounds on the next ILC input: scalar, per channel or ``(m, N)``.
-    du_max : float or array_like, optional
-        Bound on ``|u(t+1) − u(t)|`` within the next trial, non-negative: scalar,
-        per channel or ``(m, N-1)`` (one per pair of consecutive samples).
-    y_min, y_max : float or array_like, optional
-        Bounds on the predicted outputs ``y_k + G Δu``.
-    constraints : sequence of SignalConstraint
-        Bounds (and rate limits) on other logged signals of the closed loop.
+    bounds : Bounds
+        What the next trial keeps within; the models of its
+        :class:`SignalConstraint` s must take the law's inputs at its ``dt``.
     """
 
-    def __init__(
-        self,
-        model: LinearModel,
-        *,
-        u_min: Any = None,
-        u_max: Any = None,
-        du_max: Any = None,
-        y_min: Any = None,
-        y_max: Any = None,
-        constraints: Sequence[SignalConstraint] = (),
-    ) -> None:
-        self.model = model
-        self.u_min, self.u_max, self.du_max = u_min, u_max, du_max
-        self.y_min, self.y_max = y_min, y_max
-        self.constraints = tuple(constraints)
-        for c in self.constraints:
-            if not isinstance(c, SignalConstraint):
-                raise ModelError(f"constraints: expected SignalConstraint objects, got {c!r}")
+    def __init__(self, model: LinearModel, bounds: Bounds) -> None:
+        self.model, self.bounds = model, bounds
+        for c in self.signals:
             same_dt = c.model.dt is not None and np.isclose(c.model.dt, model.dt, rtol=1e-9, atol=0)
             if c.model.n_inputs != model.n_inputs or not same_dt:
                 raise DimensionError(
@@ -70,22 +49,12 @@ class ConstraintSet(ConstraintMeasures):
             c.transform()
 
     @property
-    def empty(self) -> bool:
-        """``True`` when nothing is bounded."""
-        return (
-            all(v is None for v in (self.u_min, self.u_max, self.du_max, self.y_min, self.y_max))
-            and not self.constraints
-        )
+    def signals(self) -> tuple[SignalConstraint, ...]:
+        """The bounds' :class:`SignalConstraint` s (``bounds.signals``)."""
+        return self.bounds.signals
 
-    @property
-    def bounds_outputs(self) -> bool:
-        """``True`` when ``y_min`` or ``y_max`` is given."""
-        return self.y_min is not None or self.y_max is not None
-
-    def with_models(
-        self, model: LinearModel, signal_models: Sequence[LinearModel]
-    ) -> ConstraintSet:
-        """The same bounds on other models: ``model`` for the outputs, one per constraint.
+    def with_models(self, model: LinearModel, signal_models: Sequence[LinearModel]) -> PosedBounds:
+        """The same bounds on other models: ``model`` for the outputs, one per signal constraint.
 
         Used to pose the constraints on a linearisation along a predicted trial
         (:class:`~ilc_opt.NonlinearPrediction`).
@@ -99,24 +68,14 @@ class ConstraintSet(ConstraintMeasures):
 
         Returns
         -------
-        ConstraintSet
+        PosedBounds
         """
-        if len(signal_models) != len(self.constraints):
+        if len(signal_models) != len(self.signals):
             raise DimensionError(
-                f"with_models: expected {len(self.constraints)} signal models, "
-                f"got {len(signal_models)}"
+                f"with_models: expected {len(self.signals)} signal models, got {len(signal_models)}"
             )
-        return ConstraintSet(
-            model,
-            u_min=self.u_min,
-            u_max=self.u_max,
-            du_max=self.du_max,
-            y_min=self.y_min,
-            y_max=self.y_max,
-            constraints=[
-                replace(c, model=m) for c, m in zip(self.constraints, signal_models, strict=True)
-            ],
-        )
+        moved = [replace(c, model=m) for c, m in zip(self.signals, signal_models, strict=True)]
+        return PosedBounds(model, replace(self.bounds, signals=moved))
 
     def check_signals(self, logged: Sequence[str] | None) -> None:
         """Refuse a constraint on a signal the plant does not log.
@@ -134,7 +93,7 @@ class ConstraintSet(ConstraintMeasures):
         """
         if logged is None:
             return
-        for c in self.constraints:
+        for c in self.signals:
             if c.signal not in logged:
                 raise DimensionError(
                     f"{c.name}: constrains signal {c.signal!r}, but the plant logs only "
@@ -146,16 +105,16 @@ class ConstraintSet(ConstraintMeasures):
         out = [
             (
                 "u",
-                per_sample_bound(self.u_min, m, N, "u_min", -np.inf),
-                per_sample_bound(self.u_max, m, N, "u_max", np.inf),
+                per_sample_bound(self.bounds.u_min, m, N, "u_min", -np.inf),
+                per_sample_bound(self.bounds.u_max, m, N, "u_max", np.inf),
             ),
             (
                 "y",
-                per_sample_bound(self.y_min, p, N, "y_min", -np.inf),
-                per_sample_bound(self.y_max, p, N, "y_max", np.inf),
+                per_sample_bound(self.bounds.y_min, p, N, "y_min", -np.inf),
+                per_sample_bound(self.bounds.y_max, p, N, "y_max", np.inf),
             ),
         ]
-        for c in self.constraints:
+        for c in self.signals:
             rows = c.transform()[0].shape[0]
             out.append(
                 (
@@ -164,10 +123,12 @@ class ConstraintSet(ConstraintMeasures):
                     per_sample_bound(c.upper, rows, N, f"{c.name}.upper", np.inf),
                 )
             )
-        if self.du_max is not None and np.any(
-            per_sample_bound(self.du_max, m, N - 1, "du_max", 0) < 0
+        if self.bounds.du_max is not None and np.any(
+            per_sample_bound(self.bounds.du_max, m, N - 1, "du_max", 0) < 0
         ):
-            raise ParameterError(f"du_max: expected non-negative rate bounds, got {self.du_max}")
+            raise ParameterError(
+                f"du_max: expected non-negative rate bounds, got {self.bounds.du_max}"
+            )
         for name, lo, hi in out:
             bad = np.argwhere(lo > hi)
             if bad.size:
@@ -206,8 +167,8 @@ class ConstraintSet(ConstraintMeasures):
                 f"u0: expected the first input within [u_min, u_max], got {u0[i, t]:g} outside "
                 f"[{lo[i, t]:g}, {hi[i, t]:g}] at channel {i}, sample {t}"
             )
-        if self.du_max is not None and N > 1:
-            rate = per_sample_bound(self.du_max, m, N - 1, "du_max", np.inf)
+        if self.bounds.du_max is not None and N > 1:
+            rate = per_sample_bound(self.bounds.du_max, m, N - 1, "du_max", np.inf)
             bad = np.argwhere(np.abs(np.diff(u0, axis=1)) > rate + 1e-12)
             if bad.size:
                 i, t = bad[0]
@@ -215,8 +176,8 @@ class ConstraintSet(ConstraintMeasures):
 
     def models(self) -> list[LinearModel]:
         """The models whose predictions the constraints need (for :class:`SparsePrediction`)."""
-        out = [self.model] if self.bounds_outputs else []
-        return out + [c.model for c in self.constraints]
+        out = [self.model] if self.bounds.bounds_outputs else []
+        return out + [c.model for c in self.signals]
 
     def structure(self, pred: SparsePrediction) -> tuple:
         """Trial-independent rows: the rate differences and one map per bounded signal.
@@ -243,9 +204,9 @@ class ConstraintSet(ConstraintMeasures):
         N, m = pred.N, self.model.n_inputs
         step = sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N)
         diff = sp.kron(step, sp.eye(m), format="csr")
-        maps = [pred.output_map(self.model) if self.bounds_outputs else None]
+        maps = [pred.output_map(self.model) if self.bounds.bounds_outputs else None]
         steps = []
-        for c in self.constraints:
+        for c in self.signals:
             T, _ = c.transform()
             maps.append(sp.kron(sp.eye(N), T, format="csr") @ pred.output_map(c.model))
             rows = T.shape[0]
@@ -346,13 +307,13 @@ class ConstraintSet(ConstraintMeasures):
             [M, sp.csr_matrix((M.shape[0], pred.size - m * N))], format="csr"
         )
         blocks: list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = []
-        if self.du_max is not None:
-            rate = per_sample_bound(self.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
+        if self.bounds.du_max is not None:
+            rate = per_sample_bound(self.bounds.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
             du_k = diff @ u.T.reshape(-1)
             blocks.append((pad(diff), -rate - du_k, rate - du_k))
         margins = margins or {}
         for i, ((name, lo, hi), M) in enumerate(zip(pairs[1:], maps, strict=True)):
-            c = None if i == 0 else self.constraints[i - 1]
+            c = None if i == 0 else self.signals[i - 1]
             if M is None:
                 continue
             if c is None:
@@ -368,7 +329,7 @@ class ConstraintSet(ConstraintMeasures):
             if not (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
                 base = now.T.reshape(-1)
                 blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
-            rate = None if c is None else c.rateper_sample_bound(N)
+            rate = None if c is None else c.rate_bound(N)
             if rate is not None:
                 phi, slope = c.rated(now)
                 change = np.diff(phi, axis=1).T.reshape(-1)

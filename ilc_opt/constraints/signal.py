@@ -1,6 +1,6 @@
 """A bound (and rate limit) on a logged signal of the closed loop: :class:`SignalConstraint`.
 
-Used by :class:`~ilc_opt.constraints.rows.ConstraintSet`, which turns it into rows
+Used by :class:`~ilc_opt.constraints.rows.PosedBounds`, which turns it into rows
 of the constrained laws' QP.
 """
 
@@ -114,7 +114,7 @@ class SignalConstraint:
         check_finite(c, "offset")
         return T, c
 
-    def rateper_sample_bound(self, N: int) -> np.ndarray | None:
+    def rate_bound(self, N: int) -> np.ndarray | None:
         """The rate bound ``(rows, N-1)`` for trials of ``N`` samples; ``None`` without one.
 
         Parameters

@@ -49,7 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from ilc_opt._imports import import_object, one_line, search_path
-from ilc_opt.constraints.bounds import BOUND_KEYS
+from ilc_opt.constraints.bounds import BOUND_KEYS, gather_bounds
 from ilc_opt.errors import FileFormatError, ILCError, ModelError, ParameterError
 from ilc_opt.experiment.toml_values import (
     is_number,
@@ -368,7 +368,8 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
 
 
 def _check_bounds(hyper: dict[str, Any], source: Path) -> None:
-    """Refuse signal constraints, unknown keys of ``[law.bounds]``, and bounds given twice."""
+    """Refuse signal constraints and unknown keys of ``[law.bounds]``; the rest of the bounds
+    is checked as every caller's is (:func:`~ilc_opt.constraints.bounds.gather_bounds`)."""
     for key in ("constraints", "signals"):
         if key in hyper or key in hyper.get("bounds", {}):
             raise ParameterError(
@@ -377,20 +378,14 @@ def _check_bounds(hyper: dict[str, Any], source: Path) -> None:
                 f"y_min, y_max"
             )
     table = hyper.get("bounds")
-    if table is None:
-        return
-    if not isinstance(table, dict):
+    if table is not None and not isinstance(table, dict):
         raise wrong_type(source, "[law] bounds", "a table", table)
-    unknown(table, _BOUND_TABLE_KEYS, "[law.bounds] ", source)
-    twice = [k for k in BOUND_KEYS if k in hyper]
-    if twice:
-        raise ParameterError(
-            f"{source}: [law] {twice[0]}: expected the bounds in [law.bounds] or as keys of "
-            f"[law], got both"
-        )
-    for key, value in table.items():
-        if not is_numeric(value):
-            raise wrong_type(source, f"[law.bounds] {key}", "a number or an array", value)
+    unknown(table or {}, _BOUND_TABLE_KEYS, "[law.bounds] ", source)
+    try:
+        gather_bounds(hyper, where=("[law] ", "[law.bounds] "))
+    except ILCError as exc:
+        exc.args = (f"{source}: {exc}", *exc.args[1:])
+        raise
 
 
 def _limits(table: Any, source: Path) -> dict[str, float]:

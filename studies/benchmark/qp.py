@@ -100,7 +100,7 @@ def _infeasible_sets():
         "rate against output": {"du_max": 1e-4, "u_min": -1.0, "u_max": 0.2, "y_min": 1.0},
         "signal against input": {
             "u_max": 0.1,
-            "constraints": [io.SignalConstraint("s", ident, lower=0.5)],
+            "signals": [io.SignalConstraint("s", ident, lower=0.5)],
         },
     }
 
@@ -116,7 +116,7 @@ def run_infeasible(solvers) -> dict:
     for name, kw in sets.items():
         out[name] = {}
         for s in solvers:
-            law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, **kw)
+            law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, bounds=io.Bounds(**kw))
             try:
                 law.update(z, np.ones((1, N)), y=z, signals={"s": z})
                 out[name][s] = "solved"
@@ -152,7 +152,7 @@ def run_timing(sizes, solvers, repeats: int, log=print) -> dict:
         out[str(N)] = {}
         for s in solvers:
             law = io.ConstrainedNormOptimalILC(
-                model, setup.Q, setup.R, constraints=[rotors], solver=s
+                model, setup.Q, setup.R, bounds=io.Bounds(signals=[rotors]), solver=s
             )
             try:
                 hist = io.run_trials(plant, law, ref, repeats + 2)

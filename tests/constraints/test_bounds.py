@@ -62,7 +62,7 @@ def test_argument_errors_are_type_errors_and_parameter_errors():
         io.Bounds(u_max="1")
 
 
-def test_a_per_channel_against_a_per_sample_bound_is_left_to_the_constraint_set():
+def test_a_per_channel_against_a_per_sample_bound_is_left_to_the_posed_bounds():
     """(2,) against (2, N) cannot be compared without knowing which axis is time."""
     b = io.Bounds(u_min=[0.0, 0.0], u_max=np.full((2, N), -1.0))  # crossed, found at use
     law = io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, bounds=b)
@@ -70,26 +70,23 @@ def test_a_per_channel_against_a_per_sample_bound_is_left_to_the_constraint_set(
         law.check_initial(np.zeros((2, N)))
 
 
-def test_the_old_keywords_give_the_same_law_with_a_deprecation_warning(rng):
+def test_the_bounds_are_one_bounds_value_and_the_old_keywords_are_refused(rng):
     e = rng.standard_normal((2, N))
     u = np.zeros((2, N))
     new = io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, bounds=io.Bounds(u_min=-0.1, u_max=0.1))
-    with pytest.warns(DeprecationWarning, match="u_max, u_min"):
-        old = io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, u_min=-0.1, u_max=0.1)
-    assert old.bounds == new.bounds
-    np.testing.assert_allclose(old.update(u, e).u, new.update(u, e).u, atol=1e-9)
     assert np.abs(new.update(u, e).u).max() == pytest.approx(0.1, abs=1e-6)  # active
+    # Never released: the keywords of the bounds and the third argument `constraints`.
+    with pytest.raises(TypeError, match="unexpected keyword argument 'u_min'"):
+        io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, u_min=-0.1, u_max=0.1)
     ident = io.LinearModel(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.eye(2), 0.1)
     cons = io.SignalConstraint("s", ident, upper=0.05)
-    with pytest.warns(DeprecationWarning, match="constraints"):
-        projected = io.ProjectedGradientILC(MODEL, None, [cons])  # the old third argument
-    assert projected.bounds == io.Bounds(signals=(cons,))
-    with pytest.raises(io.ArgumentError, match="both"):
-        io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, bounds=io.Bounds(), u_max=1.0)
-    with pytest.raises(io.ArgumentError, match="unexpected keyword"):
+    with pytest.raises(io.ArgumentError, match="bounds: expected a Bounds or None, got list"):
+        io.ProjectedGradientILC(MODEL, None, [cons])
+    with pytest.raises(TypeError, match="unexpected keyword"):
         io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, u_maximum=1.0)
     with pytest.raises(io.ArgumentError, match="bounds"):
         io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, bounds={"u_max": 1.0})
+    assert io.ProjectedGradientILC(MODEL, None, io.Bounds(signals=[cons])).bounds.signals == (cons,)
 
 
 def test_the_new_call_gives_no_warning():

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.constraints.rows import ConstraintSet
+from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.qp.prediction import SparsePrediction
 
 __all__ = ["PROX_START", "Damping", "Posed", "block_diag_weight"]
@@ -28,10 +28,10 @@ class Posed:
     ----------
     pred : SparsePrediction
         The QP variables ``z = [δ; X_1; ...]`` with ``δ = u' − u``.
-    constraints : ConstraintSet
-        The constraints, on the models the QP predicts with.
+    bounds : PosedBounds
+        The law's bounds, on the models the QP predicts with.
     structure : tuple
-        :meth:`ConstraintSet.structure` of ``pred``.
+        :meth:`PosedBounds.structure` of ``pred``.
     dynamics : scipy.sparse.csr_matrix
         Equality rows tying the states in ``z`` to ``δ``.
     M : scipy.sparse.csr_matrix or None
@@ -45,7 +45,7 @@ class Posed:
     """
 
     pred: SparsePrediction
-    constraints: ConstraintSet
+    bounds: PosedBounds
     structure: tuple
     dynamics: sp.csr_matrix
     M: sp.csr_matrix | None

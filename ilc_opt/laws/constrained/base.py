@@ -10,8 +10,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt._checks import safe_norm
-from ilc_opt.constraints.bounds import Bounds, bounds_argument
-from ilc_opt.constraints.rows import ConstraintSet
+from ilc_opt.constraints.bounds import Bounds, gather_bounds
+from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.errors import ParameterError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.constrained._parts import Damping, Posed, block_diag_weight
@@ -50,9 +50,8 @@ class QPLaw(LiftedLaw):
     model : LinearModel
         The law's model.
     bounds : Bounds, optional
-        What the next trial keeps within (posed as a
-        :class:`~ilc_opt.ConstraintSet` on the law's model); nothing by
-        default.
+        What the next trial keeps within (posed on the law's model as a
+        :class:`~ilc_opt.constraints.rows.PosedBounds`); nothing by default.
     solver : str
         ``"stagewise"`` (the default, :data:`~ilc_opt.qp.settings.LAW_SOLVER`: an
         interior-point method with one Riccati sweep per iteration, PIQP behind
@@ -65,10 +64,6 @@ class QPLaw(LiftedLaw):
     tighten : bool
         Shrink the output and signal bounds by the prediction error measured
         on the last trial (see :meth:`margins`).
-    **legacy
-        ``u_min``, ``u_max``, ``du_max``, ``y_min``, ``y_max`` and
-        ``constraints`` (the signal constraints) as keywords: deprecated,
-        gathered into ``bounds`` with a :class:`DeprecationWarning`.
     """
 
     _needs_outputs = True
@@ -87,11 +82,10 @@ class QPLaw(LiftedLaw):
         allow_singular: bool = False,
         prediction: NonlinearPrediction | None = None,
         tighten: bool = False,
-        **legacy: Any,
     ) -> None:
         super().__init__(model, allow_singular=allow_singular)
-        self.bounds = bounds_argument(bounds, legacy, type(self).__name__)
-        self.constraint_set = ConstraintSet(model, **self.bounds.keywords())
+        self.bounds: Bounds = gather_bounds({"bounds": bounds}, tables=False)["bounds"]
+        self.posed_bounds = PosedBounds(model, self.bounds)
         self.solver = check_solver(solver)
         self.solver_settings = checked_settings(self.solver, solver_settings)
         if prediction is not None:
@@ -99,7 +93,7 @@ class QPLaw(LiftedLaw):
                 raise ParameterError(
                     f"prediction: expected a NonlinearPrediction or None, got {prediction!r}"
                 )
-            signals = tuple(c.signal for c in self.constraint_set.constraints)
+            signals = tuple(c.signal for c in self.posed_bounds.signals)
             prediction.check(signals, model.n_inputs, model.n_outputs)
         self.prediction = prediction
         if not isinstance(tighten, bool):
@@ -130,7 +124,7 @@ class QPLaw(LiftedLaw):
             When ``u0`` is outside ``[u_min, u_max]`` or its rate exceeds
             ``du_max``.
         """
-        self.constraint_set.check_initial(np.asarray(u0, dtype=float))
+        self.posed_bounds.check_initial(np.asarray(u0, dtype=float))
 
     def check_plant(self, plant: Any) -> None:
         """Refuse, before any trial, constraints on signals ``plant`` does not log.
@@ -149,7 +143,7 @@ class QPLaw(LiftedLaw):
         DimensionError
             Naming the signal and the plant's logged signals.
         """
-        self.constraint_set.check_signals(getattr(plant, "signal_names", None))
+        self.posed_bounds.check_signals(getattr(plant, "signal_names", None))
 
     def prepared(self, N: int) -> Posed:
         """The QP of the law's own model for trials of ``N`` samples (built once per ``N``).
@@ -167,7 +161,7 @@ class QPLaw(LiftedLaw):
             trial yet (``u``, ``y``, ``e`` and ``signals`` empty).
         """
         if N not in self._qp:
-            cs = self.constraint_set
+            cs = self.posed_bounds
             models = ([self.model] if self._needs_outputs else []) + cs.models()
             pred = SparsePrediction(self.model.n_inputs, N, models)
             M = pred.output_map(self.model) if self._needs_outputs else None
@@ -204,7 +198,7 @@ class QPLaw(LiftedLaw):
         Returns
         -------
         dict of int to ndarray
-            As :meth:`ConstraintSet.rows` takes it (0: outputs, ``i``:
+            As :meth:`PosedBounds.rows` takes it (0: outputs, ``i``:
             constraint ``i − 1``); empty when there is nothing to compare.
         """
         last = self._last
@@ -213,10 +207,10 @@ class QPLaw(LiftedLaw):
         if not np.allclose(last[0], u, rtol=1e-12, atol=1e-12 * (1 + np.abs(u).max())):
             return {}
         _, y_pred, s_pred = last
-        cs, out = self.constraint_set, {}
-        if cs.bounds_outputs and y is not None and y_pred is not None:
+        cs, out = self.posed_bounds, {}
+        if cs.bounds.bounds_outputs and y is not None and y_pred is not None:
             out[0] = np.max(np.abs(np.asarray(y) - y_pred), axis=1)
-        for i, c in enumerate(cs.constraints, 1):
+        for i, c in enumerate(cs.signals, 1):
             if signals and c.signal in signals and c.signal in s_pred:
                 diff = cs.values(c, np.asarray(signals[c.signal])) - cs.values(c, s_pred[c.signal])
                 out[i] = np.max(np.abs(diff), axis=1)
@@ -235,8 +229,8 @@ class QPLaw(LiftedLaw):
         """Solve this trial's QP (or SQP) and return ``u + α (u* − u)``."""
         N = e.shape[1]
         y = None if y is None else np.asarray(y, dtype=float)
-        cs = self.constraint_set
-        own = {c.signal: cs._signal(c, signals, N) for c in cs.constraints}
+        cs = self.posed_bounds
+        own = {c.signal: cs._signal(c, signals, N) for c in cs.signals}
         margins = self.margins(u, y, signals) if self.tighten else {}
         if self.prediction is None:
             u_star, qp, report, at_star = self._linear(u, e, y, own, target, margins)
@@ -281,7 +275,7 @@ class QPLaw(LiftedLaw):
             on_input = np.zeros(P.shape[0])
             on_input[: posed.u.size] = 2 * rho
             P = P + sp.diags(on_input)
-        G, lower, upper, lb, ub = posed.constraints.rows(
+        G, lower, upper, lb, ub = posed.bounds.rows(
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
         Aeq = posed.dynamics
@@ -304,13 +298,13 @@ class QPLaw(LiftedLaw):
 
     def _changes(self, posed: Posed, z: np.ndarray) -> tuple[np.ndarray | None, dict]:
         """The QP's own (linear) prediction of outputs and signals at its solution ``z``."""
-        pred, cs, N = posed.pred, posed.constraints, posed.pred.N
+        pred, cs, N = posed.pred, posed.bounds, posed.pred.N
         y = None
-        if posed.y is not None and (cs.bounds_outputs or posed.M is not None):
+        if posed.y is not None and (cs.bounds.bounds_outputs or posed.M is not None):
             M = posed.M if posed.M is not None else pred.output_map(cs.model)
             y = posed.y + (M @ z).reshape(N, -1).T
         signals = {}
-        for c in cs.constraints:
+        for c in cs.signals:
             change = (pred.output_map(c.model) @ z).reshape(N, -1).T
             signals[c.signal] = posed.signals[c.signal] + change
         return y, signals
@@ -319,8 +313,8 @@ class QPLaw(LiftedLaw):
         """One QP on the law's model; repeated only to linearise a ``rate_of`` again."""
         N = e.shape[1]
         base = self.prepared(N)
-        cs = self.constraint_set
-        rates = any(c.rate is not None and c.rate_of is not None for c in cs.constraints)
+        cs = self.posed_bounds
+        rates = any(c.rate is not None and c.rate_of is not None for c in cs.signals)
         tol = RATE_TOL
         op = self.operator(N)
         posed = replace(base, u=u, y=y, e=e, signals=signals)
@@ -354,10 +348,10 @@ class QPLaw(LiftedLaw):
     def _sequential(self, u, e, y, signals, target, margins):
         """Sequential QPs along the nonlinear prediction (see :class:`NonlinearPrediction`)."""
         pr = self.prediction
-        cs0 = self.constraint_set
+        cs0 = self.posed_bounds
         N, m = e.shape[1], self.model.n_inputs
-        names = sorted({c.signal for c in cs0.constraints})
-        need_y = self._needs_outputs or cs0.bounds_outputs
+        names = sorted({c.signal for c in cs0.signals})
+        need_y = self._needs_outputs or cs0.bounds.bounds_outputs
         sim_k = pr.simulate(u)
         u_bar, sim = u, sim_k
         mismatch, violation, proximal = [], [], []
@@ -365,7 +359,7 @@ class QPLaw(LiftedLaw):
         for _ in range(pr.max_iterations):
             ymodel = pr.along(sim, "y") if need_y else self.model
             along = {name: pr.along(sim, name) for name in names}
-            cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.constraints])
+            cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.signals])
             models = ([ymodel] if self._needs_outputs else []) + cs.models()
             pred = SparsePrediction(m, N, models)
             shift_y = sim.y - sim_k.y

@@ -41,9 +41,7 @@ class ProjectedGradientILC(QPLaw):
         Learning gain; default ``1/σ̄(G)²``, checked like :class:`GradientILC`.
     bounds : Bounds, optional
         The constraint set ``C``, as for
-        :class:`~ilc_opt.ConstrainedNormOptimalILC`; a sequence of
-        :class:`~ilc_opt.SignalConstraint` in its place (the old third
-        argument ``constraints``) is deprecated.
+        :class:`~ilc_opt.ConstrainedNormOptimalILC`.
     allow_divergent : bool
         Accept a ``beta`` outside ``(0, 2/σ̄(G)²)``.
     **options
@@ -63,8 +61,6 @@ class ProjectedGradientILC(QPLaw):
         allow_divergent: bool = False,
         **options: Any,
     ) -> None:
-        if bounds is not None and not isinstance(bounds, Bounds):  # the old `constraints`
-            options["constraints"], bounds = bounds, None
         super().__init__(model, bounds=bounds, **options)
         self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
 
@@ -84,7 +80,7 @@ class ProjectedGradientILC(QPLaw):
         op = self.operator(e.shape[1])
         beta = checked_gain(op, self.beta, self.allow_divergent)
         step = beta * op.rmatvec(e)
-        if self.constraint_set.empty:  # nothing to project onto: the gradient step
+        if self.bounds.empty:  # nothing to project onto: the gradient step
             return UpdateResult(
                 u=u + step,
                 step=beta,
