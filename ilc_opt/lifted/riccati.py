@@ -53,7 +53,7 @@ from ilc_opt.systems.sweep import flat, sample_matrix, symbols
 TAIL_TOL = 1e-14
 
 
-def _cholesky_inverse(M) -> tuple:
+def cholesky_inverse(M) -> tuple:
     """``(L⁻¹, min pivot)`` of an explicit Cholesky ``M = L Lᵀ`` (lower triangle of ``M``),
     entry by entry (``M`` is ``m × m``, ``m`` the number of inputs): ``M⁻¹ = L⁻ᵀ L⁻¹``."""
     m = M.shape[0]
@@ -167,7 +167,7 @@ class RiccatiCore:
         PB = ca.mtimes(P, B)
         Ruu = R + ca.mtimes([Dt.T, Q, Dt]) + ca.mtimes(B.T, PB)
         Sxu = ca.mtimes([Ct.T, Q, Dt]) + ca.mtimes(A.T, PB)
-        Linv, pivot = _cholesky_inverse(Ruu)
+        Linv, pivot = cholesky_inverse(Ruu)
         K, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Sxu.T)), ca.mtimes(Linv.T, Linv)
         P_prev = ca.mtimes([Ct.T, Q, Ct]) + ca.mtimes([A.T, P, A]) - ca.mtimes(Sxu, K)
         step = ca.Function(

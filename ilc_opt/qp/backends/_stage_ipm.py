@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from ilc_opt._jit import Chunked
-from ilc_opt.lifted.riccati import _cholesky_inverse, packed, symmetric_symbol, unpacked
+from ilc_opt.lifted.riccati import cholesky_inverse, packed, symmetric_symbol, unpacked
 from ilc_opt.qp.stages import StageQP
 from ilc_opt.systems.sweep import flat, sample_matrix
 
@@ -113,7 +113,7 @@ class _Steps:
         PA, PB = ca.mtimes(Pm, A), ca.mtimes(Pm, B)
         Huu = Ht[n:, n:] + ca.mtimes(B.T, PB)
         Hux = Ht[n:, :n] + ca.mtimes(B.T, PA)
-        Linv, pivot = _cholesky_inverse(Huu)
+        Linv, pivot = cholesky_inverse(Huu)
         Kneg, Rinv = ca.mtimes(Linv.T, ca.mtimes(Linv, Hux)), ca.mtimes(Linv.T, Linv)
         P_prev = Ht[:n, :n] + ca.mtimes(A.T, PA) - ca.mtimes(Hux.T, Kneg)
         P_prev = packed(P_prev, S)
