@@ -1,13 +1,18 @@
-"""What every QP backend path shares: the result, the preconditioning, the typed failure.
+"""What every QP backend shares: its record, the result, the preconditioning, the typed failure.
 
-:func:`~ilc_opt.qp.solve.solve_qp`, :class:`~ilc_opt.qp.solve.OSQPWorkspace` and
-:class:`~ilc_opt.qp.solve.PIQPWorkspace` all precondition the data the same way,
-return a :class:`QPResult` and, when a solve ends without a solution, let a
-feasibility LP (:func:`infeasibility`) decide which error to raise.
+Each module of :mod:`ilc_opt.qp.backends` describes its backend in one
+:class:`Backend`; :data:`ilc_opt.qp.settings.BACKENDS` gathers them by name, and
+:func:`~ilc_opt.qp.solve.solve_qp` and :func:`~ilc_opt.qp.solve.workspace` look
+the backend up there (qpsolvers' ``solve_function[name]`` pattern). Every backend
+preconditions the data the same way, returns a :class:`QPResult` and, when a
+solve ends without a solution, lets a feasibility LP (:func:`infeasibility`)
+decide which error to raise; a kept workspace compares its matrices with
+:func:`same_matrix`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,7 +21,17 @@ import scipy.sparse as sp
 
 from ilc_opt.errors import InfeasibleError, SolverError
 
-__all__ = ["INFEASIBLE_TOL", "QPResult", "infeasibility"]
+__all__ = [
+    "CONSTRAINTS",
+    "INFEASIBLE_TOL",
+    "Backend",
+    "QPResult",
+    "infeasibility",
+    "one_sided",
+    "same_matrix",
+    "split_data",
+    "two_sided_duals",
+]
 
 
 @dataclass(frozen=True)
@@ -36,8 +51,10 @@ class QPResult:
     build_time, solve_time : float
         Seconds spent setting up and solving.
     duals : dict
-        Multipliers: ``"ineq"`` (``G x ≤ h``), ``"eq"`` (``A x = b``) and
-        ``"box"`` (``lb ≤ x ≤ ub``), as qpsolvers reports them.
+        Multipliers: ``"ineq"`` (``G x ≤ h``; of two-sided rows ``h_lower ≤ G x ≤ h``
+        one per row, positive where the upper side holds, negative where the
+        lower one does), ``"eq"`` (``A x = b``) and ``"box"`` (``lb ≤ x ≤ ub``), as
+        qpsolvers reports them.
     iterations : int or None
         The solver's iterations, where it reports them (PIQP, OSQP).
     """
@@ -52,41 +69,138 @@ class QPResult:
     iterations: int | None = None
 
 
-#: The constraint arguments of :func:`solve_qp` and :meth:`OSQPWorkspace.solve`.
-_CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub")
+@dataclass(frozen=True)
+class Backend:
+    """One QP backend, as the dispatch table holds it.
+
+    Attributes
+    ----------
+    name : str
+        The ``solver=`` name.
+    extra : str
+        What to install to get it (named when it is missing).
+    solve : callable
+        ``solve(P, q, *, G, h, A, b, lb, ub, initvals, **settings) -> QPResult``:
+        one solve of ``min ½ xᵀ P x + qᵀ x`` s.t. ``G x ≤ h``, ``A x = b``,
+        ``lb ≤ x ≤ ub``; ``None`` for a backend that needs a law's stage-wise QP.
+    workspace : callable or None
+        ``workspace(settings)``: a solver object kept across trials of one size,
+        or ``None`` when the backend is set up by every solve.
+    defaults : mapping
+        Settings used unless the user passes others.
+    setting_names : callable
+        ``setting_names() -> set of str or None``: the settings it accepts
+        (``None``: it cannot be asked, nothing is checked).
+    renamed : mapping
+        Old setting names refused with their new name.
+    """
+
+    name: str
+    extra: str
+    solve: Callable[..., Any] | None
+    workspace: Callable[[dict[str, Any]], Any] | None = None
+    defaults: Mapping[str, Any] = field(default_factory=dict)
+    setting_names: Callable[[], set[str] | None] = lambda: None
+    renamed: Mapping[str, str] = field(default_factory=dict)
 
 
-def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None):
-    """Rows of ``M x (≤ or =) rhs`` divided by their largest entry (same solution set)."""
+#: The constraint arguments of :func:`solve_qp` and of every workspace's ``solve``.
+CONSTRAINTS = ("G", "h", "A", "b", "lb", "ub", "h_lower")
+
+
+def split_data(kwargs: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Keyword arguments of a solve split into the constraints (:data:`CONSTRAINTS`) and
+    the backend's settings."""
+    data = {k: v for k, v in kwargs.items() if k in CONSTRAINTS}
+    return data, {k: v for k, v in kwargs.items() if k not in CONSTRAINTS}
+
+
+def _row_scaled(M: sp.spmatrix | None, rhs: np.ndarray | None, lower: np.ndarray | None = None):
+    """Rows of ``M x (≤ or =) rhs`` (and ``lower ≤ M x``) divided by their largest entry
+    (same solution set): ``(M, rhs, lower)``."""
     if M is None or rhs is None or M.shape[0] == 0:
-        return M, rhs
+        return M, rhs, lower
     M = sp.csr_matrix(M)
     norms = np.asarray(abs(M).max(axis=1).todense()).reshape(-1)
     norms[norms == 0] = 1.0
     inv = sp.diags(1.0 / norms)
-    return inv @ M, rhs / norms
+    return inv @ M, rhs / norms, None if lower is None else lower / norms
+
+
+def one_sided(
+    G: sp.spmatrix | None, h: np.ndarray | None, h_lower: np.ndarray | None
+) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray, np.ndarray]:
+    """Two-sided rows ``h_lower ≤ G x ≤ h`` as one-sided ones ``G₁ x ≤ h₁``, for a backend
+    (or an LP) that takes only those: the rows with a finite upper side, then the
+    negated rows with a finite lower side.
+
+    Returns
+    -------
+    G1, h1 : sparse matrix and ndarray, or ``None``
+        The one-sided rows (``None`` without rows).
+    up, down : ndarray of int
+        The rows of ``G`` the two parts came from: the multipliers of the two-sided
+        rows are ``y[up] += z[:up.size]`` and ``y[down] −= z[up.size:]``.
+    """
+    if G is None or h is None:
+        return None, None, np.zeros(0, int), np.zeros(0, int)
+    if h_lower is None:
+        return G, h, np.arange(h.size), np.zeros(0, int)
+    G = sp.csr_matrix(G)
+    up, down = np.flatnonzero(np.isfinite(h)), np.flatnonzero(np.isfinite(h_lower))
+    return (
+        sp.vstack([G[up], -G[down]], format="csr"),
+        np.concatenate([h[up], -h_lower[down]]),
+        up,
+        down,
+    )
+
+
+def two_sided_duals(z: np.ndarray, up: np.ndarray, down: np.ndarray, k: int) -> np.ndarray:
+    """The multipliers of ``k`` two-sided rows from those of :func:`one_sided`'s rows."""
+    y = np.zeros(k)
+    np.add.at(y, up, z[: up.size])
+    np.subtract.at(y, down, z[up.size :])
+    return y
+
+
+def same_matrix(a: sp.spmatrix | None, b: sp.spmatrix | None) -> bool:
+    """``True`` when two sparse matrices have the same pattern and values (or are both ``None``).
+
+    What a workspace compares to decide whether its set-up can be kept.
+    """
+    if a is None or b is None:
+        return a is None and b is None
+    return (
+        a.shape == b.shape
+        and a.nnz == b.nnz
+        and np.array_equal(a.indptr, b.indptr)
+        and np.array_equal(a.indices, b.indices)
+        and np.array_equal(a.data, b.data)
+    )
 
 
 def _workspace_data(who: str, P, q, data: dict):
     """A workspace's ``solve`` arguments checked and preconditioned:
     ``(P, q, G, h, A, b, lb, ub, scale)`` (see :func:`_precondition`)."""
-    unknown = sorted(set(data) - set(_CONSTRAINTS))
+    unknown = sorted(set(data) - set(CONSTRAINTS))
     if unknown:
         raise TypeError(f"{who}.solve: unexpected keyword arguments {unknown}")
-    G, h, A, b, lb, ub = (data.get(k) for k in _CONSTRAINTS)
-    P, q, G, h, A, b, scale = _precondition(P, q, G, h, A, b)
-    return P, q, G, h, A, b, lb, ub, scale
+    G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+    P, q, G, h, A, b, scale, h_lower = _precondition(P, q, G, h, A, b, h_lower)
+    return P, q, G, h, A, b, lb, ub, scale, h_lower
 
 
-def _precondition(P, q, G, h, A, b):
+def _precondition(P, q, G, h, A, b, h_lower=None):
     """Equivalent, better-scaled data: unit rows in ``G`` and ``A``, objective scaled
-    to a unit largest Hessian entry. Returns the data and the objective scale."""
-    G, h = _row_scaled(G, h)
-    A, b = _row_scaled(A, b)
+    to a unit largest Hessian entry. Returns the data, the objective scale and the
+    rows' lower sides ``h_lower`` (``h_lower ≤ G x ≤ h``; ``None`` when one-sided)."""
+    G, h, h_lower = _row_scaled(G, h, h_lower)
+    A, b, _ = _row_scaled(A, b)
     P = sp.csc_matrix(P)
     scale = float(abs(P).max()) if P.nnz else 1.0
     scale = scale if scale > 0 else 1.0
-    return P / scale, q / scale, G, h, A, b, scale
+    return P / scale, q / scale, G, h, A, b, scale, h_lower
 
 
 #: Least relative violation, in the feasibility LP of :func:`infeasibility`, that
@@ -102,13 +216,15 @@ def infeasibility(
     lb: np.ndarray | None,
     ub: np.ndarray | None,
     n: int,
+    h_lower: np.ndarray | None = None,
 ) -> float:
     """The least relative violation ``s`` with which the constraints can hold.
 
     Solves the linear program ``min s`` s.t. ``G x − s (1 + |h|) ≤ h``,
     ``A x = b``, ``lb ≤ x ≤ ub``, ``s ≥ 0`` by HiGHS (``scipy.optimize.linprog``),
     whatever QP backend failed: ``s = 0`` when a feasible point exists. Rows
-    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does).
+    of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does). Two-sided
+    rows (``h_lower ≤ G x``) are taken as their one-sided pairs (:func:`one_sided`).
 
     Returns
     -------
@@ -117,6 +233,7 @@ def infeasibility(
     """
     from scipy.optimize import linprog
 
+    G, h, _, _ = one_sided(G, h, h_lower)
     k = 0 if G is None or h is None else h.size
     c = np.zeros(n + 1)
     c[-1] = 1.0
@@ -146,7 +263,8 @@ def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverErr
     decides: :class:`InfeasibleError` when no point meets the constraints,
     :class:`SolverError` (with the backend's status) when one does.
     """
-    gap = infeasibility(data["G"], data["h"], data["A"], data["b"], data["lb"], data["ub"], n)
+    G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
+    gap = infeasibility(G, h, A, b, lb, ub, n, h_lower)
     if gap > INFEASIBLE_TOL:
         return InfeasibleError(
             f"{solver}: the constraints cannot all hold (status: {status}; the least "

@@ -1,6 +1,6 @@
 """``ilc-opt benchmark-qp``: the QP backends of the constrained laws, measured side by side.
 
-Three measurements, each for the laws' default ``"riccati"`` (ilc-opt's
+Three measurements, each for the laws' default ``"stagewise"`` (ilc-opt's
 Riccati interior point, PIQP behind it, :mod:`ilc_opt.qp.backends.stagewise`) and every
 installed backend among PIQP, Clarabel and OSQP, at the settings the laws use
 by default
@@ -42,15 +42,15 @@ from ..report import write_results
 
 __all__ = ["COMMAND", "run_bench_qp"]
 
-#: The laws' own ``"riccati"`` (the default) and the qpsolvers backends.
-BACKENDS = ("riccati", "piqp", "clarabel", "osqp")
+#: The laws' own ``"stagewise"`` (the default) and the qpsolvers backends.
+BACKENDS = ("stagewise", "piqp", "clarabel", "osqp")
 TOL = 1e-6
 
 
 def _installed() -> list[str]:
     import qpsolvers
 
-    return [s for s in BACKENDS if s == "riccati" or s in qpsolvers.available_solvers]
+    return [s for s in BACKENDS if s == "stagewise" or s in qpsolvers.available_solvers]
 
 
 def _one(case, solver: str, J_ref: float) -> dict:
@@ -100,7 +100,7 @@ def _infeasible_sets():
         "rate against output": {"du_max": 1e-4, "u_min": -1.0, "u_max": 0.2, "y_min": 1.0},
         "signal against input": {
             "u_max": 0.1,
-            "constraints": [io.SignalConstraint("s", ident, lower=0.5)],
+            "signals": [io.SignalConstraint("s", ident, lower=0.5)],
         },
     }
 
@@ -116,7 +116,7 @@ def run_infeasible(solvers) -> dict:
     for name, kw in sets.items():
         out[name] = {}
         for s in solvers:
-            law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, **kw)
+            law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, bounds=io.Bounds(**kw))
             try:
                 law.update(z, np.ones((1, N)), y=z, signals={"s": z})
                 out[name][s] = "solved"
@@ -152,7 +152,7 @@ def run_timing(sizes, solvers, repeats: int, log=print) -> dict:
         out[str(N)] = {}
         for s in solvers:
             law = io.ConstrainedNormOptimalILC(
-                model, setup.Q, setup.R, constraints=[rotors], solver=s
+                model, setup.Q, setup.R, bounds=io.Bounds(signals=[rotors]), solver=s
             )
             try:
                 hist = io.run_trials(plant, law, ref, repeats + 2)
