@@ -479,11 +479,7 @@ def test_the_private_import_finder(tmp_path):
 #: Private imports across packages that the QP redesign (``qp/`` and ``constraints/``
 #: reworked) removes, each with its way out. An entry that no longer occurs fails the test
 #: too: remove it.
-KNOWN_PRIVATE_IMPORTS: dict[tuple[str, str], str] = {
-    ("ilc_opt.qp.settings", "ilc_opt.qp.backends._stage_ipm"): (
-        "qp redesign: the stage-wise interior point's settings defined in qp/settings.py"
-    ),
-}
+KNOWN_PRIVATE_IMPORTS: dict[tuple[str, str], str] = {}
 
 
 def test_no_private_import_from_another_package():
