@@ -221,7 +221,7 @@ def _result(case: _Case) -> None:
     shape = np.shape(result.u)
     _require(shape == u.shape, f"the next input: expected shape {u.shape} (as u), got {shape}")
     _require(np.all(np.isfinite(result.u)), "the next input: expected finite values")
-    for key in ("step", "predicted_error_norm"):
+    for key in ("beta", "predicted_error_norm"):
         value = getattr(result, key)
         _require(
             value is None or np.isfinite(value), f"{key}: expected finite or None, got {value}"

@@ -266,7 +266,7 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                     n: hist.channel_error_norms[:, i].tolist() for i, n in enumerate(names)
                 },
                 "total_error_norms": hist.error_norms.tolist(),
-                "steps": _floats(hist.steps),
+                "betas": _floats(hist.betas),
                 "predicted_error_norms": _floats(hist.predicted_error_norms),
                 "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
                 "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),

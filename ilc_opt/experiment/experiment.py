@@ -219,7 +219,7 @@ class Experiment:
             outputs=outputs,
             errors=reference[None] - outputs,
             reference=reference,
-            steps=column("step"),
+            betas=column("step"),
             predicted_error_norms=column("predicted_error_norm"),
             update_times=column("solve_time"),
             dt=self.dt,

@@ -392,7 +392,7 @@ def _update_record(
     predicted = _finite(result.predicted_error_norm)
     update = {
         "trial": k,
-        "step": _finite(result.step),
+        "step": _finite(result.beta),
         "predicted_error_norm": predicted,
         "status": str(result.status),
         "solve_time": float(result.solve_time),

@@ -40,7 +40,7 @@ class UpdateResult:
     ----------
     u : ndarray, shape (m, N)
         The input for the next trial.
-    step : float or None
+    beta : float or None
         The learning gain used (``β``), when the law has one.
     predicted_error_norm : float or None
         ``‖e_{k+1}‖`` that the law's model predicts for the next trial.
@@ -53,7 +53,7 @@ class UpdateResult:
     """
 
     u: np.ndarray
-    step: float | None = None
+    beta: float | None = None
     predicted_error_norm: float | None = None
     status: str = "ok"
     solve_time: float = 0.0
@@ -111,7 +111,7 @@ def finite_result(result: UpdateResult, law: Any) -> UpdateResult:
             f"({int(bad.sum())} of {u.size} values); the error it was given may be too "
             f"large for the model (largest |e| overflows the arithmetic) or hold NaN"
         )
-    for key in ("step", "predicted_error_norm"):
+    for key in ("beta", "predicted_error_norm"):
         value = getattr(result, key)
         if value is not None and not np.isfinite(value):
             raise NonFiniteError(f"{name}: expected a finite {key}, got {value}")

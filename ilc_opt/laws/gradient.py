@@ -106,7 +106,7 @@ class GradientILC(LiftedLaw):
     ``1/1.21`` of ``1/σ̄(G)²`` and every accepted gain converges
     monotonically on the model. It depends on ``N`` and is computed once per
     ``N`` (its value and method are in every :class:`UpdateResult`'s
-    ``info`` and in ``repr``); :meth:`step_bound` gives ``2/σ̄²`` for a trial
+    ``info`` and in ``repr``); :meth:`beta_bound` gives ``2/σ̄²`` for a trial
     length. Each update costs one adjoint and one forward simulation (for the
     predicted error), O(N).
     """
@@ -128,7 +128,7 @@ class GradientILC(LiftedLaw):
     def _repr_note(self) -> str:
         return f"; {describe_bounds(self)}"
 
-    def step_bound(self, N: int) -> float:
+    def beta_bound(self, N: int) -> float:
         """``2 / σ̄²`` for trials of ``N`` samples: gains below it converge monotonically.
 
         Parameters
@@ -176,7 +176,7 @@ class GradientILC(LiftedLaw):
             u_next = u + beta * direction
         return UpdateResult(
             u=u_next,
-            step=beta,
+            beta=beta,
             predicted_error_norm=safe_norm(predicted),
             info=op.norm_bound().info(),
         )

@@ -215,4 +215,4 @@ class ModelFreeGradientILC(Law):
         info: dict[str, Any] = {"probes": len(probes)}
         if N in self._sigma2:
             info["sigma2_estimate"] = self._sigma2[N]
-        return UpdateResult(u=u + beta * gradient, step=beta, info=info)
+        return UpdateResult(u=u + beta * gradient, beta=beta, info=info)

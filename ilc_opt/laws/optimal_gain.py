@@ -71,4 +71,4 @@ class OptimalGainGradientILC(LiftedLaw):
         with np.errstate(over="ignore", invalid="ignore"):  # overflow: refused below
             predicted = e - (beta * scale) * Gg  # eq 30
             u_next = u + (beta * scale) * g
-        return UpdateResult(u=u_next, step=beta, predicted_error_norm=safe_norm(predicted))
+        return UpdateResult(u=u_next, beta=beta, predicted_error_norm=safe_norm(predicted))

@@ -131,7 +131,7 @@ class QFiltered(LawWrapper):
         info = {**res.info, "unfiltered": res.u}
         return UpdateResult(
             u=self.filter(np.asarray(res.u, dtype=float)),
-            step=res.step,
+            beta=res.beta,
             predicted_error_norm=None,  # the model's prediction was for the unfiltered input
             status=res.status,
             info=info,

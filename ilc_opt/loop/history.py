@@ -25,7 +25,7 @@ _ARRAYS = (
     "outputs",
     "errors",
     "reference",
-    "steps",
+    "betas",
     "predicted_error_norms",
     "update_times",
 )
@@ -49,7 +49,7 @@ class History:
         The reference tracked.
     signals : dict of str to ndarray
         Logged plant signals, each shaped ``(trials, k, N)``.
-    steps, predicted_error_norms, update_times : ndarray, shape (trials,)
+    betas, predicted_error_norms, update_times : ndarray, shape (trials,)
         Per update: the gain used, the law's predicted ``‖e_{k+1}‖`` and the
         wall time; the entry of trial ``k`` describes the update made after
         it (NaN after the last trial, or where a law reports none).
@@ -78,7 +78,7 @@ class History:
     errors: np.ndarray
     reference: np.ndarray
     signals: dict[str, np.ndarray] = field(default_factory=dict)
-    steps: np.ndarray | None = None
+    betas: np.ndarray | None = None
     predicted_error_norms: np.ndarray | None = None
     update_times: np.ndarray | None = None
     probe_inputs: np.ndarray | None = None
@@ -94,7 +94,7 @@ class History:
     def __post_init__(self) -> None:
         trials = self.inputs.shape[0]
         nan = np.full(trials, np.nan)
-        for name in ("steps", "predicted_error_norms", "update_times"):
+        for name in ("betas", "predicted_error_norms", "update_times"):
             if getattr(self, name) is None:
                 setattr(self, name, nan.copy())
         shape = self.inputs.shape[1:]
@@ -352,7 +352,7 @@ class History:
             "outputs": self.outputs,
             "errors": self.errors,
             "reference": self.reference,
-            "steps": self.steps,
+            "betas": self.betas,
             "predicted_error_norms": self.predicted_error_norms,
             "update_times": self.update_times,
             "probe_inputs": self.probe_inputs,
@@ -415,6 +415,8 @@ class History:
                     f"got {meta.get('format')!r} version {meta.get('version')!r}"
                 )
             arrays = {k: data[k] for k in data.files if k != "__metadata__"}
+        if "betas" not in arrays and "steps" in arrays:  # written before β was named betas
+            arrays["betas"] = arrays.pop("steps")
         keys = [k for k in _META_KEYS if k not in meta]
         if keys:
             raise FileFormatError(f"{path}: the metadata lacks the keys {keys}")

@@ -28,7 +28,7 @@ class TrialRecord:
         Its ILC input, measured outputs and error ``reference − y``.
     error_norm : float
         ``‖e‖₂`` over all channels and samples.
-    step, predicted_error_norm, update_time : float
+    beta, predicted_error_norm, update_time : float
         Of the update made after it (NaN after the last trial).
     signals : dict of str to ndarray
         Its logged signals, each ``(k, N)``.
@@ -39,14 +39,14 @@ class TrialRecord:
     y: np.ndarray
     e: np.ndarray
     error_norm: float
-    step: float
+    beta: float
     predicted_error_norm: float
     update_time: float
     signals: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __repr__(self) -> str:
         return (
-            f"TrialRecord(trial={self.trial}, ‖e‖={self.error_norm:.4g}, step={self.step:.4g}, "
+            f"TrialRecord(trial={self.trial}, ‖e‖={self.error_norm:.4g}, β={self.beta:.4g}, "
             f"u{self.u.shape}, y{self.y.shape}, signals={sorted(self.signals)})"
         )
 
@@ -68,7 +68,7 @@ def trial_record(history: History, index: Any) -> TrialRecord:
         y=history.outputs[k],
         e=history.errors[k],
         error_norm=float(history.error_norms[k]),
-        step=float(history.steps[k]),
+        beta=float(history.betas[k]),
         predicted_error_norm=float(history.predicted_error_norms[k]),
         update_time=float(history.update_times[k]),
         signals={name: value[k] for name, value in history.signals.items()},

@@ -221,9 +221,9 @@ def _probe_runner(
 def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
     trials = len(inputs)
     nan = np.full(trials, np.nan)
-    steps, predicted, times = nan.copy(), nan.copy(), nan.copy()
+    betas, predicted, times = nan.copy(), nan.copy(), nan.copy()
     for i, res in enumerate(updates):
-        steps[i] = np.nan if res.step is None else res.step
+        betas[i] = np.nan if res.beta is None else res.beta
         predicted[i] = np.nan if res.predicted_error_norm is None else res.predicted_error_norm
         times[i] = res.solve_time
     names = set.intersection(*(set(s) for s in logs)) if logs else set()
@@ -234,7 +234,7 @@ def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
         errors=reference[None] - outputs_arr,
         reference=reference,
         signals={n: np.stack([s[n] for s in logs]) for n in sorted(names)},
-        steps=steps,
+        betas=betas,
         predicted_error_norms=predicted,
         update_times=times,
         dt=plant.dt,

@@ -211,7 +211,7 @@ def law_case(spec: dict) -> dict:
             for key, val in zip("UEYS", trial, strict=True):
                 seq[key].append(val)
         arrays.update({k: np.array(v) for k, v in seq.items()})
-        arrays["steps"] = np.array([np.nan if r.step is None else r.step for r in results])
+        arrays["betas"] = np.array([np.nan if r.beta is None else r.beta for r in results])
         qps = [r.info.get("qp") for r in results]
         out["qp_iterations"] = [q.iterations for q in qps if q is not None]
         if law == "constrained_norm_optimal" and spec.get("check"):

@@ -162,7 +162,7 @@ def _compare(law: str, ours: dict, dense: dict) -> dict:
         out["ratio_trial"] = dense["trial_s"] / ours["trial_s"]
     if law == "gradient":
         # Same direction Gᵀe, gains by each one's σ̄: compare at ours.
-        ratio = o["steps"][: len(theirs)] / float(dd["beta"])
+        ratio = o["betas"][: len(theirs)] / float(dd["beta"])
         theirs = U[: len(theirs)] + ratio[:, None, None] * (theirs - U[: len(theirs)])
         out["gain_ratio"] = float(ratio[0])
     diff = max(_rel(mine[k], theirs[k], theirs[k] - U[k]) for k in range(len(theirs)))

@@ -90,7 +90,7 @@ def test_probe_logs_are_checked_like_trial_logs(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "probe 2 after trial 1" in out and "--trial 1 --probe 2" in out
     history = Experiment(bench.exp).history()  # trial 1 and its probe so far
-    assert history.trials == 1 and np.isnan(history.steps[0])
+    assert history.trials == 1 and np.isnan(history.betas[0])
     np.testing.assert_array_equal(history.probe_counts, [1])
     # a probe number for a store that waits for a trial is refused
     for _ in range(3):

@@ -60,8 +60,8 @@ def test_gradient_monotone_just_below_the_bound(setup, rng):
     beta = 0.99 * 2 / smax**2
     law = GradientILC(model, beta)
     # The certified σ̄ of a dense SVD: the exact one plus a 1e-9 margin for rounding.
-    assert law.step_bound(N) == pytest.approx(2 / smax**2, rel=1e-8)
-    assert law.step_bound(N) < 2 / smax**2
+    assert law.beta_bound(N) == pytest.approx(2 / smax**2, rel=1e-8)
+    assert law.beta_bound(N) < 2 / smax**2
     norms, _ = run_law(LinearPlant(model), law, top_mode_error(U, rng), 60)
     assert np.all(np.diff(norms) < 0)
     # The top mode contracts by |1 - β σ̄²| = 0.98 per trial, the slowest rate.
@@ -106,10 +106,10 @@ def test_gradient_default_step_and_dense_update(setup, rng):
     u, e = rng.standard_normal((2, N)), rng.standard_normal((2, N))
     res = law.update(u, e)
     assert isinstance(res, UpdateResult) and res.status == "ok"
-    assert res.step == pytest.approx(1 / smax**2, rel=1e-8)
+    assert res.beta == pytest.approx(1 / smax**2, rel=1e-8)
     assert res.info["sigma_method"] == "dense SVD"
     assert res.info["sigma_lower"] <= smax * (1 + 1e-12) <= res.info["sigma_max"]
-    beta = res.step
+    beta = res.beta
     expected = to_lifted(u) + beta * G.T @ to_lifted(e)
     np.testing.assert_allclose(to_lifted(res.u), expected, rtol=1e-10, atol=1e-12)
     predicted = np.linalg.norm(to_lifted(e) - beta * G @ (G.T @ to_lifted(e)))
@@ -142,13 +142,13 @@ def test_optimal_gain_minimises_eq31(setup, rng):
     best = minimize_scalar(
         lambda b: cost_eq31(b, G, ev, W), bracket=(0.0, 1.0), method="brent", tol=1e-12
     )
-    assert res.step == pytest.approx(best.x, rel=1e-6)
-    np.testing.assert_allclose(to_lifted(res.u), res.step * G.T @ ev, rtol=1e-10, atol=1e-13)
+    assert res.beta == pytest.approx(best.x, rel=1e-6)
+    np.testing.assert_allclose(to_lifted(res.u), res.beta * G.T @ ev, rtol=1e-10, atol=1e-13)
     # Correction 2: the paper's eq 36 gain is a different (worse) number.
     GGe = G @ (G.T @ ev)
     beta_36 = np.sum(ev**2) / (np.sum(GGe**2) + W)
-    assert abs(beta_36 - res.step) > 0.1 * res.step
-    assert cost_eq31(beta_36, G, ev, W) > cost_eq31(res.step, G, ev, W) * (1 + 1e-6)
+    assert abs(beta_36 - res.beta) > 0.1 * res.beta
+    assert cost_eq31(beta_36, G, ev, W) > cost_eq31(res.beta, G, ev, W) * (1 + 1e-6)
 
 
 def test_optimal_gain_error_identity_eq44(setup, rng):
@@ -160,7 +160,7 @@ def test_optimal_gain_error_identity_eq44(setup, rng):
     for k in range(5):
         e = reference - plant.run(u).y
         ev = to_lifted(e)
-        beta = results[k].step
+        beta = results[k].beta
         GGe = G @ (G.T @ ev)
         lhs = norms[k + 1] ** 2 - norms[k] ** 2
         assert lhs == pytest.approx(-(beta**2) * (np.sum(GGe**2) + 2 * W), rel=1e-8)
@@ -180,7 +180,7 @@ def test_ptype_scalar_and_matrix_gains(rng):
     u, e = rng.standard_normal((2, 10)), rng.standard_normal((2, 10))
     res = PTypeILC(0.3).update(u, e)
     np.testing.assert_allclose(res.u, u + 0.3 * e, rtol=1e-15)
-    assert res.step is None and res.predicted_error_norm is None
+    assert res.beta is None and res.predicted_error_norm is None
     L = rng.standard_normal((3, 2))
     u3 = rng.standard_normal((3, 10))
     np.testing.assert_allclose(PTypeILC(L).update(u3, e).u, u3 + L @ e, rtol=1e-12)

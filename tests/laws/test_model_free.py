@@ -48,9 +48,9 @@ def test_power_iteration_estimates_the_step_from_probes(square_model, rng):
     hist = run_trials(plant, law, reference, 4)
     sigma = np.linalg.norm(lifted_matrix(square_model, N), 2)
     # Rayleigh quotients: never above σ̄², close after 25 steps
-    assert hist.steps[0] >= 1 / sigma**2 * (1 - 1e-12)
-    assert hist.steps[0] == pytest.approx(1 / sigma**2, rel=1e-3)
-    assert hist.steps[1] == hist.steps[0]
+    assert hist.betas[0] >= 1 / sigma**2 * (1 - 1e-12)
+    assert hist.betas[0] == pytest.approx(1 / sigma**2, rel=1e-3)
+    assert hist.betas[1] == hist.betas[0]
     first = law.probe_count(2, 2, first=True)
     assert first == 4 + 25 + 24 * 4
     np.testing.assert_array_equal(hist.probe_counts, [first, 4, 4, 0])

@@ -92,7 +92,7 @@ def test_lifted_and_riccati_agree(make_model, rng, r, shape, kind):
         assert rel(b.u - u, a.u - u) < 1e-8
         assert b.info["cost"] == pytest.approx(a.info["cost"], rel=1e-8)
         assert b.predicted_error_norm == pytest.approx(a.predicted_error_norm, rel=1e-8)
-        assert a.step is None and b.step is None
+        assert a.beta is None and b.beta is None
 
 
 # -- (2) the lifted answer is the least-squares optimum ------------------------------

@@ -99,7 +99,7 @@ def test_pole_radius_near_one_gives_a_tight_bound_for_a_short_trial():
     bound = assert_certified(op, exact)
     assert bound.method == "bounded-real Riccati"  # the circulant bound is 50 % above here
     history = monotone_default_gradient(model, N)
-    assert history.steps[0] >= 1 / (1.1 * exact) ** 2
+    assert history.betas[0] >= 1 / (1.1 * exact) ** 2
 
 
 @pytest.mark.parametrize("grid", [512, 2048])
@@ -200,12 +200,12 @@ def test_bound_is_reported_with_its_method(rng):
         "sigma_lower": bound.lower,
         "sigma_method": bound.method,
     }
-    assert res.step == pytest.approx(1 / bound.value**2)
+    assert res.beta == pytest.approx(1 / bound.value**2)
     assert "N=300" in repr(law) and bound.method in repr(law)
     projected = io.ProjectedGradientILC(model)
     projected.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
     assert "N=300" in repr(projected) and bound.method in repr(projected)
-    assert law.step_bound(300) == pytest.approx(2 / bound.value**2)
+    assert law.beta_bound(300) == pytest.approx(2 / bound.value**2)
 
 
 def test_a_given_norm_is_used_and_reported_as_given(rng):
@@ -222,7 +222,7 @@ def test_an_assumed_norm_sets_the_gradient_gain_and_a_bad_one_is_refused(rng):
     law = io.GradientILC(model)
     law.operator(300).assume_norm(5.0)
     res = law.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
-    assert res.step == pytest.approx(1 / 25.0) and res.info["sigma_method"] == "given"
+    assert res.beta == pytest.approx(1 / 25.0) and res.info["sigma_method"] == "given"
     for bad in (0.0, -1.0, float("nan"), None):
         with pytest.raises(io.ParameterError):
             law.operator(300).assume_norm(bad)

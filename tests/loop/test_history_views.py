@@ -35,7 +35,7 @@ def test_len_and_items_are_the_trials(hist):
     np.testing.assert_array_equal(last.y, hist.outputs[-1])
     np.testing.assert_allclose(last.e, hist.reference - hist.outputs[-1], rtol=1e-15)
     assert last.error_norm == pytest.approx(np.linalg.norm(last.e), rel=1e-12)
-    assert hist[1].step == hist.steps[1]
+    assert hist[1].beta == hist.betas[1]
     with pytest.raises(IndexError):
         hist[TRIALS]
     with pytest.raises(DimensionError, match="integer"):

@@ -69,7 +69,7 @@ def test_trajectory_is_the_dense_gradient_recursion(run, shifted):
     hist, plant, _, reference = run
     model = plant.model
     G = lifted_matrix(model, N)
-    beta = hist.steps[0]  # 1/σ̄² with the certified σ̄: the exact one within 1e-9
+    beta = hist.betas[0]  # 1/σ̄² with the certified σ̄: the exact one within 1e-9
     assert beta == pytest.approx(1 / np.linalg.norm(G, 2) ** 2, rel=1e-8)
     # e_1 = r − (free response + offset); then e_{k+1} = (I − β G Gᵀ) e_k.
     free = shifted(model, 1, np.zeros((2, N)), plant.x0) + plant.offset
@@ -81,8 +81,8 @@ def test_trajectory_is_the_dense_gradient_recursion(run, shifted):
         np.testing.assert_allclose(to_lifted(hist.inputs[k]), u, rtol=1e-9, atol=1e-12)
         u = u + beta * G.T @ e
         e = M @ e
-    np.testing.assert_allclose(hist.steps[:-1], beta, rtol=1e-12)
-    assert np.isnan(hist.steps[-1]) and np.isnan(hist.predicted_error_norms[-1])
+    np.testing.assert_allclose(hist.betas[:-1], beta, rtol=1e-12)
+    assert np.isnan(hist.betas[-1]) and np.isnan(hist.predicted_error_norms[-1])
     np.testing.assert_allclose(hist.predicted_error_norms[:-1], hist.error_norms[1:], rtol=1e-9)
     assert np.all(hist.update_times[:-1] >= 0) and np.isnan(hist.update_times[-1])
 
@@ -93,7 +93,7 @@ def test_u0_is_the_first_input(square_model, rng):
     hist = run_trials(plant, PTypeILC(0.1), np.zeros((2, N)), 3, u0=u0)
     np.testing.assert_array_equal(hist.inputs[0], u0)
     np.testing.assert_allclose(hist.inputs[1], u0 + 0.1 * hist.errors[0], rtol=1e-14)
-    assert np.all(np.isnan(hist.steps))  # P-type reports no gain
+    assert np.all(np.isnan(hist.betas))  # P-type reports no gain
     assert hist.law == "p_type"
 
 
@@ -124,7 +124,7 @@ def assert_same_history(a: History, b: History) -> None:
         "outputs",
         "errors",
         "reference",
-        "steps",
+        "betas",
         "predicted_error_norms",
         "update_times",
     ):
@@ -187,7 +187,7 @@ def test_save_load_without_sample_time(tmp_path):
         reference=np.ones((1, 3)),
     )
     assert hist.output_names == ("y0",) and hist.input_names == ("u0",)
-    assert np.all(np.isnan(hist.steps))
+    assert np.all(np.isnan(hist.betas))
     back = History.load(hist.save(tmp_path / "h.npz"))
     assert_same_history(hist, back)
     assert back.dt is None
@@ -222,11 +222,25 @@ def test_load_rejects_history_with_missing_arrays(run, tmp_path):
         History.load(tmp_path / "cut.npz")
 
 
+def test_load_reads_the_gains_of_a_file_written_as_steps(run, tmp_path):
+    """Files written before ``History.betas`` was named so hold the gains as ``steps``."""
+    hist = run[0]
+    path = hist.save(tmp_path / "new.npz")
+    with np.load(path) as data:
+        arrays = {("steps" if k == "betas" else k): data[k] for k in data.files}
+    assert "steps" in arrays and "betas" not in arrays
+    np.savez(tmp_path / "old.npz", **arrays)
+    old = History.load(tmp_path / "old.npz")
+    np.testing.assert_array_equal(old.betas, hist.betas)
+    assert np.isfinite(old.betas[:-1]).all()
+    np.testing.assert_array_equal(old.inputs, hist.inputs)
+
+
 def _history_arrays() -> dict:
     names = ("inputs", "outputs", "errors", "reference")
     arrays = {k: np.zeros((1, 1, 2)) for k in names}
     arrays["reference"] = np.zeros((1, 2))
-    arrays.update({k: np.zeros(1) for k in ("steps", "predicted_error_norms", "update_times")})
+    arrays.update({k: np.zeros(1) for k in ("betas", "predicted_error_norms", "update_times")})
     return arrays
 
 

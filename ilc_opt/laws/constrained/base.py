@@ -254,7 +254,7 @@ class QPLaw(LiftedLaw):
             predicted_error_norm=safe_norm(predicted_e),
             status=status,
             info=info,
-            step=extra.get("step"),
+            beta=extra.get("beta"),
         )
 
     def _curvature(self, N: int) -> float:

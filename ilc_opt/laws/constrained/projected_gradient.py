@@ -84,12 +84,12 @@ class ProjectedGradientILC(QPLaw):
         if self.bounds.empty:  # nothing to project onto: the gradient step
             return UpdateResult(
                 u=u + step,
-                step=beta,
+                beta=beta,
                 predicted_error_norm=safe_norm(e - op.matvec(step)),
                 status="unconstrained",
                 info={"unprojected": u + step, **op.norm_bound().info()},
             )
-        result = self._solve(u, e, y, signals, u + step, {"step": beta, **op.norm_bound().info()})
+        result = self._solve(u, e, y, signals, u + step, {"beta": beta, **op.norm_bound().info()})
         result.info["unprojected"] = u + step
         return result
 
