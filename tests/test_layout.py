@@ -476,9 +476,8 @@ def test_the_private_import_finder(tmp_path):
     ]
 
 
-#: Private imports across packages that the QP redesign (``qp/`` and ``constraints/``
-#: reworked) removes, each with its way out. An entry that no longer occurs fails the test
-#: too: remove it.
+#: Private imports across packages still to be removed, each with its way out (none left).
+#: An entry that no longer occurs fails the test too: remove it.
 KNOWN_PRIVATE_IMPORTS: dict[tuple[str, str], str] = {}
 
 
