@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= out/paper
 
-.PHONY: demo benchmark bench test docs format clean
+.PHONY: demo benchmark test docs format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,8 +27,6 @@ demo: $(VENV)/.installed
 benchmark: $(VENV)/.installed
 	$(BIN)/ilc-opt benchmark --budget 900 --out out/bench
 
-# The old name of `make benchmark`.
-bench: benchmark
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

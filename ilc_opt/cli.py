@@ -17,7 +17,7 @@ from importlib.metadata import EntryPoint, entry_points
 
 from ilc_opt.errors import ILCError
 
-__all__ = ["Command", "add_quiet", "deprecated", "main", "say"]
+__all__ = ["Command", "add_quiet", "main", "say"]
 
 GROUP = "ilc_opt.commands"
 
@@ -39,38 +39,6 @@ class Command:
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
-
-
-def deprecated(command: Command, name: str) -> Command:
-    """``command`` under an old name, kept for one release: it says so on stderr, then runs.
-
-    Parameters
-    ----------
-    command : Command
-        The command under its new name.
-    name : str
-        The new name, for the message.
-
-    Returns
-    -------
-    Command
-        The same options and work; its help and a line on stderr at every use
-        name the new command.
-    """
-
-    def run(args: argparse.Namespace) -> int:
-        print(
-            f"ilc-opt {args.command}: deprecated name of `ilc-opt {name}`, which it runs; "
-            f"the old name goes in the next release",
-            file=sys.stderr,
-        )
-        return command.run(args)
-
-    return Command(
-        help=f"deprecated: the old name of `{name}` (goes in the next release)",
-        add_arguments=command.add_arguments,
-        run=run,
-    )
 
 
 def add_quiet(parser: argparse.ArgumentParser) -> None:

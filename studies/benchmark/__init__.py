@@ -28,7 +28,7 @@ that is predicted to pass it, and the report says which did not run.
 constrained laws on the problems of :mod:`.qp_battery`.
 """
 
-from .run import BENCH, COMMAND, LAWS, QUICK, run_benchmark
+from .run import COMMAND, LAWS, QUICK, run_benchmark
 from .system import hinf_bound
 
-__all__ = ["BENCH", "COMMAND", "LAWS", "QUICK", "hinf_bound", "run_benchmark"]
+__all__ = ["COMMAND", "LAWS", "QUICK", "hinf_bound", "run_benchmark"]

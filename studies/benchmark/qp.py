@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_opt.cli import Command, deprecated
+from ilc_opt.cli import Command
 
 from ..report import write_results
 
@@ -268,5 +268,3 @@ COMMAND = Command(
     add_arguments=_add_arguments,
     run=_run,
 )
-#: ``ilc-opt bench-qp``: the deprecated name of ``ilc-opt benchmark-qp``.
-BENCH_QP = deprecated(COMMAND, "benchmark-qp")

@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_opt.cli import Command, deprecated
+from ilc_opt.cli import Command
 
 from ..report import write_results
 from .report import flop_estimates, report, targets
 from .system import load_system, write_system
 
-__all__ = ["BENCH", "COMMAND", "LAWS", "QUICK", "SIZES", "run_benchmark"]
+__all__ = ["COMMAND", "LAWS", "QUICK", "SIZES", "run_benchmark"]
 
 LAWS = ("gradient", "optimal_gain", "norm_optimal", "constrained_norm_optimal")
 SIZES = (400, 2000, 10_000, 50_000, 100_000)
@@ -394,5 +394,3 @@ COMMAND = Command(
     add_arguments=_add_arguments,
     run=_run,
 )
-#: ``ilc-opt bench``: the deprecated name of ``ilc-opt benchmark``.
-BENCH = deprecated(COMMAND, "benchmark")
