@@ -10,7 +10,8 @@ import numpy as np
 from ilc_opt._checks import positive_int, safe_norm
 from ilc_opt.errors import ArgumentError, ModelError
 from ilc_opt.laws.base import UpdateResult
-from ilc_opt.laws.custom.context import NLP_DEFAULTS, Problem, TrialContext, build, convention
+from ilc_opt.laws.custom.context import TrialContext, convention
+from ilc_opt.laws.custom.problem import NLP_DEFAULTS, Problem, build
 from ilc_opt.laws.lifted_law import LiftedLaw
 from ilc_opt.qp.solve import DEFAULT_SOLVER
 from ilc_opt.qp.solve import solver_settings as checked_settings
@@ -135,7 +136,7 @@ class CustomCostILC(LiftedLaw):
         (:func:`~ilc_opt.qp.solve.solver_settings`).
     nlp_options : dict, optional
         Options of ``casadi.nlpsol`` for the NLP path (e.g. ``{"ipopt.tol":
-        1e-10}``); they update :data:`~ilc_opt.laws.custom.context.NLP_DEFAULTS`.
+        1e-10}``); they update :data:`~ilc_opt.laws.custom.problem.NLP_DEFAULTS`.
     allow_singular : bool
         Accept a model whose outputs cannot be steered independently
         (:func:`~ilc_opt.laws.lifted_law.check_decoupling`), with a warning.
