@@ -193,13 +193,14 @@ class PosedBounds(ConstraintMeasures):
         Returns
         -------
         tuple
-            ``(diff, maps, steps)``: ``diff``, sparse ``((N-1) m, N m)``,
+            ``(diff, maps, steps, stages)``: ``diff``, sparse ``((N-1) m, N m)``,
             takes the time-major ``Δu`` to its sample-to-sample differences;
             ``maps`` holds one sparse matrix on ``z`` per signal, the outputs
             first (``M z = G Δu``, or ``None`` when they are not bounded),
             then one per :class:`SignalConstraint` (``(I_N ⊗ T) G_s Δu``);
             ``steps`` one per constraint, the time difference of its rows
-            (``None`` without a rate limit).
+            (``None`` without a rate limit); ``stages`` the stage of each of
+            their rows (:meth:`row_stages`).
         """
         N, m = pred.N, self.model.n_inputs
         step = sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N)
@@ -211,7 +212,39 @@ class PosedBounds(ConstraintMeasures):
             maps.append(sp.kron(sp.eye(N), T, format="csr") @ pred.output_map(c.model))
             rows = T.shape[0]
             steps.append(None if c.rate is None else sp.kron(step, sp.eye(rows), format="csr"))
-        return diff, maps, steps
+        return diff, maps, steps, self.row_stages(pred)
+
+    def row_stages(self, pred: SparsePrediction) -> tuple:
+        """The stage of each row of :meth:`structure` (of the stage-wise QP, ``w_t = (x_t, v_t)``).
+
+        A rate row ``Δu(t+1) − Δu(t)`` is in stage ``t + 1`` (whose state carries
+        ``Δu(t)``); a signal row at sample ``k`` where its output map puts it
+        (:meth:`~ilc_opt.qp.prediction.SparsePrediction.output_stages`; the earliest
+        of the outputs ``T``'s row reads); a signal's rate row at ``t`` in stage
+        ``t + 1`` when both its samples read the next state only (``r ≥ 1``), else
+        ``−1``: it couples ``x_t`` and ``x_{t+2}`` and spans two stages.
+
+        Returns
+        -------
+        tuple
+            ``(diff, maps, rates)``: ``(N-1) m`` stages, then one array per map
+            (``None`` where the map is) and one per rate (``None`` likewise).
+        """
+        N, m = pred.N, self.model.n_inputs
+        diff = np.repeat(np.arange(1, N), m)
+        maps = [pred.output_stages(self.model).reshape(-1) if self.bounds.bounds_outputs else None]
+        rates = []
+        for c in self.signals:
+            T, _ = c.transform()
+            own = pred.output_stages(c.model)  # (N, q)
+            rows = np.stack(
+                [own[:, T[j] != 0].min(axis=1, initial=N) for j in range(T.shape[0])], axis=1
+            )
+            rows = np.minimum(rows, np.arange(N)[:, None] + 1)  # a zero row: its sample's
+            maps.append(rows.reshape(-1))
+            late = rows[:-1] == np.arange(1, N)[:, None]  # sample t read through x_{t+1} only
+            rates.append(None if c.rate is None else np.where(late, rows[:-1], -1).reshape(-1))
+        return diff, maps, rates
 
     def values(self, c: SignalConstraint, signal: np.ndarray) -> np.ndarray:
         """``T s + c`` of a constraint for a signal ``(q, N)``: the constrained rows.
@@ -239,8 +272,15 @@ class PosedBounds(ConstraintMeasures):
         signals: dict[str, np.ndarray] | None,
         margins: dict[int, np.ndarray] | None = None,
         backoff: float = 0.0,
-    ) -> tuple[sp.csr_matrix | None, np.ndarray | None, np.ndarray | None, np.ndarray, np.ndarray]:
-        """``(G, lower, upper, lb, ub)`` for ``lower ≤ G z ≤ upper`` and ``lb ≤ Δu ≤ ub``.
+    ) -> tuple[
+        sp.csr_matrix | None,
+        np.ndarray | None,
+        np.ndarray | None,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+    ]:
+        """``(G, lower, upper, lb, ub, stage)``: ``lower ≤ G z ≤ upper``, ``lb ≤ Δu ≤ ub``.
 
         Each bounded row comes once with both its sides (``∓inf`` where one
         side is free); rows with neither side finite are left out.
@@ -286,6 +326,8 @@ class PosedBounds(ConstraintMeasures):
         lb, ub : ndarray, shape (pred.size,)
             Box bounds on ``z``: ``u_min − u`` and ``u_max − u`` on the
             ``Δu`` part (time-major), ``∓inf`` on the states.
+        stage : ndarray of int
+            The stage of each row of ``G`` (:meth:`row_stages`; ``−1``: it spans two).
 
         Raises
         ------
@@ -297,7 +339,7 @@ class PosedBounds(ConstraintMeasures):
         """
         N, m = pred.N, self.model.n_inputs
         pairs = self._pairs(N)
-        diff, maps, steps = structure
+        diff, maps, steps, (diff_stage, map_stages, rate_stages) = structure
         lb = np.full(pred.size, -np.inf)
         ub = np.full(pred.size, np.inf)
         _, ulo, uhi = pairs[0]
@@ -307,10 +349,12 @@ class PosedBounds(ConstraintMeasures):
             [M, sp.csr_matrix((M.shape[0], pred.size - m * N))], format="csr"
         )
         blocks: list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = []
+        stages: list[np.ndarray] = []
         if self.bounds.du_max is not None:
             rate = per_sample_bound(self.bounds.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
             du_k = diff @ u.T.reshape(-1)
             blocks.append((pad(diff), -rate - du_k, rate - du_k))
+            stages.append(diff_stage)
         margins = margins or {}
         for i, ((name, lo, hi), M) in enumerate(zip(pairs[1:], maps, strict=True)):
             c = None if i == 0 else self.signals[i - 1]
@@ -329,6 +373,7 @@ class PosedBounds(ConstraintMeasures):
             if not (np.all(np.isinf(lo)) and np.all(np.isinf(hi))):
                 base = now.T.reshape(-1)
                 blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
+                stages.append(map_stages[i])
             rate = None if c is None else c.rate_bound(N)
             if rate is not None:
                 phi, slope = c.rated(now)
@@ -336,8 +381,9 @@ class PosedBounds(ConstraintMeasures):
                 bound = (1.0 - backoff) * rate.T.reshape(-1)
                 R = steps[i - 1] @ sp.diags(slope.T.reshape(-1)) @ M
                 blocks.append((sp.csr_matrix(R), -bound - change, bound - change))
+                stages.append(rate_stages[i - 1])
         if not blocks:
-            return None, None, None, lb, ub
+            return None, None, None, lb, ub, np.zeros(0, np.int64)
         # Each row once, with both its sides; a row with neither finite is left out.
         finite = [np.isfinite(lo) | np.isfinite(hi) for _, lo, hi in blocks]
         G = sp.vstack([M[f] for (M, _, _), f in zip(blocks, finite, strict=True)], format="csr")
@@ -345,7 +391,8 @@ class PosedBounds(ConstraintMeasures):
             np.concatenate([block[side][f] for block, f in zip(blocks, finite, strict=True)])
             for side in (1, 2)
         )
-        return G, lower, upper, lb, ub
+        stage = np.concatenate([s[f] for s, f in zip(stages, finite, strict=True)])
+        return G, lower, upper, lb, ub, stage
 
 
 def _tightened(lo: np.ndarray, hi: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

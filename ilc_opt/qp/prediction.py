@@ -98,6 +98,16 @@ class SparsePrediction:
         self._maps.append((model, M))
         return M
 
+    def output_stages(self, model: LinearModel) -> np.ndarray:
+        """The stage of each row of :meth:`output_map`: ``(N, p)``, sample ``k``, output ``c``.
+
+        Row ``(k, c)`` reads ``x(k+1)`` alone when ``r_c ≥ 1`` (stage ``k + 1``, whose
+        state it is), and ``x(k)``, ``Δu(k)``, ``x(k+1)`` when ``r_c = 0`` (stage ``k``,
+        with ``x(k+1) = A x(k) + B Δu(k)``), as :meth:`output_map` writes it.
+        """
+        ahead = np.array([r >= 1 for r in model.relative_degrees], dtype=np.int64)
+        return np.arange(self.N)[:, None] + ahead[None, :]
+
     def _output_map(self, model: LinearModel) -> sp.csr_matrix:
         i = self._index(model)
         N, n = self.N, model.n_states

@@ -1,25 +1,29 @@
-"""A trial's sparse QP read as a multistage (optimal-control) QP, for a Riccati solver.
+"""A constrained law's trial QP in stage form, for a Riccati solver.
 
-The sparse QP of the constrained laws (:class:`~ilc_opt.qp.solve.SparsePrediction`)
-has variables ``z = [Δu; X]``: the input changes ``v_t = Δu(t)`` and the states
+The constrained laws pose their QP on :class:`~ilc_opt.qp.prediction.SparsePrediction`'s
+variables ``z = [Δu; X]``: the input changes ``v_t = Δu(t)`` and the states
 ``x_{t+1}`` of every model block, tied by ``x_{t+1} = A_t x_t + B_t v_t``,
-``x_0 = 0``. :func:`stage_qp` regroups it by stage, ``w_t = (x_t, v_t)`` for
-``t = 0 … N-1`` and ``w_N = x_N``::
+``x_0 = 0``. As it poses the QP the law says which stage each piece belongs to
+(:class:`StageForm`): its Hessian as cost rows ``P = 2 Lᵀ W L``, each row of
+``L`` tagged with its stage, and each inequality row tagged the same way
+(:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`). :func:`stage_qp`
+writes it by those tags, ``w_t = (x_t, v_t)`` for ``t = 0 … N-1`` and
+``w_N = x_N``::
 
-    min  Σ_t ½ w_tᵀ H_t w_t + h_tᵀ w_t
-    s.t. x_{t+1} = A_t x_t + B_t v_t,   D_t w_t ≤ d_t.
+    min  Σ_t ½ w_tᵀ H_t w_t + h_tᵀ w_t,    H_t = 2 E_tᵀ W_t E_t,
+    s.t. x_{t+1} = A_t x_t + B_t v_t,   D_t w_t ≤ d_t,
 
-Each Hessian entry and each inequality row of the sparse QP belongs to the
-earliest stage of the variables it touches; a state of the next stage,
-``x_{t+1}``, is replaced there by ``A_t x_t + B_t v_t`` (the same function of
-``z`` on every point that meets the dynamics, so the same problem). Each tail
-``Σ_{s≥t}`` is then a principal part of the convex objective, so every Riccati
-step of the solver sees a convex cost-to-go. An entry or row that couples
-``v_t`` and ``v_{t+1}`` (an input-rate bound, a smoothness weight) goes to
-stage ``t + 1`` with the state carrying the last input, ``x̃_t = (x_t,
-v_{t-1})`` (``m`` more states, only when needed). A QP with an entry or row
-that reaches further (a signal's rate couples ``x_t`` and ``x_{t+2}``) is
-not stage-wise: :func:`stage_qp` returns ``None``.
+where ``E_t``, ``D_t`` are the rows of stage ``t`` with a state of the next
+stage, ``x_{t+1}``, replaced by ``A_t x_t + B_t v_t`` (the same function of
+``z`` on every point that meets the dynamics, so the same problem). Every
+``H_t`` is then positive semi-definite by construction, so every Riccati step
+of the solver sees a convex cost-to-go. A row that couples ``v_t`` and
+``v_{t+1}`` (an input-rate bound, a smoothness weight) is in stage ``t + 1``
+with the state carrying the last input, ``x̃_t = (x_t, v_{t-1})`` (``m`` more
+states, only when the form says ``carry``). A row that reaches further (a
+signal's rate on an output with relative degree 0 couples ``x_t`` and
+``x_{t+2}``) is tagged ``−1``: the QP is not stage-wise and :func:`stage_qp`
+returns ``None``. Nothing is inferred from the sparsity of the flat matrices.
 
 Interior stages ``1 … N-1`` whose ``H_t``, ``D_t`` are one matrix (a constant
 model and weights) are kept as that one matrix; stage 0 (where ``x_0 = 0``,
@@ -34,7 +38,63 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["StageQP", "box_sides", "stage_qp"]
+from ilc_opt.qp.prediction import SparsePrediction
+from ilc_opt.qp.result import same_matrix
+
+__all__ = ["StageForm", "StageQP", "box_sides", "stage_qp"]
+
+
+@dataclass(frozen=True)
+class StageForm:
+    """What a constrained law knows of its trial QP's stages when it poses it (module docstring).
+
+    Attributes
+    ----------
+    pred : SparsePrediction
+        The variables ``z = [Δu; X]`` and the dynamics that tie them.
+    cost, weight : scipy.sparse matrix
+        The Hessian's factor ``L`` ``(k, z.size)`` and weight ``W`` ``(k, k)``:
+        ``P = 2 Lᵀ W L``; ``W`` couples rows of one stage only.
+    cost_stage : ndarray of int
+        ``(k,)``: the stage of each row of ``L``.
+    row_stage : ndarray of int
+        The stage of each (two-sided) inequality row, ``−1`` for a row that spans
+        more than one stage (then the QP is not stage-wise).
+    carry : bool
+        Whether a row or a cost row couples ``v_{t-1}`` and ``v_t`` (then each stage's
+        state carries the last input).
+    """
+
+    pred: SparsePrediction
+    cost: sp.spmatrix
+    weight: sp.spmatrix
+    cost_stage: np.ndarray
+    row_stage: np.ndarray
+    carry: bool
+
+    def same(self, other: StageForm | None) -> bool:
+        """Whether ``other`` is this stage structure (the same variables, cost and carry)."""
+        return (
+            other is not None
+            and other.pred is self.pred
+            and other.carry == self.carry
+            and np.array_equal(other.cost_stage, self.cost_stage)
+            and np.array_equal(other.row_stage, self.row_stage)
+            and same_matrix(sp.csr_matrix(other.cost), sp.csr_matrix(self.cost))
+            and same_matrix(sp.csr_matrix(other.weight), sp.csr_matrix(self.weight))
+        )
+
+    def with_proximal(self, rho: float) -> StageForm:
+        """This form with ``ρ ‖Δu‖²`` added to the cost (rows ``Δu(t)`` in stage ``t``)."""
+        pred = self.pred
+        k = pred.m * pred.N
+        rows = sp.eye(k, pred.size, format="csr")
+        return replace(
+            self,
+            cost=sp.vstack([self.cost, rows], format="csr"),
+            weight=sp.block_diag([self.weight, rho * sp.eye(k)], format="csr"),
+            cost_stage=np.concatenate([self.cost_stage, np.repeat(np.arange(pred.N), pred.m)]),
+        )
 
 
 @dataclass
@@ -186,14 +246,6 @@ class _Layout:
             return np.concatenate([self.A[0], self.B[0]], axis=1)
         return np.concatenate([self.A, self.B], axis=2)
 
-    def fits(self, var: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """Whether ``z[var]`` can be written in stage ``s``: its own, the next stage's state,
-        or (with memory) the last stage's input."""
-        ahead = self.stage[var] - s
-        nxt = (ahead == 1) & ~self.is_input[var]
-        last = (ahead == -1) & self.is_input[var] & self.memory
-        return (ahead == 0) | nxt | last
-
     def single(self, var: np.ndarray, s: np.ndarray) -> np.ndarray:
         """Position in ``w_s`` of variables of stage ``s`` or (memory) inputs of ``s - 1``."""
         behind = self.stage[var] < s
@@ -212,82 +264,55 @@ class _Layout:
             parts.append((nxt[k], j, val[nxt][k] * E[k, j]))
         return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
 
-    def stages_of(self, group: np.ndarray, var: np.ndarray, groups: int) -> np.ndarray | None:
-        """The stage of each group of variables (a row, a Hessian entry): the earliest
-        stage of its variables if all fit there, else the next (with memory), else ``None``."""
-        lo = np.full(groups, np.iinfo(np.int64).max)
-        np.minimum.at(lo, group, self.stage[var])
-        s = lo[group]
-        bad = np.bincount(group, ~self.fits(var, s), minlength=groups) > 0
-        if not np.any(bad):
-            return lo
-        if not self.memory:
-            return None
-        lo = np.where(bad, lo + 1, lo)
-        if np.any(np.bincount(group, ~self.fits(var, lo[group]), minlength=groups) > 0):
-            return None
-        return lo
+
+def _dense_rows(M: sp.coo_matrix, stage: np.ndarray, lay: _Layout) -> np.ndarray:
+    """The rows of ``M`` written in the stage variables ``w`` of their stages ``(k, nw)``."""
+    moved = lay.expand(stage[M.row], M.col, M.data)
+    dense = np.zeros((M.shape[0], lay.n + lay.m))
+    np.add.at(dense, (M.row[moved[0]], moved[1]), moved[2])
+    return dense
 
 
-def _hessians(P: sp.coo_matrix, lay: _Layout, N: int) -> sp.csr_matrix | None:
-    """``H_t`` of the (symmetric) ``P`` as the rows of a sparse ``(N+1, nw²)`` matrix (row
-    ``t``: ``H_t`` flattened), or ``None`` (not stage-wise)."""
-    r, c, val = P.row, P.col, P.data
-    k = np.arange(r.size)
-    s = lay.stages_of(np.concatenate([k, k]), np.concatenate([r, c]), r.size)
-    if s is None:
-        return None
-    nw = lay.n + lay.m
-    mine = lay.stage[r] - s != 1  # the row side is one position: expand the column side
-    a = lay.expand(s[mine], c[mine], val[mine])
-    b = lay.expand(s[~mine], r[~mine], val[~mine])
-    rows_a = lay.single(r[mine][a[0]], s[mine][a[0]])
-    cols_b = lay.single(c[~mine][b[0]], s[~mine][b[0]])
-    flat = np.concatenate(
-        [
-            (s[mine][a[0]] * nw + rows_a) * nw + a[1],
-            (s[~mine][b[0]] * nw + b[1]) * nw + cols_b,
-        ]
-    )
-    H = sp.csr_matrix(
-        (np.concatenate([a[2], b[2]]), np.divmod(flat, nw * nw)), shape=(N + 1, nw * nw)
-    )
-    H.sum_duplicates()
-    return H
+def _by_stage(stage: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The rows sorted by stage (stable) and each one's rank in its stage, and the most
+    rows a stage has (at least 1)."""
+    order = np.argsort(stage, kind="stable")
+    counts = np.bincount(stage, minlength=N + 1)
+    rank = np.empty(stage.size, dtype=np.int64)
+    rank[order] = np.arange(stage.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    return order, rank, max(int(counts.max(initial=0)), 1)
 
 
-def _same_rows(M: sp.csr_matrix, N: int) -> bool:
-    """Whether rows ``1 … N-1`` of a canonical CSR matrix are one row."""
-    lens = np.diff(M.indptr)[1:N]
-    if lens.size == 0 or np.any(lens != lens[0]):
-        return lens.size == 0
-    at = slice(M.indptr[1], M.indptr[N])
-    idx, val = M.indices[at].reshape(N - 1, -1), M.data[at].reshape(N - 1, -1)
-    return bool(np.all(idx == idx[0]) and np.all(val == val[0]))
+def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray:
+    """``H_t = (2 / scale) E_tᵀ W_t E_t`` ``(N+1, nw, nw)``: the cost rows ``E_t`` of stage
+    ``t`` (the law's ``cost`` rows, written in ``w_t``) and their weights ``W_t``."""
+    L, W = sp.coo_matrix(form.cost), sp.coo_matrix(form.weight)
+    stage = np.asarray(form.cost_stage, dtype=np.int64)
+    if np.any(stage[W.row] != stage[W.col]):
+        raise ValueError("StageForm: a cost weight couples rows of two stages")
+    E = _dense_rows(L, stage, lay)
+    _, rank, kc = _by_stage(stage, N)
+    Es = np.zeros((N + 1, kc, lay.n + lay.m))
+    Es[stage, rank] = E
+    Ws = np.zeros((N + 1, kc, kc))
+    np.add.at(Ws, (stage[W.row], rank[W.row], rank[W.col]), W.data)
+    return (2.0 / scale) * (np.swapaxes(Es, 1, 2) @ Ws @ Es)
 
 
-def _rows(G: sp.coo_matrix, d: np.ndarray, lay: _Layout, N: int):
-    """The rows ``G z ≤ d`` by stage, padded and scaled to a unit largest entry.
+def _rows(G: sp.coo_matrix, d: np.ndarray, stage: np.ndarray, lay: _Layout, N: int):
+    """The rows ``G z ≤ d`` by their stages, padded and scaled to a unit largest entry.
 
     Returns ``(D, d, mask, row_of, scale)`` per stage (see :class:`StageQP`), or
-    ``None`` when a row is not stage-wise or cannot hold (``0 ≤ d < 0``).
+    ``None`` when a row cannot hold (``0 ≤ d < 0``).
     """
-    k, nw = G.shape[0], lay.n + lay.m
-    first = lay.stages_of(G.row, G.col, k)
-    if first is None:
-        return None
-    moved = lay.expand(first[G.row], G.col, G.data)
-    dense = np.zeros((k, nw))
-    np.add.at(dense, (G.row[moved[0]], moved[1]), moved[2])
-    size = np.abs(dense).max(axis=1)
+    nw = lay.n + lay.m
+    dense = _dense_rows(G, stage, lay)
+    size = np.abs(dense).max(axis=1, initial=0.0)
     if np.any((size == 0) & (d < 0)):
         return None
     keep = np.flatnonzero(size > 0)
-    first, order = first[keep], np.argsort(first[keep], kind="stable")
-    keep, first = keep[order], first[order]
-    counts = np.bincount(first, minlength=N + 1)
-    nc = max(int(counts.max(initial=0)), 1)
-    rank = np.arange(keep.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    first = stage[keep]
+    _, rank, nc = _by_stage(first, N)
     D, dd = np.zeros((N + 1, nc, nw)), np.zeros((N + 1, nc))
     mask, row_of = np.zeros((N + 1, nc), bool), np.full((N + 1, nc), -1)
     scale = np.ones((N + 1, nc))
@@ -327,55 +352,52 @@ def _bounds(h, lb, ub) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def stage_qp(pred, P, q, G, h, lb, ub) -> StageQP | None:
+def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) -> StageQP | None:
     """The stage form of ``min ½ zᵀPz + qᵀz`` s.t. ``G z ≤ h``, ``lb ≤ z ≤ ub`` and the dynamics.
 
     Parameters
     ----------
-    pred : SparsePrediction
-        Whose variables ``z`` are and whose models' dynamics tie them.
-    P : sparse matrix
-        The symmetric Hessian (both triangles).
+    form : StageForm
+        What the law said of its QP's stages: the variables ``z``, the cost rows
+        (``P = 2 Lᵀ W L``) with their stages, whether a stage carries the last input.
     q, G, h, lb, ub
         The rest of the QP (``G``, ``h``, ``lb``, ``ub`` may be ``None``). The rows
         of the returned stages are those of ``G`` followed by the finite upper
         then lower bounds (``row_of``).
+    row_stage : ndarray of int
+        The stage of each row of ``G`` (``form.row_stage`` in the order of ``G``).
+    scale : float
+        What the objective was divided by (``P / scale``, ``q / scale``).
 
     Returns
     -------
     StageQP or None
-        ``None`` when the QP is not stage-wise (module docstring), has no states
-        or fewer than 3 stages.
+        ``None`` when a row spans more than one stage, a row cannot hold, or the
+        QP has no states or fewer than 3 stages.
     """
+    pred = form.pred
     N, m = pred.N, pred.m
     if N < 3 or not pred._models:  # no dynamics to sweep (a projection): nothing to gain
         return None
     h = None if G is None else h
+    row_stage = np.zeros(0, np.int64) if h is None else np.asarray(row_stage, dtype=np.int64)
+    if np.any(row_stage < 0):
+        return None
+    lay = _Layout.of(pred, N, form.carry)
+    box = [lay.stage[at] for _, at, _ in box_sides(lb, ub)]
     rows = ([] if h is None else [sp.coo_matrix(G)]) + _box_rows(lb, ub, pred.size)
     Gall = sp.vstack(rows, format="coo") if rows else sp.coo_matrix((0, pred.size))
-    dall = _bounds(h, lb, ub)
-    Pc = sp.coo_matrix(P)
-    for memory in (False, True):
-        lay = _Layout.of(pred, N, memory)
-        H = _hessians(Pc, lay, N)
-        grouped = None if H is None else _rows(Gall, dall, lay, N)
-        if grouped is not None:
-            break
-    else:
+    grouped = _rows(Gall, _bounds(h, lb, ub), np.concatenate([row_stage, *box]), lay, N)
+    if grouped is None:
         return None
-    if lay.n_x == 0:
-        return None
-    D, d, mask, row_of, scale = grouped
+    D, d, mask, row_of, row_scale = grouped
+    H = _hessians(form, lay, N, scale)
     hlin = np.zeros((N + 1, lay.n + m))
     np.add.at(hlin, (lay.stage, lay.pos), np.asarray(q, float))
-    nw = lay.n + m
-    const = lay.const_ab and _same_rows(H, N) and _constant(D)
-    square = lambda t: H[t].toarray().reshape(nw, nw)  # noqa: E731
-    H0, HN, D0, DN = square(0), square(N), D[0].copy(), D[N].copy()
+    const = lay.const_ab and _constant(H) and _constant(D)
+    H0, HN, D0, DN = H[0].copy(), H[N].copy(), D[0].copy(), D[N].copy()
     if const:  # the interior stages' one matrix, and no (N+1, nw, nw) stack
-        H, D = square(1), D[1].copy()
-    else:
-        H = H.toarray().reshape(N + 1, nw, nw)
+        H, D = H[1].copy(), D[1].copy()
     A, B = (lay.A[0], lay.B[0]) if lay.const_ab else (lay.A, lay.B)
     return StageQP(
         lay.n,
@@ -393,7 +415,7 @@ def stage_qp(pred, P, q, G, h, lb, ub) -> StageQP | None:
         d,
         mask,
         row_of,
-        scale,
+        row_scale,
         lay.x_index,
         lay.v_index,
         const,

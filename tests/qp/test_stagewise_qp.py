@@ -42,9 +42,11 @@ def _captured(law, u, e, y=None, signals=None) -> dict:
 def _stage_form(seen):
     """The stage form of the captured QP, and its preconditioned data with one-sided rows."""
     data = (seen[k] for k in ("P", "q", "G", "h"))
-    P, q, G, h, _, _, _, lower = _precondition(*data, None, None, seen["h_lower"])
-    G, h, _, _ = one_sided(G, h, lower)
-    return stage_qp(seen["stages"], P, q, G, h, seen["lb"], seen["ub"]), P, q, G, h
+    P, q, G, h, _, _, scale, lower = _precondition(*data, None, None, seen["h_lower"])
+    G, h, up, down = one_sided(G, h, lower)
+    form = seen["stages"]
+    rows = np.concatenate([form.row_stage[up], form.row_stage[down]])
+    return stage_qp(form, q, G, h, rows, seen["lb"], seen["ub"], scale), P, q, G, h
 
 
 def _simulated(qp, v):
@@ -98,6 +100,40 @@ def test_the_stage_form_is_the_same_qp_on_every_dynamics_feasible_point():
     ]
     bounds = np.concatenate([h, *box])
     np.testing.assert_allclose(qp.d[qp.mask] * qp.row_scale[qp.mask], bounds[qp.row_of[qp.mask]])
+
+
+@pytest.mark.parametrize("options", [{}, {"smoothness": 1e-2}, {"rate": 0.05}])
+def test_the_laws_stage_tags_are_where_each_row_reads(options):
+    # Independent of the tags: read off each row's variables from the flat matrices. A row
+    # of stage s may read x_s, v_s, x_{s+1} (and v_{s-1} when the form carries it); a row
+    # tagged -1 fits in no stage. And the cost rows make the flat Hessian, P = 2 Lᵀ W L.
+    law, u, e, y, s = _two_block_law(N=12, **options)
+    seen = _captured(law, u, e, y, s)
+    form = seen["stages"]
+    P = (2 * form.cost.T @ form.weight @ form.cost).toarray()
+    np.testing.assert_allclose(P, seen["P"].toarray(), rtol=0, atol=1e-14)
+    pred, N, m = form.pred, form.pred.N, form.pred.m
+    stage = np.empty(pred.size, dtype=np.int64)
+    stage[: m * N] = np.repeat(np.arange(N), m)
+    for mdl, off in zip(pred._models, pred._offsets, strict=True):
+        stage[off : off + mdl.n_states * N] = np.repeat(np.arange(1, N + 1), mdl.n_states)
+    is_input = np.arange(pred.size) < m * N
+
+    def fits(cols, t):
+        ahead = stage[cols] - t
+        ok = (ahead == 0) | ((ahead == 1) & ~is_input[cols])
+        return np.all(ok | ((ahead == -1) & is_input[cols] & form.carry))
+
+    for M, tags in ((form.cost, form.cost_stage), (seen["G"], form.row_stage)):
+        M = sp.csr_matrix(M)
+        for r, t in enumerate(tags):
+            cols = M.indices[M.indptr[r] : M.indptr[r + 1]]
+            if t >= 0:
+                assert fits(cols, t), (r, t, cols)
+            else:
+                assert not any(fits(cols, k) for k in range(N + 1)), (r, cols)
+    assert form.carry == ("smoothness" in options)
+    assert np.any(form.row_stage < 0) == ("rate" in options)
 
 
 def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():

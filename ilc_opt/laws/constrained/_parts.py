@@ -1,17 +1,19 @@
-"""Pieces of the QP-based laws: the posed QP, the proximal damping of a sequence of QPs."""
+"""Pieces of the QP-based laws: the posed QP, its stage form, the damping of a sequence of QPs."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.qp.prediction import SparsePrediction
+from ilc_opt.qp.stages import StageForm
 
-__all__ = ["PROX_START", "Damping", "Posed", "block_diag_weight"]
+__all__ = ["PROX_START", "Damping", "Posed", "block_diag_weight", "stage_form"]
 
 #: First proximal weight of a sequential QP, relative to the curvature of the
 #: objective in the input (``QPLaw._curvature``): measured on the Hummingbird
@@ -94,3 +96,21 @@ class Damping:
 def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:
     """``I_N ⊗ W``: a per-sample weight repeated over the trial (time-major)."""
     return sp.kron(sp.eye(N), W, format="csr")
+
+
+def stage_form(law: Any, posed: Posed, row_stage: np.ndarray, rho: float) -> StageForm:
+    """The stage form of ``law``'s QP ``posed``: its cost rows (``law._cost``), the stages of
+    its inequality rows ``row_stage`` and, with ``ρ > 0``, the proximal ``ρ ‖δ‖²``.
+
+    The form of the law's own model is kept per trial length (``law._forms``).
+    """
+    N = posed.pred.N
+    known = law._forms.get(N) if posed.cached else None
+    if known is None:
+        L, W, stage, carry = law._cost(posed)
+        carry = carry or posed.bounds.bounds.du_max is not None  # rate rows: Δu(t+1) − Δu(t)
+        known = StageForm(posed.pred, L, W, stage, np.zeros(0, np.int64), carry)
+        if posed.cached:
+            law._forms[N] = known
+    form = replace(known, row_stage=row_stage)
+    return form.with_proximal(rho) if rho > 0 else form

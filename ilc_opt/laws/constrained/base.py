@@ -14,7 +14,7 @@ from ilc_opt.constraints.bounds import Bounds, gather_bounds
 from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.errors import ParameterError
 from ilc_opt.laws.base import UpdateResult
-from ilc_opt.laws.constrained._parts import Damping, Posed, block_diag_weight
+from ilc_opt.laws.constrained._parts import Damping, Posed, block_diag_weight, stage_form
 from ilc_opt.laws.lifted_law import LiftedLaw
 from ilc_opt.qp.nonlinear_prediction import NonlinearPrediction
 from ilc_opt.qp.settings import LAW_SOLVER, check_solver
@@ -25,9 +25,7 @@ from ilc_opt.qp.solve import (
     solve_qp,
     workspace,
 )
-from ilc_opt.qp.solve import (
-    solver_settings as checked_settings,  # the argument below shares its name
-)
+from ilc_opt.qp.solve import solver_settings as checked_settings  # an argument's name
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["OSQP_DEFAULTS", "Posed", "QPLaw", "block_diag_weight"]
@@ -105,6 +103,7 @@ class QPLaw(LiftedLaw):
         # One solver workspace per trial length (OSQP, PIQP), set up on the first
         # trial and then only updated (vectors), keeping its factorisation.
         self._workspaces: dict[int, Any] = {}
+        self._forms: dict[int, Any] = {}  # the stage form of the law's own model (stage_form)
         self._last: tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]] | None = None
 
     def check_initial(self, u0: np.ndarray) -> None:
@@ -177,6 +176,10 @@ class QPLaw(LiftedLaw):
         self, posed: Posed, u_k: np.ndarray, target: Any
     ) -> tuple[sp.spmatrix, np.ndarray]:
         """``(P, q)`` of ``½ zᵀ P z + qᵀ z`` for the QP ``posed`` (``u_k``: the last trial)."""
+        raise NotImplementedError
+
+    def _cost(self, posed: Posed) -> tuple[sp.spmatrix, sp.spmatrix, np.ndarray, bool]:
+        """``(L, W, stage, carry)`` of :class:`~ilc_opt.qp.stages.StageForm`: ``P = 2 Lᵀ W L``."""
         raise NotImplementedError
 
     # -- the update ---------------------------------------------------------------
@@ -276,7 +279,7 @@ class QPLaw(LiftedLaw):
             on_input = np.zeros(P.shape[0])
             on_input[: posed.u.size] = 2 * rho
             P = P + sp.diags(on_input)
-        G, lower, upper, lb, ub = posed.bounds.rows(
+        G, lower, upper, lb, ub, row_stage = posed.bounds.rows(
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
         Aeq = posed.dynamics
@@ -289,7 +292,8 @@ class QPLaw(LiftedLaw):
         if key is not None and key not in self._workspaces:
             self._workspaces[key] = workspace(self.solver, self.solver_settings)
         kept = self._workspaces.get(key)
-        extra = {"stages": posed.pred} if self.solver == LAW_SOLVER else {}
+        stagewise = self.solver == LAW_SOLVER
+        extra = {"stages": stage_form(self, posed, row_stage, rho)} if stagewise else {}
         if kept is not None:
             result = kept.solve(P, q, **data, **extra)
         else:

@@ -174,6 +174,30 @@ class ConstrainedNormOptimalILC(QPLaw):
             self._hessians[N] = (P, MtQ, W_u)
         return P, MtQ, W_u
 
+    def _cost(self, posed: Posed):
+        """``P = 2 Lᵀ W L`` with ``L = [M; E; D E]``, ``W = diag(Q̄, R̄ + S̄, W̄)`` (``E``: ``Δu``).
+
+        The output rows of sample ``k`` are in the stage their map puts the earliest
+        of them (:meth:`~ilc_opt.qp.prediction.SparsePrediction.output_stages`, one
+        stage per sample as ``Q`` couples them), ``Δu(t)`` in stage ``t``, the change
+        ``Δu(t+1) − Δu(t)`` in stage ``t + 1`` (which carries ``Δu(t)``).
+        """
+        pred, N, m = posed.pred, posed.pred.N, self.model.n_inputs
+        p = self.model.n_outputs
+        E = sp.eye(m * N, pred.size, format="csr")
+        weight = self.R if self.S is None else self.R + self.S
+        own = pred.output_stages(posed.bounds.model).min(axis=1)  # the model of M
+        rows, weights = [posed.M, E], [block_diag_weight(self.Q, N), block_diag_weight(weight, N)]
+        stages = [np.repeat(own, p), np.repeat(np.arange(N), m)]
+        carry = self.W is not None and N > 1
+        if carry:
+            D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
+            rows.append(D @ E)
+            weights.append(block_diag_weight(self.W, N - 1))
+            stages.append(np.repeat(np.arange(1, N), m))
+        L = sp.vstack(rows, format="csr")
+        return L, sp.block_diag(weights, format="csr"), np.concatenate(stages), carry
+
     def _objective(self, posed: Posed, u_k: np.ndarray, target: Any):
         """The cost on ``z = [δ; states]`` with ``δ = u − ū`` for the QP posed about ``ū``.
 

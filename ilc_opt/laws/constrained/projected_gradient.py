@@ -93,6 +93,12 @@ class ProjectedGradientILC(QPLaw):
         result.info["unprojected"] = u + step
         return result
 
+    def _cost(self, posed: Posed):
+        """``P = 2 Lᵀ L`` with ``L = [I 0]``: row ``Δu(t)`` in stage ``t``."""
+        pred = posed.pred
+        rows = sp.eye(posed.u.size, pred.size, format="csr")
+        return rows, sp.eye(posed.u.size, format="csr"), np.repeat(np.arange(pred.N), pred.m), False
+
     def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray):
         """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``."""
         mN = posed.u.size

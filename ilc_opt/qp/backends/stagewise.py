@@ -1,14 +1,16 @@
 """The ``"stagewise"`` backend of the constrained laws: a structured interior point, PIQP behind it.
 
 A trial's sparse QP (:class:`~ilc_opt.qp.solve.SparsePrediction`) is, stage by
-stage, an optimal-control QP. :class:`StagewiseWorkspace` reads it so
+stage, an optimal-control QP, and the law says which stage each of its cost
+and inequality rows belongs to (:class:`~ilc_opt.qp.stages.StageForm`).
+:class:`StagewiseWorkspace` writes it by those stages
 (:func:`~ilc_opt.qp.stages.stage_qp`) and solves it by Mehrotra's
 interior-point method with one Riccati factorisation per iteration
 (:class:`~ilc_opt.qp.backends._stage_ipm.StageIPM`): O(N) work with a small constant,
 against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
 
-It solves what PIQP solves: a QP that is not stage-wise (an input-rate
-bound or a smoothness weight couples neighbouring inputs), or an
+It solves what PIQP solves: a QP that is not stage-wise (a rate bound on a
+signal with relative degree 0 spans two stages), or an
 interior-point run that stops short of the tolerances (iteration limit, a
 Riccati pivot lost), goes to PIQP (:class:`~ilc_opt.qp.backends.piqp.PIQPWorkspace`,
 :data:`~ilc_opt.qp.settings.PIQP_DEFAULTS`), whose failures are typed
@@ -16,7 +18,7 @@ Riccati pivot lost), goes to PIQP (:class:`~ilc_opt.qp.backends.piqp.PIQPWorkspa
 result says which one solved (``QPResult.solver``).
 
 Across trials of one size the structure (stage matrices, compiled steps) is
-kept while ``P``, ``G``, the dynamics and which bounds are finite stay the
+kept while the law's stage form, ``G`` and which bounds are finite stay the
 same; only the linear term and the bounds are read again.
 """
 
@@ -69,24 +71,23 @@ class StagewiseWorkspace:
         self._steps: tuple[tuple, _Steps] | None = None
         self._norms: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
 
-    def _stages(self, stages, P, q, G, h, lb, ub, A) -> StageQP | None:
+    def _stages(self, form, q, G, h, row_stage, lb, ub, A, scale) -> StageQP | None:
         """The stage form, its structure kept while the matrices stay the same (and the
         largest entry of each row of ``G`` and ``A``, for the multipliers)."""
         finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
-        P, G = _canonical(P), _canonical(G)  # own copies: the caller's may be sorted later
-        key = (stages, P, G, finite)
+        G = _canonical(G)  # own copy: the caller's may be sorted later
         old = self._key
         if (
             old is not None
-            and old[0] is stages
-            and same_matrix(old[1], P)
-            and same_matrix(old[2], G)
-            and old[3] == finite
+            and form.same(old[0])
+            and same_matrix(old[1], G)
+            and old[2] == finite
+            and old[3] == scale
             and self._qp is not None
         ):
             return self._qp.with_vectors(q, h, lb, ub)
-        self._key = key
-        self._qp = stage_qp(stages, P, q, G, h, lb, ub)
+        self._key = (form, G, finite, scale)
+        self._qp = stage_qp(form, q, G, h, row_stage, lb, ub, scale)
         self._norms = tuple(_row_norms(M) for M in (G, A))
         return self._qp
 
@@ -114,8 +115,9 @@ class StagewiseWorkspace:
         ----------
         P, q, **data
             As :func:`~ilc_opt.qp.solve.solve_qp` (``A z = b`` must be ``stages.dynamics()``).
-        stages : SparsePrediction
-            Whose variables ``z`` are.
+        stages : StageForm
+            The stages the law posed the QP in (its variables ``z``, the stage of
+            each cost row and inequality row); ``P`` must be its ``2 Lᵀ W L``.
         initvals : ndarray, optional
             Ignored (the interior-point method starts from its own point).
 
@@ -142,7 +144,8 @@ class StagewiseWorkspace:
         scale = float(np.abs(P2.data).max()) if P2.nnz else 1.0
         scale = scale if scale > 0 else 1.0
         P2, q2 = P2 / scale, np.asarray(q, dtype=float) / scale
-        qp = self._stages(stages, P2, q2, G, h, lb, ub, A)
+        rs = np.asarray(stages.row_stage, dtype=np.int64)
+        qp = self._stages(stages, q2, G, h, np.concatenate([rs[up], rs[down]]), lb, ub, A, scale)
         if qp is not None and qp.N > 2:
             ipm = StageIPM(qp, self._compiled(qp), **self.settings)
             built = time.perf_counter()
