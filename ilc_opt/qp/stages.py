@@ -1,13 +1,16 @@
-"""A constrained law's trial QP in stage form, for a Riccati solver.
+"""A constrained law's trial QP written stage by stage, for a Riccati solver.
 
 The constrained laws pose their QP on :class:`~ilc_opt.qp.prediction.SparsePrediction`'s
 variables ``z = [Δu; X]``: the input changes ``v_t = Δu(t)`` and the states
 ``x_{t+1}`` of every model block, tied by ``x_{t+1} = A_t x_t + B_t v_t``,
 ``x_0 = 0``. As it poses the QP the law says which stage each piece belongs to
-(:class:`StageForm`): its Hessian as cost rows ``P = 2 Lᵀ W L``, each row of
-``L`` tagged with its stage, and each inequality row tagged the same way
-(:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`). :func:`stage_qp`
-writes it by those tags, ``w_t = (x_t, v_t)`` for ``t = 0 … N-1`` and
+(:class:`~ilc_opt.qp.stage_form.StageForm`): its Hessian as cost terms
+``P = 2 Σ Lᵀ W L``, each row of each ``L`` tagged with its stage, and each
+inequality row tagged the same way
+(:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`). The flat sparse QP
+of the other backends comes from the same value
+(:meth:`~ilc_opt.qp.stage_form.StageForm.flat`); :func:`stage_qp` writes the stages for
+the stage-wise interior point, ``w_t = (x_t, v_t)`` for ``t = 0 … N-1`` and
 ``w_N = x_N``::
 
     min  Σ_t ½ w_tᵀ H_t w_t + h_tᵀ w_t,    H_t = 2 E_tᵀ W_t E_t,
@@ -38,63 +41,9 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.qp.prediction import SparsePrediction
-from ilc_opt.qp.result import same_matrix
+from ilc_opt.qp.stage_form import StageForm
 
-__all__ = ["StageForm", "StageQP", "box_sides", "stage_qp"]
-
-
-@dataclass(frozen=True)
-class StageForm:
-    """What a constrained law knows of its trial QP's stages when it poses it (module docstring).
-
-    Attributes
-    ----------
-    pred : SparsePrediction
-        The variables ``z = [Δu; X]`` and the dynamics that tie them.
-    cost, weight : scipy.sparse matrix
-        The Hessian's factor ``L`` ``(k, z.size)`` and weight ``W`` ``(k, k)``:
-        ``P = 2 Lᵀ W L``; ``W`` couples rows of one stage only.
-    cost_stage : ndarray of int
-        ``(k,)``: the stage of each row of ``L``.
-    row_stage : ndarray of int
-        The stage of each (two-sided) inequality row, ``−1`` for a row that spans
-        more than one stage (then the QP is not stage-wise).
-    carry : bool
-        Whether a row or a cost row couples ``v_{t-1}`` and ``v_t`` (then each stage's
-        state carries the last input).
-    """
-
-    pred: SparsePrediction
-    cost: sp.spmatrix
-    weight: sp.spmatrix
-    cost_stage: np.ndarray
-    row_stage: np.ndarray
-    carry: bool
-
-    def same(self, other: StageForm | None) -> bool:
-        """Whether ``other`` is this stage structure (the same variables, cost and carry)."""
-        return (
-            other is not None
-            and other.pred is self.pred
-            and other.carry == self.carry
-            and np.array_equal(other.cost_stage, self.cost_stage)
-            and np.array_equal(other.row_stage, self.row_stage)
-            and same_matrix(sp.csr_matrix(other.cost), sp.csr_matrix(self.cost))
-            and same_matrix(sp.csr_matrix(other.weight), sp.csr_matrix(self.weight))
-        )
-
-    def with_proximal(self, rho: float) -> StageForm:
-        """This form with ``ρ ‖Δu‖²`` added to the cost (rows ``Δu(t)`` in stage ``t``)."""
-        pred = self.pred
-        k = pred.m * pred.N
-        rows = sp.eye(k, pred.size, format="csr")
-        return replace(
-            self,
-            cost=sp.vstack([self.cost, rows], format="csr"),
-            weight=sp.block_diag([self.weight, rho * sp.eye(k)], format="csr"),
-            cost_stage=np.concatenate([self.cost_stage, np.repeat(np.arange(pred.N), pred.m)]),
-        )
+__all__ = ["StageQP", "box_sides", "stage_qp"]
 
 
 @dataclass
@@ -285,9 +234,11 @@ def _by_stage(stage: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray:
     """``H_t = (2 / scale) E_tᵀ W_t E_t`` ``(N+1, nw, nw)``: the cost rows ``E_t`` of stage
-    ``t`` (the law's ``cost`` rows, written in ``w_t``) and their weights ``W_t``."""
-    L, W = sp.coo_matrix(form.cost), sp.coo_matrix(form.weight)
-    stage = np.asarray(form.cost_stage, dtype=np.int64)
+    ``t`` (every term's ``L``, written in ``w_t``) and their weights ``W_t``."""
+    terms = form.all_terms()
+    L = sp.coo_matrix(sp.vstack([t.on_z(form.pred) for t in terms]))
+    W = sp.coo_matrix(sp.block_diag([t.weight for t in terms]))
+    stage = np.concatenate([np.asarray(t.stage, dtype=np.int64) for t in terms])
     if np.any(stage[W.row] != stage[W.col]):
         raise ValueError("StageForm: a cost weight couples rows of two stages")
     E = _dense_rows(L, stage, lay)
@@ -358,8 +309,8 @@ def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) ->
     Parameters
     ----------
     form : StageForm
-        What the law said of its QP's stages: the variables ``z``, the cost rows
-        (``P = 2 Lᵀ W L``) with their stages, whether a stage carries the last input.
+        What the law said of its QP's stages: the variables ``z``, the cost terms
+        (``P = 2 Σ Lᵀ W L``) with their stages, whether a stage carries the last input.
     q, G, h, lb, ub
         The rest of the QP (``G``, ``h``, ``lb``, ``ub`` may be ``None``). The rows
         of the returned stages are those of ``G`` followed by the finite upper

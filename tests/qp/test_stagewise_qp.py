@@ -110,8 +110,11 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
     law, u, e, y, s = _two_block_law(N=12, **options)
     seen = _captured(law, u, e, y, s)
     form = seen["stages"]
-    P = (2 * form.cost.T @ form.weight @ form.cost).toarray()
-    np.testing.assert_allclose(P, seen["P"].toarray(), rtol=0, atol=1e-14)
+    assert seen["P"] is form.hessian  # the flat QP comes from the form
+    L = sp.vstack([t.on_z(form.pred) for t in form.terms])
+    W = sp.block_diag([t.weight for t in form.terms])
+    np.testing.assert_allclose((2 * L.T @ W @ L).toarray(), seen["P"].toarray(), atol=1e-14)
+    cost_stage = np.concatenate([t.stage for t in form.terms])
     pred, N, m = form.pred, form.pred.N, form.pred.m
     stage = np.empty(pred.size, dtype=np.int64)
     stage[: m * N] = np.repeat(np.arange(N), m)
@@ -124,7 +127,7 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
         ok = (ahead == 0) | ((ahead == 1) & ~is_input[cols])
         return np.all(ok | ((ahead == -1) & is_input[cols] & form.carry))
 
-    for M, tags in ((form.cost, form.cost_stage), (seen["G"], form.row_stage)):
+    for M, tags in ((L, cost_stage), (seen["G"], form.row_stage)):
         M = sp.csr_matrix(M)
         for r, t in enumerate(tags):
             cols = M.indices[M.indptr[r] : M.indptr[r + 1]]

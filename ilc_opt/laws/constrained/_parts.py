@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.qp.prediction import SparsePrediction
-from ilc_opt.qp.stages import StageForm
+from ilc_opt.qp.stage_form import StageForm
 
 __all__ = ["PROX_START", "Damping", "Posed", "block_diag_weight", "stage_form"]
 
@@ -99,17 +99,17 @@ def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:
 
 
 def stage_form(law: Any, posed: Posed, row_stage: np.ndarray, rho: float) -> StageForm:
-    """The stage form of ``law``'s QP ``posed``: its cost rows (``law._cost``), the stages of
-    its inequality rows ``row_stage`` and, with ``ρ > 0``, the proximal ``ρ ‖δ‖²``.
+    """The stage form of ``law``'s QP ``posed``: its cost terms (``law._cost``), the stages
+    of its inequality rows ``row_stage`` and, with ``ρ > 0``, the proximal ``ρ ‖δ‖²``.
 
     The form of the law's own model is kept per trial length (``law._forms``).
     """
     N = posed.pred.N
     known = law._forms.get(N) if posed.cached else None
     if known is None:
-        L, W, stage, carry = law._cost(posed)
+        terms, carry = law._cost(posed)
         carry = carry or posed.bounds.bounds.du_max is not None  # rate rows: Δu(t+1) − Δu(t)
-        known = StageForm(posed.pred, L, W, stage, np.zeros(0, np.int64), carry)
+        known = StageForm.of(posed.pred, terms, carry, posed.dynamics)
         if posed.cached:
             law._forms[N] = known
     form = replace(known, row_stage=row_stage)

@@ -7,7 +7,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
 from ilc_opt._checks import safe_norm
 from ilc_opt.constraints.bounds import Bounds, gather_bounds
@@ -26,6 +25,7 @@ from ilc_opt.qp.solve import (
     workspace,
 )
 from ilc_opt.qp.solve import solver_settings as checked_settings  # an argument's name
+from ilc_opt.qp.stage_form import CostTerm
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["OSQP_DEFAULTS", "Posed", "QPLaw", "block_diag_weight"]
@@ -39,8 +39,9 @@ RATE_TOL, RATE_ITERATIONS = 1e-7, 30
 class QPLaw(LiftedLaw):
     """Base of the laws that solve one sparse QP (or a short sequence of them) per trial.
 
-    Subclasses give ``_objective(posed, u_k, target) -> (P, q)``: ``½ zᵀ P z + qᵀ z`` of
-    the :class:`Posed` QP in ``z = [u' − u; X_1; …]``; their ``_update`` calls ``_solve(u,
+    Subclasses give ``_cost(posed)``, the Hessian ``P`` by stage, and ``_objective(posed,
+    u_k, target) -> q``: ``½ zᵀ P z + qᵀ z`` of the :class:`Posed` QP in ``z = [u' − u;
+    X_1; …]``; their ``_update`` calls ``_solve(u,
     e, y, signals, target, extra, alpha)``, which poses, tightens (:meth:`margins`) and
     solves it and returns ``u + α (u* − u)``. ``_needs_outputs``: the objective reads ``posed.M``.
 
@@ -172,14 +173,13 @@ class QPLaw(LiftedLaw):
         return self._qp[N]
 
     # -- to be provided by the laws ---------------------------------------------
-    def _objective(
-        self, posed: Posed, u_k: np.ndarray, target: Any
-    ) -> tuple[sp.spmatrix, np.ndarray]:
-        """``(P, q)`` of ``½ zᵀ P z + qᵀ z`` for the QP ``posed`` (``u_k``: the last trial)."""
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: Any) -> np.ndarray:
+        """``q`` of ``½ zᵀ P z + qᵀ z`` for the QP ``posed`` (``u_k``: the last trial)."""
         raise NotImplementedError
 
-    def _cost(self, posed: Posed) -> tuple[sp.spmatrix, sp.spmatrix, np.ndarray, bool]:
-        """``(L, W, stage, carry)`` of :class:`~ilc_opt.qp.stages.StageForm`: ``P = 2 Lᵀ W L``."""
+    def _cost(self, posed: Posed) -> tuple[list[CostTerm], bool]:
+        """``P = 2 Σ Lᵀ W L`` by stage (:class:`~ilc_opt.qp.stage_form.CostTerm` s) and whether
+        a term couples neighbouring inputs."""
         raise NotImplementedError
 
     # -- the update ---------------------------------------------------------------
@@ -274,30 +274,23 @@ class QPLaw(LiftedLaw):
         backoff: float = 0.0,
     ) -> tuple[np.ndarray, QPResult]:
         N = posed.pred.N
-        P, q = self._objective(posed, u_k, target)
-        if rho > 0:  # + ρ ‖δ‖² on the input part of z
-            on_input = np.zeros(P.shape[0])
-            on_input[: posed.u.size] = 2 * rho
-            P = P + sp.diags(on_input)
         G, lower, upper, lb, ub, row_stage = posed.bounds.rows(
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
-        Aeq = posed.dynamics
-        eq = Aeq.shape[0] > 0
-        data = dict(G=G, h=upper, h_lower=lower, lb=lb, ub=ub, initvals=self._warm.get(N))
-        data.update(A=Aeq if eq else None, b=np.zeros(Aeq.shape[0]) if eq else None)
+        form = stage_form(self, posed, row_stage, rho)
+        data = form.flat(self._objective(posed, u_k, target), G, lower, upper, lb, ub)
+        data["initvals"] = self._warm.get(N)
         # One workspace per size, kept across trials; "stagewise" keeps one for the sequential
-        # QPs too (it reads their stages from the prediction and rebuilds what changed).
+        # QPs too (it reads their stages from the form and rebuilds what changed).
         key = N if posed.cached else (-N if self.solver == LAW_SOLVER else None)
         if key is not None and key not in self._workspaces:
             self._workspaces[key] = workspace(self.solver, self.solver_settings)
         kept = self._workspaces.get(key)
-        stagewise = self.solver == LAW_SOLVER
-        extra = {"stages": stage_form(self, posed, row_stage, rho)} if stagewise else {}
+        extra = {"stages": form} if self.solver == LAW_SOLVER else {}
         if kept is not None:
-            result = kept.solve(P, q, **data, **extra)
+            result = kept.solve(**data, **extra)
         else:
-            result = solve_qp(P, q, solver=self.solver, **data, **self.solver_settings)
+            result = solve_qp(**data, solver=self.solver, **self.solver_settings)
         self._warm[N] = result.x
         return result.x, result
 

@@ -12,6 +12,7 @@ from ilc_opt._checks import weight_matrix
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.constrained.base import Posed, QPLaw, block_diag_weight
 from ilc_opt.laws.norm_optimal import relaxation
+from ilc_opt.qp.stage_form import CostTerm, input_weight
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["ConstrainedNormOptimalILC"]
@@ -133,7 +134,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         self.S, self.W = optional(S, "S"), optional(smoothness, "smoothness")
         self.smoothness = self.W
         self.alpha = relaxation(alpha)
-        self._hessians: dict[int, tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix]] = {}
+        self._kept: dict[int, tuple[sp.csr_matrix, sp.csr_matrix]] = {}
 
     def _curvature(self, N: int) -> float:
         """``λmax(Q) σ̄(G)² + λmax(R + S)``: the scale of the cost's curvature in ``Δu``.
@@ -149,33 +150,8 @@ class ConstrainedNormOptimalILC(QPLaw):
         sigma = self.operator(N).norm_estimate()
         return q * sigma**2 + float(np.linalg.eigvalsh(weight)[-1])
 
-    def _input_weight(self, N: int) -> sp.csr_matrix:
-        """``R̄ + S̄ + Dᵀ W̄ D`` on the time-major input change (``mN × mN``)."""
-        m = self.model.n_inputs
-        W = block_diag_weight(self.R, N)
-        if self.S is not None:
-            W = W + block_diag_weight(self.S, N)
-        if self.W is not None and N > 1:
-            D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
-            W = W + D.T @ block_diag_weight(self.W, N - 1) @ D
-        return sp.csr_matrix(W)
-
-    def _hessian(self, posed: Posed) -> tuple[sp.csc_matrix, sp.csr_matrix, sp.csr_matrix]:
-        """``P = 2 (Mᵀ Q̄ M + E W_u Eᵀ)``, ``Mᵀ Q̄`` and ``W_u`` (kept for the law's model)."""
-        N = posed.pred.N
-        if posed.cached and N in self._hessians:
-            return self._hessians[N]
-        M, size = posed.M, posed.pred.size
-        MtQ = (M.T @ block_diag_weight(self.Q, N)).tocsr()
-        W_u = self._input_weight(N)
-        free = size - W_u.shape[0]
-        P = (2 * (MtQ @ M + sp.block_diag([W_u, sp.csr_matrix((free, free))]))).tocsc()
-        if posed.cached:
-            self._hessians[N] = (P, MtQ, W_u)
-        return P, MtQ, W_u
-
-    def _cost(self, posed: Posed):
-        """``P = 2 Lᵀ W L`` with ``L = [M; E; D E]``, ``W = diag(Q̄, R̄ + S̄, W̄)`` (``E``: ``Δu``).
+    def _cost(self, posed: Posed) -> tuple[list[CostTerm], bool]:
+        """``P = 2 (Mᵀ Q̄ M + R̄ + S̄ + Dᵀ W̄ D)`` by stage (``D``: first differences of ``Δu``).
 
         The output rows of sample ``k`` are in the stage their map puts the earliest
         of them (:meth:`~ilc_opt.qp.prediction.SparsePrediction.output_stages`, one
@@ -183,31 +159,42 @@ class ConstrainedNormOptimalILC(QPLaw):
         ``Δu(t+1) − Δu(t)`` in stage ``t + 1`` (which carries ``Δu(t)``).
         """
         pred, N, m = posed.pred, posed.pred.N, self.model.n_inputs
-        p = self.model.n_outputs
-        E = sp.eye(m * N, pred.size, format="csr")
-        weight = self.R if self.S is None else self.R + self.S
         own = pred.output_stages(posed.bounds.model).min(axis=1)  # the model of M
-        rows, weights = [posed.M, E], [block_diag_weight(self.Q, N), block_diag_weight(weight, N)]
-        stages = [np.repeat(own, p), np.repeat(np.arange(N), m)]
+        at = np.repeat(np.arange(N), m)
+        terms = [
+            CostTerm(posed.M, block_diag_weight(self.Q, N), np.repeat(own, self.model.n_outputs)),
+            CostTerm(None, block_diag_weight(self.R, N), at, on_input=True),
+        ]
+        if self.S is not None:
+            terms.append(CostTerm(None, block_diag_weight(self.S, N), at, on_input=True))
         carry = self.W is not None and N > 1
         if carry:
             D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m), format="csr")
-            rows.append(D @ E)
-            weights.append(block_diag_weight(self.W, N - 1))
-            stages.append(np.repeat(np.arange(1, N), m))
-        L = sp.vstack(rows, format="csr")
-        return L, sp.block_diag(weights, format="csr"), np.concatenate(stages), carry
+            W = block_diag_weight(self.W, N - 1)
+            terms.append(CostTerm(D, W, np.repeat(np.arange(1, N), m), on_input=True))
+        return terms, carry
 
-    def _objective(self, posed: Posed, u_k: np.ndarray, target: Any):
-        """The cost on ``z = [δ; states]`` with ``δ = u − ū`` for the QP posed about ``ū``.
+    def _weights(self, posed: Posed) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """``Mᵀ Q̄`` and ``W_u = R̄ + S̄ + Dᵀ W̄ D`` of the linear term (kept for the law's model)."""
+        N = posed.pred.N
+        if posed.cached and N in self._kept:
+            return self._kept[N]
+        MtQ = (posed.M.T @ block_diag_weight(self.Q, N)).tocsr()
+        kept = (MtQ, input_weight(self._cost(posed)[0]))
+        if posed.cached:
+            self._kept[N] = kept
+        return kept
 
-        With ``e_b`` the error predicted at ``ū``::
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: Any) -> np.ndarray:
+        """The linear term on ``z = [δ; states]`` with ``δ = u − ū`` for the QP posed about ``ū``.
+
+        With ``e_b`` the error predicted at ``ū`` the cost is::
 
             ‖e_b − M z‖²_Q + ‖ū − u_k + δ‖²_R + ‖ū + δ‖²_S + ‖D (ū + δ)‖²_W,
 
         so ``q = −2 Mᵀ Q̄ e_b + 2 E (R̄ (ū − u_k) + (S̄ + Dᵀ W̄ D) ū)``.
         """
-        P, MtQ, W_u = self._hessian(posed)
+        MtQ, W_u = self._weights(posed)
         N, m = posed.pred.N, self.model.n_inputs
         lift = lambda s: s.T.reshape(-1)  # noqa: E731
         u_bar = lift(posed.u)
@@ -215,7 +202,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         linear = linear + (W_u - block_diag_weight(self.R, N)) @ u_bar
         q = -2 * (MtQ @ lift(posed.e))
         q[: m * N] += 2 * linear
-        return P, q
+        return q
 
     def _update(self, u, e, y, signals) -> UpdateResult:
         """Solve this trial's QP (or sequence of QPs) and step ``u_k + α Δu*``."""

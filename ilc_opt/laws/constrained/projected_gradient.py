@@ -12,6 +12,7 @@ from ilc_opt.constraints.bounds import Bounds
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.constrained.base import Posed, QPLaw
 from ilc_opt.laws.gradient import checked_gain, describe_bounds, parse_beta
+from ilc_opt.qp.stage_form import CostTerm
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["ProjectedGradientILC"]
@@ -94,15 +95,12 @@ class ProjectedGradientILC(QPLaw):
         return result
 
     def _cost(self, posed: Posed):
-        """``P = 2 Lᵀ L`` with ``L = [I 0]``: row ``Δu(t)`` in stage ``t``."""
+        """``P = 2 I`` on ``δ``: row ``δ(t)`` in stage ``t``."""
         pred = posed.pred
-        rows = sp.eye(posed.u.size, pred.size, format="csr")
-        return rows, sp.eye(posed.u.size, format="csr"), np.repeat(np.arange(pred.N), pred.m), False
+        at = np.repeat(np.arange(pred.N), pred.m)
+        return [CostTerm(None, sp.eye(posed.u.size, format="csr"), at, on_input=True)], False
 
-    def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray):
-        """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``."""
-        mN = posed.u.size
-        n_free = posed.pred.size - mN
-        P = sp.block_diag([2 * sp.eye(mN), sp.csr_matrix((n_free, n_free))], format="csc")
-        q = np.concatenate([2 * (posed.u - target).T.reshape(-1), np.zeros(n_free)])
-        return P, q
+    def _objective(self, posed: Posed, u_k: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """``‖ū + δ − v‖²`` on ``z = [δ; states]`` for the QP posed about ``ū``: ``q``."""
+        n_free = posed.pred.size - posed.u.size
+        return np.concatenate([2 * (posed.u - target).T.reshape(-1), np.zeros(n_free)])

@@ -2,7 +2,7 @@
 
 A trial's sparse QP (:class:`~ilc_opt.qp.solve.SparsePrediction`) is, stage by
 stage, an optimal-control QP, and the law says which stage each of its cost
-and inequality rows belongs to (:class:`~ilc_opt.qp.stages.StageForm`).
+and inequality rows belongs to (:class:`~ilc_opt.qp.stage_form.StageForm`).
 :class:`StagewiseWorkspace` writes it by those stages
 (:func:`~ilc_opt.qp.stages.stage_qp`) and solves it by Mehrotra's
 interior-point method with one Riccati factorisation per iteration

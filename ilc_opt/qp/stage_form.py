@@ -1,0 +1,188 @@
+"""The trial QP as a constrained law poses it: cost terms and rows tagged with their stages.
+
+A constrained law's QP lives on :class:`~ilc_opt.qp.prediction.SparsePrediction`'s
+variables ``z = [Δu; X]`` (``v_t = Δu(t)``, the states ``x_{t+1}``). As the law
+builds each piece it knows the sample it belongs to, so it says so: its
+Hessian ``P = 2 Σ Lᵀ W L`` as :class:`CostTerm` s, each row of each ``L`` with
+its stage, and the stage of each inequality row (``−1`` for a row that spans two
+stages). :class:`StageForm` holds that; :meth:`StageForm.flat` is the one
+adapter that gives every backend (PIQP, OSQP, qpsolvers) the flat sparse QP,
+and the stage-wise interior point writes the stages from the tags
+(:func:`~ilc_opt.qp.stages.stage_qp`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ilc_opt.qp.prediction import SparsePrediction
+from ilc_opt.qp.result import same_matrix
+
+__all__ = ["CostTerm", "StageForm", "flat_hessian", "input_weight"]
+
+
+@dataclass(frozen=True)
+class CostTerm:
+    """One part ``Lᵀ W L`` of a trial QP's Hessian, each row of ``L`` tagged with its stage.
+
+    Attributes
+    ----------
+    rows : scipy.sparse matrix or None
+        ``L``: on ``z``, or on ``Δu`` alone with ``on_input`` (``None``: the identity on ``Δu``).
+    weight : scipy.sparse matrix
+        ``W``, coupling rows of one stage only.
+    stage : ndarray of int
+        The stage of each row of ``L``.
+    on_input : bool
+        Whether ``L`` acts on ``Δu`` alone.
+    """
+
+    rows: sp.spmatrix | None
+    weight: sp.spmatrix
+    stage: np.ndarray
+    on_input: bool = False
+
+    def on_z(self, pred: SparsePrediction) -> sp.csr_matrix:
+        """``L`` on the whole ``z`` (zero on the states for a term on ``Δu``)."""
+        k = pred.m * pred.N
+        L = sp.eye(k, format="csr") if self.rows is None else sp.csr_matrix(self.rows)
+        if L.shape[1] == pred.size:
+            return L
+        return sp.hstack([L, sp.csr_matrix((L.shape[0], pred.size - k))], format="csr")
+
+    def same(self, other: CostTerm) -> bool:
+        """Whether ``other`` is this term (same rows, weight and stages)."""
+        rows = (self.rows, other.rows)
+        return (
+            self.on_input == other.on_input
+            and np.array_equal(self.stage, other.stage)
+            and same_matrix(*(None if r is None else sp.csr_matrix(r) for r in rows))
+            and same_matrix(sp.csr_matrix(self.weight), sp.csr_matrix(other.weight))
+        )
+
+
+def input_weight(terms: Sequence[CostTerm]) -> sp.csr_matrix | None:
+    """``Σ Lᵀ W L`` of the terms on ``Δu`` alone (``W`` for ``L = I``), in their order."""
+    total = None
+    for t in terms:
+        if t.on_input:
+            part = t.weight if t.rows is None else t.rows.T @ t.weight @ t.rows
+            total = part if total is None else total + part
+    return None if total is None else sp.csr_matrix(total)
+
+
+def flat_hessian(pred: SparsePrediction, terms: Sequence[CostTerm]) -> sp.csc_matrix:
+    """The flat QP's ``P = 2 (Σ Lᵀ W L)`` on ``z`` (the terms on ``Δu`` in its first block)."""
+    k = pred.m * pred.N
+    free = pred.size - k
+    W_u = input_weight(terms)
+    inputs = sp.block_diag(
+        [sp.csr_matrix((k, k)) if W_u is None else W_u, sp.csr_matrix((free, free))]
+    )
+    P = None
+    for t in terms:
+        if not t.on_input:
+            part = (t.rows.T @ t.weight).tocsr() @ t.rows
+            P = part if P is None else P + part
+    return (2 * (inputs if P is None else P + inputs)).tocsc()
+
+
+@dataclass(frozen=True)
+class StageForm:
+    """A constrained law's trial QP as it poses it, each piece in its stage.
+
+    The flat sparse QP of every backend comes from it through :meth:`flat`; the
+    stage-wise backend reads the stages (:func:`stage_qp`).
+
+    Attributes
+    ----------
+    pred : SparsePrediction
+        The variables ``z = [Δu; X]`` and the dynamics that tie them.
+    terms : tuple of CostTerm
+        The Hessian ``P = 2 Σ Lᵀ W L``, each row of each ``L`` in its stage.
+    carry : bool
+        Whether a row or a cost row couples ``v_{t-1}`` and ``v_t`` (then each stage's
+        state carries the last input).
+    dynamics : scipy.sparse matrix
+        ``pred.dynamics()``: the equality rows of the flat QP.
+    hessian : scipy.sparse.csc_matrix
+        The flat QP's ``P`` (:func:`flat_hessian`, plus ``2 ρ`` on ``Δu``).
+    row_stage : ndarray of int
+        The stage of each (two-sided) inequality row, ``−1`` for a row that spans
+        more than one stage (then the QP is not stage-wise).
+    proximal : float
+        ``ρ`` of a proximal term ``ρ ‖Δu‖²`` (rows ``Δu(t)`` in stage ``t``).
+    """
+
+    pred: SparsePrediction
+    terms: tuple[CostTerm, ...]
+    carry: bool
+    dynamics: sp.spmatrix
+    hessian: sp.csc_matrix
+    row_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    proximal: float = 0.0
+
+    @classmethod
+    def of(
+        cls, pred: SparsePrediction, terms: Sequence[CostTerm], carry: bool, dynamics: sp.spmatrix
+    ) -> StageForm:
+        """The form of the cost ``terms`` on ``pred`` (its flat Hessian built once)."""
+        terms = tuple(terms)
+        return cls(pred, terms, carry, dynamics, flat_hessian(pred, terms))
+
+    def same(self, other: StageForm | None) -> bool:
+        """Whether ``other`` is this stage structure (the same variables, cost and carry)."""
+        return (
+            other is not None
+            and other.pred is self.pred
+            and other.carry == self.carry
+            and other.proximal == self.proximal
+            and np.array_equal(other.row_stage, self.row_stage)
+            and len(other.terms) == len(self.terms)
+            and all(a is b or a.same(b) for a, b in zip(self.terms, other.terms, strict=True))
+        )
+
+    def with_proximal(self, rho: float) -> StageForm:
+        """This form with ``ρ ‖Δu‖²`` added to the cost."""
+        on_input = np.zeros(self.pred.size)
+        on_input[: self.pred.m * self.pred.N] = 2 * rho
+        return replace(self, proximal=rho, hessian=self.hessian + sp.diags(on_input))
+
+    def all_terms(self) -> list[CostTerm]:
+        """The cost terms, the proximal one included."""
+        pred = self.pred
+        if self.proximal <= 0:
+            return list(self.terms)
+        k = pred.m * pred.N
+        stage = np.repeat(np.arange(pred.N), pred.m)
+        return [*self.terms, CostTerm(None, self.proximal * sp.eye(k, format="csr"), stage, True)]
+
+    def flat(
+        self,
+        q: np.ndarray,
+        G: sp.spmatrix | None,
+        lower: np.ndarray | None,
+        upper: np.ndarray | None,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> dict[str, Any]:
+        """The flat sparse QP, as :func:`~ilc_opt.qp.solve.solve_qp` takes it (the adapter
+        of every backend): ``P``, ``q``, the rows ``lower ≤ G z ≤ upper``, the box
+        ``lb ≤ z ≤ ub`` and the dynamics ``A z = 0``."""
+        eq = self.dynamics.shape[0] > 0
+        return dict(
+            P=self.hessian,
+            q=q,
+            G=G,
+            h=upper,
+            h_lower=lower,
+            lb=lb,
+            ub=ub,
+            A=self.dynamics if eq else None,
+            b=np.zeros(self.dynamics.shape[0]) if eq else None,
+        )
