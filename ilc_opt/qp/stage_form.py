@@ -26,7 +26,7 @@ from ilc_opt.qp.result import same_matrix
 __all__ = ["CostTerm", "StageForm", "flat_hessian", "input_weight"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CostTerm:
     """One part ``Lᵀ W L`` of a trial QP's Hessian, each row of ``L`` tagged with its stage.
 
@@ -92,12 +92,15 @@ def flat_hessian(pred: SparsePrediction, terms: Sequence[CostTerm]) -> sp.csc_ma
     return (2 * (inputs if P is None else P + inputs)).tocsc()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StageForm:
     """A constrained law's trial QP as it poses it, each piece in its stage.
 
+    Compared by :meth:`same` (not ``==``): a workspace keeps its stage matrices
+    while the structure stays the same.
+
     The flat sparse QP of every backend comes from it through :meth:`flat`; the
-    stage-wise backend reads the stages (:func:`stage_qp`).
+    stage-wise backend reads the stages (:func:`~ilc_opt.qp.stages.stage_qp`).
 
     Attributes
     ----------

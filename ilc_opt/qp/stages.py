@@ -41,6 +41,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from ilc_opt.errors import ParameterError
 from ilc_opt.qp.stage_form import StageForm
 
 __all__ = ["StageQP", "box_sides", "stage_qp"]
@@ -239,8 +240,13 @@ def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray
     L = sp.coo_matrix(sp.vstack([t.on_z(form.pred) for t in terms]))
     W = sp.coo_matrix(sp.block_diag([t.weight for t in terms]))
     stage = np.concatenate([np.asarray(t.stage, dtype=np.int64) for t in terms])
-    if np.any(stage[W.row] != stage[W.col]):
-        raise ValueError("StageForm: a cost weight couples rows of two stages")
+    apart = np.flatnonzero(stage[W.row] != stage[W.col])
+    if apart.size:
+        i, j = stage[W.row[apart[0]]], stage[W.col[apart[0]]]
+        raise ParameterError(
+            f"StageForm: expected cost weights that couple rows of one stage, got one "
+            f"between stages {i} and {j}"
+        )
     E = _dense_rows(L, stage, lay)
     _, rank, kc = _by_stage(stage, N)
     Es = np.zeros((N + 1, kc, lay.n + lay.m))

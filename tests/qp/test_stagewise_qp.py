@@ -8,6 +8,8 @@ each Newton system, Clarabel on the dense condensed constrained problem
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -137,6 +139,17 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
                 assert not any(fits(cols, k) for k in range(N + 1)), (r, cols)
     assert form.carry == ("smoothness" in options)
     assert np.any(form.row_stage < 0) == ("rate" in options)
+
+
+def test_a_cost_weight_across_two_stages_is_refused():
+    law, u, e, y, s = _two_block_law(N=12)
+    form = _captured(law, u, e, y, s)["stages"]
+    first = form.terms[0]
+    k = first.stage.size
+    across = first.weight + sp.coo_matrix(([0.1, 0.1], ([0, k - 1], [k - 1, 0])), shape=(k, k))
+    bad = replace(form, terms=(replace(first, weight=across), *form.terms[1:]))
+    with pytest.raises(io.ParameterError, match="couple rows of one stage"):
+        stage_qp(bad, np.zeros(form.pred.size), None, None, [], None, None)
 
 
 def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():
