@@ -8,7 +8,7 @@ its stage, and the stage of each inequality row (``−1`` for a row that spans t
 stages). :class:`StageForm` holds that; :meth:`StageForm.flat` is the one
 adapter that gives every backend (PIQP, OSQP, qpsolvers) the flat sparse QP,
 and the stage-wise interior point writes the stages from the tags
-(:func:`~ilc_opt.qp.stages.stage_qp`).
+(``ilc_opt.qp.stages.stage_qp``).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ class StageForm:
     while the structure stays the same.
 
     The flat sparse QP of every backend comes from it through :meth:`flat`; the
-    stage-wise backend reads the stages (:func:`~ilc_opt.qp.stages.stage_qp`).
+    stage-wise backend reads the stages (``ilc_opt.qp.stages.stage_qp``).
 
     Attributes
     ----------

@@ -117,7 +117,7 @@ class StagewiseWorkspace:
             As :func:`~ilc_opt.qp.solve.solve_qp` (``A z = b`` must be ``stages.dynamics()``).
         stages : StageForm
             The stages the law posed the QP in (its variables ``z``, the stage of
-            each cost row and inequality row); ``P`` must be its ``2 Lᵀ W L``.
+            each cost row and inequality row); ``P`` is its ``hessian``.
         initvals : ndarray, optional
             Ignored (the interior-point method starts from its own point).
 
