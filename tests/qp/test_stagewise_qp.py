@@ -8,6 +8,8 @@ each Newton system, Clarabel on the dense condensed constrained problem
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -42,9 +44,11 @@ def _captured(law, u, e, y=None, signals=None) -> dict:
 def _stage_form(seen):
     """The stage form of the captured QP, and its preconditioned data with one-sided rows."""
     data = (seen[k] for k in ("P", "q", "G", "h"))
-    P, q, G, h, _, _, _, lower = _precondition(*data, None, None, seen["h_lower"])
-    G, h, _, _ = one_sided(G, h, lower)
-    return stage_qp(seen["stages"], P, q, G, h, seen["lb"], seen["ub"]), P, q, G, h
+    P, q, G, h, _, _, scale, lower = _precondition(*data, None, None, seen["h_lower"])
+    G, h, up, down = one_sided(G, h, lower)
+    form = seen["stages"]
+    rows = np.concatenate([form.row_stage[up], form.row_stage[down]])
+    return stage_qp(form, q, G, h, rows, seen["lb"], seen["ub"], scale), P, q, G, h
 
 
 def _simulated(qp, v):
@@ -98,6 +102,54 @@ def test_the_stage_form_is_the_same_qp_on_every_dynamics_feasible_point():
     ]
     bounds = np.concatenate([h, *box])
     np.testing.assert_allclose(qp.d[qp.mask] * qp.row_scale[qp.mask], bounds[qp.row_of[qp.mask]])
+
+
+@pytest.mark.parametrize("options", [{}, {"smoothness": 1e-2}, {"rate": 0.05}])
+def test_the_laws_stage_tags_are_where_each_row_reads(options):
+    # Independent of the tags: read off each row's variables from the flat matrices. A row
+    # of stage s may read x_s, v_s, x_{s+1} (and v_{s-1} when the form carries it); a row
+    # tagged -1 fits in no stage. And the cost rows make the flat Hessian, P = 2 Lᵀ W L.
+    law, u, e, y, s = _two_block_law(N=12, **options)
+    seen = _captured(law, u, e, y, s)
+    form = seen["stages"]
+    assert seen["P"] is form.hessian  # the flat QP comes from the form
+    L = sp.vstack([t.on_z(form.pred) for t in form.terms])
+    W = sp.block_diag([t.weight for t in form.terms])
+    np.testing.assert_allclose((2 * L.T @ W @ L).toarray(), seen["P"].toarray(), atol=1e-14)
+    cost_stage = np.concatenate([t.stage for t in form.terms])
+    pred, N, m = form.pred, form.pred.N, form.pred.m
+    stage = np.empty(pred.size, dtype=np.int64)
+    stage[: m * N] = np.repeat(np.arange(N), m)
+    for mdl, off in zip(pred._models, pred._offsets, strict=True):
+        stage[off : off + mdl.n_states * N] = np.repeat(np.arange(1, N + 1), mdl.n_states)
+    is_input = np.arange(pred.size) < m * N
+
+    def fits(cols, t):
+        ahead = stage[cols] - t
+        ok = (ahead == 0) | ((ahead == 1) & ~is_input[cols])
+        return np.all(ok | ((ahead == -1) & is_input[cols] & form.carry))
+
+    for M, tags in ((L, cost_stage), (seen["G"], form.row_stage)):
+        M = sp.csr_matrix(M)
+        for r, t in enumerate(tags):
+            cols = M.indices[M.indptr[r] : M.indptr[r + 1]]
+            if t >= 0:
+                assert fits(cols, t), (r, t, cols)
+            else:
+                assert not any(fits(cols, k) for k in range(N + 1)), (r, cols)
+    assert form.carry == ("smoothness" in options)
+    assert np.any(form.row_stage < 0) == ("rate" in options)
+
+
+def test_a_cost_weight_across_two_stages_is_refused():
+    law, u, e, y, s = _two_block_law(N=12)
+    form = _captured(law, u, e, y, s)["stages"]
+    first = form.terms[0]
+    k = first.stage.size
+    across = first.weight + sp.coo_matrix(([0.1, 0.1], ([0, k - 1], [k - 1, 0])), shape=(k, k))
+    bad = replace(form, terms=(replace(first, weight=across), *form.terms[1:]))
+    with pytest.raises(io.ParameterError, match="couple rows of one stage"):
+        stage_qp(bad, np.zeros(form.pred.size), None, None, [], None, None)
 
 
 def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():
