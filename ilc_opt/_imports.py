@@ -1,18 +1,28 @@
-"""Import user code named by ``"module:attribute"`` (model factories, cost functions)."""
+"""Import user code named by ``"module:attribute"`` (model factories, cost functions).
+
+A user's folder (an experiment's, given as ``folder``) is imported from its
+source files only: a module found there is compiled from its ``.py`` file
+at every import, never from a ``__pycache__`` file, which a copied folder, a
+restored backup or a clock set back can leave stale with a header that still
+matches the source (CPython checks only the source's size and modification
+time). So the code that runs is the code whose bytes a digest checked.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import importlib
+import importlib.machinery as machinery
 import re
 import sys
+import sysconfig
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from ilc_opt.errors import ParameterError
 
-__all__ = ["import_object", "one_line", "search_path"]
+__all__ = ["import_object", "installed_roots", "one_line", "search_path", "user_file"]
 
 _REFERENCE = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*")
 
@@ -23,13 +33,85 @@ def one_line(text: object, limit: int = 300) -> str:
     return out if len(out) <= limit else out[: limit - 1] + "…"
 
 
+def installed_roots(folder: Path) -> set[Path]:
+    """The folders of the Python installation that are not ``folder`` or above it.
+
+    A virtual environment inside ``folder`` is among them: what is installed
+    there is not the user's code.
+    """
+    root = folder.resolve()
+    found = {Path(p).resolve() for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
+    found |= {Path(p).resolve() for p in sysconfig.get_paths().values()}
+    return {p for p in found if p != root and not root.is_relative_to(p)}
+
+
+def user_file(path: str | Path, folder: Path, installed: set[Path] | None = None) -> bool:
+    """Whether ``path`` lies in ``folder`` (or below) and outside the installation.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A file or folder.
+    folder : pathlib.Path
+        The user's folder.
+    installed : set of pathlib.Path, optional
+        :func:`installed_roots` of ``folder``, when the caller has it.
+    """
+    where = Path(path).resolve()
+    installed = installed_roots(folder) if installed is None else installed
+    return where.is_relative_to(folder.resolve()) and not any(
+        where.is_relative_to(p) for p in installed
+    )
+
+
+class _SourceLoader(machinery.SourceFileLoader):
+    """A source file compiled at every import: no cached bytecode is read or written."""
+
+    def get_code(self, fullname: str) -> Any:
+        return self.source_to_code(self.get_data(self.path), self.path)
+
+
+class _SourceFinder(machinery.FileFinder):
+    """The finder of a user's folder: its ``.py`` files through :class:`_SourceLoader`."""
+
+
+def _source_hook(root: Path, installed: set[Path]) -> Any:
+    """A ``sys.path_hooks`` entry: finders reading source only, for the folders of ``root``."""
+    loaders = (
+        (machinery.ExtensionFileLoader, machinery.EXTENSION_SUFFIXES),
+        (_SourceLoader, machinery.SOURCE_SUFFIXES),
+        (machinery.SourcelessFileLoader, machinery.BYTECODE_SUFFIXES),  # a bare .pyc is its own
+    )
+
+    def hook(entry: str) -> _SourceFinder:
+        if not entry or not Path(entry).is_dir() or not user_file(entry, root, installed):
+            raise ImportError(f"not a folder of {root}")
+        return _SourceFinder(entry, *loaders)
+
+    return hook
+
+
 @contextlib.contextmanager
 def search_path(folder: str | Path | None) -> Iterator[None]:
-    """Put ``folder`` first on ``sys.path`` for the duration of the block (nothing if ``None``)."""
+    """Put ``folder`` first on ``sys.path`` for the duration of the block (nothing if ``None``).
+
+    Modules found in ``folder`` (or below) are compiled from their source
+    files during the block, never read from ``__pycache__`` (see the module
+    docstring); the finders made for its folders stay cached for later
+    imports of sub-modules.
+    """
     if folder is None:
         yield
         return
-    entry = str(folder)
+    entry, root = str(folder), Path(folder).resolve()
+    installed = installed_roots(root)
+    hook = _source_hook(root, installed)
+    sys.path_hooks.insert(0, hook)
+    for cached, finder in list(sys.path_importer_cache.items()):
+        if isinstance(finder, _SourceFinder) or not isinstance(cached, str) or not cached:
+            continue
+        if user_file(cached, root, installed):
+            del sys.path_importer_cache[cached]  # a finder that would read __pycache__
     sys.path.insert(0, entry)
     importlib.invalidate_caches()
     try:
@@ -37,6 +119,8 @@ def search_path(folder: str | Path | None) -> Iterator[None]:
     finally:
         with contextlib.suppress(ValueError):
             sys.path.remove(entry)
+        with contextlib.suppress(ValueError):
+            sys.path_hooks.remove(hook)
 
 
 def _local_file(folder: Path, top: str) -> Path | None:

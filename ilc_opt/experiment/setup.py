@@ -16,7 +16,10 @@ Two records keep a running experiment on the code it started with:
   recorded at init with the SHA-256 of its file (``state.json``'s ``code``);
   a step refuses to run when one of them changed (an edited ``costs.py``
   would silently change the law mid-experiment), unless told to accept the
-  change (``--accept-changed-code``), which that trial's record keeps.
+  change (``--accept-changed-code``), which that trial's record keeps. The
+  modules of that folder are compiled from their source files, never read
+  from ``__pycache__`` (``ilc_opt._imports.search_path``), so the code
+  that runs is the code whose digest was checked.
 
 The limits a log is checked against are resolved here too: per output, the
 ``[limits]`` value, else :data:`DEFAULT_LIMIT_FACTOR` times the reference's
@@ -31,13 +34,12 @@ tracked on its own window of them (:func:`~ilc_opt.lifted.ltv.output_clock`).
 from __future__ import annotations
 
 import sys
-import sysconfig
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ilc_opt._imports import one_line
+from ilc_opt._imports import installed_roots, one_line, user_file
 from ilc_opt._version import __version__
 from ilc_opt.errors import ILCError, ModelError, ParameterError
 from ilc_opt.experiment.config import MAX_CONFIG_BYTES, ExperimentConfig
@@ -84,20 +86,12 @@ def user_modules(folder: Path) -> dict[str, dict[str, str]]:
     dict
         Module name → ``{"file": absolute path, "sha256": digest of its bytes}``.
     """
-    root = folder.resolve()
-    # an installation below the folder (a virtual environment in it) is not the user's code
-    installed = {Path(p).resolve() for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
-    installed |= {Path(p).resolve() for p in sysconfig.get_paths().values()}
-    installed = {p for p in installed if p != root and not root.is_relative_to(p)}
+    installed = installed_roots(folder)
     found = {}
     for name, module in sorted(sys.modules.items()):
         file = getattr(module, "__file__", None)
-        if not file:
-            continue
-        path = Path(file).resolve()
-        if any(path.is_relative_to(p) for p in installed):
-            continue
-        if path.is_relative_to(root) and path.is_file():
+        if file and user_file(file, folder, installed) and Path(file).is_file():
+            path = Path(file).resolve()
             found[name] = {"file": str(path), "sha256": sha256(path.read_bytes())}
     return found
 
