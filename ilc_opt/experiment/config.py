@@ -5,6 +5,7 @@
     dt = 0.02                       # sample time, s (must be the model's)
     reference = "reference.csv"     # outputs to track (ilc_opt.io.csv layout)
     u0 = "u0.csv"                   # optional first input; zeros otherwise
+    packages = []                   # optional: installed packages the factory may come from
     [model]
     factory = "my_rig.models:closed_loop"   # returns a discrete LinearModel
     kwargs = {}                     # keyword arguments of the factory
@@ -27,6 +28,10 @@ the factory (or a custom law's ``cost = "module:function"`` and
 can sit next to it. The experiment keeps referring to that folder: every
 ``step`` imports the modules from there again (and refuses them when they
 changed since ``init``, see :mod:`ilc_opt.experiment.setup`).
+
+Where that code may come from (the folder, or an installed package named in
+``packages``) and what the store's digests protect against are in
+:mod:`ilc_opt.experiment.trust`.
 
 Values are taken with the TOML type they are written in, never coerced:
 ``dt``, the guard's ``factor`` and ``shrink``, the limits and a law's numeric
@@ -59,6 +64,7 @@ from ilc_opt.experiment.toml_values import (
     unknown,
     wrong_type,
 )
+from ilc_opt.experiment.trust import Where, defined_where_allowed, read_packages
 from ilc_opt.io.atomic import read_bounded
 from ilc_opt.laws.base import constructor_parameters
 from ilc_opt.laws.registry import LAWS, law_class, make_law
@@ -69,7 +75,7 @@ __all__ = ["ExperimentConfig", "read_config"]
 
 #: Largest TOML file read (a configuration is a few hundred bytes).
 MAX_CONFIG_BYTES = 1 << 20
-_TOP_KEYS = ("dt", "reference", "u0", "model", "law", "guard", "limits")
+_TOP_KEYS = ("dt", "reference", "u0", "packages", "model", "law", "guard", "limits")
 _MODEL_KEYS = ("factory", "kwargs")
 _GUARD_KEYS = ("factor", "shrink", "action")
 #: What a bounded law's ``bounds`` may hold in an experiment: not ``signals``
@@ -107,6 +113,9 @@ class ExperimentConfig:
         defaults filled in), or ``None`` for no divergence guard.
     limits : dict
         The ``[limits]`` table: output name → largest accepted ``|y|`` in a log.
+    packages : tuple of str
+        The installed packages (top-level import names) the factory and the
+        callbacks may be defined in, besides the modules of ``folder``.
     """
 
     source: Path
@@ -120,6 +129,7 @@ class ExperimentConfig:
     hyper: dict[str, Any] = field(default_factory=dict)
     guard: dict[str, Any] | None = None
     limits: dict[str, float] = field(default_factory=dict)
+    packages: tuple[str, ...] = ()
 
     def divergence_guard(self) -> DivergenceGuard | None:
         """The :class:`~ilc_opt.DivergenceGuard` of ``[guard]``, or ``None``."""
@@ -139,6 +149,7 @@ class ExperimentConfig:
             "hyper": self.hyper,
             "guard": self.guard,
             "limits": self.limits,
+            "packages": list(self.packages),
         }
 
     @classmethod
@@ -163,9 +174,14 @@ class ExperimentConfig:
                 hyper=dict(data["hyper"]),
                 guard=None if data.get("guard") is None else dict(data["guard"]),
                 limits=dict(data.get("limits", {})),
+                packages=tuple(map(_text, data.get("packages", []))),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"expected a saved experiment configuration ({exc!r})") from None
+
+    def _where(self, key: str) -> Where:
+        """Where code named at ``key`` may come from (for :mod:`~ilc_opt.experiment.trust`)."""
+        return Where(f"{self.source}: {key}", self.folder, self.packages)
 
     def _error(self, exc: ILCError, key: str) -> ILCError:
         """``exc`` with its message prefixed by the file and the TOML key."""
@@ -188,6 +204,7 @@ class ExperimentConfig:
                 f"{self.source}: [model] factory: expected {self.factory!r} to be callable, "
                 f"got {type(factory).__name__}"
             )
+        defined_where_allowed(factory, self.factory, self._where("[model] factory"))
         try:
             with search_path(self.folder):
                 model = factory(**self.kwargs)
@@ -226,7 +243,8 @@ class ExperimentConfig:
             cls = law_class(self.law)
             for key in cls.callable_keys:
                 if key in hyper:
-                    hyper[key] = import_object(hyper[key], key, self.folder)
+                    obj = import_object(hyper[key], key, self.folder)
+                    hyper[key] = defined_where_allowed(obj, hyper[key], self._where(f"[law] {key}"))
             with search_path(self.folder):
                 return make_law(self.law, model, **hyper)
         except ILCError as exc:
@@ -236,6 +254,12 @@ class ExperimentConfig:
                 f"{self.source}: [law] building the law {self.law!r} raised "
                 f"{type(exc).__name__}: {one_line(exc)}"
             ) from exc
+
+
+def _text(value: Any) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"expected a string, got {value!r}")
+    return value
 
 
 def _path(value: Any, key: str, folder: Path, source: Path) -> Path:
@@ -364,6 +388,7 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
         hyper=hyper,
         guard=guard,
         limits=_limits(doc.get("limits", {}), source),
+        packages=read_packages(doc.get("packages", []), source),
     )
 
 

@@ -8,7 +8,9 @@ outside the experiment's folder named in an edited ``config.json``.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import json
 import marshal
 import os
 import subprocess
@@ -17,7 +19,8 @@ import uuid
 from pathlib import Path
 
 import pytest
-from test_experiment import ROOT, Bench, cli
+from test_experiment import DT, ROOT, Bench, cli, one_error_line, snapshot
+from test_experiment_safety import seal
 
 WHICH = 'def which():\n    return "{text}"\n'
 
@@ -88,3 +91,87 @@ def test_a_step_runs_the_checked_source_not_stale_bytecode(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "returns another model" not in done.stderr
     assert cached.exists()  # still there: it was not read, not replaced
+
+
+# -- 9: where a factory may come from ----------------------------------------------------
+@pytest.fixture
+def bench(tmp_path) -> Bench:
+    return Bench(tmp_path)
+
+
+def edit_config(bench: Bench, **changes) -> None:
+    """Change ``config.json``'s configuration and recompute every digest, as a tool would."""
+    config, state_path = bench.exp / "config.json", bench.exp / "state.json"
+    meta = json.loads(config.read_text())
+    meta["config"].update(changes)
+    config.write_text(json.dumps(meta))
+    state = json.loads(state_path.read_text())
+    state["files"]["config.json"] = hashlib.sha256(config.read_bytes()).hexdigest()
+    state_path.write_text(json.dumps(seal(state)))
+
+
+@pytest.mark.parametrize("packages", [None, ["os"], ["posix"]], ids=["none", "os", "posix"])
+def test_an_edited_config_cannot_run_a_standard_library_callable(bench, capsys, packages):
+    """The measured fault: ``factory = "os:system"`` with a recomputed digest ran."""
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    marker = bench.folder / "ran"
+    changes = {"factory": "os:system", "kwargs": {"command": f"touch {marker}"}}
+    edit_config(bench, **changes, **({} if packages is None else {"packages": packages}))
+    before = snapshot(bench.exp)
+    capsys.readouterr()
+    assert cli("step", bench.exp, bench.trial("m1.csv")) == 2
+    err = one_error_line(capsys)
+    assert not marker.exists(), "os.system ran"
+    assert "[model] factory: 'os:system'" in err and str(bench.folder) in err, err
+    assert snapshot(bench.exp) == before
+
+
+def test_init_refuses_a_factory_from_outside_the_folder(bench, capsys):
+    cases = (
+        ('factory = "os:system"', "'os:system' is defined in module"),
+        # reached through the user's module, defined elsewhere: numpy.zeros
+        (f'factory = "{bench.module}:np.zeros"', "defined in module 'numpy'"),
+    )
+    for model, needle in cases:
+        bench.write(model=model)
+        assert cli("init", bench.exp, "--config", bench.toml) == 2
+        err = one_error_line(capsys)
+        assert needle in err and "expected a callable defined in a module of" in err, err
+        assert not bench.exp.exists()
+
+
+def test_a_package_named_at_init_may_hold_the_factory(bench, tmp_path_factory, monkeypatch, capsys):
+    """An installed package (here: a folder on ``sys.path``) the user named in ``packages``."""
+    site = tmp_path_factory.mktemp("site")
+    name = f"trust_pkg_{uuid.uuid4().hex[:10]}"
+    (site / name).mkdir()
+    (site / name / "__init__.py").write_text(f"from {bench.module} import model\n")
+    (site / name / "rigs.py").write_text(
+        "from . import model\n\n\ndef rig(dt):\n    return model(dt=dt)\n"
+    )
+    monkeypatch.syspath_prepend(str(site))
+    model = f'factory = "{name}.rigs:rig"\nkwargs = {{ dt = {DT} }}\n'
+    bench.write(model=model)
+    assert cli("init", bench.exp, "--config", bench.toml) == 2
+    assert "no installed package is named in packages" in one_error_line(capsys)
+    bench.write(model=model, top=f'packages = ["{name}"]')
+    assert cli("init", bench.exp, "--config", bench.toml) == 0
+    assert cli("step", bench.exp, bench.trial("m1.csv")) == 0
+    saved = json.loads((bench.exp / "config.json").read_text())["config"]
+    assert saved["packages"] == [name]
+
+
+@pytest.mark.parametrize(
+    ("packages", "needle"),
+    [
+        ('["os"]', "'os' is a module of the standard library"),
+        ('["no_such_package_x"]', "'no_such_package_x' is not installed"),
+        ('["a.b"]', "expected the name of an installed package"),
+        ('"numpy"', "expected an array of package names"),
+    ],
+)
+def test_packages_must_be_installed_non_standard_ones(bench, capsys, packages, needle):
+    bench.write(top=f"packages = {packages}")
+    assert cli("init", bench.exp, "--config", bench.toml) == 2
+    err = one_error_line(capsys)
+    assert "packages" in err and needle in err, err

@@ -100,6 +100,13 @@ class Bench:
         return out
 
 
+def edited(module, function):
+    """``function`` as if written into ``module`` (an edit of the user's file), so that it is
+    defined in the experiment's folder, where a factory must be."""
+    function.__module__ = module.__name__
+    return function
+
+
 def cli(*args) -> int:
     return main([str(a) for a in args])
 
@@ -573,12 +580,12 @@ def test_edited_store_file_and_changed_model_are_refused(bench, capsys, monkeypa
     log = bench.trial()
     module = sys.modules[bench.module]
     with monkeypatch.context() as patch:
-        patch.setattr(module, "model", lambda dt: module.__dict__["continuous"]())
+        patch.setattr(module, "model", edited(module, lambda dt: module.continuous()))
         assert cli("step", bench.exp, log) == 2
     assert "discrete" in one_error_line(capsys)
     original = module.model
     with monkeypatch.context() as patch:
-        patch.setattr(module, "model", lambda dt: original(scale=1.1, dt=dt))
+        patch.setattr(module, "model", edited(module, lambda dt: original(scale=1.1, dt=dt)))
         assert cli("step", bench.exp, log) == 2
     assert "returns another model than at init" in one_error_line(capsys)
     path = bench.exp / "inputs" / "trial_0002.csv"

@@ -35,6 +35,7 @@ from test_experiment import (
     ROOT,
     Bench,
     cli,
+    edited,
     listed,
     one_error_line,
     snapshot,
@@ -471,7 +472,7 @@ def test_a_factory_that_exits_is_refused_with_one_line(bench, capsys, monkeypatc
     assert cli("init", bench.exp, "--config", bench.toml) == 0
     rig = sys.modules[bench.module]
     with monkeypatch.context() as patch:  # the factory exits at a later step
-        patch.setattr(rig, "model", lambda dt: sys.exit(3))
+        patch.setattr(rig, "model", edited(rig, lambda dt: sys.exit(3)))
         assert cli("step", bench.exp, bench.trial()) == 2
     assert "raised SystemExit: 3" in one_error_line(capsys)
 
