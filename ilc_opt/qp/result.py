@@ -226,34 +226,72 @@ def infeasibility(
     of ``G`` and ``A`` should be scaled (as :func:`solve_qp` does). Two-sided
     rows (``h_lower ≤ G x``) are taken as their one-sided pairs (:func:`one_sided`).
 
+    HiGHS runs in a child Python process: on some infeasible problems it
+    crashed the interpreter that called it (exit 139), which must never end
+    the caller's.
+
     Returns
     -------
     float
-        ``s`` (``inf`` when even the equalities and box cannot hold).
+        ``s``; ``inf`` when even the equalities and box cannot hold; ``nan``
+        (unknown) when the LP ends with any other status, crashes, or does not
+        finish within 10 minutes.
     """
-    from scipy.optimize import linprog
+    import io
+    import subprocess
+    import sys
+    import textwrap
 
     G, h, _, _ = one_sided(G, h, h_lower)
     k = 0 if G is None or h is None else h.size
     c = np.zeros(n + 1)
     c[-1] = 1.0
-    A_ub = b_ub = A_eq = b_eq = None
-    if k:
-        slack = sp.csr_matrix(-(1 + np.abs(h))[:, None])
-        A_ub = sp.hstack([sp.csr_matrix(G), slack], format="csr")
-        b_ub = h
-    if A is not None and b is not None and b.size:
-        A_eq = sp.hstack([sp.csr_matrix(A), sp.csr_matrix((b.size, 1))], format="csr")
-        b_eq = b
     lo = np.full(n, -np.inf) if lb is None else lb
     hi = np.full(n, np.inf) if ub is None else ub
-    bounds = np.column_stack([np.append(lo, 0.0), np.append(hi, np.inf)])
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status == 2:  # the equalities and box alone cannot hold
+    data = {"c": c, "bounds": np.column_stack([np.append(lo, 0.0), np.append(hi, np.inf)])}
+    rows = {}
+    if k:
+        rows["ub"] = (sp.hstack([sp.csr_matrix(G), sp.csr_matrix(-(1 + np.abs(h))[:, None])]), h)
+    if A is not None and b is not None and b.size:
+        rows["eq"] = (sp.hstack([sp.csr_matrix(A), sp.csr_matrix((b.size, 1))]), b)
+    for kind, (matrix, rhs) in rows.items():
+        matrix = sp.csr_matrix(matrix)
+        data |= {f"A_{kind}_{part}": getattr(matrix, part) for part in ("data", "indices")}
+        data |= {f"A_{kind}_indptr": matrix.indptr, f"A_{kind}_shape": matrix.shape}
+        data[f"b_{kind}"] = rhs
+    child = textwrap.dedent("""
+        import io, sys
+        import numpy as np, scipy.sparse as sp
+        from scipy.optimize import linprog
+        d = np.load(io.BytesIO(sys.stdin.buffer.read()))
+        rows = {}
+        for kind in ("ub", "eq"):
+            if f"b_{kind}" in d.files:
+                parts = tuple(d[f"A_{kind}_{p}"] for p in ("data", "indices", "indptr"))
+                shape = tuple(int(m) for m in d[f"A_{kind}_shape"])
+                rows[f"A_{kind}"] = sp.csr_matrix(parts, shape=shape)
+                rows[f"b_{kind}"] = d[f"b_{kind}"]
+        res = linprog(d["c"], bounds=d["bounds"], method="highs", **rows)
+        s = float("nan") if res.x is None else float(res.x[-1])
+        print(int(res.status), repr(s))
+    """)
+    payload = io.BytesIO()
+    np.savez(payload, **data)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-P", "-c", child],  # -P: not the working folder's modules
+            input=payload.getvalue(),
+            capture_output=True,
+            timeout=600,
+            check=True,
+        )
+        status, s = done.stdout.decode("ascii").split()
+        status, gap = int(status), float(s)
+    except (OSError, subprocess.SubprocessError, ValueError, UnicodeDecodeError):
+        return float("nan")  # crashed, hung, or said something else: unknown
+    if status == 2:  # the equalities and box alone cannot hold
         return float("inf")
-    if res.status != 0:
-        return float("nan")
-    return float(res.x[-1])
+    return gap if status == 0 else float("nan")
 
 
 def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverError:
@@ -261,10 +299,17 @@ def _failed(solver: str, status: str, data: dict[str, Any], n: int) -> SolverErr
 
     Whatever the backend said, a feasibility LP (:func:`infeasibility`)
     decides: :class:`InfeasibleError` when no point meets the constraints,
-    :class:`SolverError` (with the backend's status) when one does.
+    :class:`SolverError` (with the backend's status) when one does or when
+    the LP gives no answer (then the message says feasibility is unknown).
     """
     G, h, A, b, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
     gap = infeasibility(G, h, A, b, lb, ub, n, h_lower)
+    if np.isnan(gap):
+        return SolverError(
+            f"{solver}: no solution (status: {status}); whether the constraints can all hold "
+            f"is unknown (the feasibility LP found no answer); try another solver= or its "
+            f"solver_settings"
+        )
     if gap > INFEASIBLE_TOL:
         return InfeasibleError(
             f"{solver}: the constraints cannot all hold (status: {status}; the least "
