@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 from ilc_opt._imports import user_file
 from ilc_opt.errors import ParameterError
@@ -40,7 +41,8 @@ from ilc_opt.experiment.toml_values import wrong_type
 __all__ = ["Where", "defined_where_allowed", "not_a_package", "read_packages"]
 
 
-class Where(NamedTuple):
+@dataclass(frozen=True)
+class Where:
     """Where the code named at one key may come from.
 
     Attributes
