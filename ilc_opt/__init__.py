@@ -21,6 +21,7 @@ _EXPORTS = {
     "CSVFormatError": "errors",
     "DimensionError": "errors",
     "ExperimentError": "errors",
+    "SaveError": "errors",
     "FileFormatError": "errors",
     "ILCError": "errors",
     "ILCWarning": "errors",

@@ -23,6 +23,7 @@ __all__ = [
     "ModelError",
     "NonFiniteError",
     "ParameterError",
+    "SaveError",
     "SolverError",
     "StepSizeError",
 ]
@@ -34,10 +35,13 @@ class ILCError(Exception):
     Attributes
     ----------
     history : History or None
-        Set by :func:`~ilc_opt.run_trials` when a trial or an update fails
-        part-way: the trials run so far (save them with ``History.save``).
+        Set by :func:`~ilc_opt.run_trials` when a trial, an update or the
+        save fails: the trials run so far (save them with ``History.save``).
+        Any other exception out of ``run_trials`` (a plant's, a law's,
+        ``KeyboardInterrupt``) gets the same two attributes and a note saying so.
     trial : int or None
-        Set with ``history``: the trial after which the failure happened.
+        Set with ``history``: the trial after which the failure happened
+        (the number of trials in ``history``).
     """
 
     history: Any = None
@@ -78,6 +82,14 @@ class FileFormatError(ILCError, ValueError):
 
 class CSVFormatError(FileFormatError):
     """A signal CSV file is malformed; the message names the file, row and column."""
+
+
+class SaveError(ILCError, OSError):
+    """A result could not be written (a directory in its place, a full disk, no permission).
+
+    Raised by :func:`~ilc_opt.run_trials` when saving to ``save_to`` fails;
+    its ``history`` holds every trial run, so nothing measured is lost.
+    """
 
 
 class ExperimentError(ILCError, RuntimeError):

@@ -34,6 +34,7 @@ BUILTIN = {
     FileFormatError: ValueError,
     StepSizeError: ValueError,
     SolverError: RuntimeError,
+    ilc_opt.SaveError: OSError,
 }
 
 
@@ -107,7 +108,7 @@ def test_every_error_class_is_covered_and_exported():
     }
     for cls in classes:
         assert cls.__name__ in ilc_opt.errors.__all__
-        builtins = [b for b in (ValueError, RuntimeError, TypeError) if issubclass(cls, b)]
+        builtins = [b for b in (ValueError, RuntimeError, TypeError, OSError) if issubclass(cls, b)]
         assert builtins, f"{cls.__name__} inherits no built-in exception"
     assert set(BUILTIN) <= classes
     assert issubclass(ILCError, Exception) and not issubclass(ILCError, ValueError)

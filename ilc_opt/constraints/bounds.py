@@ -20,16 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt._checks import real_array, short
+from ilc_opt._checks import short
+from ilc_opt.constraints._values import bound_array, check_pair, rate_bound
 from ilc_opt.constraints.signal import SignalConstraint
-from ilc_opt.errors import (
-    ArgumentError,
-    BoundsError,
-    DimensionError,
-    ILCError,
-    InfeasibleError,
-    ParameterError,
-)
+from ilc_opt.errors import ArgumentError, ILCError
 
 __all__ = ["BOUND_KEYS", "Bounds", "gather_bounds"]
 
@@ -72,10 +66,12 @@ class Bounds:
     BoundsError
         When a bound holds NaN or ``du_max`` a negative value.
     InfeasibleError
-        When a lower bound exceeds its upper bound (no input can meet both).
+        When a lower bound exceeds its upper bound, or a lower bound is
+        ``+inf`` or an upper bound ``-inf`` (no input can meet them).
     DimensionError
-        When a bound is a ragged sequence, or a pair of bounds has shapes
-        that cannot be compared.
+        When a bound is a ragged sequence or has more than two axes, or a
+        pair of bounds has shapes that cannot describe one signal (other
+        than equal, or ``(rows,)`` against ``(rows, N)``).
 
     Examples
     --------
@@ -95,12 +91,11 @@ class Bounds:
         for key in BOUND_KEYS:
             value = getattr(self, key)
             if value is not None:
-                object.__setattr__(self, key, _numbers(value, key))
+                object.__setattr__(self, key, bound_array(value, key))
         object.__setattr__(self, "signals", _signal_constraints(self.signals))
-        if self.du_max is not None and np.any(self.du_max < 0):
-            raise BoundsError(f"du_max: expected non-negative rate bounds, got {self.du_max}")
+        rate_bound(self.du_max, "du_max")
         for low, high in (("u_min", "u_max"), ("y_min", "y_max")):
-            _ordered(getattr(self, low), getattr(self, high), low, high)
+            check_pair(getattr(self, low), getattr(self, high), low, high)
 
     @property
     def empty(self) -> bool:
@@ -134,22 +129,6 @@ class Bounds:
         return f"Bounds({', '.join(parts)})"
 
 
-def _numbers(value: Any, key: str) -> np.ndarray:
-    if isinstance(value, bool | np.bool_):
-        raise ArgumentError(f"{key}: expected a number or an array of numbers, got {value!r}")
-    try:
-        arr = real_array(value, key)
-    except DimensionError:
-        raise
-    except ParameterError as exc:
-        raise ArgumentError(str(exc)) from None
-    if np.isnan(arr).any():
-        raise BoundsError(f"{key}: expected numbers or ±inf, got NaN")
-    arr = arr.copy()
-    arr.setflags(write=False)
-    return arr
-
-
 def _signal_constraints(signals: Any) -> tuple[SignalConstraint, ...]:
     if isinstance(signals, SignalConstraint):
         signals = (signals,)
@@ -160,24 +139,6 @@ def _signal_constraints(signals: Any) -> tuple[SignalConstraint, ...]:
         if not isinstance(c, SignalConstraint):
             raise ArgumentError(f"signals[{i}]: expected a SignalConstraint, got {c!r}")
     return out
-
-
-def _ordered(low: np.ndarray | None, high: np.ndarray | None, kl: str, kh: str) -> None:
-    """Refuse ``low > high`` where both are given and their shapes can be compared now."""
-    if low is None or high is None:
-        return
-    if low.ndim and high.ndim and low.shape != high.shape:
-        return  # (rows,) against (rows, N): PosedBounds compares them once N is known
-    lo, hi = (np.atleast_1d(a) for a in np.broadcast_arrays(low, high))
-    crossed = np.argwhere(lo > hi)
-    if crossed.size:
-        where = tuple(int(i) for i in crossed[0])
-        lo, hi = lo[where], hi[where]
-        where = where if low.ndim or high.ndim else ()
-        raise InfeasibleError(
-            f"{kl}/{kh}: lower bound {lo:g} exceeds upper bound {hi:g}"
-            f"{f' at index {where}' if where else ''}; no input can meet it"
-        )
 
 
 def gather_bounds(
@@ -214,7 +175,8 @@ def gather_bounds(
     ------
     ArgumentError
         When a field is given both in ``bounds`` and on its own, ``bounds``
-        is neither a :class:`Bounds` nor (with ``tables``) a mapping, or a
+        is neither a :class:`Bounds` nor (with ``tables``) a mapping, the
+        mapping holds a key that is no field (the message names it), or a
         field is not numbers; and as :class:`Bounds` for bad values.
     """
     at_key, at_table = where
@@ -245,6 +207,13 @@ def gather_bounds(
 
 def _named(where: str, fields: dict[str, Any]) -> Bounds:
     """``Bounds(**fields)``, an error's message prefixed by ``where``."""
+    known = (*BOUND_KEYS, "signals")
+    unknown = sorted(str(k) for k in fields if k not in known)
+    if unknown:
+        raise ArgumentError(
+            f"{where}{unknown[0]}: expected one of the bounds {', '.join(known)}, "
+            f"got the unknown key {unknown[0]!r}"
+        )
     try:
         return Bounds(**fields)
     except ILCError as exc:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ilc_opt._checks import as_signal, positive_int, relative_degrees, safe_norm
-from ilc_opt.errors import DimensionError, ILCError, ParameterError
+from ilc_opt.errors import DimensionError, ILCError, ParameterError, SaveError
 from ilc_opt.laws.base import UpdateLaw
 from ilc_opt.laws.wrapper import as_law
 from ilc_opt.loop.guard import DivergenceGuard
@@ -60,7 +60,8 @@ def run_trials(
         Input of the first trial.
     save_to : path, optional
         Where to :meth:`History.save` the history when the run ends, also
-        when a law fails part-way.
+        when it ends by an exception (the trials run before it, when at
+        least one ran), before the exception propagates.
     guard : DivergenceGuard, optional
         Fall back to the best input so far (or stop) when the error grows;
         the trials where it acted are in ``metadata["guard_events"]`` and the
@@ -78,7 +79,8 @@ def run_trials(
     ------
     ParameterError
         When ``plant`` is no plant (:func:`~ilc_opt.as_plant`: it lacks ``run``,
-        ``n_inputs`` or ``n_outputs``) or ``law`` is ``None`` or lacks ``update``.
+        ``n_inputs`` or ``n_outputs``), ``law`` is ``None`` or lacks ``update``, or
+        ``guard`` is no :class:`~ilc_opt.DivergenceGuard`.
     DimensionError
         When the reference, ``u0`` or the law's model do not fit the plant
         (sizes, or the relative degree of each output: the samples the plant
@@ -87,11 +89,23 @@ def run_trials(
     NonFiniteError
         When a trial's outputs or a law's next input hold NaN or inf; the
         run stops there instead of learning from it.
+    SaveError
+        When saving to ``save_to`` fails (a directory there, a full disk):
+        ``error.history`` holds every trial run.
     ILCError
         Any error of the law (an infeasible QP, a solver failure) ends the
         run: the error, re-raised with the trial number in its message,
         carries the trials so far as ``error.history`` (saved to
         ``save_to`` if given).
+
+    Notes
+    -----
+    Nothing measured is lost: any exception leaving ``run_trials`` (the
+    plant's, the law's, the callback's, ``KeyboardInterrupt``) carries the
+    trials run before it as ``error.history`` and their number as
+    ``error.trial``, and they are saved to ``save_to`` first; an exception
+    that is no :class:`~ilc_opt.ILCError` also gets a note (PEP 678, shown
+    under its traceback) saying so.
     """
     plant = as_plant(plant)  # a user's plant object: given Plant's traits and trial check
     law = as_law(law)  # a law of the UpdateLaw protocol alone: given Law's hooks
@@ -124,11 +138,13 @@ def run_trials(
     probes: dict[str, list] = {"inputs": [], "outputs": [], "counts": []}
     inputs, outputs, logs, updates, norms = [], [], [], [], []
     scale, events, scales, stopped = 1.0, [], [], None
+    if guard is not None and not isinstance(guard, DivergenceGuard):
+        raise ParameterError(f"guard: expected a DivergenceGuard or None, got {guard!r}")
     if callback is not None and not callable(callback):
         raise ParameterError(f"callback: expected a callable(trial, history), got {callback!r}")
 
-    def finish(save: bool = True) -> History:
-        """The trials so far as a History, with the guard's record, saved if asked."""
+    def finish() -> History:
+        """The trials so far as a History, with the guard's record."""
         history = _history(plant, law, reference, inputs, outputs, logs, updates)
         if probing:
             history.add_probes(probes["inputs"], probes["outputs"], probes["counts"])
@@ -136,8 +152,6 @@ def run_trials(
             history.metadata.update(guard_events=list(events), step_scales=list(scales))
         if stopped is not None:
             history.metadata["stopped"] = stopped
-        if save and save_to is not None:
-            history.save(save_to)
         return history
 
     def recorded(j: int) -> Trial:
@@ -154,7 +168,7 @@ def run_trials(
             logs.append(data.signals)
             norms.append(safe_norm(reference - y))
             bar.update(1)
-            if callback is not None and _stops(callback(k, finish(save=False))):
+            if callback is not None and _stops(callback(k, finish())):
                 stopped = f"trial {k}: the callback returned True"
                 break
             if k == trials:
@@ -164,11 +178,11 @@ def run_trials(
                 step = trial_step(
                     law, reference, norms, recorded, guard=guard, scale=scale, run_probe=run_probe
                 )
-            except ILCError as exc:
+            except BaseException as exc:
                 if probing:  # the probes run so far are in the history, also when one fails
                     probes["counts"].append(ran())
-                exc.history, exc.trial = finish(), k
-                exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
+                if isinstance(exc, ILCError):
+                    exc.args = (f"update after trial {k} ({law.name}) failed: {exc}", *exc.args[1:])
                 raise
             if step.decision is not None and step.decision.diverged:
                 events.append(k)
@@ -180,9 +194,63 @@ def run_trials(
             u, scale = step.next_input, step.scale
             updates.append(step.update)
             scales.append(scale)
+    except BaseException as exc:  # the plant's, the law's, the callback's, Ctrl-C: keep the trials
+        _keep_trials(exc, finish, len(inputs), save_to)
+        raise
     finally:
         bar.close()
-    return finish()
+    history = finish()
+    if save_to is not None:
+        try:
+            _save(history, save_to)
+        except SaveError as exc:
+            exc.history, exc.trial = history, history.trials
+            raise
+    return history
+
+
+def _save(history: History, path: str | os.PathLike) -> None:
+    """:meth:`History.save`, an operating system's refusal as a :class:`SaveError`."""
+    try:
+        history.save(path)
+    except OSError as exc:
+        raise SaveError(
+            f"save_to: could not save the {history.trials} trials run to {os.fspath(path)!r} "
+            f"({exc.strerror or exc}); they are in error.history (save them with "
+            f"error.history.save(another_path))"
+        ) from exc
+
+
+def _keep_trials(
+    exc: BaseException, finish: Callable[[], History], trials: int, save_to: Any
+) -> None:
+    """Attach the trials run to an exception leaving :func:`run_trials`, and save them.
+
+    ``exc.history`` and ``exc.trial`` (the number of trials run) are set on
+    any exception; a foreign one (no :class:`ILCError`) also gets a note
+    (PEP 678) saying where they are. The trials are saved to ``save_to``
+    when at least one ran; a save that fails adds a note instead, so the
+    original exception is the one that propagates.
+    """
+    try:
+        history = finish()
+        exc.history, exc.trial = history, trials
+    except (
+        Exception
+    ) as failed:  # the record cannot be gathered (or the exception takes no attribute)
+        exc.add_note(f"run_trials: the {trials} trials run could not be kept: {failed}")
+        return
+    where = ""
+    if save_to is not None and trials:
+        try:
+            _save(history, save_to)
+            where = f" and saved to {os.fspath(save_to)!r}"
+        except SaveError as failed:
+            exc.add_note(f"run_trials: {failed}")
+    if not isinstance(exc, ILCError) or where:
+        exc.add_note(
+            f"run_trials: the {trials} trials run before this error are in error.history{where}"
+        )
 
 
 def _measure(
@@ -227,9 +295,13 @@ def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
         predicted[i] = np.nan if res.predicted_error_norm is None else res.predicted_error_norm
         times[i] = res.solve_time
     names = set.intersection(*(set(s) for s in logs)) if logs else set()
-    outputs_arr = np.stack(outputs)
+    if trials:
+        inputs_arr, outputs_arr = np.stack(inputs), np.stack(outputs)
+    else:  # the first trial failed: an empty record of the right sizes
+        inputs_arr = np.zeros((0, plant.n_inputs, reference.shape[1]))
+        outputs_arr = np.zeros((0, *reference.shape))
     return History(
-        inputs=np.stack(inputs),
+        inputs=inputs_arr,
         outputs=outputs_arr,
         errors=reference[None] - outputs_arr,
         reference=reference,

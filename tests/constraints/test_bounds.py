@@ -111,3 +111,38 @@ def test_repr_names_the_bounds_without_their_entries():
     cons = io.SignalConstraint("u_total", MODEL, upper=1.0, label="rotors")
     text = repr(io.Bounds(u_min=-1.0, u_max=np.ones((2, N)), signals=[cons]))
     assert text == f"Bounds(u_min=-1, u_max=array(2, {N}), signals=[{cons.name}])"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"u_max": -np.inf}, io.InfeasibleError, r"u_max: upper bound -inf"),
+        ({"u_min": np.inf}, io.InfeasibleError, r"u_min: lower bound inf"),
+        ({"y_max": [1.0, -np.inf]}, io.InfeasibleError, r"y_max: upper bound -inf at index \(1,\)"),
+        ({"y_min": [1, 2], "y_max": [1, 2, 3]}, io.DimensionError, r"\(2,\) and \(3,\)"),
+        ({"u_min": np.zeros((2, 5)), "u_max": np.ones((2, 6))}, io.DimensionError, "u_min/u_max"),
+        ({"u_min": [0.0, 0.0, 0.0], "u_max": np.ones((2, 6))}, io.DimensionError, "rows"),
+        ({"u_max": np.ones((1, 2, 3))}, io.DimensionError, "u_max: expected a scalar"),
+        ({"du_max": np.ones((1, 2, 3))}, io.DimensionError, "du_max: expected a scalar"),
+    ],
+)
+def test_bounds_that_cannot_hold_or_be_compared_are_refused(kwargs, error, match):
+    """Measured on main: each was accepted (issue 21, point 6)."""
+    with pytest.raises(error, match=match):
+        io.Bounds(**kwargs)
+
+
+def test_an_upper_bound_of_minus_inf_never_reaches_a_law():
+    """Measured on main: the law returned an input with no error."""
+    with pytest.raises(io.InfeasibleError):
+        io.ConstrainedNormOptimalILC(MODEL, 1, 1, bounds=io.Bounds(u_max=-np.inf))
+    free = io.Bounds(u_min=-np.inf, u_max=np.inf, du_max=np.inf)  # ±inf on the free side: fine
+    assert free.u_max == np.inf
+
+
+def test_an_unknown_key_of_a_bounds_table_is_named():
+    with pytest.raises(io.ArgumentError, match="u_maxx") as caught:
+        gather_bounds({"bounds": {"u_maxx": 1.0}})
+    assert "u_max" in str(caught.value)  # the keys it knows
+    with pytest.raises(io.ArgumentError, match=r"\[law.bounds\] y_mni"):
+        gather_bounds({"bounds": {"y_mni": 1.0}}, where=("[law] ", "[law.bounds] "))
