@@ -21,16 +21,21 @@ from ilc_opt.errors import (
 )
 
 
-def bound_array(value: Any, key: str) -> np.ndarray:
-    """``value`` as a read-only float array of at most two axes, numbers or ±inf (no NaN)."""
+def real_numbers(value: Any, key: str) -> np.ndarray:
+    """``value`` as a float array; not numbers (text, ``True``, complex): an ArgumentError."""
     if isinstance(value, bool | np.bool_):
         raise ArgumentError(f"{key}: expected a number or an array of numbers, got {value!r}")
     try:
-        arr = real_array(value, key)
+        return real_array(value, key)
     except DimensionError:
         raise
     except ParameterError as exc:
         raise ArgumentError(str(exc)) from None
+
+
+def bound_array(value: Any, key: str) -> np.ndarray:
+    """``value`` as a read-only float array of at most two axes, numbers or ±inf (no NaN)."""
+    arr = real_numbers(value, key)
     if np.isnan(arr).any():
         raise BoundsError(f"{key}: expected numbers or ±inf, got NaN")
     if arr.ndim > 2:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from ilc_opt._checks import check_finite
-from ilc_opt.errors import DimensionError, ParameterError
+from ilc_opt.constraints._values import bound_array, check_pair, rate_bound, real_numbers
+from ilc_opt.errors import ArgumentError, DimensionError, ParameterError
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["SignalConstraint", "per_sample_bound"]
@@ -79,6 +80,23 @@ class SignalConstraint:
         or the current iterate of a :class:`~ilc_opt.NonlinearPrediction`,
         where it converges to the exact limit); ``None`` is ``φ(v) = v``,
         which is linear.
+
+    Raises
+    ------
+    ArgumentError
+        When ``signal`` is no non-empty string, ``model`` no
+        :class:`~ilc_opt.LinearModel`, ``label`` no string, ``rate_of`` not
+        callable, or a bound, ``matrix`` or ``offset`` not numbers.
+    BoundsError
+        When a bound or ``rate`` holds NaN, or ``rate`` a negative value.
+    InfeasibleError
+        When ``lower`` holds ``+inf``, ``upper`` ``-inf``, or ``lower > upper``.
+    DimensionError
+        When ``matrix`` does not have one column per channel of the signal,
+        ``offset`` one value per row of ``matrix``, or a bound or ``rate``
+        one row per constrained row.
+    NonFiniteError
+        When ``matrix`` or ``offset`` hold NaN or inf.
     """
 
     signal: str
@@ -91,6 +109,41 @@ class SignalConstraint:
     rate: Any = None
     rate_of: Any = None
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.signal, str) or not self.signal:
+            raise ArgumentError(
+                f"signal: expected the name of a logged signal (a non-empty string), "
+                f"got {self.signal!r}"
+            )
+        if not isinstance(self.label, str):
+            raise ArgumentError(f"label: expected a string, got {self.label!r}")
+        if not isinstance(self.model, LinearModel):
+            raise ArgumentError(
+                f"{self.name}.model: expected a LinearModel from the ILC input to the signal, "
+                f"got {type(self.model).__name__}"
+            )
+        if self.rate_of is not None and not callable(self.rate_of):
+            raise ArgumentError(
+                f"{self.name}.rate_of: expected a callable v -> (phi(v), phi'(v)) or None, "
+                f"got {self.rate_of!r}"
+            )
+        rows = self.transform()[0].shape[0]
+        low, high, rate = (
+            None if value is None else self._rows(bound_array(value, f"{self.name}.{key}"), rows)
+            for key, value in (("lower", self.lower), ("upper", self.upper), ("rate", self.rate))
+        )
+        check_pair(low, high, f"{self.name}.lower", f"{self.name}.upper")
+        rate_bound(rate, f"{self.name}.rate")
+
+    def _rows(self, bound: np.ndarray, rows: int) -> np.ndarray:
+        """``bound`` when it is a scalar or has one row per constrained row."""
+        if bound.ndim and bound.shape[0] != rows:
+            raise DimensionError(
+                f"{self.name}: expected a bound with {rows} rows (a scalar, {rows} values or "
+                f"({rows}, N)), got shape {bound.shape}"
+            )
+        return bound
+
     @property
     def name(self) -> str:
         """``label`` or, without one, ``signal``: the name used in messages."""
@@ -99,13 +152,13 @@ class SignalConstraint:
     def transform(self) -> tuple[np.ndarray, np.ndarray]:
         """``(T, c)`` with defaults filled in and shapes checked."""
         q = self.model.n_outputs
-        T = np.eye(q) if self.matrix is None else np.atleast_2d(np.asarray(self.matrix, float))
+        T = np.eye(q) if self.matrix is None else np.atleast_2d(real_numbers(self.matrix, "matrix"))
         if T.shape[1] != q:
             raise DimensionError(
                 f"{self.name}: matrix must have {q} columns (the signal's "
                 f"channels), got shape {T.shape}"
             )
-        c = np.zeros(T.shape[0]) if self.offset is None else np.asarray(self.offset, float)
+        c = np.zeros(T.shape[0]) if self.offset is None else real_numbers(self.offset, "offset")
         if c.shape != (T.shape[0],):
             raise DimensionError(
                 f"{self.name}: offset must have {T.shape[0]} values, got {c.shape}"
@@ -152,7 +205,13 @@ class SignalConstraint:
         """
         if self.rate_of is None:
             return values, np.ones_like(values)
-        phi, slope = (np.asarray(a, dtype=float) for a in self.rate_of(values))
+        pair = self.rate_of(values)
+        if not isinstance(pair, tuple | list) or len(pair) != 2:
+            raise ArgumentError(
+                f"{self.name}.rate_of: expected it to return (phi(v), phi'(v)), got "
+                f"{type(pair).__name__}"
+            )
+        phi, slope = (real_numbers(a, f"{self.name}.rate_of(v)") for a in pair)
         if phi.shape != values.shape or slope.shape != values.shape:
             raise DimensionError(
                 f"{self.name}.rate_of: expected two arrays of shape {values.shape}, got "
