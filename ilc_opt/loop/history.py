@@ -11,26 +11,12 @@ from typing import Any
 import numpy as np
 
 from ilc_opt._checks import compact_degrees, relative_degrees, safe_norm
-from ilc_opt.errors import DimensionError, FileFormatError
+from ilc_opt.errors import DimensionError, FileFormatError, ILCError
 from ilc_opt.io.atomic import write_atomic
+from ilc_opt.loop._history_file import FORMAT, VERSION, read_history
 from ilc_opt.loop.records import TrialRecord, history_frame, summary_line, trial_record
 
 __all__ = ["History"]
-
-_FORMAT = "ilc-opt-history"
-_VERSION = 1
-_META_KEYS = ("dt", "input_names", "output_names", "law", "signals", "metadata")
-_ARRAYS = (
-    "inputs",
-    "outputs",
-    "errors",
-    "reference",
-    "betas",
-    "predicted_error_norms",
-    "update_times",
-)
-#: Arrays of files written since probe experiments were recorded (absent: no probes).
-_PROBE_ARRAYS = ("probe_inputs", "probe_outputs", "probe_counts")
 
 
 @dataclass(repr=False)
@@ -333,8 +319,8 @@ class History:
         """
         path = Path(path)
         meta = {
-            "format": _FORMAT,
-            "version": _VERSION,
+            "format": FORMAT,
+            "version": VERSION,
             "dt": self.dt,
             "relative_degree": (
                 self.relative_degree
@@ -384,67 +370,16 @@ class History:
             When ``path`` does not exist.
         FileFormatError
             When the file is not an ilc-opt History file of this format
-            version, or its metadata or arrays are incomplete.
+            version, is cut or corrupted, holds an object array or a header
+            claiming more bytes than it holds (refused before anything is
+            allocated), or its metadata or arrays are incomplete or do not
+            describe one run: inputs ``(K, m, N)``, outputs and errors
+            ``(K, p, N)``, reference ``(p, N)``, one gain, prediction, time and
+            probe count per trial, ``dt`` finite positive or ``None``, ``law``
+            a string, the names lists of strings (the message names the field).
         """
+        kwargs = read_history(path)
         try:
-            data = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
-            raise
-        except (OSError, ValueError) as exc:
-            raise FileFormatError(
-                f"{path}: expected an ilc-opt History .npz file ({exc})"
-            ) from None
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise FileFormatError(f"{path}: expected an ilc-opt History .npz file, got an array")
-        with data:
-            if "__metadata__" not in data:
-                raise FileFormatError(
-                    f"{path}: expected an ilc-opt History file, found no metadata"
-                )
-            try:
-                meta = json.loads(str(data["__metadata__"]))
-            except ValueError:
-                raise FileFormatError(
-                    f"{path}: expected JSON metadata, got unreadable text"
-                ) from None
-            if not isinstance(meta, dict):
-                raise FileFormatError(f"{path}: expected a JSON object as metadata, got {meta!r}")
-            if meta.get("format") != _FORMAT or meta.get("version") != _VERSION:
-                raise FileFormatError(
-                    f"{path}: expected format {_FORMAT!r} version {_VERSION}, "
-                    f"got {meta.get('format')!r} version {meta.get('version')!r}"
-                )
-            arrays = {k: data[k] for k in data.files if k != "__metadata__"}
-        if "betas" not in arrays and "steps" in arrays:  # written before β was named betas
-            arrays["betas"] = arrays.pop("steps")
-        keys = [k for k in _META_KEYS if k not in meta]
-        if keys:
-            raise FileFormatError(f"{path}: the metadata lacks the keys {keys}")
-        missing = [k for k in _ARRAYS if k not in arrays]
-        missing += [f"signal__{n}" for n in meta.get("signals", []) if f"signal__{n}" not in arrays]
-        if missing:
-            raise FileFormatError(f"{path}: the file lacks the arrays {missing}")
-        signals = {name: arrays.pop(f"signal__{name}") for name in meta["signals"]}
-        return cls(
-            **{k: arrays[k] for k in _ARRAYS},
-            **{k: arrays[k] for k in _PROBE_ARRAYS if k in arrays},
-            signals=signals,
-            dt=meta["dt"],
-            relative_degree=_stored_degree(path, meta.get("relative_degree", 1)),
-            input_names=tuple(meta["input_names"]),
-            output_names=tuple(meta["output_names"]),
-            law=meta["law"],
-            metadata=meta["metadata"],
-        )
-
-
-def _stored_degree(path: Any, value: Any) -> int | tuple[int, ...]:
-    """The relative degree of a History file: an integer, or a list of one per output."""
-    if isinstance(value, list) and value and all(type(r) is int and r >= 0 for r in value):
-        return tuple(value)
-    if type(value) is int and value >= 0:
-        return value
-    raise FileFormatError(
-        f"{path}: expected relative_degree to be a non-negative integer or a list of them, "
-        f"got {value!r}"
-    )
+            return cls(**kwargs)
+        except ILCError as exc:  # the arrays disagree (probe counts, relative degrees)
+            raise FileFormatError(f"{path}: {exc}") from None
