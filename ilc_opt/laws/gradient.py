@@ -108,7 +108,15 @@ class GradientILC(LiftedLaw):
     ``N`` (its value and method are in every :class:`UpdateResult`'s
     ``info`` and in ``repr``); :meth:`beta_bound` gives ``2/σ̄²`` for a trial
     length. Each update costs one adjoint and one forward simulation (for the
-    predicted error), O(N).
+    predicted error), O(N) (O(N log N) by FFT for a constant model).
+
+    Long trials are allowed, with no limit of their own: on a SISO model of
+    three states, the first update at ``N = 2·10⁷`` took about a minute and
+    3 GB (most of it the σ̄ certification, once per ``N``), one at ``N = 10⁶``
+    2 s. What the Markov parameters would allocate is bounded (a
+    :class:`~ilc_opt.ParameterError` above 4 GiB, before allocating), and an
+    unstable model whose parameters leave the float range over ``N`` samples
+    is a :class:`~ilc_opt.ModelError`.
     """
 
     name = "gradient"

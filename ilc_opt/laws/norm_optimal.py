@@ -187,6 +187,15 @@ class NormOptimalILC(LiftedLaw):
     R = property(lambda self: self._R, doc="Input-change weight per sample, ``(m, m)``.")
     S = property(lambda self: self._S, doc="Input weight per sample, ``(m, m)``, or ``None``.")
 
+    def _overflow(self, N: int, what: str) -> ParameterError:
+        """The error for weights so large that ``what`` leaves the float range."""
+        return ParameterError(
+            f"Q, R: expected weights with which {what} stays within the float range for "
+            f"N={N}, got max |Q| = {np.max(np.abs(self._Q)):.3g} and max |R| = "
+            f"{np.max(np.abs(self._R)):.3g}; scale them down together (their ratio sets the "
+            f"update)"
+        )
+
     def _input_weight(self) -> np.ndarray:
         """``R + S``: the weight on ``Δu`` per sample once ``‖u_k + Δu‖²_S`` is expanded."""
         return self._R if self._S is None else self._R + self._S
@@ -257,7 +266,10 @@ class NormOptimalILC(LiftedLaw):
         op = self.operator(e.shape[1])
         method = self.method_for(op.N)
         step = self._lifted_step if method == "lifted" else self._riccati_step
-        du, change = step(e, u, op)  # change: G Δu*, from the Riccati sweep (else None)
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused here
+            du, change = step(e, u, op)  # change: G Δu*, from the Riccati sweep (else None)
+        if not np.isfinite(du).all():
+            raise self._overflow(op.N, f"the {method} solve")
         at_optimum = e - (op.matvec(du) if change is None else change)
         with np.errstate(over="ignore"):  # a huge error gives an infinite cost, not a warning
             cost = float(np.sum(at_optimum * (self._Q @ at_optimum)) + np.sum(du * (self._R @ du)))
@@ -277,9 +289,13 @@ class NormOptimalILC(LiftedLaw):
             p, m = self.model.n_outputs, self.model.n_inputs
             G = lifted_matrix(self.model, N)
             QG = np.einsum("ab,ibj->iaj", self._Q, G.reshape(N, p, N * m)).reshape(N * p, N * m)
-            H = G.T @ QG + np.kron(np.eye(N), self._input_weight())
+            with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused here
+                H = G.T @ QG + np.kron(np.eye(N), self._input_weight())
+                H = 0.5 * H + 0.5 * H.T
+            if not np.isfinite(H).all():
+                raise self._overflow(N, "GᵀQ̄G + R̄")
             try:
-                factor = scipy.linalg.cho_factor(0.5 * (H + H.T))
+                factor = scipy.linalg.cho_factor(H)
             except np.linalg.LinAlgError as exc:
                 raise SolverError(
                     f"NormOptimalILC: expected GᵀQ̄G + R̄ + S̄ to be positive definite for N={N}, "
@@ -290,9 +306,12 @@ class NormOptimalILC(LiftedLaw):
 
     def _lifted_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> tuple:
         lifted = self._lifted_factor(op.N)
-        rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
-        if self._S is not None:
-            rhs = rhs - to_lifted(self._S @ u)  # − S̄ u_k
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused here
+            rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
+            if self._S is not None:
+                rhs = rhs - to_lifted(self._S @ u)  # − S̄ u_k
+        if not np.isfinite(rhs).all():
+            raise self._overflow(op.N, "GᵀQ̄e")
         return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs), None
 
     # -- causal (Riccati) form ------------------------------------------------

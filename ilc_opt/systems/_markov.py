@@ -8,31 +8,58 @@ one more, ``C W``, gives every ``h_k``. Once ``‖A^k‖_F < MARKOV_FLOOR``
 ``1e-40`` times the largest block already in ``W`` (``‖A^k‖_2 ≤ ‖A^k‖_F``),
 so those parameters are set to zero instead of grinding through denormal
 numbers (about 30 times slower arithmetic).
+
+What it allocates is bounded before anything is: ``W`` and the parameters
+take ``(n + p) · count · m`` floats, at most :data:`MARKOV_LIMIT` bytes. A
+parameter that overflows the float range (an unstable ``A`` over a long
+trial: ``‖h_k‖`` grows like ``ρ(A)^k``) is a :class:`~ilc_opt.ModelError`
+naming the first such ``k``, never an ``inf`` handed on.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ilc_opt.errors import ModelError
+from ilc_opt.errors import ModelError, ParameterError
 
 #: ``h_k`` is set to zero from the first doubling where ``‖A^k‖_F`` is below this.
 MARKOV_FLOOR = 1e-40
+#: The most bytes :func:`markov_parameters` allocates (its row ``W`` and the result): 4 GiB.
+MARKOV_LIMIT = 4 << 30
 
 
 def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
     """``h_0 ... h_(count-1)`` of a constant model, shape ``(count, p, m)`` (module docstring)."""
     p, m = D.shape
+    n = A.shape[0]
+    size = 8 * (n + p) * m * count
+    if size > MARKOV_LIMIT:
+        raise ParameterError(
+            f"count: expected at most {MARKOV_LIMIT // (8 * (n + p) * m)} Markov parameters of "
+            f"this model (n={n}, p={p}, m={m}: {MARKOV_LIMIT >> 30} GiB), got {count} "
+            f"({size / 2**30:.3g} GiB)"
+        )
     need = count - 1
     W, Ak = B, A
-    while W.shape[1] < need * m and np.linalg.norm(Ak) >= MARKOV_FLOOR:
-        W = np.hstack([W, Ak @ W])
-        Ak = Ak @ Ak
-    k = min(W.shape[1] // m, need)
-    out = np.zeros((count, p, m))
-    out[0] = D
-    if k:
-        out[1 : k + 1] = (C @ W[:, : k * m]).reshape(p, k, m).transpose(1, 0, 2)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
+        while W.shape[1] < need * m and np.linalg.norm(Ak) >= MARKOV_FLOOR:
+            W = np.hstack([W, Ak @ W])
+            Ak = Ak @ Ak
+        k = min(W.shape[1] // m, need)
+        out = np.zeros((count, p, m))
+        out[0] = D
+        if k:
+            out[1 : k + 1] = (C @ W[:, : k * m]).reshape(p, k, m).transpose(1, 0, 2)
+    finite = np.isfinite(out).all(axis=(1, 2))
+    if not finite.all():
+        first = int(np.argmin(finite))
+        rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if np.isfinite(A).all() else np.inf
+        raise ModelError(
+            f"model: expected Markov parameters within the float range, got an overflow from "
+            f"h_{first} on (spectral radius of A {rho:.3g}: ‖h_k‖ grows like it to the power "
+            f"k); lift this model over fewer than {first} samples, or stabilise it first "
+            f"(e.g. in closed loop with a PID)"
+        )
     return out
 
 

@@ -322,3 +322,17 @@ def test_relaxation_scales_the_predicted_contraction(make_model):
     for bad in (0.0, 1.5, -0.1, "x", True):
         with pytest.raises(ParameterError, match="alpha"):
             NormOptimalILC(model, 2.0, 0.5, alpha=bad)
+
+
+@pytest.mark.parametrize("method", ["lifted", "riccati"])
+def test_weights_that_overflow_are_a_parameter_error_and_huge_ratios_still_solve(method):
+    """Measured on main: Q=1e308 raised ValueError: array must not contain infs or NaNs."""
+    model = LinearModel([[0.5]], [[1.0]], [[1.0]], dt=0.1)
+    u, e = np.zeros((1, 50)), np.ones((1, 50))
+    if method == "lifted":
+        with pytest.raises(ParameterError, match=r"Q, R: .*max \|Q\| = 1e\+308"):
+            NormOptimalILC(model, 1e308, 1.0, method=method).update(u, e)
+    # Only the ratio Q/R sets the update: 1e300/1e300 is the step of 1/1.
+    big = NormOptimalILC(model, 1e300, 1e300, method=method).update(u, e).u
+    one = NormOptimalILC(model, 1.0, 1.0, method=method).update(u, e).u
+    np.testing.assert_allclose(big, one, rtol=1e-10)

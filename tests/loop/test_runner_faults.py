@@ -112,3 +112,9 @@ def test_a_callback_raising_keeps_the_trials(model, reference):
             io.LinearPlant(model), io.GradientILC(model), reference, TRIALS, callback=callback
         )
     assert caught.value.history.trials == 3
+
+
+def test_a_guard_that_is_no_guard_is_a_parameter_error(model, reference):
+    """Measured on main: AttributeError from inside the loop."""
+    with pytest.raises(io.ParameterError, match="guard: expected a DivergenceGuard"):
+        io.run_trials(io.LinearPlant(model), io.GradientILC(model), reference, 2, guard="x")
