@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
 
-from ilc_opt.errors import DimensionError, NonFiniteError, ParameterError
+from ilc_opt.errors import ArgumentError, DimensionError, NonFiniteError, ParameterError
 
 
 def real_array(value: object, name: str) -> np.ndarray:
@@ -19,6 +20,8 @@ def real_array(value: object, name: str) -> np.ndarray:
     """
     if value is None:
         raise ParameterError(f"{name}: expected an array of real numbers, got None")
+    if isinstance(value, bool | np.bool_):
+        raise ParameterError(f"{name}: expected a number or an array of numbers, got {value!r}")
     if isinstance(value, str | bytes):
         raise ParameterError(f"{name}: expected an array of real numbers, got the string {value!r}")
     try:
@@ -175,9 +178,34 @@ def positive_int(value: object, name: str) -> int:
     return int(value)
 
 
+def name_tuple(value: object, what: str) -> tuple[str, ...]:
+    """``value`` as a tuple of names: a sequence of strings, never one string (its letters)."""
+    if isinstance(value, str | bytes) or not isinstance(value, list | tuple | np.ndarray):
+        raise ArgumentError(f"{what}: expected a sequence of names (strings), got {value!r}")
+    names = tuple(value)
+    bad = [n for n in names if not isinstance(n, str)]
+    if bad:
+        raise ArgumentError(f"{what}: expected names (strings), got {bad[0]!r}")
+    return tuple(str(n) for n in names)
+
+
+def file_path(value: Any, name: str) -> Any:
+    """``value`` when it names a file: a non-empty ``str`` or an ``os.PathLike``."""
+    if not isinstance(value, str | os.PathLike) or not os.fspath(value):
+        raise ArgumentError(f"{name}: expected a file path (str or os.PathLike), got {value!r}")
+    return value
+
+
+def flag(value: object, name: str) -> bool:
+    """Return ``value`` when it is a ``bool`` (or NumPy's): a switch is never a truthy object."""
+    if not isinstance(value, bool | np.bool_):
+        raise ArgumentError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
 def positive_float(value: object, name: str) -> float:
-    """Return ``value`` as a positive finite ``float``."""
-    if isinstance(value, bool):
+    """Return ``value`` as a positive finite ``float`` (a text, even ``"1.0"``, is refused)."""
+    if isinstance(value, bool | np.bool_ | str | bytes):
         raise ParameterError(f"{name}: expected a positive number, got {value!r}")
     try:
         out = float(value)  # type: ignore[arg-type]

@@ -112,6 +112,7 @@ def _ordered(low: np.ndarray | None, high: np.ndarray | None, kl: str, kh: str) 
         lo, hi = lo[where], hi[where]
         where = where if low.ndim or high.ndim else ()
         raise InfeasibleError(
-            f"{kl}/{kh}: lower bound {lo:g} exceeds upper bound {hi:g}"
+            f"{kl}/{kh}: expected lower <= upper, got a lower bound {lo:g} that exceeds "
+            f"upper bound {hi:g}"
             f"{f' at index {where}' if where else ''}; no input can meet it"
         )

@@ -62,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt._checks import as_signal, positive_float
+from ilc_opt._checks import as_signal, file_path, name_tuple, positive_float, positive_int
 from ilc_opt.errors import CSVFormatError, FileFormatError, ParameterError
 from ilc_opt.io.atomic import read_bounded, write_atomic
 
@@ -172,7 +172,7 @@ def parse_signals(
         When the content breaks the layout (see the module docstring) or a
         value exceeds its limit.
     """
-    channels = tuple(channels)
+    channels = name_tuple(channels, "channels")
     first_index = _index(first_index)
     if dt is not None:
         dt = positive_float(dt, "dt")
@@ -346,6 +346,8 @@ def read_signals(
         When the file is malformed, not a regular file (a FIFO, a device) or
         larger than ``max_bytes`` (refused before it is read).
     """
+    path, channels = file_path(path, "path"), name_tuple(channels, "channels")
+    max_bytes = None if max_bytes is None else positive_int(max_bytes, "max_bytes")
     if max_bytes is None and samples is not None:
         max_bytes = max_csv_bytes(samples, len(channels) + 1)
     try:
@@ -387,7 +389,7 @@ def format_signals(
     bytes
         UTF-8 text with ``\\n`` line ends.
     """
-    channels = tuple(channels)
+    channels = name_tuple(channels, "channels")
     first_index = _index(first_index)
     for name in channels:
         if (
@@ -404,7 +406,7 @@ def format_signals(
     if len(set(channels)) != len(channels):
         raise ParameterError(f"channels: expected unique names, got {list(channels)}")
     values = as_signal(signals, len(channels), None, "signals")
-    N = values.shape[1]
+    N = positive_int(values.shape[1], "signals: the number of samples")
     rows = [[repr(float(v)) for v in values[:, i]] for i in range(N)]
     header = list(channels)
     if dt is not None:
@@ -444,4 +446,5 @@ def write_signals(
     pathlib.Path
         ``path``.
     """
+    path = file_path(path, "path")
     return write_atomic(path, format_signals(signals, channels, dt=dt, first_index=first_index))

@@ -394,9 +394,9 @@ def model_inverse(model: LinearModel, gain: Any = 1.0) -> LinearModel:
     if np.linalg.cond(Ds) > 1e12:
         raise ModelError("model_inverse: the decoupling matrix of the model is singular")
     Di = np.linalg.inv(Ds)
-    K = (
-        np.asarray(gain, dtype=float) * np.eye(m)
-        if np.ndim(gain) == 0
-        else real_array(gain, "gain")
-    )
+    K = real_array(gain, "gain")
+    K = K * np.eye(m) if K.ndim == 0 else K
+    if K.shape != (m, m):
+        raise DimensionError(f"gain: expected a scalar or an ({m}, {m}) matrix, got {K.shape}")
+    check_finite(K, "gain")
     return LinearModel(A - B @ Di @ Cs, B @ Di, -K @ Di @ Cs, K @ Di, model.dt)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ilc_opt._checks import safe_norm
+from ilc_opt._checks import flag, safe_norm
 from ilc_opt.errors import ParameterError, StepSizeError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.lifted_law import LiftedLaw
@@ -131,7 +131,7 @@ class GradientILC(LiftedLaw):
     ) -> None:
         super().__init__(model, allow_singular=allow_singular)
         self.beta = parse_beta(beta)
-        self.allow_divergent = bool(allow_divergent)
+        self.allow_divergent = flag(allow_divergent, "allow_divergent")
 
     def _repr_note(self) -> str:
         return f"; {describe_bounds(self)}"

@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 
+from ilc_opt._checks import flag
 from ilc_opt.errors import ILCWarning, ModelError
 from ilc_opt.laws.base import Law
 from ilc_opt.lifted.ltv import shifted_output
@@ -98,7 +99,7 @@ class LiftedLaw(Law):
 
     def __init__(self, model: LinearModel, *, allow_singular: bool = False) -> None:
         self.model = model
-        self.allow_singular = bool(allow_singular)
+        self.allow_singular = flag(allow_singular, "allow_singular")
         check_decoupling(self.model, type(self).__name__, self.allow_singular)
         self._operators: dict[int, LiftedOperator] = {}
 

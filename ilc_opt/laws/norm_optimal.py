@@ -34,7 +34,7 @@ def relaxation(alpha: Any) -> float:
     for the constrained law keeps ``u_{k+1}`` feasible (a convex set holds the
     segment from ``u_k`` to the optimum).
     """
-    if isinstance(alpha, bool):
+    if isinstance(alpha, bool | str | bytes):
         raise ParameterError(f"alpha: expected a number in (0, 1], got {alpha!r}")
     try:
         value = float(alpha)

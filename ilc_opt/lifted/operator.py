@@ -29,7 +29,7 @@ import numpy as np
 import scipy.fft
 import scipy.sparse.linalg
 
-from ilc_opt._checks import as_signal, as_vector, positive_float, positive_int
+from ilc_opt._checks import as_signal, as_vector, positive_float, positive_int, real_array
 from ilc_opt.errors import DimensionError, ModelError, ParameterError
 from ilc_opt.lifted import ltv, sigma
 from ilc_opt.systems.linear import LinearModel, require_model
@@ -62,8 +62,20 @@ def to_lifted(signal: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (channels N,)
         ``signal.T.reshape(-1)``.
+
+    Raises
+    ------
+    ParameterError
+        When ``signal`` is not real numbers (text, complex, ``None``).
+    DimensionError
+        When it is not 2-D, or ragged.
     """
-    return np.asarray(signal).T.reshape(-1)
+    arr = real_array(signal, "to_lifted: signal")
+    if arr.ndim != 2:
+        raise DimensionError(
+            f"to_lifted: expected a 2-D signal shaped (channels, N), got shape {arr.shape}"
+        )
+    return arr.T.reshape(-1)
 
 
 def from_lifted(vector: np.ndarray, channels: int) -> np.ndarray:
@@ -81,7 +93,8 @@ def from_lifted(vector: np.ndarray, channels: int) -> np.ndarray:
     ndarray, shape (channels, N)
         One column per sample.
     """
-    vector = np.asarray(vector)
+    vector = real_array(vector, "from_lifted: vector")
+    channels = positive_int(channels, "from_lifted: channels")
     if vector.ndim == 2 and vector.shape[1] == 1:  # a column, as ARPACK passes it
         vector = vector[:, 0]
     if vector.ndim != 1 or channels <= 0 or vector.size % channels:

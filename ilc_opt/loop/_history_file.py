@@ -4,9 +4,10 @@
 reads. A History file is a zip archive of ``.npy`` members (``np.savez``).
 Before a member is read its header is checked against the bytes the archive
 says it holds, so a corrupted header never makes NumPy allocate what the
-file does not hold; object arrays (pickles) are refused. Then the arrays
-must fit one run of ``K`` trials of ``N`` samples with ``m`` inputs and
-``p`` outputs, and the metadata fields must have their types.
+file does not hold; object arrays (pickles) are refused. The arrays and
+fields are then checked by :class:`~ilc_opt.History` itself (one run of
+``K`` trials of ``N`` samples, :func:`check_history`), its refusal turned
+into a :class:`~ilc_opt.FileFormatError` by ``History.load``.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt.errors import FileFormatError
+from ilc_opt._checks import name_tuple, positive_float, real_array
+from ilc_opt.errors import ArgumentError, DimensionError, FileFormatError
 
 FORMAT = "ilc-opt-history"
 VERSION = 1
@@ -42,8 +44,8 @@ def read_history(path: str | os.PathLike) -> dict[str, Any]:
         When ``path`` does not exist.
     FileFormatError
         When the file is no History file, is cut or corrupted, holds an
-        object array or a header claiming more than it holds, or its arrays
-        and fields do not describe one run (the message names the field).
+        object array or a header claiming more than it holds, or its
+        metadata lacks a key or holds one of the wrong JSON type.
     """
     arrays = _members(path)
     if "__metadata__" not in arrays:
@@ -58,7 +60,6 @@ def read_history(path: str | os.PathLike) -> dict[str, Any]:
         raise FileFormatError(f"{path}: the file lacks the arrays {missing}")
     signals = {name: arrays[f"signal__{name}"] for name in names}
     kept = {k: arrays[k] for k in (*ARRAYS, *PROBE_ARRAYS) if k in arrays}
-    _check_arrays(path, kept, signals, meta)
     return {**kept, "signals": signals, **meta}
 
 
@@ -141,13 +142,6 @@ def _metadata(path: Any, stored: np.ndarray) -> dict[str, Any]:
     keys = [k for k in META_KEYS if k not in meta]
     if keys:
         raise FileFormatError(f"{path}: the metadata lacks the keys {keys}")
-    dt = meta["dt"]
-    if dt is not None and (
-        type(dt) not in (int, float) or not math.isfinite(dt) or dt <= 0  # JSON: no bool here
-    ):
-        raise FileFormatError(f"{path}: dt: expected a finite positive number or null, got {dt!r}")
-    if not isinstance(meta["law"], str):
-        raise FileFormatError(f"{path}: law: expected a string, got {meta['law']!r}")
     for key in ("input_names", "output_names", "signals"):
         value = meta[key]
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
@@ -155,7 +149,7 @@ def _metadata(path: Any, stored: np.ndarray) -> dict[str, Any]:
     if not isinstance(meta["metadata"], dict):
         raise FileFormatError(f"{path}: metadata: expected a JSON object, got {meta['metadata']!r}")
     return {
-        "dt": None if dt is None else float(dt),
+        "dt": meta["dt"],
         "relative_degree": _stored_degree(path, meta.get("relative_degree", 1)),
         "input_names": tuple(meta["input_names"]),
         "output_names": tuple(meta["output_names"]),
@@ -177,50 +171,76 @@ def _stored_degree(path: Any, value: Any) -> int | tuple[int, ...]:
     )
 
 
-def _check_arrays(
-    path: Any, arrays: dict[str, np.ndarray], signals: dict[str, np.ndarray], meta: dict
-) -> None:
-    """Refuse arrays that are no real numbers or do not fit one run of K trials."""
-    for key, arr in (*arrays.items(), *((f"signal__{k}", v) for k, v in signals.items())):
-        if arr.dtype.kind not in "biuf":
-            raise FileFormatError(f"{path}: {key}: expected real numbers, got dtype {arr.dtype}")
-    inputs, outputs = arrays["inputs"], arrays["outputs"]
-    if inputs.ndim != 3 or outputs.ndim != 3:
-        raise FileFormatError(
-            f"{path}: inputs, outputs: expected 3-D arrays (trials, channels, samples), got "
-            f"shapes {inputs.shape} and {outputs.shape}"
+def check_history(h: Any) -> None:
+    """Refuse a :class:`~ilc_opt.History` whose arrays and fields do not describe one run.
+
+    The arrays become float arrays (``probe_counts`` integers): inputs ``(K, m, N)``,
+    outputs and errors ``(K, p, N)``, reference ``(p, N)``, one gain,
+    prediction, time and probe count per trial, probes ``(P, m, N)`` and
+    ``(P, p, N)``, signals ``(K, q, N)``.
+
+    Raises
+    ------
+    ParameterError
+        When an array is not real numbers, or ``dt`` is no positive finite number.
+    ArgumentError
+        When ``law`` is no string, the names no strings, ``signals`` or
+        ``metadata`` no dict, or ``probe_counts`` no non-negative integers.
+    DimensionError
+        When the shapes disagree (the message names the array).
+    """
+    for key in ("inputs", "outputs", "errors", "reference"):
+        setattr(h, key, real_array(getattr(h, key), key))
+    if h.inputs.ndim != 3 or h.outputs.ndim != 3:
+        raise DimensionError(
+            f"inputs, outputs: expected 3-D arrays (trials, channels, samples), got shapes "
+            f"{h.inputs.shape} and {h.outputs.shape}"
         )
-    K, m, N = inputs.shape
-    p = outputs.shape[1]
+    K, m, N = h.inputs.shape
+    p = h.outputs.shape[1]
     expected = {
         "outputs": ((K, p, N), "trials, outputs, samples of the inputs"),
         "errors": ((K, p, N), "those of the outputs"),
         "reference": ((p, N), "outputs, samples"),
-        **{k: ((K,), "one per trial") for k in ARRAYS[4:]},
-        "probe_counts": ((K,), "one per trial"),
     }
-    if "probe_inputs" in arrays:
-        P = arrays["probe_inputs"].shape[0] if arrays["probe_inputs"].ndim else -1
-        expected["probe_inputs"] = ((P, m, N), "probes, inputs, samples")
-        expected["probe_outputs"] = ((P, p, N), "probes, outputs, samples")
+    for key in ("betas", "predicted_error_norms", "update_times", "probe_counts"):
+        expected[key] = ((K,), "one per trial")
+        if getattr(h, key) is not None and key != "probe_counts":
+            setattr(h, key, real_array(getattr(h, key), key))
+    for key, rows in (("probe_inputs", m), ("probe_outputs", p)):
+        if getattr(h, key) is not None:
+            value = real_array(getattr(h, key), key)
+            setattr(h, key, value)
+            probes = value.shape[0] if value.ndim else -1
+            expected[key] = ((probes, rows, N), "probes, channels, samples")
     for key, (shape, what) in expected.items():
-        if key in arrays and arrays[key].shape != shape:
-            raise FileFormatError(
-                f"{path}: {key}: expected shape {shape} ({what}), got {arrays[key].shape}"
+        value = getattr(h, key)
+        if value is not None and np.shape(value) != shape:
+            raise DimensionError(f"{key}: expected shape {shape} ({what}), got {np.shape(value)}")
+    if h.probe_counts is not None:
+        counts = np.asarray(h.probe_counts)
+        if counts.dtype.kind not in "iu" or (counts < 0).any():
+            raise ArgumentError(
+                f"probe_counts: expected non-negative integers, got {counts.dtype} "
+                f"{counts.tolist()}"
             )
-    counts = arrays.get("probe_counts")
-    if counts is not None and (counts.dtype.kind not in "iu" or (counts < 0).any()):
-        raise FileFormatError(
-            f"{path}: probe_counts: expected non-negative integers, got {counts.dtype} "
-            f"{counts.tolist()}"
-        )
-    for name, arr in signals.items():
-        if arr.ndim != 3 or arr.shape[0] != K or arr.shape[2] != N:
-            raise FileFormatError(
-                f"{path}: signal {name}: expected shape ({K}, channels, {N}), got {arr.shape}"
+    if not isinstance(h.signals, dict):
+        raise ArgumentError(f"signals: expected a dict of name to array, got {h.signals!r}")
+    for name, value in h.signals.items():
+        arr = real_array(value, f"signal {name}")
+        if not isinstance(name, str) or arr.ndim != 3 or arr.shape[0] != K or arr.shape[2] != N:
+            raise DimensionError(
+                f"signal {name!r}: expected a name and shape ({K}, channels, {N}), got {arr.shape}"
             )
+        h.signals[name] = arr
+    if h.dt is not None:
+        h.dt = positive_float(h.dt, "dt")
+    if not isinstance(h.law, str):
+        raise ArgumentError(f"law: expected a string (the law's name), got {h.law!r}")
     for key, size in (("input_names", m), ("output_names", p)):
-        if len(meta[key]) not in (0, size):
-            raise FileFormatError(
-                f"{path}: {key}: expected {size} names (or none), got {list(meta[key])}"
-            )
+        names = name_tuple(getattr(h, key), key)
+        if len(names) not in (0, size):
+            raise DimensionError(f"{key}: expected {size} names (or none), got {list(names)}")
+        setattr(h, key, names)
+    if not isinstance(h.metadata, dict):
+        raise ArgumentError(f"metadata: expected a dict, got {h.metadata!r}")

@@ -13,7 +13,7 @@ import numpy as np
 from ilc_opt._checks import compact_degrees, relative_degrees, safe_norm
 from ilc_opt.errors import DimensionError, FileFormatError, ILCError
 from ilc_opt.io.atomic import write_atomic
-from ilc_opt.loop._history_file import FORMAT, VERSION, read_history
+from ilc_opt.loop._history_file import FORMAT, VERSION, check_history, read_history
 from ilc_opt.loop.records import TrialRecord, history_frame, summary_line, trial_record
 
 __all__ = ["History"]
@@ -57,6 +57,17 @@ class History:
         The law's ``name``.
     metadata : dict
         Free-form JSON-serialisable notes, saved with the history.
+
+    Raises
+    ------
+    DimensionError
+        When the arrays do not describe one run of ``K`` trials (inputs
+        ``(K, m, N)``, outputs and errors ``(K, p, N)``, reference ``(p, N)``,
+        one entry per trial in the per-update arrays); the message names the array.
+    ParameterError
+        When an array is not real numbers or ``dt`` no positive finite number.
+    ArgumentError
+        When ``law``, the names, ``signals`` or ``metadata`` have the wrong type.
     """
 
     inputs: np.ndarray
@@ -78,6 +89,7 @@ class History:
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        check_history(self)  # every array and field: one run of K trials
         trials = self.inputs.shape[0]
         nan = np.full(trials, np.nan)
         for name in ("betas", "predicted_error_norms", "update_times"):

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt._checks import as_signal, positive_int, relative_degrees, safe_norm
+from ilc_opt._checks import as_signal, flag, positive_int, relative_degrees, safe_norm
 from ilc_opt.errors import DimensionError, ILCError, ParameterError, SaveError
 from ilc_opt.laws.base import UpdateLaw
 from ilc_opt.laws.wrapper import as_law
@@ -138,6 +138,7 @@ def run_trials(
     probes: dict[str, list] = {"inputs": [], "outputs": [], "counts": []}
     inputs, outputs, logs, updates, norms = [], [], [], [], []
     scale, events, scales, stopped = 1.0, [], [], None
+    progress = flag(progress, "progress")
     if guard is not None and not isinstance(guard, DivergenceGuard):
         raise ParameterError(f"guard: expected a DivergenceGuard or None, got {guard!r}")
     if callback is not None and not callable(callback):

@@ -65,6 +65,11 @@ class LinearPlant(Plant):
         self.n_inputs, self.n_outputs = model.n_inputs, model.n_outputs
         self.input_names, self.output_names = model.input_names, model.output_names
         self.offset = None if offset is None else as_signal(offset, model.n_outputs, None, "offset")
+        if self.offset is not None and not self.offset.shape[1]:
+            raise DimensionError(
+                f"offset: expected ({model.n_outputs}, N) with N >= 1 samples, got shape "
+                f"{self.offset.shape}"
+            )
         self.x0 = np.zeros(model.n_states) if x0 is None else as_vector(x0, model.n_states, "x0")
         self._operators: dict[tuple[int, int], LiftedOperator] = {}
         self.signals = self._signal_models(signals)

@@ -6,7 +6,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ilc_opt.errors import ParameterError
+from ilc_opt._checks import real_array
+from ilc_opt.errors import ArgumentError, ParameterError
 from ilc_opt.plants.base import Plant, TrialData
 from ilc_opt.plants.linear import LinearPlant
 from ilc_opt.plants.simulated import SimulatedPlant
@@ -55,18 +56,31 @@ class PerturbedPlant(Plant):
         noise_std: float = 0.0,
         seed: int | np.random.SeedSequence = 0,
     ) -> None:
+        if not isinstance(base, SimulatedPlant | LinearPlant):
+            raise ArgumentError(
+                f"base: expected a SimulatedPlant or a LinearPlant, got {type(base).__name__}"
+            )
         n = base.model.n_states
         self.base = base
-        self.x0_mean = base.x0.copy() if x0_mean is None else np.asarray(x0_mean, dtype=float)
-        self.x0_std = np.zeros(n) if x0_std is None else np.asarray(x0_std, dtype=float)
+        self.x0_mean = base.x0.copy() if x0_mean is None else real_array(x0_mean, "x0_mean")
+        self.x0_std = np.zeros(n) if x0_std is None else real_array(x0_std, "x0_std")
         for name, v in (("x0_mean", self.x0_mean), ("x0_std", self.x0_std)):
             if v.shape != (n,) or not np.all(np.isfinite(v)):
                 raise ParameterError(f"{name}: expected {n} finite numbers, got {v!r}")
         if np.any(self.x0_std < 0):
             raise ParameterError(f"x0_std: expected non-negative values, got {self.x0_std}")
-        if not (np.isfinite(noise_std) and noise_std >= 0):
+        noise = real_array(noise_std, "noise_std")
+        if noise.ndim or not (np.isfinite(noise) and noise >= 0):
             raise ParameterError(f"noise_std: expected a non-negative number, got {noise_std!r}")
-        self.noise_std = float(noise_std)
+        self.noise_std = float(noise)
+        if isinstance(seed, bool) or not isinstance(
+            seed, int | np.integer | np.random.SeedSequence
+        ):
+            raise ArgumentError(
+                f"seed: expected a non-negative integer or a SeedSequence, got {seed!r}"
+            )
+        if not isinstance(seed, np.random.SeedSequence) and seed < 0:
+            raise ParameterError(f"seed: expected a non-negative integer, got {seed}")
         self.rng = np.random.default_rng(seed)
 
     n_inputs = property(lambda self: self.base.n_inputs)  # type: ignore[assignment]

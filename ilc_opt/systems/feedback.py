@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ilc_opt._checks import per_channel, positive_float, positive_int
-from ilc_opt.errors import DimensionError, ModelError, ParameterError
+from ilc_opt.errors import ArgumentError, DimensionError, ModelError, ParameterError
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["PID", "closed_loop", "ilc_signal_names"]
@@ -266,6 +266,11 @@ def closed_loop(
         Append the PID setpoint as further inputs (after the ILC signal), to
         compute the trial-invariant response to the reference.
     """
+    if not isinstance(plant, LinearModel) or not isinstance(pid, PID):
+        raise ArgumentError(
+            f"closed_loop: expected a LinearModel and a PID, got {type(plant).__name__} and "
+            f"{type(pid).__name__}"
+        )
     plant._require_discrete("closed_loop")
     if np.any(plant.D != 0):
         raise ModelError("closed_loop: the plant must be strictly proper (D = 0)")

@@ -20,6 +20,7 @@ from ilc_opt._checks import (
     as_vector,
     check_finite,
     compact_degrees,
+    name_tuple,
     per_sample_matrices,
     positive_float,
     positive_int,
@@ -40,7 +41,7 @@ RELATIVE_DEGREE_TOL = 1e-8
 def _names(names: Sequence[str] | None, size: int, prefix: str, what: str) -> tuple[str, ...]:
     if names is None:
         return tuple(f"{prefix}{i}" for i in range(size))
-    names = tuple(str(n) for n in names)
+    names = name_tuple(names, what)
     if len(names) != size:
         raise DimensionError(f"{what}: expected {size} names, got {len(names)}: {names}")
     return names

@@ -15,7 +15,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ilc_opt._checks import as_signal, as_vector, positive_float, positive_int
+from ilc_opt._checks import as_signal, as_vector, name_tuple, positive_float, positive_int
 from ilc_opt._jit import Chunked
 from ilc_opt.errors import DimensionError, ModelError
 from ilc_opt.systems.linear import LinearModel
@@ -55,7 +55,7 @@ def _column(expr: Any, what: str) -> ca.SX | ca.MX:
 def _symbol_names(sym: ca.SX | ca.MX, given: Sequence[str] | None, what: str) -> tuple[str, ...]:
     size = sym.numel()
     if given is not None:
-        names = tuple(str(g) for g in given)
+        names = name_tuple(given, what)
         if len(names) != size:
             raise DimensionError(f"{what}: expected {size} names, got {len(names)}")
         return names
