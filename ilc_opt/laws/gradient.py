@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ilc_opt._checks import safe_norm
+from ilc_opt._checks import flag, safe_norm
 from ilc_opt.errors import ParameterError, StepSizeError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.lifted_law import LiftedLaw
@@ -108,7 +108,15 @@ class GradientILC(LiftedLaw):
     ``N`` (its value and method are in every :class:`UpdateResult`'s
     ``info`` and in ``repr``); :meth:`beta_bound` gives ``2/σ̄²`` for a trial
     length. Each update costs one adjoint and one forward simulation (for the
-    predicted error), O(N).
+    predicted error), O(N) (O(N log N) by FFT for a constant model).
+
+    Long trials are allowed, with no limit of their own: on a SISO model of
+    three states, the first update at ``N = 2·10⁷`` took about a minute and
+    3 GB (most of it the σ̄ certification, once per ``N``), one at ``N = 10⁶``
+    2 s. What the Markov parameters would allocate is bounded (a
+    :class:`~ilc_opt.ParameterError` above 4 GiB, before allocating), and an
+    unstable model whose parameters leave the float range over ``N`` samples
+    is a :class:`~ilc_opt.ModelError`.
     """
 
     name = "gradient"
@@ -123,7 +131,7 @@ class GradientILC(LiftedLaw):
     ) -> None:
         super().__init__(model, allow_singular=allow_singular)
         self.beta = parse_beta(beta)
-        self.allow_divergent = bool(allow_divergent)
+        self.allow_divergent = flag(allow_divergent, "allow_divergent")
 
     def _repr_note(self) -> str:
         return f"; {describe_bounds(self)}"
