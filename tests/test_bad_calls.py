@@ -8,8 +8,8 @@ callable, a flag, any object), one at a time. Each call must raise an
 :class:`~ilc_opt.ILCError` whose message says what was expected, or be
 listed in :data:`HANDLED` as valid input with what it gives. Nothing else
 passes: a foreign exception fails, and so does a call that silently accepts
-a value that is in neither list. The cases issue 21 names are added by
-hand (:data:`EXTRA`).
+a value that is in neither list. The cases measured by hand on the library
+are added too (:data:`EXTRA`).
 """
 
 from __future__ import annotations
@@ -162,15 +162,9 @@ NOT_GENERATED = {
 }
 
 
-#: Bad calls still accepted, in files of another part of issue 21 (laws/constrained/: the QP
-#: stage-form work): xfail while accepted, a failure once refused (then remove them here).
-KNOWN: dict[tuple[str, str, str], str] = {
-    **{
-        ("ProjectedGradientILC", "allow_divergent", label): "bool(allow_divergent) in "
-        "laws/constrained/projected_gradient.py: use _checks.flag"
-        for label in ("none", "number", "object", "text")
-    },
-}
+#: Bad calls still accepted (none left): xfail while accepted, a failure once refused (then
+#: remove them here).
+KNOWN: dict[tuple[str, str, str], str] = {}
 
 
 def _update(law: Any) -> Any:
@@ -407,7 +401,7 @@ def test_the_battery_holds_at_least_200_generated_calls():
     assert len(GENERATED) + len(EXTRA) >= 200
 
 
-# -- the cases issue 21 names, and method calls ------------------------------------------
+# -- the cases measured on the library, and method calls ------------------------------------------
 UNSTABLE = io.LinearModel([[3.0]], [[1.0]], [[1.0]], dt=0.1)
 
 

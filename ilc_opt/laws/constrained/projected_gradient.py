@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt._checks import safe_norm
+from ilc_opt._checks import flag, safe_norm
 from ilc_opt.constraints.bounds import Bounds
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.constrained.base import Posed, QPLaw
@@ -72,7 +72,8 @@ class ProjectedGradientILC(QPLaw):
         **options: Any,
     ) -> None:
         super().__init__(model, bounds=bounds, **options)
-        self.beta, self.allow_divergent = parse_beta(beta), bool(allow_divergent)
+        self.beta = parse_beta(beta)
+        self.allow_divergent = flag(allow_divergent, "allow_divergent")
 
     def _repr_note(self) -> str:
         return f"; {describe_bounds(self)}"
