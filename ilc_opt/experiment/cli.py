@@ -333,6 +333,12 @@ def _status_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="where to write the convergence figure (default EXP/convergence.png)",
     )
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="first move the recorded files state.json does not list (left by an older "
+        "state.json restored from a backup; steps refuse them) to EXP/orphaned/TIME/",
+    )
 
 
 def _reading(run):
@@ -342,6 +348,11 @@ def _reading(run):
         try:
             return run(args)
         except KeyboardInterrupt:
+            if getattr(args, "repair", False):
+                raise KeyboardInterrupt(
+                    f"{args.experiment}: its trials are unchanged (--repair moves files aside "
+                    f"to {args.experiment}/orphaned/, deletes none)"
+                ) from None
             raise KeyboardInterrupt(
                 f"{args.experiment} is unchanged ({args.command} only reads it)"
             ) from None
@@ -353,7 +364,18 @@ def _status(args: argparse.Namespace) -> int:
     from ilc_opt.experiment.experiment import Experiment
 
     exp = Experiment(args.experiment)
+    if args.repair:
+        moved = exp.store.repair()
+        where = f" to {moved[0].parent.parent}" if moved else ""  # orphaned/TIME/folder/file
+        say(f"moved {len(moved)} files not listed in {STATE}{where}")
     say(status_table(exp))
+    orphans = exp.store.unlisted()[1]
+    if orphans:
+        say(
+            f"warning: {len(orphans)} recorded files are not listed in {STATE} ({orphans[0]}"
+            f"{', ...' if len(orphans) > 1 else ''}); `ilc-opt step` refuses them: restore the "
+            f"newest {STATE}, or move them aside with `ilc-opt status {exp.path} --repair`"
+        )
     if exp.trials == 0:
         return 0
     from ilc_opt.loop.plots import save_figure

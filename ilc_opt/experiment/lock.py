@@ -18,7 +18,14 @@ from pathlib import Path
 from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError
 
-__all__ = ["exclusive", "flock", "holds_lock", "open_folder", "remove_stale_staging"]
+__all__ = [
+    "exclusive",
+    "flock",
+    "held_folder",
+    "holds_lock",
+    "open_folder",
+    "remove_stale_staging",
+]
 
 _HELD: dict[str, int] = {}  # store folder (real path) -> the fd whose flock this process holds
 
@@ -92,6 +99,15 @@ def exclusive(path: str | os.PathLike) -> Iterator[None]:
 def holds_lock(path: str | os.PathLike) -> bool:
     """Whether this process holds the lock of the store ``path`` (always True off POSIX)."""
     return os.name != "posix" or os.path.realpath(path) in _HELD
+
+
+def held_folder(path: str | os.PathLike) -> int | None:
+    """The open folder whose lock this process holds for the store ``path`` (None off POSIX).
+
+    A commit writes through it (``dir_fd``), so its files land in the folder
+    that was locked and checked, even if ``path`` was replaced meanwhile.
+    """
+    return _HELD.get(os.path.realpath(path))
 
 
 def remove_stale_staging(parent: Path, name: str) -> list[Path]:

@@ -22,19 +22,32 @@ Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.io.csv` layout):
 **state.json is the truth.** It lists every file of the store that counts,
 with its SHA-256, and carries the SHA-256 of its own content (``digest``, over
 the canonical JSON of everything else), so an edit by hand anywhere in the
-store, ``state.json`` included, is refused with one line naming the file. A
-file it does not list (what an interrupted step had written before its
-commit, a temporary ``.NAME.XXXXXXXX.tmp``) is garbage, overwritten or
-deleted by the next commit. Every file is written atomically
-(:func:`~ilc_opt.io.atomic.write_atomic`: temporary file, fsync, rename, fsync
-of the folder) and a commit writes its new files first and ``state.json``
-last. A process killed at any point therefore leaves ``state.json`` old (the
-store is in its last complete state) or new (the commit is complete).
+store, ``state.json`` included, is refused with one line naming the file.
+Every file is written atomically (:func:`~ilc_opt.io.atomic.write_atomic`:
+temporary file, fsync, rename, fsync of the folder) and a commit writes its
+new files first and ``state.json`` last. A process killed at any point
+therefore leaves ``state.json`` old (the store is in its last complete state)
+or new (the commit is complete).
+
+**Nothing recorded is overwritten.** Before its files, a commit writes
+``commit.json``: the files it is about to write and the digest of the state
+it starts from (removed once ``state.json`` is written). A file of
+``inputs/``, ``measured/`` or ``failed/`` that ``state.json`` does not list is
+the garbage of an interrupted commit when ``commit.json`` lists it, with its
+checksum, for the current state: the next commit deletes or overwrites it.
+Any other unlisted file is an *orphan*: recorded by a state that is gone (an
+older ``state.json`` restored from a backup). Steps are refused, naming the
+orphans, until :meth:`Store.repair` (``ilc-opt status EXP --repair``) moves
+them aside to ``orphaned/TIME/``. Temporary files ``.NAME.XXXXXXXX.tmp`` and
+kept law states (``law/``, re-derived when missing) are never orphans.
 
 **One step at a time.** A step holds the store's lock
-(:func:`~ilc_opt.experiment.lock.exclusive`). Before its commit it also
-checks that ``state.json`` is still the one it read, so a writer that
-ignored the lock cannot have its trial overwritten.
+(:func:`~ilc_opt.experiment.lock.exclusive`), an open descriptor of the
+folder. A commit checks that ``state.json`` is still the one it read and that
+the store's path still names the locked folder, writes every file through
+that descriptor (``dir_fd``), and checks the path again after its last write:
+a store replaced by a copy meanwhile (moved away, copied back, stepped by
+another process) never gets this commit, and the step is refused.
 
 **Creation.** :meth:`Store.create` builds a store in a hidden sibling folder
 ``.EXP.init-XXXXXXXX``, locked while it is built, and renames it into place,
@@ -58,9 +71,16 @@ from typing import Any
 
 from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError, FileFormatError
-from ilc_opt.experiment.lock import exclusive, flock, holds_lock, open_folder, remove_stale_staging
+from ilc_opt.experiment.lock import (
+    exclusive,
+    flock,
+    held_folder,
+    holds_lock,
+    open_folder,
+    remove_stale_staging,
+)
 from ilc_opt.experiment.schema import STATE_SCHEMA, check
-from ilc_opt.io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
+from ilc_opt.io.atomic import TEMP_SUFFIX, fsync_dir, read_bounded, remove_temporaries, write_atomic
 
 __all__ = [
     "Store",
@@ -75,6 +95,12 @@ __all__ = [
 FORMAT, VERSION = "ilc-opt-experiment", 2
 STATE = "state.json"
 FOLDERS = ("inputs", "measured", "failed", "law")
+#: The folders of recorded files: one that ``state.json`` does not list is never overwritten.
+RECORDED = ("inputs", "measured", "failed")
+#: The commit in progress: the files it writes and the state it starts from.
+JOURNAL, JOURNAL_FORMAT = "commit.json", "ilc-opt-commit"
+#: Where :meth:`Store.repair` moves the orphans.
+ORPHANED = "orphaned"
 #: Largest file of a store that is read (signal files are far smaller).
 MAX_FILE_BYTES = 1 << 30
 #: Largest JSON file of a store that is read.
@@ -299,24 +325,158 @@ class Store:
 
         The store is opened again unless ``state.json`` is still the one read
         (no commit in between). Stale staging folders of this store's killed
-        inits are removed too.
+        inits are removed too. A store with orphans (see the module
+        docstring) is refused: nothing is recorded until they are moved aside.
         """
         with exclusive(self.path):
             remove_stale_staging(self.path.resolve().parent, self.path.resolve().name)
-            try:
-                same = read_bounded(self.path / STATE, MAX_JSON_BYTES) == self._raw
-            except OSError:
-                same = False
-            if not same:
+            if not self._same_state(held_folder(self.path)):
                 self._raw, self.state = type(self)(self.path).snapshot()
+            self._refuse_orphans(held_folder(self.path))
             yield
+
+    def _at(self, rel: str, fd: int | None) -> Path:
+        """``rel`` as an OS call takes it: relative to the locked folder ``fd``, or a path."""
+        return Path(rel) if fd is not None else self.path / rel
+
+    def _same_state(self, fd: int | None) -> bool:
+        """Whether ``state.json`` (in the folder ``fd``) is still the one this store read."""
+        try:
+            return read_bounded(self._at(STATE, fd), MAX_JSON_BYTES, dir_fd=fd) == self._raw
+        except (OSError, FileFormatError):
+            return False
+
+    def _journal(self, fd: int | None) -> dict[str, str]:
+        """The files ``commit.json`` lists when it is the commit of the current state, or {}."""
+        try:
+            doc = json.loads(read_bounded(self._at(JOURNAL, fd), MAX_JSON_BYTES, dir_fd=fd))
+            if doc["format"] == JOURNAL_FORMAT and doc["base"] == self.state["digest"]:
+                return {str(rel): str(digest) for rel, digest in doc["files"].items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, FileFormatError):
+            pass  # none, or unreadable: every unlisted file is an orphan (the safe side)
+        return {}
+
+    def unlisted(self, fd: int | None = None) -> tuple[list[str], list[str]]:
+        """The files of the recorded folders ``state.json`` does not list: garbage and orphans.
+
+        Parameters
+        ----------
+        fd : int, optional
+            The locked folder (:func:`held_folder`); the store's path when None.
+
+        Returns
+        -------
+        garbage, orphans : list of str
+            Store-relative names: written by an interrupted commit of the
+            current state (``commit.json`` lists them with these checksums),
+            and every other one (never overwritten).
+        """
+        journal, listed = self._journal(fd), self.state["files"]
+        garbage, orphans = [], []
+        for folder in RECORDED:
+            try:
+                if fd is None:
+                    names = os.listdir(self.path / folder)
+                else:
+                    sub = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0), dir_fd=fd)
+                    try:
+                        names = os.listdir(sub)
+                    finally:
+                        os.close(sub)
+            except FileNotFoundError:
+                continue
+            for name in sorted(names):
+                rel = f"{folder}/{name}"
+                if rel in listed or (name.startswith(".") and name.endswith(TEMP_SUFFIX)):
+                    continue
+                try:
+                    ours = journal.get(rel) == sha256(
+                        read_bounded(self._at(rel, fd), MAX_FILE_BYTES, dir_fd=fd)
+                    )
+                except (OSError, FileFormatError):
+                    ours = False
+                (garbage if ours else orphans).append(rel)
+        return garbage, orphans
+
+    def _refuse_orphans(self, fd: int | None) -> list[str]:
+        """Refuse a store with orphans; the garbage of an interrupted commit otherwise."""
+        garbage, orphans = self.unlisted(fd)
+        if orphans:
+            more = f" and {len(orphans) - 1} more" if len(orphans) > 1 else ""
+            raise ExperimentError(
+                f"{self.path}: {orphans[0]}{more} recorded but not listed in {STATE} (an older "
+                f"{STATE} restored?); nothing recorded, they are never overwritten: restore the "
+                f"newest {STATE}, or move them aside with `ilc-opt status {self.path} --repair`"
+            )
+        return garbage
+
+    def repair(self) -> list[Path]:
+        """Move the orphans (see the module docstring) to ``orphaned/TIME/``, under the lock.
+
+        Returns
+        -------
+        list of pathlib.Path
+            Where each orphan is now (nothing is deleted).
+        """
+        moved = []
+        with exclusive(self.path):
+            if not self._same_state(held_folder(self.path)):
+                self._raw, self.state = type(self)(self.path).snapshot()
+            orphans = self.unlisted(held_folder(self.path))[1]
+            if not orphans:
+                return []
+            stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
+            target = self.path / ORPHANED / stamp
+            while target.exists():
+                target = target.with_name(f"{stamp}-{secrets.token_hex(2)}")
+            try:
+                for rel in orphans:
+                    (target / rel).parent.mkdir(parents=True, exist_ok=True)
+                    os.rename(self.path / rel, target / rel)
+                    moved.append(target / rel)
+                for folder in {p.parent for p in moved} | {self.path / f for f in RECORDED}:
+                    fsync_dir(folder)
+            except OSError as exc:
+                raise ExperimentError(
+                    f"{self.path}: cannot move {rel} to {target} ({one_line(exc)}); "
+                    f"{len(moved)} of {len(orphans)} moved"
+                ) from exc
+        return moved
 
     def snapshot(self) -> tuple[bytes, dict[str, Any]]:
         """``state.json`` as read (its bytes) and a deep copy of the state, for a commit."""
         return self._raw, copy.deepcopy(self.state)
 
+    def _check_folder(self, fd: int | None, written: bool) -> None:
+        """Refuse unless the store's path still names the locked folder ``fd``."""
+        if fd is None:
+            return
+        try:
+            now, held = os.stat(self.path), os.fstat(fd)
+            same = (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino)
+        except OSError:
+            same = False
+        if same:
+            return
+        if not written:
+            raise ExperimentError(
+                f"{self.path}: replaced by another folder since this step locked it (moved, "
+                f"copied back?); nothing recorded, run the step again"
+            )
+        try:
+            where = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            where = "a folder that is no longer there"
+        raise ExperimentError(
+            f"{self.path}: replaced by another folder while this step committed; its trial "
+            f"went to the folder it had locked ({where}), {self.path} is unchanged: run the "
+            f"step again"
+        )
+
     def commit(self, state: dict[str, Any], files: dict[str, bytes]) -> None:
         """Write ``files`` (store-relative name → bytes), then ``state`` (the commit point).
+
+        Every write goes through the locked folder (see the module docstring).
 
         Parameters
         ----------
@@ -329,7 +489,9 @@ class Store:
         ------
         ExperimentError
             When this process does not hold the lock, ``state.json`` changed
-            since it was read, or a file cannot be written: the store stays
+            since it was read, an unlisted recorded file (an orphan) is in the
+            store, the store's path no longer names the locked folder (before
+            or after the writes), or a file cannot be written: the store stays
             at its last complete state.
         """
         if not holds_lock(self.path):
@@ -338,25 +500,39 @@ class Store:
         state["digest"] = state_digest(state)
         _check_state(state)
         data = dump_json(state)  # before any write: standard JSON or nothing
+        fd = held_folder(self.path)
+        at, kw = (lambda rel: self._at(rel, fd)), ({} if fd is None else {"dir_fd": fd})
         try:
-            if read_bounded(self.path / STATE, MAX_JSON_BYTES) != self._raw:
+            self._check_folder(fd, written=False)
+            if not self._same_state(fd):
                 raise ExperimentError(
                     f"{self.path / STATE}: changed while this step ran (another process wrote "
                     f"the store, ignoring its lock); nothing recorded, run the step again"
                 )
+            garbage = self._refuse_orphans(fd)
             for folder in FOLDERS:  # only a lock holder writes there: leftovers are stale
-                (self.path / folder).mkdir(exist_ok=True)
-                remove_temporaries(self.path / folder)
-            remove_temporaries(self.path, targets=[STATE])
+                with contextlib.suppress(FileExistsError):
+                    os.mkdir(at(folder), **kw)
+                remove_temporaries(at(folder), dir_fd=fd)
+            for rel in garbage:  # an interrupted commit's, not overwritten by this one
+                if rel not in files:
+                    os.unlink(at(rel), **kw)
+            remove_temporaries(at("."), targets=[STATE, JOURNAL], dir_fd=fd)
+            journal = {rel: sha256(blob) for rel, blob in files.items()}
+            doc = {"format": JOURNAL_FORMAT, "base": self.state["digest"], "files": journal}
+            write_atomic(at(JOURNAL), dump_json(doc), dir_fd=fd, durable=False)
             for rel, blob in files.items():
-                write_atomic(self.path / rel, blob)
-            write_atomic(self.path / STATE, data)
+                write_atomic(at(rel), blob, dir_fd=fd)
+            write_atomic(at(STATE), data, dir_fd=fd)
         except OSError as exc:
             raise ExperimentError(
                 f"{self.path}: could not write the store ({one_line(exc)}); it stays at trial "
                 f"{self.trials}"
             ) from exc
         self._raw, self.state = data, state
+        with contextlib.suppress(OSError):  # its files are listed now: it names nothing unlisted
+            os.unlink(at(JOURNAL), **kw)
+        self._check_folder(fd, written=True)
 
     @classmethod
     def create(

@@ -37,21 +37,33 @@ __all__ = [
 
 #: Suffix of the temporary files of :func:`write_atomic`.
 TEMP_SUFFIX = ".tmp"
+_DIRECTORY = getattr(os, "O_DIRECTORY", 0)
 _TEMP_NAME = re.compile(r"\..+\.[0-9a-f]{8}" + re.escape(TEMP_SUFFIX))
 
 
-def _temporary(path: Path) -> tuple[int, Path]:
+def _at(dir_fd: int | None) -> dict[str, int]:
+    """The ``dir_fd`` keyword of an OS call: relative to an open folder, or to the cwd."""
+    return {} if dir_fd is None else {"dir_fd": dir_fd}
+
+
+def _temporary(path: Path, dir_fd: int | None = None) -> tuple[int, Path]:
     """Create ``.NAME.XXXXXXXX.tmp`` beside ``path``, exclusively, with the umask's mode."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     while True:
         tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
         try:
-            return os.open(tmp, flags, 0o666), tmp
+            return os.open(tmp, flags, 0o666, **_at(dir_fd)), tmp
         except FileExistsError:  # pragma: no cover - 32 random bits collided
             continue
 
 
-def write_atomic(path: str | os.PathLike, data: bytes | Callable[[BinaryIO], object]) -> Path:
+def write_atomic(
+    path: str | os.PathLike,
+    data: bytes | Callable[[BinaryIO], object],
+    *,
+    dir_fd: int | None = None,
+    durable: bool = True,
+) -> Path:
     """Replace ``path`` by ``data`` atomically (see the module docstring).
 
     Parameters
@@ -61,6 +73,12 @@ def write_atomic(path: str | os.PathLike, data: bytes | Callable[[BinaryIO], obj
     data : bytes or callable
         The new content, or ``write(fh)`` that writes it to the binary file
         ``fh`` (a large content then never sits in memory twice).
+    dir_fd : int, optional
+        An open folder ``path`` is relative to: the file is written there
+        even if that folder is renamed or replaced meanwhile.
+    durable : bool
+        ``fsync`` the file and its folder (default). Without, the file is
+        still old or new after a killed process, but a power cut may lose it.
 
     Returns
     -------
@@ -75,7 +93,7 @@ def write_atomic(path: str | os.PathLike, data: bytes | Callable[[BinaryIO], obj
         folder's flush failed.
     """
     path = Path(path)
-    fd, tmp = _temporary(path)
+    fd, tmp = _temporary(path, dir_fd)
     try:
         with os.fdopen(fd, "wb") as fh:
             if callable(data):
@@ -83,27 +101,31 @@ def write_atomic(path: str | os.PathLike, data: bytes | Callable[[BinaryIO], obj
             else:
                 fh.write(data)
             fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+            if durable:
+                os.fsync(fh.fileno())
+        os.replace(tmp, path, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
     except BaseException:
         with contextlib.suppress(OSError):
-            os.unlink(tmp)
+            os.unlink(tmp, **_at(dir_fd))
         raise
-    fsync_dir(path.parent)
+    if durable:
+        fsync_dir(path.parent, dir_fd=dir_fd)
     return path
 
 
-def fsync_dir(folder: str | os.PathLike) -> None:
+def fsync_dir(folder: str | os.PathLike, *, dir_fd: int | None = None) -> None:
     """Flush a folder's entries (renames, new files) to disk; a no-op where unsupported.
 
     Parameters
     ----------
     folder : str or os.PathLike
         The folder.
+    dir_fd : int, optional
+        An open folder ``folder`` is relative to.
     """
     if os.name != "posix":  # pragma: no cover - Windows cannot open folders
         return
-    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    fd = os.open(folder, os.O_RDONLY | _DIRECTORY, **_at(dir_fd))
     try:
         os.fsync(fd)
     finally:
@@ -111,7 +133,7 @@ def fsync_dir(folder: str | os.PathLike) -> None:
 
 
 def remove_temporaries(
-    folder: str | os.PathLike, targets: Iterable[str] | None = None
+    folder: str | os.PathLike, targets: Iterable[str] | None = None, *, dir_fd: int | None = None
 ) -> list[Path]:
     """Delete the temporary files that :func:`write_atomic` left in ``folder`` when killed.
 
@@ -126,6 +148,8 @@ def remove_temporaries(
     targets : iterable of str, optional
         Remove only the temporaries of these file names; all when ``None``
         (a folder only one writer at a time writes to).
+    dir_fd : int, optional
+        An open folder ``folder`` is relative to.
 
     Returns
     -------
@@ -133,13 +157,20 @@ def remove_temporaries(
         The files removed.
     """
     names = None if targets is None else {f".{name}." for name in targets}
+    fd = None if dir_fd is None else os.open(folder, os.O_RDONLY | _DIRECTORY, dir_fd=dir_fd)
     removed = []
-    for entry in Path(folder).glob(f".*{TEMP_SUFFIX}"):
-        mine = names is None or entry.name[: -len(TEMP_SUFFIX) - 8] in names
-        if mine and _TEMP_NAME.fullmatch(entry.name) and entry.is_file():
-            with contextlib.suppress(OSError):
-                entry.unlink()
-                removed.append(entry)
+    try:
+        with os.scandir(Path(folder) if fd is None else fd) as entries:
+            for entry in entries:
+                name = entry.name
+                mine = names is None or name[: -len(TEMP_SUFFIX) - 8] in names
+                if mine and _TEMP_NAME.fullmatch(name) and entry.is_file():
+                    with contextlib.suppress(OSError):
+                        os.unlink(entry.path if fd is None else name, **_at(fd))
+                        removed.append(Path(folder) / name)
+    finally:
+        if fd is not None:
+            os.close(fd)
     return removed
 
 
@@ -156,10 +187,12 @@ def _kind(mode: int) -> str:
     return "special file"  # pragma: no cover - every POSIX kind is named above
 
 
-def _open_regular(path: str | os.PathLike, what: str) -> tuple[int, os.stat_result]:
+def _open_regular(
+    path: str | os.PathLike, what: str, dir_fd: int | None = None
+) -> tuple[int, os.stat_result]:
     """``path`` opened without blocking, refused (and closed) unless it is a regular file."""
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
-    fd = os.open(path, flags)
+    fd = os.open(path, flags, **_at(dir_fd))
     info = os.fstat(fd)
     if not stat.S_ISREG(info.st_mode):
         os.close(fd)
@@ -182,7 +215,9 @@ def check_regular(path: str | os.PathLike, what: str = "file") -> None:
     os.close(_open_regular(path, what)[0])
 
 
-def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") -> bytes:
+def read_bounded(
+    path: str | os.PathLike, max_bytes: int, what: str = "file", *, dir_fd: int | None = None
+) -> bytes:
     """The bytes of ``path``, refused unless it is a regular file of at most ``max_bytes``.
 
     The file is opened without blocking (a FIFO with no writer does not hang)
@@ -198,6 +233,8 @@ def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") ->
         The largest accepted size.
     what : str
         What the file is, for messages (``"the log"``).
+    dir_fd : int, optional
+        An open folder ``path`` is relative to.
 
     Returns
     -------
@@ -210,7 +247,7 @@ def read_bounded(path: str | os.PathLike, max_bytes: int, what: str = "file") ->
     OSError
         When it cannot be opened or read (missing, no permission).
     """
-    fd, info = _open_regular(path, what)
+    fd, info = _open_regular(path, what, dir_fd)
     try:
         size = info.st_size
         chunks, total = [], 0

@@ -393,13 +393,16 @@ def test_a_read_only_store_is_one_line(bench, capsys, monkeypatch):
             refuse(file)
         return real_open(file, mode, *args, **kwargs)
 
+    def within(path, kwargs) -> bool:  # a path in the store, or relative to its locked folder
+        return str(path).startswith(inside) or kwargs.get("dir_fd") is not None
+
     def sys_open(path, flags, *args, **kwargs):
-        if str(path).startswith(inside) and flags & writing:
+        if within(path, kwargs) and flags & writing:
             refuse(path)
         return real_os_open(path, flags, *args, **kwargs)
 
     def mkdir(path, *args, **kwargs):
-        if str(path).startswith(inside):
+        if within(path, kwargs):
             refuse(path)
         return real_mkdir(path, *args, **kwargs)
 
