@@ -36,10 +36,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ilc_opt.cli import Command, say
-from ilc_opt.errors import ExperimentError
+from ilc_opt.errors import ExperimentError, FileFormatError
 from ilc_opt.experiment.lock import exclusive
-from ilc_opt.experiment.store import STATE, input_file, reading_log
-from ilc_opt.io.atomic import check_regular
+from ilc_opt.experiment.store import MAX_JSON_BYTES, STATE, input_file, reading_log
+from ilc_opt.io.atomic import check_regular, read_bounded
 
 __all__ = ["EXPORT", "INIT", "STATUS", "STEP", "STOPPED", "next_command", "status_table"]
 
@@ -81,10 +81,10 @@ def next_command(
 
 
 def _committed(path: Path) -> int | None:
-    """The trials ``state.json`` records now (read without checks, for a message), or None."""
+    """The trials ``state.json`` records now (read bounded, unchecked, for a message), or None."""
     try:
-        return int(json.loads((path / STATE).read_bytes())["trials"])
-    except (OSError, ValueError, KeyError, TypeError):
+        return int(json.loads(read_bounded(path / STATE, MAX_JSON_BYTES))["trials"])
+    except (OSError, ValueError, KeyError, TypeError, FileFormatError):
         return None
 
 

@@ -11,6 +11,7 @@ given the recorded trials; the law it updates comes from
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 from ilc_opt._checks import safe_norm
 from ilc_opt._imports import one_line
-from ilc_opt.errors import ExperimentError, ILCError, NonFiniteError
+from ilc_opt.errors import ExperimentError, FileFormatError, ILCError, NonFiniteError
 from ilc_opt.experiment.law_state import keep_law, prune, step_law
 from ilc_opt.experiment.setup import changed_modules, check_model
 from ilc_opt.experiment.store import (
@@ -33,7 +34,7 @@ from ilc_opt.experiment.store import (
     reading_log,
     sha256,
 )
-from ilc_opt.io.atomic import read_bounded
+from ilc_opt.io.atomic import check_regular, read_bounded
 from ilc_opt.io.csv import format_signals, max_csv_bytes
 from ilc_opt.laws.base import Law
 from ilc_opt.lifted.ltv import output_clock
@@ -43,7 +44,10 @@ from ilc_opt.systems.linear import LinearModel
 if TYPE_CHECKING:  # pragma: no cover
     from ilc_opt.experiment.experiment import Experiment
 
-__all__ = ["StepResult", "record_step"]
+__all__ = ["MAX_MODULE_BYTES", "StepResult", "record_step"]
+
+#: Largest file of a user's module that a step hashes and imports.
+MAX_MODULE_BYTES = 1 << 26
 
 
 def _finite(value: Any) -> float | None:
@@ -131,7 +135,25 @@ def _check_awaited(exp: Experiment, trial: int | None, probe: int | None = None)
 
 
 def _check_code(exp: Experiment, accept: bool) -> list[dict[str, str]]:
-    """The user's modules changed since init (refused unless ``accept``)."""
+    """The user's modules changed since init (refused unless ``accept``).
+
+    A module's file is hashed (and imported) only when it is a regular file of
+    at most :data:`MAX_MODULE_BYTES`: a FIFO, a device or a huge file is refused.
+    """
+    for name, entry in exp.store.state["code"].items():
+        what = f"module {name!r} of the experiment"
+        try:
+            check_regular(entry["file"], what)
+            size = os.stat(entry["file"]).st_size
+        except FileNotFoundError:
+            continue  # gone: a change, reported below
+        except (OSError, FileFormatError) as exc:
+            raise ExperimentError(f"{one_line(exc)}; restore it, nothing recorded") from None
+        if size > MAX_MODULE_BYTES:
+            raise ExperimentError(
+                f"{entry['file']}: expected {what} of at most {MAX_MODULE_BYTES} bytes, got "
+                f"{size} bytes; restore it, nothing recorded"
+            )
     changed = changed_modules(exp.store.state["code"])
     if changed and not accept:
         first = changed[0]

@@ -389,8 +389,8 @@ class Store:
                 rel = f"{folder}/{name}"
                 if rel in listed or (name.startswith(".") and name.endswith(TEMP_SUFFIX)):
                     continue
-                try:
-                    ours = journal.get(rel) == sha256(
+                try:  # only a file the journal names is read
+                    ours = rel in journal and journal[rel] == sha256(
                         read_bounded(self._at(rel, fd), MAX_FILE_BYTES, dir_fd=fd)
                     )
                 except (OSError, FileFormatError):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from test_experiment import Bench, cli, listed, one_error_line, snapshot
-from test_experiment_safety import other_log
+from test_experiment_safety import other_log, refused_fast
 
 from ilc_opt.experiment import Experiment, lock, store
 
@@ -155,3 +155,39 @@ def test_a_folder_replaced_mid_commit_loses_no_trial(bench, capsys, monkeypatch,
     moved = Experiment(old)  # the folder A locked and wrote through: A's trial, complete
     assert moved.trials == 2 and str(old) in err
     assert listed(old)["measured/trial_0002.csv"] == a_log.read_bytes()
+
+
+# -- 4: every file a step reads, a device, a FIFO or a huge sparse file -----------------------
+def put_in_place(kind: str, path: Path) -> None:
+    """``path`` replaced by /dev/zero (a link to it), a FIFO, or a 20 GB sparse file."""
+    path.unlink()
+    if kind == "dev_zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    else:  # sparse: costs no disk
+        with open(path, "wb") as fh:
+            fh.truncate(20 * 10**9)
+
+
+@pytest.mark.parametrize("kind", ["dev_zero", "fifo", "sparse_20GB"])
+def test_every_file_a_step_reads_is_read_bounded(bench, capsys, kind):
+    """Issue 21.4: a state.json that is /dev/zero was read to 19 GB before its bounded read."""
+    stepped(bench, 1)
+    log, module = bench.trial("m2.csv"), bench.folder / f"{bench.module}.py"
+    pristine = snapshot(bench.exp)
+    targets = [bench.exp / rel for rel in sorted(pristine)] + [module]
+    assert len(targets) >= 9  # state, config, toml, reference, model check, inputs, log, module
+    capsys.readouterr()
+    for path in targets:
+        original = path.read_bytes()
+        put_in_place(kind, path)
+        try:
+            err = refused_fast(capsys, "step", bench.exp, log)
+        finally:
+            path.unlink()
+            path.write_bytes(original)
+        name = path.name if path == module else str(path.relative_to(bench.exp))
+        assert name in err, (name, err)
+        assert snapshot(bench.exp) == pristine, name
+    assert cli("step", bench.exp, log) == 0  # nothing changed, the lock released
