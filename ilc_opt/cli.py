@@ -8,23 +8,23 @@ studies or the concrete models, and a user's package can add commands too.
 
 from __future__ import annotations
 
-import argparse
+import io
 import os
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from importlib.metadata import EntryPoint, entry_points
+from typing import TYPE_CHECKING, NamedTuple
 
-from ilc_opt.errors import ILCError
+if TYPE_CHECKING:  # pragma: no cover
+    import argparse
+    from importlib.metadata import EntryPoint
 
 __all__ = ["Command", "add_quiet", "main", "say"]
 
 GROUP = "ilc_opt.commands"
 
 
-@dataclass(frozen=True)
-class Command:
-    """A sub-command of ``ilc-opt``.
+class Command(NamedTuple):
+    """A sub-command of ``ilc-opt`` (a named tuple: cheap to import, as ``ilc-opt`` starts).
 
     Attributes
     ----------
@@ -62,79 +62,185 @@ def _load(ep: EntryPoint) -> Command:
     return command
 
 
+class _Unprinted(io.TextIOBase):
+    """stdout once it failed (full disk, closed): discards, and keeps why and what was lost."""
+
+    def __init__(self, reason: str, first: str) -> None:
+        super().__init__()
+        self.reason, self.first = reason, first
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        return len(text)
+
+
+def _redirect(fd: int) -> None:
+    """Point the file descriptor ``fd`` at the null device (what is still buffered goes there)."""
+    devnull = os.open(os.devnull, os.O_RDWR)
+    try:
+        if devnull != fd:
+            os.dup2(devnull, fd)
+    finally:
+        if devnull != fd:
+            os.close(devnull)
+
+
 def _silence_stdout() -> None:
     """Point stdout at the null device: the reader went away (``| head -1``)."""
-    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError):  # no file descriptor (captured): drop the stream
+        _redirect(sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):  # captured, or None
         sys.stdout = open(os.devnull, "w", encoding="utf-8")
-    finally:
-        os.close(devnull)
+
+
+def _stdout_failed(exc: BaseException | str, first: str) -> None:
+    """stdout cannot be written: discard it from now on, keep why for :func:`main`."""
+    if isinstance(sys.stdout, _Unprinted):
+        return
+    if sys.stdout is not None:
+        _silence_stdout()
+    reason = exc if isinstance(exc, str) else (exc.strerror or type(exc).__name__)
+    sys.stdout = _Unprinted(" ".join(str(reason).split()), first)
+
+
+def _tell(line: str) -> None:
+    """``line`` on stderr; a stderr that cannot be written (full, closed) is given up, silently."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError, AttributeError):
+        try:
+            _redirect(sys.stderr.fileno())  # its buffer must not fail again at exit
+        except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+            sys.stderr = open(os.devnull, "w", encoding="utf-8")
 
 
 def say(*lines: str) -> None:
-    """Print ``lines`` on stdout at once; a reader that went away silences them, never fails.
+    """Print ``lines`` on stdout at once; a stdout that fails never fails the command.
 
-    A command whose work is done (a committed step) reports with this, so
-    ``ilc-opt step ... | head -1`` exits with the step's own exit code.
+    A command whose work is done (a committed step) reports with this, so its
+    exit code stays its own: a reader that went away (``ilc-opt step ... |
+    head -1``) silences the lines; a full disk or a closed stdout discards
+    them, and :func:`main` says so on stderr in one line with the first of them.
 
     Parameters
     ----------
     *lines : str
         The lines.
     """
+    if isinstance(sys.stdout, _Unprinted):
+        return
+    if sys.stdout is None:  # started with stdout closed (``>&-``)
+        _stdout_failed("closed", lines[0] if lines else "")
+        return
     try:
         for line in lines:
             print(line, flush=True)
     except BrokenPipeError:
         _silence_stdout()
+    except (OSError, ValueError) as exc:  # ValueError: a closed file
+        _stdout_failed(exc, lines[0] if lines else "")
+
+
+def _open_standard_fds() -> None:
+    """Give closed standard file descriptors (``>&-``) the null device.
+
+    Otherwise the next file opened (a lock, a store file being written) would
+    get descriptor 1 or 2, and anything printed at the C level would land in it.
+    """
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            _redirect(fd)
+
+
+def _parser_class():
+    """``argparse.ArgumentParser`` whose usage errors are one line (exit code 2)."""
+    import argparse
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str):
+            _tell(f"{self.prog}: error: {' '.join(message.split())} (see `{self.prog} --help`)")
+            raise SystemExit(2)
+
+    return Parser
+
+
+def _prog(name: str) -> str:
+    return f"ilc-opt {name}" if name else "ilc-opt"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ilc-opt`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
 
     Only the sub-command asked for is imported (all of them for the help), so
-    a command starts in a few tens of milliseconds. An
-    :class:`~ilc_opt.ILCError` or an ``OSError`` is reported as one line on
-    stderr with exit code 2, without a traceback; Ctrl-C as one line (what
-    the command says about its state) with exit code 130; a closed stdout
-    (``| head``) ends the command quietly with exit code 141.
+    a command starts in a few tens of milliseconds. The exit codes: 0 when
+    the command did its work (a step: the trial is recorded; if stdout cannot
+    be written, one line on stderr says so); 2 when it refused (an
+    :class:`~ilc_opt.ILCError` or an ``OSError``, a bad argument: one line
+    on stderr, nothing changed); 130 on Ctrl-C, with one line saying what
+    the command left (a step: whether its trial was recorded); 141 when
+    stdout's reader went away before the command finished. Never a
+    traceback for any of these, whenever they happen.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    found = {ep.name: ep for ep in entry_points(group=GROUP)}
-    if argv and argv[0] in found:
-        commands = {argv[0]: _load(found[argv[0]])}
-    else:
-        commands = {name: _load(found[name]) for name in sorted(found)}
-    parser = argparse.ArgumentParser(
-        prog="ilc-opt", description="Optimisation-centric iterative learning control."
-    )
-    from ilc_opt._version import __version__
-
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, command in commands.items():
-        p = sub.add_parser(name, help=command.help, description=command.help)
-        command.add_arguments(p)
-    args = parser.parse_args(argv)
-    args.command_line = ["ilc-opt", *argv]  # as typed: the studies record it (provenance)
-    name = args.command
+    name, started = argv[0] if argv and not argv[0].startswith("-") else "", False
     try:
+        _open_standard_fds()
+        from importlib.metadata import entry_points
+
+        found = {ep.name: ep for ep in entry_points(group=GROUP)}
+        if argv and argv[0] in found:
+            commands = {argv[0]: _load(found[argv[0]])}
+        else:
+            commands = {name: _load(found[name]) for name in sorted(found)}
+        parser = _parser_class()(
+            prog="ilc-opt", description="Optimisation-centric iterative learning control."
+        )
+        from ilc_opt._version import __version__
+
+        parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+        sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+        for key, command in commands.items():
+            p = sub.add_parser(key, help=command.help, description=command.help)
+            command.add_arguments(p)
+        args = parser.parse_args(argv)
+        args.command_line = ["ilc-opt", *argv]  # as typed: the studies record it (provenance)
+        name, started = args.command, True
         code = int(commands[name].run(args) or 0)
-        sys.stdout.flush()
+        try:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+        except BrokenPipeError:
+            _silence_stdout()
+        except (OSError, ValueError) as exc:
+            _stdout_failed(exc, "")
+        if isinstance(sys.stdout, _Unprinted):
+            lost = f": {sys.stdout.first}" if sys.stdout.first else ""
+            _tell(
+                f"ilc-opt {name}: done (exit code {code}), but stdout could not be written "
+                f"({sys.stdout.reason}); its report was lost{lost}"
+            )
         return code
     except BrokenPipeError:
         _silence_stdout()
         return 141
     except KeyboardInterrupt as exc:
-        state = f"; {exc}" if str(exc) else ""
-        print(f"ilc-opt {name}: interrupted (Ctrl-C){state}", file=sys.stderr)
+        state = (
+            f"; {exc}" if str(exc) else "" if started else "; it had not started, nothing changed"
+        )
+        _tell(f"{_prog(name)}: interrupted (Ctrl-C){state}")
         return 130
-    except (ILCError, OSError) as exc:
+    except Exception as exc:
+        from ilc_opt.errors import ILCError
+
+        if not isinstance(exc, ILCError | OSError):
+            raise
         from ilc_opt._imports import one_line
 
-        print(f"ilc-opt {name}: error: {one_line(exc, 2000)}", file=sys.stderr)
+        _tell(f"{_prog(name)}: error: {one_line(exc, 2000)}")
         return 2
 
 

@@ -15,9 +15,14 @@ store but the record of a failed law (see :mod:`ilc_opt.experiment`). ``step``
 takes the store's lock before anything else (before the numerical imports),
 without waiting: a second step started while one runs is refused at once.
 ``init``, ``step`` and ``status`` end by printing the exact next command,
-``ilc-opt step EXP MEASURED.csv --trial N``. Ctrl-C exits with code 130 and
-one line saying where the store stands; a reader that closes the output
-(``| head -1``) does not change the exit code of a step that committed.
+``ilc-opt step EXP MEASURED.csv --trial N``. Ctrl-C, at any point of a step
+(its report included), exits with code 130 and one line saying where the
+store stands: unchanged, or the trial recorded. A step that committed exits
+with code 0 whatever its stdout does: a reader that closes it (``| head -1``)
+silences it, a full or closed stdout is said on stderr in one line.
+``status --repair`` moves recorded files that ``state.json`` does not list (an
+older one restored) to ``EXP/orphaned/`` (:mod:`ilc_opt.experiment.journal`);
+steps refuse them until then.
 
 With a ``[guard]`` table, ``step`` prints one line when a trial diverged. With
 ``action = "stop"`` that step records the trial, writes no next input and
@@ -37,6 +42,7 @@ from pathlib import Path
 
 from ilc_opt.cli import Command, say
 from ilc_opt.errors import ExperimentError, FileFormatError
+from ilc_opt.experiment.journal import orphans_error
 from ilc_opt.experiment.lock import exclusive
 from ilc_opt.experiment.store import MAX_JSON_BYTES, STATE, input_file, reading_log
 from ilc_opt.io.atomic import check_regular, read_bounded
@@ -80,11 +86,12 @@ def next_command(
     return command if probe is None else f"{command} --probe {probe}"
 
 
-def _committed(path: Path) -> int | None:
-    """The trials ``state.json`` records now (read bounded, unchecked, for a message), or None."""
+def _committed(path: Path) -> tuple[int, int, dict | None] | None:
+    """Trials, probes, awaited probe in ``state.json`` now (unchecked, for a message), or None."""
     try:
-        return int(json.loads(read_bounded(path / STATE, MAX_JSON_BYTES))["trials"])
-    except (OSError, ValueError, KeyError, TypeError, FileFormatError):
+        state = json.loads(read_bounded(path / STATE, MAX_JSON_BYTES))
+        return int(state["trials"]), len(state.get("probes", [])), state.get("pending")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, FileFormatError):
         return None
 
 
@@ -112,16 +119,16 @@ def _init(args: argparse.Namespace) -> int:
         from ilc_opt.experiment.experiment import Experiment
 
         exp = Experiment.create(args.experiment, args.config)
+        say(
+            f"created {exp.path}: law {exp.law}, {len(exp.output_names)} outputs "
+            f"({', '.join(exp.output_names)}) × {exp.samples} samples, dt = {exp.dt:g} s",
+            f"next: run trial 1 with {exp.next_input}, then `{next_command(exp.path, 1)}`",
+        )
     except KeyboardInterrupt:
         made = _committed(args.experiment) is not None
         raise KeyboardInterrupt(
             f"{args.experiment} was created (trial 0)" if made else "no store was created"
         ) from None
-    say(
-        f"created {exp.path}: law {exp.law}, {len(exp.output_names)} outputs "
-        f"({', '.join(exp.output_names)}) × {exp.samples} samples, dt = {exp.dt:g} s",
-        f"next: run trial 1 with {exp.next_input}, then `{next_command(exp.path, 1)}`",
-    )
     return 0
 
 
@@ -168,38 +175,49 @@ def _step_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _interrupted(args: argparse.Namespace, before: int | None) -> str:
+def _interrupted(args: argparse.Namespace, before: tuple | None) -> str:
     """Where the store stands after Ctrl-C during a step (``state.json`` is the truth)."""
     path, now = args.experiment, _committed(args.experiment)
     if now is None:
         return f"{path} could not be read"
-    if before is not None and now > before:
-        return f"trial {now} was recorded; next: `{next_command(path, now + 1)}`"
-    return (
-        f"{path} is unchanged at trial {now}, the log was not recorded; run "
-        f"`{next_command(path, now + 1, args.measured)}` again"
-    )
+    trials, _, pending = now
+    if before is None or now[:2] == before[:2]:
+        return (
+            f"{path} is unchanged at trial {trials}, the log was not recorded; run "
+            f"`{next_command(path, trials + 1, args.measured)}` again"
+        )
+    if isinstance(pending, dict) and isinstance(pending.get("probe"), int):
+        upcoming = next_command(path, trials, probe=pending["probe"])
+    else:
+        upcoming = next_command(path, trials + 1)
+    done = f"trial {trials}" if trials > before[0] else f"the probe's log (after trial {trials})"
+    return f"{done} was recorded; next: `{upcoming}`"
 
 
 def _step(args: argparse.Namespace) -> int:
-    before = None
+    """``ilc-opt step``; Ctrl-C at any point, its report included, says where the store stands."""
+    before: list[tuple | None] = [None]
     try:
-        with exclusive(args.experiment):  # first: before the numerical imports, without waiting
-            before = _committed(args.experiment)
-            with reading_log(args.measured):  # a FIFO, /dev/zero: at once, before the imports
-                check_regular(args.measured, "the log")  # (its size: checked by the step)
-            from ilc_opt.experiment.experiment import Experiment
-
-            exp = Experiment(args.experiment)
-            result = exp.step(
-                args.measured,
-                force=args.force,
-                trial=args.trial,
-                accept_changed_code=args.accept_changed_code,
-                probe=args.probe,
-            )
+        return _step_and_report(args, before)
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(_interrupted(args, before)) from None
+        raise KeyboardInterrupt(_interrupted(args, before[0])) from None
+
+
+def _step_and_report(args: argparse.Namespace, before: list[tuple | None]) -> int:
+    with exclusive(args.experiment):  # first: before the numerical imports, without waiting
+        before[0] = _committed(args.experiment)
+        with reading_log(args.measured):  # a FIFO, /dev/zero: at once, before the imports
+            check_regular(args.measured, "the log")  # (its size: checked by the step)
+        from ilc_opt.experiment.experiment import Experiment
+
+        exp = Experiment(args.experiment)
+        result = exp.step(
+            args.measured,
+            force=args.force,
+            trial=args.trial,
+            accept_changed_code=args.accept_changed_code,
+            probe=args.probe,
+        )
     norms, k = result.error_norms, result.trial
     if result.recorded_probe is not None or result.probe is not None:
         done = result.recorded_probe
@@ -371,11 +389,7 @@ def _status(args: argparse.Namespace) -> int:
     say(status_table(exp))
     orphans = exp.store.unlisted()[1]
     if orphans:
-        say(
-            f"warning: {len(orphans)} recorded files are not listed in {STATE} ({orphans[0]}"
-            f"{', ...' if len(orphans) > 1 else ''}); `ilc-opt step` refuses them: restore the "
-            f"newest {STATE}, or move them aside with `ilc-opt status {exp.path} --repair`"
-        )
+        say(f"warning: {orphans_error(exp.path, orphans)}")
     if exp.trials == 0:
         return 0
     from ilc_opt.loop.plots import save_figure

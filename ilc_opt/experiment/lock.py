@@ -19,6 +19,7 @@ from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError
 
 __all__ = [
+    "check_held",
     "exclusive",
     "flock",
     "held_folder",
@@ -108,6 +109,43 @@ def held_folder(path: str | os.PathLike) -> int | None:
     that was locked and checked, even if ``path`` was replaced meanwhile.
     """
     return _HELD.get(os.path.realpath(path))
+
+
+def check_held(path: Path, fd: int | None, written: bool) -> None:
+    """Refuse unless the store's ``path`` still names the locked folder ``fd`` (a commit's check).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The store.
+    fd : int or None
+        The locked folder (:func:`held_folder`); None: nothing to check.
+    written : bool
+        Whether the commit has written through ``fd`` already (for the message).
+    """
+    if fd is None:
+        return
+    try:
+        now, held = os.stat(path), os.fstat(fd)
+        same = (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino)
+    except OSError:
+        same = False
+    if same:
+        return
+    if not written:
+        raise ExperimentError(
+            f"{path}: replaced by another folder since this step locked it (moved, "
+            f"copied back?); nothing recorded, run the step again"
+        )
+    try:
+        where = os.readlink(f"/proc/self/fd/{fd}")
+    except OSError:
+        where = "a folder that is no longer there"
+    raise ExperimentError(
+        f"{path}: replaced by another folder while this step committed; its trial "
+        f"went to the folder it had locked ({where}), {path} is unchanged: run the "
+        f"step again"
+    )
 
 
 def remove_stale_staging(parent: Path, name: str) -> list[Path]:

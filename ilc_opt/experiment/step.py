@@ -135,15 +135,10 @@ def _check_awaited(exp: Experiment, trial: int | None, probe: int | None = None)
 
 
 def _check_code(exp: Experiment, accept: bool) -> list[dict[str, str]]:
-    """The user's modules changed since init (refused unless ``accept``).
-
-    A module's file is hashed (and imported) only when it is a regular file of
-    at most :data:`MAX_MODULE_BYTES`: a FIFO, a device or a huge file is refused.
-    """
+    """The user's modules changed since init (refused unless ``accept``), checked bounded."""
     for name, entry in exp.store.state["code"].items():
-        what = f"module {name!r} of the experiment"
         try:
-            check_regular(entry["file"], what)
+            check_regular(entry["file"], f"module {name!r} of the experiment")
             size = os.stat(entry["file"]).st_size
         except FileNotFoundError:
             continue  # gone: a change, reported below
@@ -151,8 +146,8 @@ def _check_code(exp: Experiment, accept: bool) -> list[dict[str, str]]:
             raise ExperimentError(f"{one_line(exc)}; restore it, nothing recorded") from None
         if size > MAX_MODULE_BYTES:
             raise ExperimentError(
-                f"{entry['file']}: expected {what} of at most {MAX_MODULE_BYTES} bytes, got "
-                f"{size} bytes; restore it, nothing recorded"
+                f"{entry['file']}: expected module {name!r} of at most {MAX_MODULE_BYTES} "
+                f"bytes, got {size} bytes; restore it, nothing recorded"
             )
     changed = changed_modules(exp.store.state["code"])
     if changed and not accept:

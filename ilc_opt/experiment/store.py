@@ -29,17 +29,9 @@ new files first and ``state.json`` last. A process killed at any point
 therefore leaves ``state.json`` old (the store is in its last complete state)
 or new (the commit is complete).
 
-**Nothing recorded is overwritten.** Before its files, a commit writes
-``commit.json``: the files it is about to write and the digest of the state
-it starts from (removed once ``state.json`` is written). A file of
-``inputs/``, ``measured/`` or ``failed/`` that ``state.json`` does not list is
-the garbage of an interrupted commit when ``commit.json`` lists it, with its
-checksum, for the current state: the next commit deletes or overwrites it.
-Any other unlisted file is an *orphan*: recorded by a state that is gone (an
-older ``state.json`` restored from a backup). Steps are refused, naming the
-orphans, until :meth:`Store.repair` (``ilc-opt status EXP --repair``) moves
-them aside to ``orphaned/TIME/``. Temporary files ``.NAME.XXXXXXXX.tmp`` and
-kept law states (``law/``, re-derived when missing) are never orphans.
+**Nothing recorded is overwritten.** A recorded file that ``state.json``
+does not list (an older ``state.json`` restored) is refused, never
+overwritten: see :mod:`ilc_opt.experiment.journal`.
 
 **One step at a time.** A step holds the store's lock
 (:func:`~ilc_opt.experiment.lock.exclusive`), an open descriptor of the
@@ -71,7 +63,26 @@ from typing import Any
 
 from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError, FileFormatError
+from ilc_opt.experiment.journal import (
+    JOURNAL,
+    journal_bytes,
+    move_aside,
+    orphans_error,
+    unlisted,
+)
+from ilc_opt.experiment.layout import (  # noqa: F401 - the file names: also imported from here
+    FOLDERS,
+    FORMAT,
+    STATE,
+    VERSION,
+    check_state,
+    input_file,
+    log_file,
+    probe_input_file,
+    probe_log_file,
+)
 from ilc_opt.experiment.lock import (
+    check_held,
     exclusive,
     flock,
     held_folder,
@@ -79,28 +90,10 @@ from ilc_opt.experiment.lock import (
     open_folder,
     remove_stale_staging,
 )
-from ilc_opt.experiment.schema import STATE_SCHEMA, check
-from ilc_opt.io.atomic import TEMP_SUFFIX, fsync_dir, read_bounded, remove_temporaries, write_atomic
+from ilc_opt.io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
 
-__all__ = [
-    "Store",
-    "input_file",
-    "log_file",
-    "probe_input_file",
-    "probe_log_file",
-    "reading_log",
-    "sha256",
-]
+__all__ = ["Store", "reading_log", "sha256"]  # the file names: ilc_opt.experiment.layout
 
-FORMAT, VERSION = "ilc-opt-experiment", 2
-STATE = "state.json"
-FOLDERS = ("inputs", "measured", "failed", "law")
-#: The folders of recorded files: one that ``state.json`` does not list is never overwritten.
-RECORDED = ("inputs", "measured", "failed")
-#: The commit in progress: the files it writes and the state it starts from.
-JOURNAL, JOURNAL_FORMAT = "commit.json", "ilc-opt-commit"
-#: Where :meth:`Store.repair` moves the orphans.
-ORPHANED = "orphaned"
 #: Largest file of a store that is read (signal files are far smaller).
 MAX_FILE_BYTES = 1 << 30
 #: Largest JSON file of a store that is read.
@@ -141,26 +134,6 @@ def state_digest(state: dict[str, Any]) -> str:
     return sha256(text.encode("utf-8"))
 
 
-def input_file(trial: int) -> str:
-    """Store-relative name of the input of ``trial``."""
-    return f"inputs/trial_{trial:04d}.csv"
-
-
-def log_file(trial: int) -> str:
-    """Store-relative name of the recorded log of ``trial``."""
-    return f"measured/trial_{trial:04d}.csv"
-
-
-def probe_input_file(trial: int, probe: int) -> str:
-    """Store-relative name of the input of probe experiment ``probe`` after ``trial``."""
-    return f"inputs/trial_{trial:04d}_probe_{probe}.csv"
-
-
-def probe_log_file(trial: int, probe: int) -> str:
-    """Store-relative name of the recorded log of probe experiment ``probe`` after ``trial``."""
-    return f"measured/trial_{trial:04d}_probe_{probe}.csv"
-
-
 @contextlib.contextmanager
 def reading_log(log: str | os.PathLike) -> Iterator[None]:
     """Reading a step's log: a file that cannot be read or is refused is one line, nothing recorded.
@@ -176,53 +149,6 @@ def reading_log(log: str | os.PathLike) -> Iterator[None]:
         raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
     except OSError as exc:
         raise ExperimentError(f"{log}: cannot read the log ({one_line(exc)})") from None
-
-
-def _check_state(state: Any) -> None:
-    """Refuse a state whose entries have the wrong kinds or disagree with each other."""
-    check(state, STATE_SCHEMA)
-    k, files = state["trials"], state["files"]
-    pending = state.get("pending")
-    for key in ("logs", "updates"):
-        expected = k - 1 if key == "updates" and pending is not None else k  # update: awaited
-        if len(state[key]) != expected:
-            raise ValueError(f"trials = {k} but {len(state[key])} {key}")
-        for i, entry in enumerate(state[key]):
-            if entry["trial"] != i + 1:
-                raise ValueError(f"{key}[{i}].trial: expected {i + 1}, got {entry['trial']}")
-    for i, update in enumerate(state["updates"]):
-        if not 1 <= update.get("base_trial", i + 1) <= i + 1:
-            raise ValueError(f"updates[{i}].base_trial: expected 1 ... {i + 1}")
-    stopped = state.get("stopped")
-    if stopped is not None and stopped["trial"] != k:
-        raise ValueError(f"stopped.trial: expected the last trial {k}, got {stopped['trial']}")
-    # a store the divergence guard stopped, or waiting for a probe, has no input after its
-    # last trial
-    last = k + (1 if stopped is not None or pending is not None else 2)
-    needed = [input_file(j) for j in range(1, last)]
-    needed += [log_file(j) for j in range(1, k + 1)] + [e["log"] for e in state["errors"]]
-    for rec in state.get("probes", []):
-        needed += [probe_input_file(rec["trial"], rec["probe"])]
-        needed += [probe_log_file(rec["trial"], rec["probe"])]
-    law = state.get("law_state")
-    if law is not None:
-        if law["updates"] > len(state["updates"]):
-            raise ValueError(f"law_state.updates: expected at most {len(state['updates'])}")
-        needed.append(law["file"])
-    if pending is not None:
-        if pending["trial"] != k or not 1 <= pending["base_trial"] <= k:
-            raise ValueError(f"pending.trial: expected the last trial {k}, got {pending['trial']}")
-        needed.append(probe_input_file(k, pending["probe"]))
-    lost = [rel for rel in needed if rel not in files]
-    if lost:
-        raise ValueError(f"{lost[0]} is not listed in files")
-    for event in state.get("guard", {}).get("events", []):
-        if not 1 <= event["best_trial"] < event["trial"] <= k:
-            raise ValueError(f"guard event of trial {event['trial']}: trials out of range")
-    for rel in files:
-        parts = Path(rel).parts
-        if Path(rel).is_absolute() or ".." in parts or not parts:
-            raise ValueError(f"files: {rel!r} is not a path inside the store")
 
 
 class Store:
@@ -266,7 +192,7 @@ class Store:
                 f"ilc-opt (restore {STATE} from a backup, or start a new experiment)"
             )
         try:
-            _check_state(state)
+            check_state(state)
         except ValueError as exc:
             raise FileFormatError(
                 f"{path}: expected an experiment state ({one_line(exc)})"
@@ -346,132 +272,41 @@ class Store:
         except (OSError, FileFormatError):
             return False
 
-    def _journal(self, fd: int | None) -> dict[str, str]:
-        """The files ``commit.json`` lists when it is the commit of the current state, or {}."""
-        try:
-            doc = json.loads(read_bounded(self._at(JOURNAL, fd), MAX_JSON_BYTES, dir_fd=fd))
-            if doc["format"] == JOURNAL_FORMAT and doc["base"] == self.state["digest"]:
-                return {str(rel): str(digest) for rel, digest in doc["files"].items()}
-        except (OSError, ValueError, KeyError, TypeError, AttributeError, FileFormatError):
-            pass  # none, or unreadable: every unlisted file is an orphan (the safe side)
-        return {}
-
     def unlisted(self, fd: int | None = None) -> tuple[list[str], list[str]]:
-        """The files of the recorded folders ``state.json`` does not list: garbage and orphans.
+        """The garbage and the orphans of the store (see :func:`~.journal.unlisted`).
 
         Parameters
         ----------
         fd : int, optional
             The locked folder (:func:`held_folder`); the store's path when None.
-
-        Returns
-        -------
-        garbage, orphans : list of str
-            Store-relative names: written by an interrupted commit of the
-            current state (``commit.json`` lists them with these checksums),
-            and every other one (never overwritten).
         """
-        journal, listed = self._journal(fd), self.state["files"]
-        garbage, orphans = [], []
-        for folder in RECORDED:
-            try:
-                if fd is None:
-                    names = os.listdir(self.path / folder)
-                else:
-                    sub = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0), dir_fd=fd)
-                    try:
-                        names = os.listdir(sub)
-                    finally:
-                        os.close(sub)
-            except FileNotFoundError:
-                continue
-            for name in sorted(names):
-                rel = f"{folder}/{name}"
-                if rel in listed or (name.startswith(".") and name.endswith(TEMP_SUFFIX)):
-                    continue
-                try:  # only a file the journal names is read
-                    ours = rel in journal and journal[rel] == sha256(
-                        read_bounded(self._at(rel, fd), MAX_FILE_BYTES, dir_fd=fd)
-                    )
-                except (OSError, FileFormatError):
-                    ours = False
-                (garbage if ours else orphans).append(rel)
-        return garbage, orphans
+        digest = self.state["digest"]
+        return unlisted(self.path, self.state["files"], digest, fd, MAX_FILE_BYTES)
 
     def _refuse_orphans(self, fd: int | None) -> list[str]:
         """Refuse a store with orphans; the garbage of an interrupted commit otherwise."""
         garbage, orphans = self.unlisted(fd)
         if orphans:
-            more = f" and {len(orphans) - 1} more" if len(orphans) > 1 else ""
-            raise ExperimentError(
-                f"{self.path}: {orphans[0]}{more} recorded but not listed in {STATE} (an older "
-                f"{STATE} restored?); nothing recorded, they are never overwritten: restore the "
-                f"newest {STATE}, or move them aside with `ilc-opt status {self.path} --repair`"
-            )
+            raise orphans_error(self.path, orphans)
         return garbage
 
     def repair(self) -> list[Path]:
-        """Move the orphans (see the module docstring) to ``orphaned/TIME/``, under the lock.
+        """Move the orphans to ``orphaned/TIME/``, under the lock (:func:`~.journal.move_aside`).
 
         Returns
         -------
         list of pathlib.Path
             Where each orphan is now (nothing is deleted).
         """
-        moved = []
         with exclusive(self.path):
             if not self._same_state(held_folder(self.path)):
                 self._raw, self.state = type(self)(self.path).snapshot()
             orphans = self.unlisted(held_folder(self.path))[1]
-            if not orphans:
-                return []
-            stamp = datetime.datetime.now(datetime.UTC).strftime("%Y%m%dT%H%M%SZ")
-            target = self.path / ORPHANED / stamp
-            while target.exists():
-                target = target.with_name(f"{stamp}-{secrets.token_hex(2)}")
-            try:
-                for rel in orphans:
-                    (target / rel).parent.mkdir(parents=True, exist_ok=True)
-                    os.rename(self.path / rel, target / rel)
-                    moved.append(target / rel)
-                for folder in {p.parent for p in moved} | {self.path / f for f in RECORDED}:
-                    fsync_dir(folder)
-            except OSError as exc:
-                raise ExperimentError(
-                    f"{self.path}: cannot move {rel} to {target} ({one_line(exc)}); "
-                    f"{len(moved)} of {len(orphans)} moved"
-                ) from exc
-        return moved
+            return move_aside(self.path, orphans) if orphans else []
 
     def snapshot(self) -> tuple[bytes, dict[str, Any]]:
         """``state.json`` as read (its bytes) and a deep copy of the state, for a commit."""
         return self._raw, copy.deepcopy(self.state)
-
-    def _check_folder(self, fd: int | None, written: bool) -> None:
-        """Refuse unless the store's path still names the locked folder ``fd``."""
-        if fd is None:
-            return
-        try:
-            now, held = os.stat(self.path), os.fstat(fd)
-            same = (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino)
-        except OSError:
-            same = False
-        if same:
-            return
-        if not written:
-            raise ExperimentError(
-                f"{self.path}: replaced by another folder since this step locked it (moved, "
-                f"copied back?); nothing recorded, run the step again"
-            )
-        try:
-            where = os.readlink(f"/proc/self/fd/{fd}")
-        except OSError:
-            where = "a folder that is no longer there"
-        raise ExperimentError(
-            f"{self.path}: replaced by another folder while this step committed; its trial "
-            f"went to the folder it had locked ({where}), {self.path} is unchanged: run the "
-            f"step again"
-        )
 
     def commit(self, state: dict[str, Any], files: dict[str, bytes]) -> None:
         """Write ``files`` (store-relative name → bytes), then ``state`` (the commit point).
@@ -498,12 +333,12 @@ class Store:
             raise ExperimentError(f"{self.path}: a commit needs the store's lock; none held")
         state = {**state, "format": FORMAT, "version": VERSION}
         state["digest"] = state_digest(state)
-        _check_state(state)
+        check_state(state)
         data = dump_json(state)  # before any write: standard JSON or nothing
         fd = held_folder(self.path)
         at, kw = (lambda rel: self._at(rel, fd)), ({} if fd is None else {"dir_fd": fd})
         try:
-            self._check_folder(fd, written=False)
+            check_held(self.path, fd, written=False)
             if not self._same_state(fd):
                 raise ExperimentError(
                     f"{self.path / STATE}: changed while this step ran (another process wrote "
@@ -518,9 +353,8 @@ class Store:
                 if rel not in files:
                     os.unlink(at(rel), **kw)
             remove_temporaries(at("."), targets=[STATE, JOURNAL], dir_fd=fd)
-            journal = {rel: sha256(blob) for rel, blob in files.items()}
-            doc = {"format": JOURNAL_FORMAT, "base": self.state["digest"], "files": journal}
-            write_atomic(at(JOURNAL), dump_json(doc), dir_fd=fd, durable=False)
+            journal = journal_bytes(self.state["digest"], files)
+            write_atomic(at(JOURNAL), journal, dir_fd=fd, durable=False)
             for rel, blob in files.items():
                 write_atomic(at(rel), blob, dir_fd=fd)
             write_atomic(at(STATE), data, dir_fd=fd)
@@ -532,7 +366,7 @@ class Store:
         self._raw, self.state = data, state
         with contextlib.suppress(OSError):  # its files are listed now: it names nothing unlisted
             os.unlink(at(JOURNAL), **kw)
-        self._check_folder(fd, written=True)
+        check_held(self.path, fd, written=True)
 
     @classmethod
     def create(
@@ -581,7 +415,7 @@ class Store:
                 "errors": [],
             }
             state["digest"] = state_digest(state)
-            _check_state(state)
+            check_state(state)
             write_atomic(staging / STATE, dump_json(state))
             for folder in FOLDERS:
                 fsync_dir(staging / folder)

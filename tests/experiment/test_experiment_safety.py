@@ -78,6 +78,12 @@ def gated(tmp_path) -> Bench:
     return bench
 
 
+def default_sigint() -> None:
+    """In a child, before it runs: Ctrl-C as in a terminal, however this suite was started
+    (``nohup ... &`` starts it with SIGINT ignored, and children inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(bench: Bench, *args, gate: Path | None = None, **kwargs) -> subprocess.Popen:
     """``ilc-opt ARGS`` in a new process (``python -m`` of the light entry point)."""
     env = dict(os.environ)
@@ -91,8 +97,19 @@ def start(bench: Bench, *args, gate: Path | None = None, **kwargs) -> subprocess
         cwd=bench.folder,
         env=env,
         text=True,
+        preexec_fn=default_sigint,
         **kwargs,
     )
+
+
+def finish(process: subprocess.Popen, timeout: float = 120) -> tuple[str, str]:
+    """``process``'s output once it ended; killed (and the test failed) after ``timeout`` s."""
+    try:
+        return process.communicate(timeout=timeout)  # a safety net, not a measurement
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, err = process.communicate()
+        raise AssertionError(f"killed after {timeout} s: {out!r} {err!r}") from None
 
 
 def held(process: subprocess.Popen, gate: Path) -> None:
@@ -133,14 +150,14 @@ def test_a_running_step_cannot_lose_a_trial_even_with_the_lock_file_deleted(gate
         held(first, gate)
         (bench.exp / "lock").unlink(missing_ok=True)  # "stale" lock files get deleted
         second = start(bench, "step", "EXP", m2b)
-        out, err = second.communicate(timeout=120)
+        out, err = finish(second)
         assert second.returncode == 2 and out == "", err
         assert (
             err == "ilc-opt step: error: another step is running on EXP; this one changed nothing\n"
         )
     finally:
         Path(f"{gate}.go").touch()
-        out, err = first.communicate(timeout=120)
+        out, err = finish(first)
     assert first.returncode == 0 and "trial 2 recorded" in out, err
     exp = Experiment(bench.exp)
     assert exp.trials == 2 and exp.logs[1]["source"] == str(m2)
@@ -426,7 +443,7 @@ def test_a_closed_pipe_after_a_committed_step_is_its_success(gated):
         step = start(gated, "step", "EXP", gated.trial("m2.csv"), stdout=write)
     finally:
         os.close(write)
-    _, err = step.communicate(timeout=120)
+    _, err = finish(step)
     assert step.returncode == 0 and err == ""
     assert Experiment(gated.exp).trials == 2
 
@@ -436,15 +453,34 @@ def test_ctrl_c_is_one_line_saying_the_store_is_unchanged(gated, tmp_path):
     gate, log = tmp_path / "gate", gated.trial("m2.csv")
     before = listed(gated.exp)
     step = start(gated, "step", "EXP", log, gate=gate)
-    held(step, gate)
-    step.send_signal(signal.SIGINT)
-    _, err = step.communicate(timeout=120)
+    try:
+        held(step, gate)
+    finally:
+        step.send_signal(signal.SIGINT)
+        _, err = finish(step)
     assert step.returncode == 130
     assert err == (
         f"ilc-opt step: interrupted (Ctrl-C); EXP is unchanged at trial 1, the log was not "
         f"recorded; run `ilc-opt step EXP {log} --trial 2` again\n"
     )
     assert listed(gated.exp) == before
+
+
+def test_ctrl_c_reaches_a_step_of_a_suite_started_with_sigint_ignored(gated, tmp_path):
+    """Issue 21.11: under ``nohup ... &`` the child ignored SIGINT; the test hung, the child
+    stayed. Children get SIGINT's default back, and are killed on timeout."""
+    gate, log = tmp_path / "gate", gated.trial("m2.csv")
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as nohup ... & leaves it
+    try:
+        step = start(gated, "step", "EXP", log, gate=gate)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    try:
+        held(step, gate)
+    finally:
+        step.send_signal(signal.SIGINT)
+        _, err = finish(step, timeout=60)
+    assert step.returncode == 130 and err.count("\n") == 1 and "unchanged at trial 1" in err, err
 
 
 SYS_EXIT = """

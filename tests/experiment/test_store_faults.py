@@ -10,15 +10,23 @@ must still be in the store (or, moved aside by ``--repair``, byte for byte in
 
 from __future__ import annotations
 
+import errno
+import io
+import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 from test_experiment import Bench, cli, listed, one_error_line, snapshot
-from test_experiment_safety import other_log, refused_fast
+from test_experiment_safety import default_sigint, finish, other_log, refused_fast
 
 from ilc_opt.experiment import Experiment, lock, store
+from ilc_opt.experiment.journal import journal_bytes
 
 
 @pytest.fixture
@@ -45,7 +53,7 @@ def test_a_restored_older_state_never_overwrites_the_later_trials(bench, capsys)
     capsys.readouterr()
     assert cli("status", bench.exp) == 0  # status reads, and warns in one line
     warning = [line for line in capsys.readouterr().out.splitlines() if "warning" in line]
-    assert len(warning) == 1 and "4 recorded files" in warning[0], warning
+    assert len(warning) == 1 and "trial_0003.csv and 3 more recorded" in warning[0], warning
     before = snapshot(bench.exp)
     log = bench.trial("again.csv")
     assert cli("step", bench.exp, log, "--trial", 2) == 2
@@ -88,18 +96,17 @@ def test_an_interrupted_commits_files_are_garbage_not_orphans(bench, capsys, mon
     assert not (bench.exp / "commit.json").exists()
 
 
-def test_a_journal_of_another_state_covers_nothing(bench, capsys):
-    """The journal names the state it started from: restoring that state finds orphans."""
-    states = stepped(bench, 2)
-    # a commit of trial 2 killed after its files but before its state: the journal of state 1
-    journal = {"measured/trial_0002.csv": store.sha256(b"not these bytes")}
-    doc = {"format": store.JOURNAL_FORMAT, "base": "0" * 64, "files": journal}
-    (bench.exp / "commit.json").write_bytes(store.dump_json(doc))
-    (bench.exp / "state.json").write_bytes(states[1])
-    assert store.Store(bench.exp).unlisted()[1] == [
-        "inputs/trial_0003.csv",
-        "measured/trial_0002.csv",
-    ]
+def test_only_the_journal_of_the_current_state_makes_garbage(bench):
+    """commit.json names the state it started from and each file's checksum: nothing else."""
+    states = stepped(bench, 3)
+    digest = [json.loads(state)["digest"] for state in states]
+    files = {rel: (bench.exp / rel).read_bytes() for rel in ("measured/trial_0003.csv",)}
+    files["inputs/trial_0004.csv"] = b"other bytes than the file's"
+    (bench.exp / "state.json").write_bytes(states[2])  # trial 3's commit, as if interrupted
+    for base, garbage in [(digest[2], ["measured/trial_0003.csv"]), (digest[1], [])]:
+        (bench.exp / "commit.json").write_bytes(journal_bytes(base, files))
+        found = store.Store(bench.exp).unlisted()
+        assert found == (garbage, sorted({"inputs/trial_0004.csv", *files} - set(garbage)))
 
 
 # -- 2: the store folder replaced by a copy in the middle of a commit ---------------------------
@@ -191,3 +198,184 @@ def test_every_file_a_step_reads_is_read_bounded(bench, capsys, kind):
         assert name in err, (name, err)
         assert snapshot(bench.exp) == pristine, name
     assert cli("step", bench.exp, log) == 0  # nothing changed, the lock released
+
+
+# -- 7: exit codes; stdout and stderr that fail; Ctrl-C anywhere --------------------------------
+class Full(io.TextIOBase):
+    """A stream on a full disk (``>/dev/full``)."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+@pytest.mark.parametrize(
+    ("stdout", "reason"), [(Full(), "No space left on device"), (None, "closed")]
+)
+def test_a_recorded_trial_exits_0_whatever_stdout_does(bench, capsys, monkeypatch, stdout, reason):
+    """Issue 21.7: >/dev/full: recorded, yet exit 2; >&-: recorded, then an AttributeError."""
+    stepped(bench, 1)
+    log = bench.trial("m2.csv")
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "stdout", stdout)
+    assert cli("step", bench.exp, log) == 0
+    monkeypatch.undo()
+    err = one_error_line(capsys)
+    assert err.startswith("ilc-opt step: done (exit code 0), but stdout could not be written")
+    assert f"({reason})" in err and "its report was lost: trial 2 recorded: ‖e‖ = " in err, err
+    assert Experiment(bench.exp).trials == 2
+
+
+def test_a_refusal_exits_2_with_stderr_full(bench, capsys, monkeypatch):
+    """Issue 21.7: a refused step with stderr on /dev/full exited 1 (its message failed)."""
+    stepped(bench, 1)
+    before = snapshot(bench.exp)
+    monkeypatch.setattr(sys, "stderr", Full())
+    assert cli("step", bench.exp, bench.trial("m2.csv"), "--trial", 3) == 2
+    monkeypatch.undo()
+    assert snapshot(bench.exp) == before
+
+
+def test_a_bad_argument_is_one_line(bench, capsys):
+    """Issue 21.7: ``--trial ١`` printed argparse's usage, four lines."""
+    stepped(bench, 1)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as refused:
+        cli("step", bench.exp, bench.trial("m2.csv"), "--trial", "١")
+    err = one_error_line(capsys)
+    assert refused.value.code == 2 and "ASCII digits" in err and "`ilc-opt step --help`" in err
+
+
+@pytest.mark.parametrize(
+    ("where", "state"),
+    [
+        ("importlib.metadata.entry_points", "it had not started, nothing changed"),
+        ("ilc_opt.experiment.experiment.record_step", "EXP is unchanged at trial 1"),
+        ("ilc_opt.experiment.step.prune", "trial 2 was recorded; next: `ilc-opt step"),
+        ("ilc_opt.experiment.cli.say", "trial 2 was recorded; next: `ilc-opt step"),
+    ],
+    ids=["starting", "stepping", "after_the_commit", "reporting"],
+)
+def test_ctrl_c_anywhere_is_one_line_saying_where_the_store_is(
+    bench, capsys, monkeypatch, where, state
+):
+    """Issue 21.7: Ctrl-C after the commit exited 130 without a word that the trial was."""
+    stepped(bench, 1)
+    log, before = bench.trial("m2.csv"), listed(bench.exp)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(where, interrupted)
+    capsys.readouterr()
+    assert cli("step", bench.exp, log) == 130
+    monkeypatch.undo()
+    err = one_error_line(capsys)
+    assert (
+        err.startswith("ilc-opt step: interrupted (Ctrl-C); ")
+        and state.replace("EXP", str(bench.exp)) in err
+    ), err
+    recorded = "recorded" in state
+    assert Experiment(bench.exp).trials == (2 if recorded else 1)
+    assert recorded or listed(bench.exp) == before
+
+
+READY = """
+import os, sys
+from ilc_opt.cli import main
+os.write(int(sys.argv[1]), b"r")  # ilc-opt's code runs from here on
+os.close(int(sys.argv[1]))
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def test_sigint_at_increasing_delays_loses_nothing_and_is_one_line(bench, tmp_path):
+    """Issue 21.7: Ctrl-C 20–100 ms after the start printed a 12–29 line traceback.
+
+    Delays count from the moment ilc-opt's own code runs (before it, while the
+    interpreter starts, Python's own Ctrl-C handling applies). The children run
+    at once, each on its own copy of the store, with SIGINT's default restored."""
+    stepped(bench, 1)
+    log, before = bench.trial("m2.csv"), listed(bench.exp)
+    delays = [0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
+    runs = []
+    for i, delay in enumerate(delays):
+        store_copy = tmp_path / f"copy_{i}"
+        shutil.copytree(bench.exp, store_copy)
+        read, write = os.pipe()
+        child = subprocess.Popen(
+            [sys.executable, "-c", READY, str(write), "step", str(store_copy), str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            pass_fds=[write],
+            preexec_fn=default_sigint,
+        )
+        os.close(write)
+        runs.append((delay, store_copy, child, read))
+    try:
+        for delay, _, child, read in runs:
+            assert os.read(read, 1) == b"r"  # in order: the later ones wait longer
+            os.close(read)
+            time.sleep(delay)
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+        outcomes = []
+        for _, store_copy, child, _ in runs:
+            _, err = finish(child)
+            trials = Experiment(store_copy).trials  # it opens: every checksum holds
+            outcomes.append((child.returncode, trials))
+            if child.returncode == 0:
+                assert err == "" and trials == 2
+                continue
+            assert child.returncode == 130 and err.count("\n") == 1, err
+            assert err.startswith("ilc-opt step: interrupted (Ctrl-C); "), err
+            if "trial 2 was recorded" in err:
+                assert trials == 2, err
+            else:
+                assert "unchanged at trial 1" in err or "nothing changed" in err, err
+                assert trials == 1 and listed(store_copy) == before, err
+    finally:
+        for _, _, child, _ in runs:
+            if child.poll() is None:
+                child.kill()
+    print("SIGINT delays (s) -> (exit code, trials):", dict(zip(delays, outcomes, strict=True)))
+
+
+def closed_stdout() -> None:
+    default_sigint()
+    os.close(1)  # ``>&-``
+
+
+def test_real_full_and_closed_streams_keep_the_exit_codes(bench, tmp_path):
+    """The same in real processes, where Python flushes its streams once more at exit."""
+    stepped(bench, 1)
+    log = bench.trial("m2.csv")
+    stores = [tmp_path / f"copy_{i}" for i in range(3)]
+    runs = []
+    with open("/dev/full", "w") as full:
+        for store_copy, (streams, preexec, trial) in zip(
+            stores,
+            [
+                ({"stdout": full, "stderr": subprocess.PIPE}, default_sigint, 2),
+                ({"stderr": subprocess.PIPE}, closed_stdout, 2),
+                ({"stdout": subprocess.PIPE, "stderr": full}, default_sigint, 3),  # refused
+            ],
+            strict=True,
+        ):
+            shutil.copytree(bench.exp, store_copy)
+            command = ["-m", "ilc_opt.cli", "step", store_copy, log, "--trial", trial]
+            runs.append(
+                subprocess.Popen(
+                    [sys.executable, *map(str, command)], text=True, preexec_fn=preexec, **streams
+                )
+            )
+        done = [finish(run) for run in runs]
+    (_, full_out), (_, closed_out), (refused_out, _) = done
+    assert [run.returncode for run in runs] == [0, 0, 2], done
+    assert full_out.count("\n") == 1 and "(No space left on device)" in full_out, full_out
+    assert closed_out.count("\n") == 1 and "(closed)" in closed_out, closed_out
+    assert refused_out == ""
+    assert [Experiment(s).trials for s in stores] == [2, 2, 1]
