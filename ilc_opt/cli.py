@@ -8,6 +8,7 @@ studies or the concrete models, and a user's package can add commands too.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import sys
@@ -95,25 +96,31 @@ def _silence_stdout() -> None:
         sys.stdout = open(os.devnull, "w", encoding="utf-8")
 
 
+def _give_up(stream: object) -> None:
+    """Point a failed stream's file descriptor at the null device: what it still buffers
+    must not fail again when Python flushes it at exit (that would make the exit code 120)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        _redirect(stream.fileno())  # type: ignore[attr-defined]
+
+
 def _stdout_failed(exc: BaseException | str, first: str) -> None:
     """stdout cannot be written: discard it from now on, keep why for :func:`main`."""
     if isinstance(sys.stdout, _Unprinted):
         return
-    if sys.stdout is not None:
-        _silence_stdout()
+    _give_up(sys.stdout)
     reason = exc if isinstance(exc, str) else (exc.strerror or type(exc).__name__)
     sys.stdout = _Unprinted(" ".join(str(reason).split()), first)
 
 
 def _tell(line: str) -> None:
     """``line`` on stderr; a stderr that cannot be written (full, closed) is given up, silently."""
+    if sys.stderr is None:  # started with stderr closed (print would take stdout)
+        return
     try:
         print(line, file=sys.stderr, flush=True)
     except (OSError, ValueError, AttributeError):
-        try:
-            _redirect(sys.stderr.fileno())  # its buffer must not fail again at exit
-        except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
-            sys.stderr = open(os.devnull, "w", encoding="utf-8")
+        _give_up(sys.stderr)
+        sys.stderr = _Unprinted("stderr failed", line)
 
 
 def say(*lines: str) -> None:

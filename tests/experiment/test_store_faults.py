@@ -344,27 +344,32 @@ def test_sigint_at_increasing_delays_loses_nothing_and_is_one_line(bench, tmp_pa
     print("SIGINT delays (s) -> (exit code, trials):", dict(zip(delays, outcomes, strict=True)))
 
 
-def closed_stdout() -> None:
-    default_sigint()
-    os.close(1)  # ``>&-``
+def closing(*fds: int):
+    """A child's start: SIGINT's default, and ``fds`` closed (``>&-``, ``2>&-``)."""
+
+    def start() -> None:
+        default_sigint()
+        for fd in fds:
+            os.close(fd)
+
+    return start
 
 
 def test_real_full_and_closed_streams_keep_the_exit_codes(bench, tmp_path):
     """The same in real processes, where Python flushes its streams once more at exit."""
     stepped(bench, 1)
     log = bench.trial("m2.csv")
-    stores = [tmp_path / f"copy_{i}" for i in range(3)]
-    runs = []
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
     with open("/dev/full", "w") as full:
-        for store_copy, (streams, preexec, trial) in zip(
-            stores,
-            [
-                ({"stdout": full, "stderr": subprocess.PIPE}, default_sigint, 2),
-                ({"stderr": subprocess.PIPE}, closed_stdout, 2),
-                ({"stdout": subprocess.PIPE, "stderr": full}, default_sigint, 3),  # refused
-            ],
-            strict=True,
-        ):
+        cases = [  # the streams, the child's start, the trial given (3: refused)
+            ({**pipes, "stdout": full}, closing(), 2),
+            (pipes, closing(1), 2),
+            ({**pipes, "stderr": full}, closing(), 3),
+            (pipes, closing(2), 3),
+            (pipes, closing(1, 2), 2),
+        ]
+        stores, runs = [tmp_path / f"copy_{i}" for i in range(len(cases))], []
+        for store_copy, (streams, preexec, trial) in zip(stores, cases, strict=True):
             shutil.copytree(bench.exp, store_copy)
             command = ["-m", "ilc_opt.cli", "step", store_copy, log, "--trial", trial]
             runs.append(
@@ -373,9 +378,9 @@ def test_real_full_and_closed_streams_keep_the_exit_codes(bench, tmp_path):
                 )
             )
         done = [finish(run) for run in runs]
-    (_, full_out), (_, closed_out), (refused_out, _) = done
-    assert [run.returncode for run in runs] == [0, 0, 2], done
+    assert [run.returncode for run in runs] == [0, 0, 2, 2, 0], done
+    (_, full_out), (_, closed_out) = done[:2]
     assert full_out.count("\n") == 1 and "(No space left on device)" in full_out, full_out
     assert closed_out.count("\n") == 1 and "(closed)" in closed_out, closed_out
-    assert refused_out == ""
-    assert [Experiment(s).trials for s in stores] == [2, 2, 1]
+    assert [out for out, _ in done[2:4]] == ["", ""] and done[4] == ("", "")
+    assert [Experiment(s).trials for s in stores] == [2, 2, 1, 1, 2]
