@@ -190,9 +190,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     on stderr, nothing changed); 130 on Ctrl-C, with one line saying what
     the command left (a step: whether its trial was recorded); 141 when
     stdout's reader went away before the command finished. Never a
-    traceback for any of these, whenever they happen.
+    traceback for any of these, whenever they happen. Run as the program
+    (``argv`` None), Ctrl-C is ignored once the command has returned, so that
+    Python's shutdown cannot turn a finished command into a killed one.
     """
-    argv = list(sys.argv[1:] if argv is None else argv)
+    program, argv = argv is None, list(sys.argv[1:] if argv is None else argv)
     name, started = argv[0] if argv and not argv[0].startswith("-") else "", False
     try:
         _open_standard_fds()
@@ -217,6 +219,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.command_line = ["ilc-opt", *argv]  # as typed: the studies record it (provenance)
         name, started = args.command, True
         code = int(commands[name].run(args) or 0)
+        if program:  # done: a Ctrl-C while Python shuts down (seconds, after CasADi) is moot
+            import signal
+
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
             if sys.stdout is not None:
                 sys.stdout.flush()

@@ -49,6 +49,8 @@ trial's input. Both are recorded in ``state.json`` (``guard.events``,
 (the warm-started law kept between steps), :mod:`~ilc_opt.experiment.config`
 (the TOML file), :mod:`~ilc_opt.experiment.setup` (what ``init`` checks and
 records), :mod:`~ilc_opt.experiment.store` (the store's layout and commits),
+:mod:`~ilc_opt.experiment.layout` (its file names and the state's rules),
+:mod:`~ilc_opt.experiment.journal` (recorded files never overwritten),
 :mod:`~ilc_opt.experiment.lock` (one step at a time),
 :mod:`~ilc_opt.experiment.schema` (the JSON records' checks) and
 :mod:`~ilc_opt.experiment.cli` (the commands). :class:`Experiment` and

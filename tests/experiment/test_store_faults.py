@@ -284,19 +284,29 @@ def test_ctrl_c_anywhere_is_one_line_saying_where_the_store_is(
 
 READY = """
 import os, sys
-from ilc_opt.cli import main
-os.write(int(sys.argv[1]), b"r")  # ilc-opt's code runs from here on
-os.close(int(sys.argv[1]))
-sys.exit(main(sys.argv[2:]))
+import ilc_opt.cli as cli
+fd, sys.argv = int(sys.argv[1]), ["ilc-opt", *sys.argv[2:]]
+first = cli._open_standard_fds  # the first call in main's try: ilc-opt's handling from here on
+
+
+def ready():
+    os.write(fd, b"r")
+    os.close(fd)
+    first()
+
+
+cli._open_standard_fds = ready
+sys.exit(cli.main())  # as the console script calls it
 """
 
 
 def test_sigint_at_increasing_delays_loses_nothing_and_is_one_line(bench, tmp_path):
     """Issue 21.7: Ctrl-C 20–100 ms after the start printed a 12–29 line traceback.
 
-    Delays count from the moment ilc-opt's own code runs (before it, while the
-    interpreter starts, Python's own Ctrl-C handling applies). The children run
-    at once, each on its own copy of the store, with SIGINT's default restored."""
+    Delays count from the moment ``main`` runs: before it, while the interpreter
+    starts and imports ``ilc_opt.cli`` (a few tens of ms), Python's own Ctrl-C
+    handling applies. The children run at once, each on its own copy of the
+    store, with SIGINT's default restored."""
     stepped(bench, 1)
     log, before = bench.trial("m2.csv"), listed(bench.exp)
     delays = [0.0, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0]
