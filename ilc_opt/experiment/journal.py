@@ -44,9 +44,9 @@ __all__ = [
     "unlisted",
 ]
 
-#: The commit in progress: the files it writes and the state it starts from.
+#: The commit in progress (the files it writes, the state it starts from), and its format.
 JOURNAL, JOURNAL_FORMAT = "commit.json", "ilc-opt-commit"
-#: The folders of recorded files: one that ``state.json`` does not list is never overwritten.
+#: The folders of recorded files (one that ``state.json`` does not list is never overwritten).
 RECORDED = ("inputs", "measured", "failed")
 #: Where :func:`move_aside` moves the orphans.
 ORPHANED = "orphaned"
