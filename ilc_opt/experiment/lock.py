@@ -18,7 +18,15 @@ from pathlib import Path
 from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError
 
-__all__ = ["exclusive", "flock", "holds_lock", "open_folder", "remove_stale_staging"]
+__all__ = [
+    "check_held",
+    "exclusive",
+    "flock",
+    "held_folder",
+    "holds_lock",
+    "open_folder",
+    "remove_stale_staging",
+]
 
 _HELD: dict[str, int] = {}  # store folder (real path) -> the fd whose flock this process holds
 
@@ -92,6 +100,52 @@ def exclusive(path: str | os.PathLike) -> Iterator[None]:
 def holds_lock(path: str | os.PathLike) -> bool:
     """Whether this process holds the lock of the store ``path`` (always True off POSIX)."""
     return os.name != "posix" or os.path.realpath(path) in _HELD
+
+
+def held_folder(path: str | os.PathLike) -> int | None:
+    """The open folder whose lock this process holds for the store ``path`` (None off POSIX).
+
+    A commit writes through it (``dir_fd``), so its files land in the folder
+    that was locked and checked, even if ``path`` was replaced meanwhile.
+    """
+    return _HELD.get(os.path.realpath(path))
+
+
+def check_held(path: Path, fd: int | None, written: bool) -> None:
+    """Refuse unless the store's ``path`` still names the locked folder ``fd`` (a commit's check).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The store.
+    fd : int or None
+        The locked folder (:func:`held_folder`); None: nothing to check.
+    written : bool
+        Whether the commit has written through ``fd`` already (for the message).
+    """
+    if fd is None:
+        return
+    try:
+        now, held = os.stat(path), os.fstat(fd)
+        same = (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino)
+    except OSError:
+        same = False
+    if same:
+        return
+    if not written:
+        raise ExperimentError(
+            f"{path}: replaced by another folder since this step locked it (moved, "
+            f"copied back?); nothing recorded, run the step again"
+        )
+    try:
+        where = os.readlink(f"/proc/self/fd/{fd}")
+    except OSError:
+        where = "a folder that is no longer there"
+    raise ExperimentError(
+        f"{path}: replaced by another folder while this step committed; its trial "
+        f"went to the folder it had locked ({where}), {path} is unchanged: run the "
+        f"step again"
+    )
 
 
 def remove_stale_staging(parent: Path, name: str) -> list[Path]:

@@ -22,19 +22,24 @@ Layout of the folder ``EXP`` (signal files in the :mod:`ilc_opt.io.csv` layout):
 **state.json is the truth.** It lists every file of the store that counts,
 with its SHA-256, and carries the SHA-256 of its own content (``digest``, over
 the canonical JSON of everything else), so an edit by hand anywhere in the
-store, ``state.json`` included, is refused with one line naming the file. A
-file it does not list (what an interrupted step had written before its
-commit, a temporary ``.NAME.XXXXXXXX.tmp``) is garbage, overwritten or
-deleted by the next commit. Every file is written atomically
-(:func:`~ilc_opt.io.atomic.write_atomic`: temporary file, fsync, rename, fsync
-of the folder) and a commit writes its new files first and ``state.json``
-last. A process killed at any point therefore leaves ``state.json`` old (the
-store is in its last complete state) or new (the commit is complete).
+store, ``state.json`` included, is refused with one line naming the file.
+Every file is written atomically (:func:`~ilc_opt.io.atomic.write_atomic`:
+temporary file, fsync, rename, fsync of the folder) and a commit writes its
+new files first and ``state.json`` last. A process killed at any point
+therefore leaves ``state.json`` old (the store is in its last complete state)
+or new (the commit is complete).
+
+**Nothing recorded is overwritten.** A recorded file that ``state.json``
+does not list (an older ``state.json`` restored) is refused, never
+overwritten: see :mod:`ilc_opt.experiment.journal`.
 
 **One step at a time.** A step holds the store's lock
-(:func:`~ilc_opt.experiment.lock.exclusive`). Before its commit it also
-checks that ``state.json`` is still the one it read, so a writer that
-ignored the lock cannot have its trial overwritten.
+(:func:`~ilc_opt.experiment.lock.exclusive`), an open descriptor of the
+folder. A commit checks that ``state.json`` is still the one it read and that
+the store's path still names the locked folder, writes every file through
+that descriptor (``dir_fd``), and checks the path again after its last write:
+a store replaced by a copy meanwhile (moved away, copied back, stepped by
+another process) never gets this commit, and the step is refused.
 
 **Creation.** :meth:`Store.create` builds a store in a hidden sibling folder
 ``.EXP.init-XXXXXXXX``, locked while it is built, and renames it into place,
@@ -58,23 +63,37 @@ from typing import Any
 
 from ilc_opt._imports import one_line
 from ilc_opt.errors import ExperimentError, FileFormatError
-from ilc_opt.experiment.lock import exclusive, flock, holds_lock, open_folder, remove_stale_staging
-from ilc_opt.experiment.schema import STATE_SCHEMA, check
+from ilc_opt.experiment.journal import (
+    JOURNAL,
+    journal_bytes,
+    move_aside,
+    orphans_error,
+    unlisted,
+)
+from ilc_opt.experiment.layout import (  # noqa: F401 - the file names: also imported from here
+    FOLDERS,
+    FORMAT,
+    STATE,
+    VERSION,
+    check_state,
+    input_file,
+    log_file,
+    probe_input_file,
+    probe_log_file,
+)
+from ilc_opt.experiment.lock import (
+    check_held,
+    exclusive,
+    flock,
+    held_folder,
+    holds_lock,
+    open_folder,
+    remove_stale_staging,
+)
 from ilc_opt.io.atomic import fsync_dir, read_bounded, remove_temporaries, write_atomic
 
-__all__ = [
-    "Store",
-    "input_file",
-    "log_file",
-    "probe_input_file",
-    "probe_log_file",
-    "reading_log",
-    "sha256",
-]
+__all__ = ["Store", "reading_log", "sha256"]  # the file names: ilc_opt.experiment.layout
 
-FORMAT, VERSION = "ilc-opt-experiment", 2
-STATE = "state.json"
-FOLDERS = ("inputs", "measured", "failed", "law")
 #: Largest file of a store that is read (signal files are far smaller).
 MAX_FILE_BYTES = 1 << 30
 #: Largest JSON file of a store that is read.
@@ -115,26 +134,6 @@ def state_digest(state: dict[str, Any]) -> str:
     return sha256(text.encode("utf-8"))
 
 
-def input_file(trial: int) -> str:
-    """Store-relative name of the input of ``trial``."""
-    return f"inputs/trial_{trial:04d}.csv"
-
-
-def log_file(trial: int) -> str:
-    """Store-relative name of the recorded log of ``trial``."""
-    return f"measured/trial_{trial:04d}.csv"
-
-
-def probe_input_file(trial: int, probe: int) -> str:
-    """Store-relative name of the input of probe experiment ``probe`` after ``trial``."""
-    return f"inputs/trial_{trial:04d}_probe_{probe}.csv"
-
-
-def probe_log_file(trial: int, probe: int) -> str:
-    """Store-relative name of the recorded log of probe experiment ``probe`` after ``trial``."""
-    return f"measured/trial_{trial:04d}_probe_{probe}.csv"
-
-
 @contextlib.contextmanager
 def reading_log(log: str | os.PathLike) -> Iterator[None]:
     """Reading a step's log: a file that cannot be read or is refused is one line, nothing recorded.
@@ -150,53 +149,6 @@ def reading_log(log: str | os.PathLike) -> Iterator[None]:
         raise ExperimentError(f"{one_line(exc)}; this log is not recorded") from None
     except OSError as exc:
         raise ExperimentError(f"{log}: cannot read the log ({one_line(exc)})") from None
-
-
-def _check_state(state: Any) -> None:
-    """Refuse a state whose entries have the wrong kinds or disagree with each other."""
-    check(state, STATE_SCHEMA)
-    k, files = state["trials"], state["files"]
-    pending = state.get("pending")
-    for key in ("logs", "updates"):
-        expected = k - 1 if key == "updates" and pending is not None else k  # update: awaited
-        if len(state[key]) != expected:
-            raise ValueError(f"trials = {k} but {len(state[key])} {key}")
-        for i, entry in enumerate(state[key]):
-            if entry["trial"] != i + 1:
-                raise ValueError(f"{key}[{i}].trial: expected {i + 1}, got {entry['trial']}")
-    for i, update in enumerate(state["updates"]):
-        if not 1 <= update.get("base_trial", i + 1) <= i + 1:
-            raise ValueError(f"updates[{i}].base_trial: expected 1 ... {i + 1}")
-    stopped = state.get("stopped")
-    if stopped is not None and stopped["trial"] != k:
-        raise ValueError(f"stopped.trial: expected the last trial {k}, got {stopped['trial']}")
-    # a store the divergence guard stopped, or waiting for a probe, has no input after its
-    # last trial
-    last = k + (1 if stopped is not None or pending is not None else 2)
-    needed = [input_file(j) for j in range(1, last)]
-    needed += [log_file(j) for j in range(1, k + 1)] + [e["log"] for e in state["errors"]]
-    for rec in state.get("probes", []):
-        needed += [probe_input_file(rec["trial"], rec["probe"])]
-        needed += [probe_log_file(rec["trial"], rec["probe"])]
-    law = state.get("law_state")
-    if law is not None:
-        if law["updates"] > len(state["updates"]):
-            raise ValueError(f"law_state.updates: expected at most {len(state['updates'])}")
-        needed.append(law["file"])
-    if pending is not None:
-        if pending["trial"] != k or not 1 <= pending["base_trial"] <= k:
-            raise ValueError(f"pending.trial: expected the last trial {k}, got {pending['trial']}")
-        needed.append(probe_input_file(k, pending["probe"]))
-    lost = [rel for rel in needed if rel not in files]
-    if lost:
-        raise ValueError(f"{lost[0]} is not listed in files")
-    for event in state.get("guard", {}).get("events", []):
-        if not 1 <= event["best_trial"] < event["trial"] <= k:
-            raise ValueError(f"guard event of trial {event['trial']}: trials out of range")
-    for rel in files:
-        parts = Path(rel).parts
-        if Path(rel).is_absolute() or ".." in parts or not parts:
-            raise ValueError(f"files: {rel!r} is not a path inside the store")
 
 
 class Store:
@@ -240,7 +192,7 @@ class Store:
                 f"ilc-opt (restore {STATE} from a backup, or start a new experiment)"
             )
         try:
-            _check_state(state)
+            check_state(state)
         except ValueError as exc:
             raise FileFormatError(
                 f"{path}: expected an experiment state ({one_line(exc)})"
@@ -299,17 +251,58 @@ class Store:
 
         The store is opened again unless ``state.json`` is still the one read
         (no commit in between). Stale staging folders of this store's killed
-        inits are removed too.
+        inits are removed too. A store with orphans (see the module
+        docstring) is refused: nothing is recorded until they are moved aside.
         """
         with exclusive(self.path):
             remove_stale_staging(self.path.resolve().parent, self.path.resolve().name)
-            try:
-                same = read_bounded(self.path / STATE, MAX_JSON_BYTES) == self._raw
-            except OSError:
-                same = False
-            if not same:
+            if not self._same_state(held_folder(self.path)):
                 self._raw, self.state = type(self)(self.path).snapshot()
+            self._refuse_orphans(held_folder(self.path))
             yield
+
+    def _at(self, rel: str, fd: int | None) -> Path:
+        """``rel`` as an OS call takes it: relative to the locked folder ``fd``, or a path."""
+        return Path(rel) if fd is not None else self.path / rel
+
+    def _same_state(self, fd: int | None) -> bool:
+        """Whether ``state.json`` (in the folder ``fd``) is still the one this store read."""
+        try:
+            return read_bounded(self._at(STATE, fd), MAX_JSON_BYTES, dir_fd=fd) == self._raw
+        except (OSError, FileFormatError):
+            return False
+
+    def unlisted(self, fd: int | None = None) -> tuple[list[str], list[str]]:
+        """The garbage and the orphans of the store (see :func:`~.journal.unlisted`).
+
+        Parameters
+        ----------
+        fd : int, optional
+            The locked folder (:func:`held_folder`); the store's path when None.
+        """
+        digest = self.state["digest"]
+        return unlisted(self.path, self.state["files"], digest, fd, MAX_FILE_BYTES)
+
+    def _refuse_orphans(self, fd: int | None) -> list[str]:
+        """Refuse a store with orphans; the garbage of an interrupted commit otherwise."""
+        garbage, orphans = self.unlisted(fd)
+        if orphans:
+            raise orphans_error(self.path, orphans)
+        return garbage
+
+    def repair(self) -> list[Path]:
+        """Move the orphans to ``orphaned/TIME/``, under the lock (:func:`~.journal.move_aside`).
+
+        Returns
+        -------
+        list of pathlib.Path
+            Where each orphan is now (nothing is deleted).
+        """
+        with exclusive(self.path):
+            if not self._same_state(held_folder(self.path)):
+                self._raw, self.state = type(self)(self.path).snapshot()
+            orphans = self.unlisted(held_folder(self.path))[1]
+            return move_aside(self.path, orphans) if orphans else []
 
     def snapshot(self) -> tuple[bytes, dict[str, Any]]:
         """``state.json`` as read (its bytes) and a deep copy of the state, for a commit."""
@@ -317,6 +310,8 @@ class Store:
 
     def commit(self, state: dict[str, Any], files: dict[str, bytes]) -> None:
         """Write ``files`` (store-relative name → bytes), then ``state`` (the commit point).
+
+        Every write goes through the locked folder (see the module docstring).
 
         Parameters
         ----------
@@ -329,34 +324,49 @@ class Store:
         ------
         ExperimentError
             When this process does not hold the lock, ``state.json`` changed
-            since it was read, or a file cannot be written: the store stays
+            since it was read, an unlisted recorded file (an orphan) is in the
+            store, the store's path no longer names the locked folder (before
+            or after the writes), or a file cannot be written: the store stays
             at its last complete state.
         """
         if not holds_lock(self.path):
             raise ExperimentError(f"{self.path}: a commit needs the store's lock; none held")
         state = {**state, "format": FORMAT, "version": VERSION}
         state["digest"] = state_digest(state)
-        _check_state(state)
+        check_state(state)
         data = dump_json(state)  # before any write: standard JSON or nothing
+        fd = held_folder(self.path)
+        at, kw = (lambda rel: self._at(rel, fd)), ({} if fd is None else {"dir_fd": fd})
         try:
-            if read_bounded(self.path / STATE, MAX_JSON_BYTES) != self._raw:
+            check_held(self.path, fd, written=False)
+            if not self._same_state(fd):
                 raise ExperimentError(
                     f"{self.path / STATE}: changed while this step ran (another process wrote "
                     f"the store, ignoring its lock); nothing recorded, run the step again"
                 )
+            garbage = self._refuse_orphans(fd)
             for folder in FOLDERS:  # only a lock holder writes there: leftovers are stale
-                (self.path / folder).mkdir(exist_ok=True)
-                remove_temporaries(self.path / folder)
-            remove_temporaries(self.path, targets=[STATE])
+                with contextlib.suppress(FileExistsError):
+                    os.mkdir(at(folder), **kw)
+                remove_temporaries(at(folder), dir_fd=fd)
+            for rel in garbage:  # an interrupted commit's, not overwritten by this one
+                if rel not in files:
+                    os.unlink(at(rel), **kw)
+            remove_temporaries(at("."), targets=[STATE, JOURNAL], dir_fd=fd)
+            journal = journal_bytes(self.state["digest"], files)
+            write_atomic(at(JOURNAL), journal, dir_fd=fd, durable=False)
             for rel, blob in files.items():
-                write_atomic(self.path / rel, blob)
-            write_atomic(self.path / STATE, data)
+                write_atomic(at(rel), blob, dir_fd=fd)
+            write_atomic(at(STATE), data, dir_fd=fd)
         except OSError as exc:
             raise ExperimentError(
                 f"{self.path}: could not write the store ({one_line(exc)}); it stays at trial "
                 f"{self.trials}"
             ) from exc
         self._raw, self.state = data, state
+        with contextlib.suppress(OSError):  # its files are listed now: it names nothing unlisted
+            os.unlink(at(JOURNAL), **kw)
+        check_held(self.path, fd, written=True)
 
     @classmethod
     def create(
@@ -405,7 +415,7 @@ class Store:
                 "errors": [],
             }
             state["digest"] = state_digest(state)
-            _check_state(state)
+            check_state(state)
             write_atomic(staging / STATE, dump_json(state))
             for folder in FOLDERS:
                 fsync_dir(staging / folder)
