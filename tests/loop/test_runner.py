@@ -171,7 +171,7 @@ def test_an_interrupted_save_keeps_the_old_file_and_a_failed_flush_is_reported(
             run[0].save(path)
     assert path.read_bytes() == before and [p.name for p in tmp_path.iterdir()] == ["run.npz"]
 
-    def no_flush(folder):
+    def no_flush(folder, **where):
         raise OSError("fsync of the folder failed")
 
     monkeypatch.setattr(atomic, "fsync_dir", no_flush)
