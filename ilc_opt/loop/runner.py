@@ -16,7 +16,7 @@ from ilc_opt.loop.guard import DivergenceGuard
 from ilc_opt.loop.history import History
 from ilc_opt.loop.step import Trial, trial_step
 from ilc_opt.plants.adapter import as_plant
-from ilc_opt.plants.base import Plant, TrialData
+from ilc_opt.plants.base import Plant
 
 __all__ = ["run_trials"]
 
@@ -163,7 +163,8 @@ def run_trials(
     bar = progress_bar(trials, law.name, progress, unit="trial", leave=False)
     try:
         for k in range(1, trials + 1):
-            data, y = _measure(plant, u, reference.shape, f"trial {k}")
+            data = plant.trial(u, N, what=f"trial {k}")
+            y = data.y
             inputs.append(u)
             outputs.append(y)
             logs.append(data.signals)
@@ -254,16 +255,6 @@ def _keep_trials(
         )
 
 
-def _measure(
-    plant: Plant, u: np.ndarray, shape: tuple[int, ...], what: str
-) -> tuple[TrialData, np.ndarray]:
-    """:meth:`Plant.trial <ilc_opt.Plant.trial>` (input ``(m, N)``, outputs ``shape`` =
-    ``(p, N)``, both finite) and its outputs, for trials and probe experiments alike;
-    ``what`` names the experiment in the messages."""
-    data = plant.trial(u, shape[1], what=what)
-    return data, data.y
-
-
 def _stops(answer: Any) -> bool:
     """A callback's answer: ``True`` (a Python or NumPy bool) stops the run, anything else not."""
     return isinstance(answer, bool | np.bool_) and bool(answer)
@@ -279,7 +270,7 @@ def _probe_runner(
     before = len(record["inputs"])
 
     def run_probe(v: np.ndarray, K: int) -> np.ndarray:
-        _, y_probe = _measure(plant, v, shape, f"trial {k}, probe {K}")
+        y_probe = plant.trial(v, shape[1], what=f"trial {k}, probe {K}").y
         record["inputs"].append(v)
         record["outputs"].append(y_probe)
         return y_probe
