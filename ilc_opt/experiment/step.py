@@ -201,10 +201,9 @@ def record_step(
                 f"{measured}: the same log as {seen}{log['trial']} (from {log['source']}); "
                 f"refused, pass --force to record it as {what} anyway"
             )
-    reference = exp.reference()
     if pending is not None:
         return _probe_step(exp, pending, (raw, y, digest, data_digest), measured, force, changed)
-    u = exp.input(k)
+    u, reference = exp.input(k), exp.reference()
     norms = safe_norm(reference - y, axis=1)
     norm = safe_norm(norms)
     if not np.isfinite(norm):  # only with limits near the float range; never recorded
@@ -218,7 +217,7 @@ def record_step(
         return Trial(u, y) if j == k else Trial(exp.input(j), exp.output(j))
 
     so_far = [log["error_norm"] for log in exp.logs] + [norm]
-    step, law = _next(exp, failure, changed, so_far, recorded, exp.step_scale)
+    step, law = _next(exp, reference, failure, changed, so_far, recorded, exp.step_scale)
     decision, stop, base, scale = step.decision, step.stopped, step.base_trial, step.scale
     event = None
     if decision is not None and decision.diverged:
@@ -289,9 +288,8 @@ def _probe_step(
     failure = (k, raw, measured, f"probe {K} after trial {k} (awaited)")
     norms = [log["error_norm"] for log in exp.logs]
     recorded = lambda j: Trial(exp.input(j), exp.output(j))  # noqa: E731
-    step, law = _next(
-        exp, failure, changed, norms, recorded, scale, base_trial=base, probes=outputs
-    )
+    ref, more = exp.reference(), {"base_trial": base, "probes": outputs}
+    step, law = _next(exp, ref, failure, changed, norms, recorded, scale, **more)
     _, state = exp.store.snapshot()
     record = _log_record(measured, (digest, data_digest), force, changed, trial=k, probe=K)
     state.setdefault("probes", []).append(record)
@@ -323,6 +321,7 @@ def _probe_step(
 
 def _next(
     exp: Experiment,
+    reference: np.ndarray,
     failure: tuple[int, bytes, Path, str],
     changed: list[dict[str, str]],
     error_norms: list[float],
@@ -335,9 +334,9 @@ def _next(
     The model is checked on every step, a stopping one too; the law is built
     only when an update is due (:func:`~ilc_opt.experiment.law_state.step_law`).
     A failing law is recorded (``failure``: the trial, the log's bytes, its
-    file, where the store stays) and re-raised.
+    file, where the store stays) and re-raised; ``reference`` is read by the caller.
     """
-    model, reference, guard = _model(exp), exp.reference(), exp.config.divergence_guard()
+    model, guard = _model(exp), exp.config.divergence_guard()
     k, raw, measured, stays = failure
     used: list[Law] = []
 
