@@ -175,7 +175,7 @@ class PaperSetup:
         if name not in LAWS:
             raise ParameterError(f"law: expected one of {list(LAWS)}, got {name!r}")
         extra = {} if prediction is None else {"prediction": prediction}
-        bounds = Bounds(signals=(rotors,))
+        bounds = Bounds(signal_bounds=(rotors,))
         if name == "optimal_gain":
             return {"w": self.w}
         if name in ("p_type", "pd_type"):

@@ -37,7 +37,7 @@ def _laws(plant, setup: PaperSetup) -> dict:
     # well posed. Allowed with a warning. The rotor-speed limits of the relinearised law
     # are posed along each trial too (RelinearizedLaw relinearises a law's bounds).
     weights = setup.hyper("norm_optimal", plant)
-    rotors = {**weights, "bounds": Bounds(signals=(rotor_speed_limits(total),))}
+    rotors = {**weights, "bounds": Bounds(signal_bounds=(rotor_speed_limits(total),))}
     return {
         "norm_optimal": make_law("norm_optimal", model, **weights),
         "norm_optimal_relinearized": RelinearizedLaw(

@@ -40,7 +40,7 @@ class Bounds:
 
         u_min ≤ u ≤ u_max,   |Δ_t u| ≤ du_max,   y_min ≤ y ≤ y_max,
 
-    and every :class:`~ilc_opt.SignalConstraint` of ``signals``. ``None``
+    and every :class:`~ilc_opt.SignalConstraint` of ``signal_bounds``. ``None``
     leaves a side unbounded; ``±inf`` entries leave single samples free.
 
     Parameters
@@ -54,7 +54,7 @@ class Bounds:
     y_min, y_max : float or array_like, optional
         Bounds on the predicted outputs, shaped like the input bounds (``p``
         rows).
-    signals : sequence of SignalConstraint
+    signal_bounds : sequence of SignalConstraint
         Bounds and rate limits on other logged signals (e.g. rotor speeds
         through ``u_total``).
 
@@ -62,7 +62,7 @@ class Bounds:
     ------
     ArgumentError
         When a bound is not numbers (a string, ``True``, a complex value) or
-        an entry of ``signals`` is not a :class:`~ilc_opt.SignalConstraint`.
+        an entry of ``signal_bounds`` is not a :class:`~ilc_opt.SignalConstraint`.
     BoundsError
         When a bound holds NaN or ``du_max`` a negative value.
     InfeasibleError
@@ -85,14 +85,14 @@ class Bounds:
     du_max: Any = None
     y_min: Any = None
     y_max: Any = None
-    signals: tuple[SignalConstraint, ...] = ()
+    signal_bounds: tuple[SignalConstraint, ...] = ()
 
     def __post_init__(self) -> None:
         for key in BOUND_KEYS:
             value = getattr(self, key)
             if value is not None:
                 object.__setattr__(self, key, bound_array(value, key))
-        object.__setattr__(self, "signals", _signal_constraints(self.signals))
+        object.__setattr__(self, "signal_bounds", _signal_constraints(self.signal_bounds))
         rate_bound(self.du_max, "du_max")
         for low, high in (("u_min", "u_max"), ("y_min", "y_max")):
             check_pair(getattr(self, low), getattr(self, high), low, high)
@@ -100,7 +100,7 @@ class Bounds:
     @property
     def empty(self) -> bool:
         """``True`` when nothing is bounded."""
-        return all(getattr(self, k) is None for k in BOUND_KEYS) and not self.signals
+        return all(getattr(self, k) is None for k in BOUND_KEYS) and not self.signal_bounds
 
     @property
     def bounds_outputs(self) -> bool:
@@ -114,7 +114,7 @@ class Bounds:
             (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
             for a, b in ((getattr(self, k), getattr(other, k)) for k in BOUND_KEYS)
         )
-        return same and self.signals == other.signals
+        return same and self.signal_bounds == other.signal_bounds
 
     __hash__ = None  # type: ignore[assignment]  # equal bounds hold arrays
 
@@ -124,20 +124,23 @@ class Bounds:
             for f in fields(self)
             if f.name in BOUND_KEYS and getattr(self, f.name) is not None
         ]
-        if self.signals:
-            parts.append(f"signals=[{', '.join(c.name for c in self.signals)}]")
+        if self.signal_bounds:
+            names = ", ".join(c.name for c in self.signal_bounds)
+            parts.append(f"signal_bounds=[{names}]")
         return f"Bounds({', '.join(parts)})"
 
 
-def _signal_constraints(signals: Any) -> tuple[SignalConstraint, ...]:
-    if isinstance(signals, SignalConstraint):
-        signals = (signals,)
-    if isinstance(signals, str | bytes | Mapping) or not isinstance(signals, Iterable):
-        raise ArgumentError(f"signals: expected a sequence of SignalConstraint, got {signals!r}")
-    out = tuple(signals)
+def _signal_constraints(given: Any) -> tuple[SignalConstraint, ...]:
+    if isinstance(given, SignalConstraint):
+        given = (given,)
+    if isinstance(given, str | bytes | Mapping) or not isinstance(given, Iterable):
+        raise ArgumentError(
+            f"signal_bounds: expected a sequence of SignalConstraint, got {given!r}"
+        )
+    out = tuple(given)
     for i, c in enumerate(out):
         if not isinstance(c, SignalConstraint):
-            raise ArgumentError(f"signals[{i}]: expected a SignalConstraint, got {c!r}")
+            raise ArgumentError(f"signal_bounds[{i}]: expected a SignalConstraint, got {c!r}")
     return out
 
 
@@ -207,7 +210,7 @@ def gather_bounds(
 
 def _named(where: str, fields: dict[str, Any]) -> Bounds:
     """``Bounds(**fields)``, an error's message prefixed by ``where``."""
-    known = (*BOUND_KEYS, "signals")
+    known = (*BOUND_KEYS, "signal_bounds")
     unknown = sorted(str(k) for k in fields if k not in known)
     if unknown:
         raise ArgumentError(

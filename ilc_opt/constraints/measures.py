@@ -42,7 +42,7 @@ class ConstraintMeasures:
             ``"y"`` (when bounded) and one entry per constraint name.
         """
         out: dict[str, float] = {}
-        for i, c in enumerate((None, *self.signals)):
+        for i, c in enumerate((None, *self.signal_bounds)):
             if c is None:
                 if not self.bounds.bounds_outputs or y is None:
                     continue
@@ -91,7 +91,7 @@ class ConstraintMeasures:
         float
         """
         worst = 0.0
-        for i, c in enumerate((None, *self.signals)):
+        for i, c in enumerate((None, *self.signal_bounds)):
             if c is None:
                 if not self.bounds.bounds_outputs or y_a is None or y_b is None:
                     continue
@@ -125,7 +125,7 @@ class ConstraintMeasures:
         float
         """
         worst = 0.0
-        for i, c in enumerate(self.signals, 1):
+        for i, c in enumerate(self.signal_bounds, 1):
             if c.rate is None or c.rate_of is None:
                 continue
             N = np.shape(new[c.signal])[-1]

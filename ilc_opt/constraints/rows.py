@@ -39,7 +39,7 @@ class PosedBounds(ConstraintMeasures):
 
     def __init__(self, model: LinearModel, bounds: Bounds) -> None:
         self.model, self.bounds = model, bounds
-        for c in self.signals:
+        for c in self.signal_bounds:
             same_dt = c.model.dt is not None and np.isclose(c.model.dt, model.dt, rtol=1e-9, atol=0)
             if c.model.n_inputs != model.n_inputs or not same_dt:
                 raise DimensionError(
@@ -49,9 +49,9 @@ class PosedBounds(ConstraintMeasures):
             c.transform()
 
     @property
-    def signals(self) -> tuple[SignalConstraint, ...]:
-        """The bounds' :class:`SignalConstraint` s (``bounds.signals``)."""
-        return self.bounds.signals
+    def signal_bounds(self) -> tuple[SignalConstraint, ...]:
+        """The bounds' :class:`SignalConstraint` s (``bounds.signal_bounds``)."""
+        return self.bounds.signal_bounds
 
     def with_models(self, model: LinearModel, signal_models: Sequence[LinearModel]) -> PosedBounds:
         """The same bounds on other models: ``model`` for the outputs, one per signal constraint.
@@ -70,12 +70,15 @@ class PosedBounds(ConstraintMeasures):
         -------
         PosedBounds
         """
-        if len(signal_models) != len(self.signals):
+        if len(signal_models) != len(self.signal_bounds):
             raise DimensionError(
-                f"with_models: expected {len(self.signals)} signal models, got {len(signal_models)}"
+                f"with_models: expected {len(self.signal_bounds)} signal models, got "
+                f"{len(signal_models)}"
             )
-        moved = [replace(c, model=m) for c, m in zip(self.signals, signal_models, strict=True)]
-        return PosedBounds(model, replace(self.bounds, signals=moved))
+        moved = [
+            replace(c, model=m) for c, m in zip(self.signal_bounds, signal_models, strict=True)
+        ]
+        return PosedBounds(model, replace(self.bounds, signal_bounds=moved))
 
     def check_signals(self, logged: Sequence[str] | None) -> None:
         """Refuse a constraint on a signal the plant does not log.
@@ -93,7 +96,7 @@ class PosedBounds(ConstraintMeasures):
         """
         if logged is None:
             return
-        for c in self.signals:
+        for c in self.signal_bounds:
             if c.signal not in logged:
                 raise DimensionError(
                     f"{c.name}: constrains signal {c.signal!r}, but the plant logs only "
@@ -114,7 +117,7 @@ class PosedBounds(ConstraintMeasures):
                 per_sample_bound(self.bounds.y_max, p, N, "y_max", np.inf),
             ),
         ]
-        for c in self.signals:
+        for c in self.signal_bounds:
             rows = c.transform()[0].shape[0]
             out.append(
                 (
@@ -177,7 +180,7 @@ class PosedBounds(ConstraintMeasures):
     def models(self) -> list[LinearModel]:
         """The models whose predictions the constraints need (for :class:`SparsePrediction`)."""
         out = [self.model] if self.bounds.bounds_outputs else []
-        return out + [c.model for c in self.signals]
+        return out + [c.model for c in self.signal_bounds]
 
     def structure(self, pred: SparsePrediction) -> tuple:
         """Trial-independent rows: the rate differences and one map per bounded signal.
@@ -207,7 +210,7 @@ class PosedBounds(ConstraintMeasures):
         diff = sp.kron(step, sp.eye(m), format="csr")
         maps = [pred.output_map(self.model) if self.bounds.bounds_outputs else None]
         steps = []
-        for c in self.signals:
+        for c in self.signal_bounds:
             T, _ = c.transform()
             maps.append(sp.kron(sp.eye(N), T, format="csr") @ pred.output_map(c.model))
             rows = T.shape[0]
@@ -234,7 +237,7 @@ class PosedBounds(ConstraintMeasures):
         diff = np.repeat(np.arange(1, N), m)
         maps = [pred.output_stages(self.model).reshape(-1) if self.bounds.bounds_outputs else None]
         rates = []
-        for c in self.signals:
+        for c in self.signal_bounds:
             T, _ = c.transform()
             own = pred.output_stages(c.model)  # (N, q)
             rows = np.stack(
@@ -357,7 +360,7 @@ class PosedBounds(ConstraintMeasures):
             stages.append(diff_stage)
         margins = margins or {}
         for i, ((name, lo, hi), M) in enumerate(zip(pairs[1:], maps, strict=True)):
-            c = None if i == 0 else self.signals[i - 1]
+            c = None if i == 0 else self.signal_bounds[i - 1]
             if M is None:
                 continue
             if c is None:

@@ -395,7 +395,7 @@ def read_config(path: str | os.PathLike) -> ExperimentConfig:
 def _check_bounds(hyper: dict[str, Any], source: Path) -> None:
     """Refuse signal constraints and unknown keys of ``[law.bounds]``; the rest of the bounds
     is checked as every caller's is (:func:`~ilc_opt.constraints.bounds.gather_bounds`)."""
-    for key in ("constraints", "signals"):
+    for key in ("constraints", "signals", "signal_bounds"):
         if key in hyper or key in hyper.get("bounds", {}):
             raise ParameterError(
                 f"{source}: [law] {key}: signal constraints bound logged plant signals, which "

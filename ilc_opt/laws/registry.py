@@ -81,7 +81,7 @@ def _constrained(model: LinearModel) -> dict[str, Any]:
     return {
         "Q": 1.0,
         "R": 0.1,
-        "bounds": Bounds(u_min=-10.0, u_max=10.0, y_max=50.0, signals=(signal,)),
+        "bounds": Bounds(u_min=-10.0, u_max=10.0, y_max=50.0, signal_bounds=(signal,)),
     }
 
 

@@ -112,12 +112,12 @@ class RelinearizedLaw(LawWrapper):
             return self.factory(model)
         hyper = dict(self.hyper_parameters)
         bounds = hyper.get("bounds")
-        if signals is not None and isinstance(bounds, Bounds) and bounds.signals:
+        if signals is not None and isinstance(bounds, Bounds) and bounds.signal_bounds:
             along = [
                 replace(c, model=self.plant.linear_model_along(signals, c.signal))
-                for c in bounds.signals
+                for c in bounds.signal_bounds
             ]
-            hyper["bounds"] = replace(bounds, signals=tuple(along))
+            hyper["bounds"] = replace(bounds, signal_bounds=tuple(along))
         return make_law(self.factory, model, **hyper)
 
     def hyper(self) -> dict[str, Any]:

@@ -38,7 +38,7 @@ class ClosedLoopILC:
     offset : ndarray, shape (p, N)
         The loop's outputs for ``f = 0`` (its response to the reference) on
         the samples ``y(r) ... y(N-1+r)`` of the model's relative degree ``r``.
-    signals : dict of str to (LinearModel, ndarray)
+    signal_models : dict of str to (LinearModel, ndarray)
         ``"u"``: the total plant input ``controller output + f``;
         ``"u_controller"``: the controller's output; each as a model from ``f``
         and its response to the reference, on its own grid (as
@@ -47,13 +47,13 @@ class ClosedLoopILC:
 
     model: LinearModel
     offset: np.ndarray
-    signals: dict[str, tuple[LinearModel, np.ndarray]]
+    signal_models: dict[str, tuple[LinearModel, np.ndarray]]
 
     def plant(self) -> LinearPlant:
         """The loop as a :class:`~ilc_opt.LinearPlant` logging ``u`` and ``u_controller``."""
         from ilc_opt.plants.linear import LinearPlant
 
-        return LinearPlant(self.model, self.offset, signals=self.signals)
+        return LinearPlant(self.model, self.offset, signal_models=self.signal_models)
 
 
 def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopILC:
@@ -127,5 +127,5 @@ def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopIL
         C, D = r_gains[name]
         _, full = LinearModel(A, Br, C, D, P.dt).simulate(held)
         responses[name] = np.vstack([full[i, d : d + N] for i, d in enumerate(delays)])
-    signals = {name: (f_models[name], responses[name]) for name in ("u", "u_controller")}
-    return ClosedLoopILC(model=f_models["y"], offset=responses["y"], signals=signals)
+    logged = {name: (f_models[name], responses[name]) for name in ("u", "u_controller")}
+    return ClosedLoopILC(model=f_models["y"], offset=responses["y"], signal_models=logged)

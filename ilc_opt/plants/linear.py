@@ -24,7 +24,7 @@ class LinearPlant(Plant):
 
     **What it logs, on which grid.** ``run(u)`` returns the outputs
     ``y(r) ... y(N-1+r)`` (``r`` = the model's relative degree) and, for each
-    entry ``name: (model_s, offset_s)`` of ``signals``, ``signals[name] =
+    entry ``name: (model_s, offset_s)`` of ``signal_models``, ``signals[name] =
     G_s u + offset_s`` on that model's own grid ``s(r_s) ... s(N-1+r_s)``
     (``r_s`` = ``model_s``'s relative degree, ``0`` for a signal with a
     feed-through such as the total input of a loop; column ``i`` is sample
@@ -43,13 +43,13 @@ class LinearPlant(Plant):
         reference through the closed loop). It fixes ``N``.
     x0 : array_like, optional
         Initial state of ``model`` in every trial; zeros by default.
-    signals : dict of str to (LinearModel, offset), optional
+    signal_models : dict of str to (LinearModel, offset), optional
         Named signals the plant really has, each as a discrete model from the
         ILC signal to it (same inputs and ``dt`` as ``model``) and its
         trial-invariant part: an array ``(q, N)`` on the model's grid, or
         ``None`` for zero (a bare ``LinearModel`` also means zero offset).
         E.g. the total input of a python-control loop:
-        ``signals={"V": (loop_v_to_V, response_of_V_to_the_reference)}``.
+        ``signal_models={"V": (loop_v_to_V, response_of_V_to_the_reference)}``.
     """
 
     def __init__(
@@ -58,7 +58,7 @@ class LinearPlant(Plant):
         offset: Any = None,
         x0: Any = None,
         *,
-        signals: dict[str, Any] | None = None,
+        signal_models: dict[str, Any] | None = None,
     ) -> None:
         self.model = model = require_model(model, "LinearPlant")
         self.dt = model.dt
@@ -72,31 +72,31 @@ class LinearPlant(Plant):
             )
         self.x0 = np.zeros(model.n_states) if x0 is None else as_vector(x0, model.n_states, "x0")
         self._operators: dict[tuple[int, int], LiftedOperator] = {}
-        self.signals = self._signal_models(signals)
+        self.signal_models = self._signal_models(signal_models)
 
-    def _signal_models(self, signals: Any) -> dict[str, tuple[LinearModel, np.ndarray | None]]:
-        if signals is None:
+    def _signal_models(self, given: Any) -> dict[str, tuple[LinearModel, np.ndarray | None]]:
+        if given is None:
             return {}
-        if not isinstance(signals, dict):
+        if not isinstance(given, dict):
             raise ModelError(
-                f"signals: expected a dict of name to (LinearModel, offset), got "
-                f"{type(signals).__name__}"
+                f"signal_models: expected a dict of name to (LinearModel, offset), got "
+                f"{type(given).__name__}"
             )
         out = {}
-        for name, spec in signals.items():
+        for name, spec in given.items():
             if not isinstance(name, str) or not name:
-                raise ModelError(f"signals: expected non-empty string names, got {name!r}")
+                raise ModelError(f"signal_models: expected non-empty string names, got {name!r}")
             sig, off = (spec, None) if isinstance(spec, LinearModel) else _pair(name, spec)
-            sig._require_discrete(f"signals[{name!r}]")
+            sig._require_discrete(f"signal_models[{name!r}]")
             same_dt = np.isclose(sig.dt, self.dt, rtol=1e-9, atol=0)
             if sig.n_inputs != self.n_inputs or not same_dt:
                 raise DimensionError(
-                    f"signals[{name!r}]: expected a model with {self.n_inputs} inputs at "
+                    f"signal_models[{name!r}]: expected a model with {self.n_inputs} inputs at "
                     f"dt={self.dt}, got {sig.n_inputs} at dt={sig.dt}"
                 )
             N = None if self.offset is None else self.offset.shape[1]
             if off is not None:
-                off = as_signal(off, sig.n_outputs, N, f"signals[{name!r}] offset")
+                off = as_signal(off, sig.n_outputs, N, f"signal_models[{name!r}] offset")
             out[name] = (sig, off)
         return out
 
@@ -112,8 +112,8 @@ class LinearPlant(Plant):
 
     @property
     def signal_names(self) -> tuple[str, ...]:
-        """The names of the signals :meth:`run` logs (those given as ``signals``)."""
-        return tuple(self.signals)
+        """The names of the signals :meth:`run` logs (those given as ``signal_models``)."""
+        return tuple(self.signal_models)
 
     def operator(self, N: int, model: LinearModel | None = None) -> LiftedOperator:
         """The lifted operator of this plant's model (or a signal's) over ``N`` samples.
@@ -165,10 +165,10 @@ class LinearPlant(Plant):
         if self.offset is not None:
             y = y + self.offset
         logged = {}
-        for name, (sig, off) in self.signals.items():
+        for name, (sig, off) in self.signal_models.items():
             if off is not None and off.shape[1] != N:
                 raise DimensionError(
-                    f"signals[{name!r}] offset: expected {N} samples, got {off.shape[1]}"
+                    f"signal_models[{name!r}] offset: expected {N} samples, got {off.shape[1]}"
                 )
             value = self.operator(N, sig).matvec(u)
             logged[name] = value if off is None else value + off
@@ -180,5 +180,6 @@ def _pair(name: str, spec: Any) -> tuple[LinearModel, Any]:
     if isinstance(spec, tuple | list) and len(spec) in (1, 2) and isinstance(spec[0], LinearModel):
         return spec[0], (spec[1] if len(spec) == 2 else None)
     raise ModelError(
-        f"signals[{name!r}]: expected a LinearModel or a (LinearModel, offset) pair, got {spec!r}"
+        f"signal_models[{name!r}]: expected a LinearModel or a (LinearModel, offset) pair, "
+        f"got {spec!r}"
     )

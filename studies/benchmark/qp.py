@@ -100,7 +100,7 @@ def _infeasible_sets():
         "rate against output": {"du_max": 1e-4, "u_min": -1.0, "u_max": 0.2, "y_min": 1.0},
         "signal against input": {
             "u_max": 0.1,
-            "signals": [io.SignalConstraint("s", ident, lower=0.5)],
+            "signal_bounds": [io.SignalConstraint("s", ident, lower=0.5)],
         },
     }
 
@@ -137,7 +137,7 @@ def _hummingbird(N: int):
     first = plant.run(np.zeros((3, N)))
     model, total = plant.linear_model(), plant.linear_model("u_total")
     linear = io.LinearPlant(
-        model, offset=first.y, signals={"u_total": (total, first.signals["u_total"])}
+        model, offset=first.y, signal_models={"u_total": (total, first.signals["u_total"])}
     )
     return setup, ref, model, rotor_speed_limits(total), linear
 
@@ -152,7 +152,7 @@ def run_timing(sizes, solvers, repeats: int, log=print) -> dict:
         out[str(N)] = {}
         for s in solvers:
             law = io.ConstrainedNormOptimalILC(
-                model, setup.Q, setup.R, bounds=io.Bounds(signals=[rotors]), solver=s
+                model, setup.Q, setup.R, bounds=io.Bounds(signal_bounds=[rotors]), solver=s
             )
             try:
                 hist = io.run_trials(plant, law, ref, repeats + 2)

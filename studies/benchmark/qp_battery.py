@@ -65,7 +65,7 @@ class Case:
     def law_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :class:`~ilc_opt.ConstrainedNormOptimalILC` (after Q, R)."""
         cons = () if self.constraint is None else (self.constraint,)
-        return {"bounds": Bounds(**self.bounds, signals=cons)}
+        return {"bounds": Bounds(**self.bounds, signal_bounds=cons)}
 
     def describe(self) -> str:
         """A one-line summary for reports."""

@@ -44,8 +44,8 @@ def test_the_values_passed_in_are_copied():
         ({"du_max": [0.1, -0.1]}, io.BoundsError, "du_max"),
         ({"y_min": [0.0, np.nan]}, io.BoundsError, "NaN"),
         ({"u_max": [[1.0, 2.0], [3.0]]}, io.DimensionError, "u_max"),
-        ({"signals": ["rotors"]}, io.ArgumentError, r"signals\[0\]"),
-        ({"signals": "rotors"}, io.ArgumentError, "signals"),
+        ({"signal_bounds": ["rotors"]}, io.ArgumentError, r"signal_bounds\[0\]"),
+        ({"signal_bounds": "rotors"}, io.ArgumentError, "signal_bounds"),
         ({"u_min": 1.0, "u_max": 0.0}, io.InfeasibleError, "exceeds upper bound"),
         ({"y_min": [0.0, 2.0], "y_max": [1.0, 1.0]}, io.InfeasibleError, r"index \(1,\)"),
     ],
@@ -86,7 +86,9 @@ def test_the_bounds_are_one_bounds_value_and_the_old_keywords_are_refused(rng):
         io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, u_maximum=1.0)
     with pytest.raises(io.ArgumentError, match="bounds"):
         io.ConstrainedNormOptimalILC(MODEL, 1.0, 0.1, bounds={"u_max": 1.0})
-    assert io.ProjectedGradientILC(MODEL, None, io.Bounds(signals=[cons])).bounds.signals == (cons,)
+    assert io.ProjectedGradientILC(
+        MODEL, None, io.Bounds(signal_bounds=[cons])
+    ).bounds.signal_bounds == (cons,)
 
 
 def test_the_new_call_gives_no_warning():
@@ -109,8 +111,8 @@ def test_make_law_gathers_plain_bounds_and_refuses_them_twice():
 
 def test_repr_names_the_bounds_without_their_entries():
     cons = io.SignalConstraint("u_total", MODEL, upper=1.0, label="rotors")
-    text = repr(io.Bounds(u_min=-1.0, u_max=np.ones((2, N)), signals=[cons]))
-    assert text == f"Bounds(u_min=-1, u_max=array(2, {N}), signals=[{cons.name}])"
+    text = repr(io.Bounds(u_min=-1.0, u_max=np.ones((2, N)), signal_bounds=[cons]))
+    assert text == f"Bounds(u_min=-1, u_max=array(2, {N}), signal_bounds=[{cons.name}])"
 
 
 @pytest.mark.parametrize(

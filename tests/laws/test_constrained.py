@@ -128,7 +128,7 @@ def test_signal_constraint_on_a_logged_signal(system):
     )  # s = u (r = 0)
     T = np.array([[1.0, 1.0]])
     cons = io.SignalConstraint("u_total", ident, lower=-0.2, upper=0.25, matrix=T, offset=[0.05])
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signals=[cons]))
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signal_bounds=[cons]))
     u = 0.01 * np.ones((2, N))
     res = law.update(u, e, y=np.zeros((2, N)), signals={"u_total": u})
     s = T @ res.u + 0.05
@@ -299,7 +299,7 @@ def test_signal_rate_limit_is_optimal_by_kkt(system):
     T = np.array([[1.0, -0.5]])
     cons = io.SignalConstraint("s", identity_signal(model), matrix=T, rate=rate)
     u = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(model, q, r, bounds=io.Bounds(signals=[cons]))
+    law = io.ConstrainedNormOptimalILC(model, q, r, bounds=io.Bounds(signal_bounds=[cons]))
     x = to_lifted(law.update(u, e, signals={"s": u}).u)
     _, H, g = dense_problem(model, e, q, r)
     D = np.kron(np.eye(N - 1, N, k=1) - np.eye(N - 1, N), T)
@@ -318,7 +318,7 @@ def test_a_nonlinear_rate_limit_is_met_exactly_on_the_linear_prediction(system):
         "s", identity_signal(model), matrix=[[1.0, 0.0]], offset=[3.0], rate=0.05, rate_of=cube
     )
     u = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signals=[cons]))
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signal_bounds=[cons]))
     res = law.update(u, e, signals={"s": u})
     v = res.u[0] + 3.0  # the constrained row at the next input (s = u exactly)
     change = np.abs(np.diff(v**3))
@@ -328,9 +328,9 @@ def test_a_nonlinear_rate_limit_is_met_exactly_on_the_linear_prediction(system):
 
 def test_a_constraint_on_a_signal_the_plant_does_not_log_is_refused_before_any_trial(system):
     model, _ = system
-    plant = io.LinearPlant(model, signals={"V": identity_signal(model)})
+    plant = io.LinearPlant(model, signal_models={"V": identity_signal(model)})
     cons = io.SignalConstraint("u_total", identity_signal(model), upper=1.0)
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, bounds=io.Bounds(signals=[cons]))
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, bounds=io.Bounds(signal_bounds=[cons]))
     with pytest.raises(io.DimensionError, match=r"'u_total'.*logs only \['V'\]"):
         io.run_trials(plant, law, np.ones((2, N)), 3)
 
@@ -341,9 +341,9 @@ def test_a_biproper_signal_is_predicted_on_its_own_grid(make_model, rng):
     model = make_model(4, 1, 1)
     total = io.LinearModel(model.A, model.B, rng.standard_normal((1, 4)), [[1.0]], model.dt)
     offset = 0.1 * rng.standard_normal((1, N))
-    plant = io.LinearPlant(model, signals={"V": (total, offset)})
+    plant = io.LinearPlant(model, signal_models={"V": (total, offset)})
     cons = io.SignalConstraint("V", total, lower=-0.3, upper=0.3)
-    law = io.ConstrainedNormOptimalILC(model, 10.0, 1e-3, bounds=io.Bounds(signals=[cons]))
+    law = io.ConstrainedNormOptimalILC(model, 10.0, 1e-3, bounds=io.Bounds(signal_bounds=[cons]))
     hist = io.run_trials(plant, law, np.ones((1, N)), 3)
     first = law.update(hist.inputs[1], hist.errors[1], hist.outputs[1], {"V": hist.signals["V"][1]})
     measured = plant.run(first.u).signals["V"]

@@ -29,7 +29,7 @@ M, P = MODEL.n_inputs, MODEL.n_outputs
 #: The constrained law's example: input, output and signal bounds, ``s = u`` within ±5.
 CONSTRAINED = example_hyper("constrained_norm_optimal", MODEL)
 #: s = u, logged with each input sample (relative degree 0).
-IDENT = CONSTRAINED["bounds"].signals[0].model
+IDENT = CONSTRAINED["bounds"].signal_bounds[0].model
 
 #: A linear plant of the model (the probe experiments of the model-free law run on it).
 LINEAR = io.LinearPlant(MODEL)
@@ -237,11 +237,13 @@ def test_relinearized_law_poses_its_signal_constraints_along_the_trial():
             return along if output == "s" else MODEL
 
     law = io.RelinearizedLaw(Along(), "constrained_norm_optimal", **CONSTRAINED)
-    assert law._inner.bounds.signals[0].model is IDENT  # before any trial: the operating point
+    assert (
+        law._inner.bounds.signal_bounds[0].model is IDENT
+    )  # before any trial: the operating point
     u, e, y, signals = signals_of("relinearized")
     law.update(u, e, y=y, signals=signals)
     assert asked == ["y", "s"]
-    assert law.last_law.bounds.signals[0].model is along
+    assert law.last_law.bounds.signal_bounds[0].model is along
     assert law.last_law.bounds.u_max == 10.0  # the rest of the bounds as given
     with pytest.raises(io.ArgumentError, match="factory"):
         io.RelinearizedLaw(Plant(), lambda model: io.GradientILC(model), beta=1.0)

@@ -24,7 +24,7 @@ K, M, P, N = 3, 2, 1, 8
 def saved(tmp_path, make_model):
     model = make_model(3, M, P)
     identity = io.LinearModel(np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), np.eye(M), 0.1)
-    plant = io.LinearPlant(model, signals={"u_self": identity})
+    plant = io.LinearPlant(model, signal_models={"u_self": identity})
     history = io.run_trials(plant, io.GradientILC(model), np.ones((P, N)), K)
     return history, history.save(tmp_path / "run.npz")
 

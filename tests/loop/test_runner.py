@@ -34,7 +34,7 @@ def run(square_model, rng):
     x0 = rng.standard_normal(4)
     offset = rng.standard_normal((2, N))
     identity = LinearModel(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.eye(2), 0.1)
-    plant = LinearPlant(square_model, offset=offset, x0=x0, signals={"u_self": identity})
+    plant = LinearPlant(square_model, offset=offset, x0=x0, signal_models={"u_self": identity})
     reference = rng.standard_normal((2, N))
     law = GradientILC(square_model)
     hist = run_trials(plant, law, reference, TRIALS)

@@ -105,7 +105,7 @@ def test_closed_loop_helper_matches_forced_response(plant_tf, pi_controller, rng
     np.testing.assert_allclose(data.y[0], y[rd : rd + N], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(data.signals["u"][0], u[:N], rtol=1e-8, atol=1e-10)
     # the controller's output has no feed-through from f here: logged on its grid v(1) ... v(N)
-    rs = loop.signals["u_controller"][0].relative_degree
+    rs = loop.signal_models["u_controller"][0].relative_degree
     v = (u - padded)[rs : rs + N]
     np.testing.assert_allclose(data.signals["u_controller"][0], v, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(loop.offset[0], y_r[rd : rd + N], rtol=1e-8, atol=1e-10)

@@ -52,7 +52,9 @@ def setup():
     voltage = io.LinearModel.from_statespace(loop["V", "v"])
     r = np.minimum(DT * np.arange(N + 1) / 0.3, 1.0) * 10.0  # rad/s, a ramp to 10
     free = simulate(loop, np.zeros(N), r)  # the loop's response to the reference alone
-    plant = io.LinearPlant(model, offset=free[0:1, 1:], signals={"V": (voltage, free[1:2, :N])})
+    plant = io.LinearPlant(
+        model, offset=free[0:1, 1:], signal_models={"V": (voltage, free[1:2, :N])}
+    )
     return loop, model, voltage, r, plant
 
 
@@ -75,8 +77,10 @@ def test_bad_signal_models_are_refused(setup):
     _, model, voltage, _, _ = setup
     other_dt = io.LinearModel(voltage.A, voltage.B, voltage.C, voltage.D, 0.02)
     with pytest.raises(io.DimensionError, match="dt"):
-        io.LinearPlant(model, signals={"V": other_dt})
+        io.LinearPlant(model, signal_models={"V": other_dt})
     with pytest.raises(io.ModelError, match="LinearModel"):
-        io.LinearPlant(model, signals={"V": (np.eye(2), None)})
+        io.LinearPlant(model, signal_models={"V": (np.eye(2), None)})
     with pytest.raises(io.DimensionError, match="offset"):
-        io.LinearPlant(model, offset=np.zeros((1, N)), signals={"V": (voltage, np.zeros((1, 7)))})
+        io.LinearPlant(
+            model, offset=np.zeros((1, N)), signal_models={"V": (voltage, np.zeros((1, 7)))}
+        )

@@ -16,7 +16,7 @@ def signal_plant(make_model):
     """A 2x2 linear plant logging ``s``, a relative-degree-0 signal of its input."""
     model = make_model(n=4, m=2, p=2)
     s_model = make_model(n=3, m=2, p=1, relative_degree=0)
-    return io.LinearPlant(model, x0=np.arange(4.0), signals={"s": s_model})
+    return io.LinearPlant(model, x0=np.arange(4.0), signal_models={"s": s_model})
 
 
 @pytest.fixture
@@ -27,8 +27,8 @@ def simulated(hb_model, hb_pid):
 
 def constrained_on(signal, plant):
     """A constrained law on ``plant``'s model bounding ``signal`` (modelled as ``s``)."""
-    s_model = plant.signals["s"][0]
-    bounds = io.Bounds(signals=(io.SignalConstraint(signal, s_model, lower=-1.0, upper=1.0),))
+    s_model = plant.signal_models["s"][0]
+    bounds = io.Bounds(signal_bounds=(io.SignalConstraint(signal, s_model, lower=-1.0, upper=1.0),))
     return io.ConstrainedNormOptimalILC(plant.model, 1.0, 0.1, bounds=bounds)
 
 

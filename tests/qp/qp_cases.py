@@ -56,7 +56,7 @@ class Case:
 
     @property
     def signal(self) -> io.SignalConstraint | None:
-        return self.bounds.signals[0] if self.bounds.signals else None
+        return self.bounds.signal_bounds[0] if self.bounds.signal_bounds else None
 
     def law_kwargs(self) -> dict:
         """The keywords of :class:`~ilc_opt.ConstrainedNormOptimalILC` after ``Q`` and ``R``."""
@@ -131,7 +131,7 @@ def random_case(seed: int, N_max: int = 300) -> Case:
     signals = {}
     if has["s"]:
         lower, upper = band(s + _lifted(io.lifted_matrix(signal, N), du, m))
-        kw["signals"] = [io.SignalConstraint("s", signal, lower=lower, upper=upper)]
+        kw["signal_bounds"] = [io.SignalConstraint("s", signal, lower=lower, upper=upper)]
         signals["s"] = s
     return Case(seed, model, Q, R, io.Bounds(**kw), u, e, y, signals)
 

@@ -97,7 +97,7 @@ def _infeasible(solver):
     sets = [
         io.Bounds(u_min=-1e-3, u_max=1e-3, y_min=50.0),
         io.Bounds(du_max=1e-4, u_min=-1.0, u_max=0.2, y_min=1.0),
-        io.Bounds(u_max=0.1, signals=[io.SignalConstraint("s", ident, lower=0.5)]),
+        io.Bounds(u_max=0.1, signal_bounds=[io.SignalConstraint("s", ident, lower=0.5)]),
     ]
     return [io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=solver, bounds=b) for b in sets]
 

@@ -69,7 +69,7 @@ def _two_block_law(N=40, rate=None, **kw):
     model = io.LinearModel([[0.9, 0.1], [0.0, 0.7]], [[0.0], [1.0]], [[1.0, 0.0]], None, 0.1)
     lag = io.LinearModel([[0.5]], [[1.0]], [[1.0]], [[0.2]], 0.1)
     signal = io.SignalConstraint("f", lag, lower=-0.5, upper=0.5, rate=rate)
-    bounds = io.Bounds(u_max=0.8, signals=[signal])
+    bounds = io.Bounds(u_max=0.8, signal_bounds=[signal])
     law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, **kw)
     t = np.arange(N)
     e = np.sin(t / 5.0)[None, :]

@@ -56,7 +56,7 @@ def test_adaptive_tightening_keeps_the_rotor_limits_with_the_hover_model_alone()
     clipped = {}
     for tighten in (False, True):
         law = io.ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, tighten=tighten, bounds=io.Bounds(signals=[rotors])
+            model, setup.Q, setup.R, tighten=tighten, bounds=io.Bounds(signal_bounds=[rotors])
         )
         clipped[tighten] = saturated_samples(io.run_trials(plant, law, ref, 6))
     assert np.all(clipped[False][1:] > 0)

@@ -93,7 +93,7 @@ class QPLaw(LiftedLaw):
                 raise ParameterError(
                     f"prediction: expected a NonlinearPrediction or None, got {prediction!r}"
                 )
-            signals = tuple(c.signal for c in self.posed_bounds.signals)
+            signals = tuple(c.signal for c in self.posed_bounds.signal_bounds)
             prediction.check(signals, model.n_inputs, model.n_outputs)
         self.prediction = prediction
         if not isinstance(tighten, bool):
@@ -214,7 +214,7 @@ class QPLaw(LiftedLaw):
         cs, out = self.posed_bounds, {}
         if cs.bounds.bounds_outputs and y is not None and y_pred is not None:
             out[0] = np.max(np.abs(np.asarray(y) - y_pred), axis=1)
-        for i, c in enumerate(cs.signals, 1):
+        for i, c in enumerate(cs.signal_bounds, 1):
             if signals and c.signal in signals and c.signal in s_pred:
                 diff = cs.values(c, np.asarray(signals[c.signal])) - cs.values(c, s_pred[c.signal])
                 out[i] = np.max(np.abs(diff), axis=1)
@@ -234,7 +234,7 @@ class QPLaw(LiftedLaw):
         N = e.shape[1]
         y = None if y is None else np.asarray(y, dtype=float)
         cs = self.posed_bounds
-        own = {c.signal: cs._signal(c, signals, N) for c in cs.signals}
+        own = {c.signal: cs._signal(c, signals, N) for c in cs.signal_bounds}
         margins = self.margins(u, y, signals) if self.tighten else {}
         if self.prediction is None:
             u_star, qp, report, at_star = self._linear(u, e, y, own, target, margins)
@@ -302,7 +302,7 @@ class QPLaw(LiftedLaw):
             M = posed.M if posed.M is not None else pred.output_map(cs.model)
             y = posed.y + (M @ z).reshape(N, -1).T
         signals = {}
-        for c in cs.signals:
+        for c in cs.signal_bounds:
             change = (pred.output_map(c.model) @ z).reshape(N, -1).T
             signals[c.signal] = posed.signals[c.signal] + change
         return y, signals
@@ -312,7 +312,7 @@ class QPLaw(LiftedLaw):
         N = e.shape[1]
         base = self.prepared(N)
         cs = self.posed_bounds
-        rates = any(c.rate is not None and c.rate_of is not None for c in cs.signals)
+        rates = any(c.rate is not None and c.rate_of is not None for c in cs.signal_bounds)
         tol = RATE_TOL
         op = self.operator(N)
         posed = replace(base, u=u, y=y, e=e, signals=signals)
@@ -348,7 +348,7 @@ class QPLaw(LiftedLaw):
         pr = self.prediction
         cs0 = self.posed_bounds
         N, m = e.shape[1], self.model.n_inputs
-        names = sorted({c.signal for c in cs0.signals})
+        names = sorted({c.signal for c in cs0.signal_bounds})
         need_y = self._needs_outputs or cs0.bounds.bounds_outputs
         sim_k = pr.simulate(u)
         u_bar, sim = u, sim_k
@@ -357,7 +357,7 @@ class QPLaw(LiftedLaw):
         for _ in range(pr.max_iterations):
             ymodel = pr.along(sim, "y") if need_y else self.model
             along = {name: pr.along(sim, name) for name in names}
-            cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.signals])
+            cs = cs0.with_models(ymodel, [along[c.signal] for c in cs0.signal_bounds])
             models = ([ymodel] if self._needs_outputs else []) + cs.models()
             pred = SparsePrediction(m, N, models)
             shift_y = sim.y - sim_k.y
