@@ -15,7 +15,7 @@ final input (``‖Δu‖₂`` along time).
 A Monte-Carlo sweep (:func:`run_sweep`) draws the five uncertain parameters
 (inertias, rotor constants) uniformly in ``[1 − spread, 1 + spread]`` times
 nominal and runs the PID and each law on each draw, through any
-:class:`concurrent.futures.Executor` (see :mod:`ilc_opt.studies.montecarlo`,
+:class:`concurrent.futures.Executor` (see :mod:`ilc_opt.montecarlo`,
 including a Dask cluster through ``client.get_executor()``). Each draw is seeded
 from the base seed and its index, so results do not depend on the executor.
 """
@@ -34,10 +34,10 @@ from ilc_opt import DivergenceGuard, History, ParameterError, PerturbedPlant, ru
 from ilc_opt.cli import Command, add_quiet
 from ilc_opt.laws import LAWS, QFiltered
 from ilc_opt.models.hummingbird import HummingbirdParams
+from ilc_opt.montecarlo import map_seeded
 from ilc_opt.progress import progress_bar
 
 from .hummingbird_setup import PaperSetup, bench, pid_alone
-from .montecarlo import map_seeded
 from .report import roughness, write_results
 from .scenarios import SCENARIOS, Perturbations, build_scenario, plant_variant
 
@@ -262,7 +262,7 @@ def run_sweep(
 
     Each sample scales ``Ixx, Iyy, Izz``, the thrust and drag coefficients by
     factors drawn uniformly in ``[1 − spread, 1 + spread]`` from its own seed
-    (:func:`~ilc_opt.studies.montecarlo.task_seed` of ``base_seed`` and its
+    (:func:`~ilc_opt.montecarlo.task_seed` of ``base_seed`` and its
     index) and runs the PID alone and each law (trusting the nominal model).
 
     Parameters
@@ -280,7 +280,8 @@ def run_sweep(
     setup : PaperSetup, optional
         The bench's choices.
     executor : concurrent.futures.Executor, optional
-        Runs the draws; default a 2-worker process pool. A Dask client's
+        Runs the draws; default a process pool of one worker per core
+        (:func:`~ilc_opt.montecarlo.map_seeded`). A Dask client's
         ``get_executor()`` runs them on a cluster.
     progress : bool
         Show progress on stderr.
@@ -303,7 +304,7 @@ def run_sweep(
         raise ParameterError(f"trials: expected a positive integer, got {trials!r}")
     laws = _check_laws(laws)
     setup = PaperSetup() if setup is None else setup
-    results = map_seeded(
+    draws = map_seeded(
         _sweep_task,
         samples,
         (laws, trials, float(spread), setup),
@@ -312,6 +313,7 @@ def run_sweep(
         progress=progress,
         desc="robustness sweep",
     )
+    results = list(draws)
     summary = {}
     for name in laws:
         final = np.array([r["laws"][name]["final_error"] for r in results])

@@ -11,8 +11,8 @@ import pytest
 
 from ilc_opt import ParameterError
 from ilc_opt.cli import main
+from ilc_opt.montecarlo import map_seeded
 from ilc_opt.studies.hummingbird_setup import PaperSetup, run_laws
-from ilc_opt.studies.montecarlo import map_seeded
 from ilc_opt.studies.robustness import VARIANTS, run_study, run_sweep
 from ilc_opt.studies.scenarios import SCENARIOS, build_scenario
 
