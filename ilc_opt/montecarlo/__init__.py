@@ -6,7 +6,8 @@ each draw with its own :class:`numpy.random.SeedSequence` (:func:`task_seed`:
 [index]`` gives), and returns the results in index order as :class:`Draws`. A draw's
 random numbers depend only on the base seed and its index: the results are the same
 whichever executor ran the draws, on how many workers, and in whatever order they
-finished. A draw that runs :func:`~ilc_opt.run_trials` and returns its
+finished (bit for bit where the draws compute alike: see :func:`map_seeded` on
+multithreaded BLAS). A draw that runs :func:`~ilc_opt.run_trials` and returns its
 :class:`~ilc_opt.History` gives :class:`Draws` whose ``error_norms`` are shaped
 ``(draws, trials)``, with their mean and quantiles over the draws.
 

@@ -18,8 +18,8 @@ __all__ = ["Draws"]
 class Draws(Sequence):
     """The results of :func:`~ilc_opt.montecarlo.map_seeded`, in draw order.
 
-    A sequence: ``draws[i]`` is what draw ``i`` returned (with the seed
-    :meth:`seed` ``(i)``), ``len(draws)`` their number, ``list(draws)`` all of
+    A sequence: ``draws[i]`` is what draw ``i`` returned (its seed is
+    ``draws.seed(i)``), ``len(draws)`` their number, ``list(draws)`` all of
     them. When every draw returned a :class:`~ilc_opt.History` (or any object
     with its ``error_norms``, one per trial), the error norms of the whole
     sweep are at hand: :attr:`error_norms` shaped ``(draws, trials)``, their

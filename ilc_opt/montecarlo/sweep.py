@@ -87,6 +87,14 @@ def map_seeded(
 
     Notes
     -----
+    Same seeds, same results: bit for bit wherever the draws compute alike.
+    A multithreaded BLAS (OpenBLAS, MKL) sums a large matrix product in an
+    order that depends on its number of threads, and Dask's worker
+    processes run it single-threaded (``distributed.nanny.pre-spawn-environ``);
+    there the draws agree with a run in the caller's process to rounding
+    only. Run both with the same BLAS threads (``OPENBLAS_NUM_THREADS=1``)
+    when the bits matter.
+
     When a draw raises, the draws not yet started are cancelled and its
     exception propagates with a note naming the draw's index and seed.
     """
