@@ -8,9 +8,7 @@ without loading CasADi, NumPy or SciPy: a step takes its store's lock first.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from ilc_opt._imports import lazy_exports
 from ilc_opt._version import __version__ as __version__
 
 #: Public name -> the module (of this package) that defines it.
@@ -42,26 +40,26 @@ _EXPORTS = {
     "closed_loop_ilc": "plants.interop",
     "read_signals": "io.csv",
     "write_signals": "io.csv",
-    "ButterworthQ": "laws",
-    "ConstrainedNormOptimalILC": "laws",
-    "CustomCostILC": "laws",
-    "FilterILC": "laws",
-    "GradientILC": "laws",
-    "ModelFreeGradientILC": "laws",
-    "NormOptimalILC": "laws",
-    "OptimalGainGradientILC": "laws",
-    "PDTypeILC": "laws",
-    "ProjectedGradientILC": "laws",
-    "PTypeILC": "laws",
-    "QFiltered": "laws",
-    "RelinearizedLaw": "laws",
+    "ButterworthQ": "laws.qfilter",
+    "ConstrainedNormOptimalILC": "laws.constrained.norm_optimal",
+    "CustomCostILC": "laws.custom.law",
+    "FilterILC": "laws.filter",
+    "GradientILC": "laws.gradient",
+    "ModelFreeGradientILC": "laws.model_free",
+    "NormOptimalILC": "laws.norm_optimal",
+    "OptimalGainGradientILC": "laws.optimal_gain",
+    "PDTypeILC": "laws.filter",
+    "ProjectedGradientILC": "laws.constrained.projected_gradient",
+    "PTypeILC": "laws.ptype",
+    "QFiltered": "laws.qfilter",
+    "RelinearizedLaw": "laws.relinearized",
     "Bounds": "constraints.bounds",
-    "Law": "laws",
-    "LawWrapper": "laws",
-    "UpdateLaw": "laws",
-    "UpdateResult": "laws",
-    "make_law": "laws",
-    "model_inverse": "laws",
+    "Law": "laws.base",
+    "LawWrapper": "laws.wrapper",
+    "UpdateLaw": "laws.base",
+    "UpdateResult": "laws.base",
+    "make_law": "laws.registry",
+    "model_inverse": "laws.filter",
     "LiftedOperator": "lifted.operator",
     "from_lifted": "lifted.operator",
     "lifted_matrix": "lifted.operator",
@@ -82,19 +80,4 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str) -> Any:
-    """Import a public name (or a submodule) on first use."""
-    if name in _EXPORTS:
-        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    try:
-        return importlib.import_module(f".{name}", __name__)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__name__}.{name}":
-            raise
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

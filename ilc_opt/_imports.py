@@ -16,15 +16,51 @@ import importlib.machinery as machinery
 import re
 import sys
 import sysconfig
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 from ilc_opt.errors import ParameterError
 
-__all__ = ["import_object", "installed_roots", "one_line", "search_path", "user_file"]
+__all__ = [
+    "import_object",
+    "installed_roots",
+    "lazy_exports",
+    "one_line",
+    "search_path",
+    "user_file",
+]
 
 _REFERENCE = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*")
+
+
+def lazy_exports(package: str, table: dict[str, str]) -> tuple[Callable, Callable]:
+    """A package's ``__getattr__`` and ``__dir__`` importing its public names on first use.
+
+    PEP 562: ``table`` maps each public name to the submodule (relative to
+    ``package``) that defines it; any other name is tried as a submodule. A
+    value is kept in the package's namespace, so its import runs once::
+
+        __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+    """
+
+    def __getattr__(name: str) -> Any:
+        namespace = vars(sys.modules[package])
+        if name in table:
+            value = getattr(importlib.import_module(f".{table[name]}", package), name)
+            namespace[name] = value
+            return value
+        try:
+            return importlib.import_module(f".{name}", package)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{package}.{name}":
+                raise
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    def __dir__() -> list[str]:
+        return sorted({*vars(sys.modules[package]), *table})
+
+    return __getattr__, __dir__
 
 
 def one_line(text: object, limit: int = 300) -> str:

@@ -1,44 +1,41 @@
-"""Update laws, one file each, on the :class:`Law` base (any :class:`UpdateLaw` works too)."""
+"""Update laws, one file each, on the :class:`Law` base (any :class:`UpdateLaw` works too).
 
-from ilc_opt.constraints.bounds import Bounds
-from ilc_opt.laws.base import Law, UpdateLaw, UpdateResult
-from ilc_opt.laws.constrained.norm_optimal import ConstrainedNormOptimalILC
-from ilc_opt.laws.constrained.projected_gradient import ProjectedGradientILC
-from ilc_opt.laws.custom.law import CustomCostILC
-from ilc_opt.laws.filter import FilterILC, PDTypeILC, model_inverse
-from ilc_opt.laws.gradient import GradientILC
-from ilc_opt.laws.lifted_law import LiftedLaw
-from ilc_opt.laws.model_free import ModelFreeGradientILC
-from ilc_opt.laws.norm_optimal import NormOptimalILC
-from ilc_opt.laws.optimal_gain import OptimalGainGradientILC
-from ilc_opt.laws.ptype import PTypeILC
-from ilc_opt.laws.qfilter import ButterworthQ, QFiltered
-from ilc_opt.laws.registry import LAWS, make_law
-from ilc_opt.laws.relinearized import RelinearizedLaw
-from ilc_opt.laws.wrapper import LawWrapper, as_law
+Each name is imported from its own module on first use, so a law loads only
+what it needs (the gradient law never imports the QP stack).
+"""
 
-__all__ = [
-    "LAWS",
-    "Bounds",
-    "ButterworthQ",
-    "ConstrainedNormOptimalILC",
-    "CustomCostILC",
-    "FilterILC",
-    "GradientILC",
-    "Law",
-    "LawWrapper",
-    "LiftedLaw",
-    "ModelFreeGradientILC",
-    "NormOptimalILC",
-    "OptimalGainGradientILC",
-    "PDTypeILC",
-    "PTypeILC",
-    "ProjectedGradientILC",
-    "QFiltered",
-    "RelinearizedLaw",
-    "UpdateLaw",
-    "UpdateResult",
-    "as_law",
-    "make_law",
-    "model_inverse",
-]
+from __future__ import annotations
+
+from ilc_opt._imports import lazy_exports
+
+#: Public name -> the module (of this package, or a sibling) that defines it.
+_EXPORTS = {
+    "LAWS": "registry",
+    "Bounds": ".constraints.bounds",
+    "ButterworthQ": "qfilter",
+    "ConstrainedNormOptimalILC": "constrained.norm_optimal",
+    "CustomCostILC": "custom.law",
+    "FilterILC": "filter",
+    "GradientILC": "gradient",
+    "Law": "base",
+    "LawWrapper": "wrapper",
+    "LiftedLaw": "lifted_law",
+    "ModelFreeGradientILC": "model_free",
+    "NormOptimalILC": "norm_optimal",
+    "OptimalGainGradientILC": "optimal_gain",
+    "PDTypeILC": "filter",
+    "PTypeILC": "ptype",
+    "ProjectedGradientILC": "constrained.projected_gradient",
+    "QFiltered": "qfilter",
+    "RelinearizedLaw": "relinearized",
+    "UpdateLaw": "base",
+    "UpdateResult": "base",
+    "as_law": "wrapper",
+    "make_law": "registry",
+    "model_inverse": "filter",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

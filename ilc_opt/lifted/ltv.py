@@ -25,11 +25,15 @@ A time-varying model must hold the matrices of samples ``0 ... N-1+max r_i``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ilc_opt.errors import DimensionError
 from ilc_opt.systems.linear import LinearModel
-from ilc_opt.systems.sweep import StateSweep
+
+if TYPE_CHECKING:
+    from ilc_opt.systems.sweep import StateSweep
 
 
 def _horizon(model: LinearModel, N: int) -> int:
@@ -167,6 +171,8 @@ class SweepLifted:
         # free responses). The adjoint reads the same per-sample A_t, C̃_t, reversed.
         if self._sweeps is None:
             A, Ct = self._A, self._Ct
+            from ilc_opt.systems.sweep import StateSweep  # CasADi, loaded on first use
+
             self._sweeps = (StateSweep(A, self._B), StateSweep(A, Ct, adjoint=True))
         return self._sweeps
 

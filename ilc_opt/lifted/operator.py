@@ -24,10 +24,12 @@ time-reversed simulation in O(N) time and memory, or by FFT.
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.fft
-import scipy.sparse.linalg
+
+if TYPE_CHECKING:
+    import scipy.sparse.linalg
 
 from ilc_opt._checks import as_signal, as_vector, positive_float, positive_int, real_array
 from ilc_opt.errors import DimensionError, ModelError, ParameterError
@@ -193,22 +195,44 @@ def lifted_matrix(model: LinearModel, N: int) -> np.ndarray:
     return np.ascontiguousarray(windows[::-1].transpose(0, 1, 3, 2)).reshape(N * p, N * m)
 
 
+def fast_length(n: int) -> int:
+    """The smallest ``2^a 3^b 5^c ≥ n``: a length NumPy's FFT (pocketfft) transforms fast.
+
+    The same lengths as ``scipy.fft.next_fast_len(n, real=True)``; NumPy's FFT
+    is used so that a law on the matrix-free operator does not import SciPy
+    (measured in one process: the same time per transform at N = 2000 and
+    1e5, and bit-identical results).
+    """
+    best = 1 << max(0, (n - 1).bit_length())  # a power of two ≥ n
+    five = 1
+    while five < best:
+        three = five
+        while three < best:
+            two = three
+            while two < n:
+                two *= 2
+            best = min(best, two)
+            three *= 3
+        five *= 5
+    return best
+
+
 class _Convolution:
     """``y(i) = Σ_{j ≤ i} g_(i-j) v(j)`` and its transpose, by real FFTs."""
 
     def __init__(self, g: np.ndarray, N: int) -> None:
-        self.N, self.L = N, scipy.fft.next_fast_len(2 * N - 1, real=True)
-        self._gf = scipy.fft.rfft(g, n=self.L, axis=0)  # (L/2+1, p, m)
+        self.N, self.L = N, fast_length(2 * N - 1)
+        self._gf = np.fft.rfft(g, n=self.L, axis=0)  # (L/2+1, p, m)
 
     def apply(self, v: np.ndarray) -> np.ndarray:
-        vf = scipy.fft.rfft(v.T, n=self.L, axis=0)
-        y = scipy.fft.irfft(np.einsum("fpm,fm->fp", self._gf, vf), n=self.L, axis=0)
+        vf = np.fft.rfft(v.T, n=self.L, axis=0)
+        y = np.fft.irfft(np.einsum("fpm,fm->fp", self._gf, vf), n=self.L, axis=0)
         return np.ascontiguousarray(y[: self.N].T)
 
     def apply_transposed(self, w: np.ndarray) -> np.ndarray:
         # (Gᵀ w)(j) = Σ_{i ≥ j} g_(i-j)ᵀ w(i): a convolution of the time-reversed w.
-        wf = scipy.fft.rfft(w[:, ::-1].T, n=self.L, axis=0)
-        u = scipy.fft.irfft(np.einsum("fpm,fp->fm", self._gf, wf), n=self.L, axis=0)
+        wf = np.fft.rfft(w[:, ::-1].T, n=self.L, axis=0)
+        u = np.fft.irfft(np.einsum("fpm,fp->fm", self._gf, wf), n=self.L, axis=0)
         return np.ascontiguousarray(u[: self.N][::-1].T)
 
 
@@ -325,6 +349,8 @@ class LiftedOperator:
 
     def as_linear_operator(self) -> scipy.sparse.linalg.LinearOperator:
         """A SciPy ``LinearOperator`` acting on lifted (time-major) vectors."""
+        import scipy.sparse.linalg
+
         return scipy.sparse.linalg.LinearOperator(
             self.shape, matvec=self._lifted_matvec, rmatvec=self._lifted_rmatvec, dtype=float
         )
@@ -332,11 +358,11 @@ class LiftedOperator:
     def _circulant_bound(self) -> tuple[float, np.ndarray]:
         """``max_k σ̄(ĝ_k)`` over a DFT of length ``L ≥ 2N − 1`` of the blocks (constant
         models), and the sinusoid at the peak bin as a Lanczos start."""
-        if self._fft is not None:  # its DFT has length next_fast_len(2N - 1)
+        if self._fft is not None:  # its DFT has length fast_length(2N - 1)
             gf, L = self._fft._gf, self._fft.L
         else:
             L = 2 * self.N - 1
-            gf = scipy.fft.rfft(shifted_markov(self.model, self.N), n=L, axis=0)
+            gf = np.fft.rfft(shifted_markov(self.model, self.N), n=L, axis=0)
         return sigma.circulant_bound(gf), sigma.circulant_start(gf, L, self.N)
 
     def norm_bound(self) -> sigma.NormBound:

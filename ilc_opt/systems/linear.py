@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
 
 from ilc_opt._checks import (
     as_signal,
@@ -29,7 +28,9 @@ from ilc_opt._checks import (
 )
 from ilc_opt.errors import DimensionError, ModelError, ParameterError
 from ilc_opt.systems import _markov
-from ilc_opt.systems.sweep import StateSweep
+
+if TYPE_CHECKING:
+    from ilc_opt.systems.sweep import StateSweep
 
 __all__ = ["LinearModel", "require_model"]
 
@@ -285,6 +286,8 @@ class LinearModel:
         block = np.zeros((n + m, n + m))
         block[:n, :n] = self._A
         block[:n, n:] = self._B
+        import scipy.linalg  # only discretisation needs it (keeps a law's import light)
+
         phi = scipy.linalg.expm(block * dt)
         return self._with(A=phi[:n, :n], B=phi[:n, n:], dt=dt)
 
@@ -398,6 +401,8 @@ class LinearModel:
     @functools.cached_property
     def _sweep(self) -> StateSweep:
         """One chunked sweep whatever ``N``, built on first use, kept on the (immutable) model."""
+        from ilc_opt.systems.sweep import StateSweep  # CasADi, loaded when a trial runs
+
         return StateSweep(self._A, self._B)
 
     def _require_discrete(self, what: str) -> None:

@@ -212,3 +212,25 @@ def test_norm_at_bench_size_uses_the_matrix_free_path(hb_model, hb_pid):
     assert np.abs(off).max() < 1e-12 * np.abs(G).max()
     exact = max(np.linalg.norm(a, 2) for a in axes)
     assert exact <= op.norm() <= 1.1 * exact
+
+
+def test_fast_length_is_scipys_next_fast_len():
+    """The FFT length of the matrix-free G: SciPy's choice for real transforms, computed
+    without SciPy (every n up to 5000, then random ones up to 1e8)."""
+    import scipy.fft
+
+    from ilc_opt.lifted.operator import fast_length
+
+    rng = np.random.default_rng(0)
+    for n in [*range(1, 5001), *rng.integers(5001, 10**8, 500).tolist()]:
+        assert fast_length(n) == scipy.fft.next_fast_len(n, real=True), n
+
+
+def test_the_gradient_law_imports_no_scipy():
+    """A law on the matrix-free operator loads NumPy's FFT, not SciPy (a fresh process)."""
+    import subprocess
+    import sys
+
+    code = "import sys, ilc_opt; ilc_opt.GradientILC; print(sorted(sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "'scipy" not in out.stdout, [m for m in eval(out.stdout) if m.startswith("scipy")]
