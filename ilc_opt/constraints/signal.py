@@ -14,7 +14,7 @@ import numpy as np
 from ilc_opt._checks import check_finite
 from ilc_opt.constraints._values import bound_array, check_pair, rate_bound, real_numbers
 from ilc_opt.errors import ArgumentError, DimensionError, ParameterError
-from ilc_opt.systems.linear import LinearModel
+from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["SignalConstraint", "per_sample_bound"]
 
@@ -55,13 +55,14 @@ class SignalConstraint:
     signal : str
         Name of the logged signal (a key of the plant's ``TrialData.signals``),
         shaped ``(q, N)``, e.g. ``"u_total"``.
-    model : LinearModel
-        Discrete model from the ILC signal to ``s``. Column ``i`` of the logged
-        signal must be the sample ``s(r_s + i)``, where ``r_s`` is this model's
-        own relative degree (``r = 0`` for a signal logged with each input
-        sample, like ``u_total``; the outputs of the law's model may have
-        another), because the prediction ``s_k + G_s Δu`` uses the lifted
-        ``G_s`` of this model on that grid.
+    model : LinearModel or control system
+        Discrete model from the ILC signal to ``s`` (a python-control system
+        is converted). Column ``i`` of the logged signal must be the sample
+        ``s(r_s + i)``, where ``r_s`` is this model's own relative degree
+        (``r = 0`` for a signal logged with each input sample, like
+        ``u_total``; the outputs of the law's model may have another),
+        because the prediction ``s_k + G_s Δu`` uses the lifted ``G_s`` of
+        this model on that grid.
     lower, upper : float, array_like or None
         Bounds on ``T s + c``: a scalar, one value per row or ``(rows, N)``.
     matrix : array_like, optional
@@ -84,9 +85,12 @@ class SignalConstraint:
     Raises
     ------
     ArgumentError
-        When ``signal`` is no non-empty string, ``model`` no
-        :class:`~ilc_opt.LinearModel`, ``label`` no string, ``rate_of`` not
-        callable, or a bound, ``matrix`` or ``offset`` not numbers.
+        When ``signal`` is no non-empty string, ``label`` no string,
+        ``rate_of`` not callable, or a bound, ``matrix`` or ``offset`` not
+        numbers.
+    ModelError
+        When ``model`` is no discrete :class:`~ilc_opt.LinearModel` or
+        python-control system (:class:`~ilc_opt.ParameterError` for ``None``).
     BoundsError
         When a bound or ``rate`` holds NaN, or ``rate`` a negative value.
     InfeasibleError
@@ -117,11 +121,8 @@ class SignalConstraint:
             )
         if not isinstance(self.label, str):
             raise ArgumentError(f"label: expected a string, got {self.label!r}")
-        if not isinstance(self.model, LinearModel):
-            raise ArgumentError(
-                f"{self.name}.model: expected a LinearModel from the ILC input to the signal, "
-                f"got {type(self.model).__name__}"
-            )
+        # A python-control system is converted as a law's model is; a non-model refused.
+        object.__setattr__(self, "model", require_model(self.model, f"{self.name}.model"))
         if self.rate_of is not None and not callable(self.rate_of):
             raise ArgumentError(
                 f"{self.name}.rate_of: expected a callable v -> (phi(v), phi'(v)) or None, "

@@ -49,6 +49,10 @@ class ClosedLoopILC:
     offset: np.ndarray
     signals: dict[str, tuple[LinearModel, np.ndarray]]
 
+    def __post_init__(self) -> None:
+        # One built by hand may hold python-control systems: converted as a law's model is.
+        object.__setattr__(self, "model", require_model(self.model, "ClosedLoopILC model"))
+
     def plant(self) -> LinearPlant:
         """The loop as a :class:`~ilc_opt.LinearPlant` logging ``u`` and ``u_controller``."""
         from ilc_opt.plants.linear import LinearPlant

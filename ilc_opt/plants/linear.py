@@ -36,8 +36,9 @@ class LinearPlant(Plant):
 
     Parameters
     ----------
-    model : LinearModel
-        Discrete model from the ILC signal to the outputs.
+    model : LinearModel or control system
+        Discrete model from the ILC signal to the outputs (a python-control
+        ``StateSpace`` or ``TransferFunction`` is converted, as a law's is).
     offset : array_like, shape (p, N), optional
         The trial-invariant part of the output (e.g. the response to the
         reference through the closed loop). It fixes ``N``.
@@ -45,9 +46,10 @@ class LinearPlant(Plant):
         Initial state of ``model`` in every trial; zeros by default.
     signals : dict of str to (LinearModel, offset), optional
         Named signals the plant really has, each as a discrete model from the
-        ILC signal to it (same inputs and ``dt`` as ``model``) and its
-        trial-invariant part: an array ``(q, N)`` on the model's grid, or
-        ``None`` for zero (a bare ``LinearModel`` also means zero offset).
+        ILC signal to it (same inputs and ``dt`` as ``model``; a python-control
+        system is converted) and its trial-invariant part: an array ``(q, N)``
+        on the model's grid, or ``None`` for zero (a bare model also means zero
+        offset).
         E.g. the total input of a python-control loop:
         ``signals={"V": (loop_v_to_V, response_of_V_to_the_reference)}``.
     """
@@ -86,8 +88,7 @@ class LinearPlant(Plant):
         for name, spec in signals.items():
             if not isinstance(name, str) or not name:
                 raise ModelError(f"signals: expected non-empty string names, got {name!r}")
-            sig, off = (spec, None) if isinstance(spec, LinearModel) else _pair(name, spec)
-            sig._require_discrete(f"signals[{name!r}]")
+            sig, off = _pair(name, spec)
             same_dt = np.isclose(sig.dt, self.dt, rtol=1e-9, atol=0)
             if sig.n_inputs != self.n_inputs or not same_dt:
                 raise DimensionError(
@@ -176,9 +177,17 @@ class LinearPlant(Plant):
 
 
 def _pair(name: str, spec: Any) -> tuple[LinearModel, Any]:
-    """``(model, offset)`` from a signal spec: a pair, or a 1-tuple (zero offset)."""
-    if isinstance(spec, tuple | list) and len(spec) in (1, 2) and isinstance(spec[0], LinearModel):
-        return spec[0], (spec[1] if len(spec) == 2 else None)
-    raise ModelError(
-        f"signals[{name!r}]: expected a LinearModel or a (LinearModel, offset) pair, got {spec!r}"
-    )
+    """``(model, offset)`` from a signal spec: a model, a pair, or a 1-tuple (zero offset).
+
+    The model is coerced as the plant's (:func:`~ilc_opt.systems.linear.require_model`):
+    a python-control system is converted, a continuous one refused.
+    """
+    model, offset = spec, None
+    if isinstance(spec, tuple | list) and len(spec) in (1, 2):
+        model, offset = spec[0], (spec[1] if len(spec) == 2 else None)
+    elif isinstance(spec, tuple | list):
+        raise ModelError(
+            f"signals[{name!r}]: expected a LinearModel or a (LinearModel, offset) pair, "
+            f"got {spec!r}"
+        )
+    return require_model(model, f"signals[{name!r}]"), offset

@@ -3,7 +3,8 @@
 python-control stays optional: :func:`statespace_parts` reads anything with
 ``A, B, C, D`` attributes without it (its ``StateSpace`` included) and needs
 it only to turn a ``TransferFunction`` or another ``InputOutputSystem`` into
-a state space; :func:`to_statespace` needs it (a clear
+a state space (a MIMO transfer function without Slycot entry by entry,
+:func:`entrywise_statespace`); :func:`to_statespace` needs it (a clear
 :class:`~ilc_opt.ModelError` when it is missing).
 
 Channel names follow python-control's labels, with its default indexed
@@ -20,7 +21,13 @@ import numpy as np
 
 from ilc_opt.errors import ModelError
 
-__all__ = ["is_control_system", "require_control", "statespace_parts", "to_statespace"]
+__all__ = [
+    "entrywise_statespace",
+    "is_control_system",
+    "require_control",
+    "statespace_parts",
+    "to_statespace",
+]
 
 _INDEXED = re.compile(r"^([A-Za-z_]\w*)\[(\d+)\]$")
 
@@ -100,10 +107,14 @@ def statespace_parts(obj: Any) -> tuple[tuple[np.ndarray, ...], float | None, di
         try:
             obj = control.ss(obj)
         except (TypeError, ValueError, NotImplementedError) as exc:
-            raise ModelError(
-                f"from_statespace: python-control cannot turn this {type(obj).__name__} into "
-                f"a state space ({exc}); linearise a nonlinear system first"
-            ) from None
+            if not (
+                isinstance(exc, NotImplementedError) and isinstance(obj, control.TransferFunction)
+            ):
+                raise ModelError(
+                    f"from_statespace: python-control cannot turn this {type(obj).__name__} into "
+                    f"a state space ({exc}); linearise a nonlinear system first"
+                ) from None
+            obj = entrywise_statespace(control, obj)  # a MIMO transfer function, no Slycot
     dt = getattr(obj, "dt", None)
     if dt is True:
         raise ModelError(
@@ -122,6 +133,39 @@ def statespace_parts(obj: Any) -> tuple[tuple[np.ndarray, ...], float | None, di
         if labels is not None:
             names[ours] = labels
     return (A, B, C, D), dt, names
+
+
+def entrywise_statespace(control: Any, tf: Any) -> Any:
+    """A state space of a (MIMO) transfer function, realised entry by entry.
+
+    python-control needs Slycot to realise a MIMO ``TransferFunction``; without
+    it, each entry ``G_ij`` is realised on its own (``control.ss`` of a SISO
+    transfer function needs only SciPy) and the realisations are put side by
+    side: ``A = diag(A_ij)``, ``B`` feeds input ``j`` to the blocks of column
+    ``j``, ``C`` sums the blocks of row ``i`` into output ``i``, ``D_ij`` the
+    entries' feedthroughs. The map from inputs to outputs is ``G`` exactly
+    (the same Markov parameters); the state has ``Σ deg G_ij`` entries, more
+    than a minimal realisation when entries share poles.
+    """
+    p, m = tf.noutputs, tf.ninputs
+    parts = [
+        (i, j, control.ss(control.tf(tf.num[i][j], tf.den[i][j], tf.dt)))
+        for i in range(p)
+        for j in range(m)
+    ]
+    n = sum(part.nstates for _, _, part in parts)
+    A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((p, n)), np.zeros((p, m))
+    k = 0
+    for i, j, part in parts:
+        q = part.nstates
+        A[k : k + q, k : k + q] = part.A
+        B[k : k + q, j] = np.asarray(part.B).reshape(q)
+        C[i, k : k + q] = np.asarray(part.C).reshape(q)
+        D[i, j] = np.asarray(part.D).reshape(())
+        k += q
+    return control.ss(
+        A, B, C, D, tf.dt, inputs=list(tf.input_labels), outputs=list(tf.output_labels)
+    )
 
 
 def to_statespace(model: Any) -> Any:

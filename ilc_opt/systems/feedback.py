@@ -15,7 +15,7 @@ import numpy as np
 
 from ilc_opt._checks import per_channel, positive_float, positive_int
 from ilc_opt.errors import ArgumentError, DimensionError, ModelError, ParameterError
-from ilc_opt.systems.linear import LinearModel
+from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["PID", "closed_loop", "ilc_signal_names"]
 
@@ -252,9 +252,9 @@ def closed_loop(
 
     Parameters
     ----------
-    plant : LinearModel
-        Discrete, strictly proper (``D = 0``), as many inputs as outputs;
-        constant or time-varying.
+    plant : LinearModel or control system
+        Discrete (a python-control system is converted), strictly proper
+        (``D = 0``), as many inputs as outputs; constant or time-varying.
     pid : PID
         One loop per plant output.
     ilc_input : {"feedforward", "reference"}
@@ -266,12 +266,9 @@ def closed_loop(
         Append the PID setpoint as further inputs (after the ILC signal), to
         compute the trial-invariant response to the reference.
     """
-    if not isinstance(plant, LinearModel) or not isinstance(pid, PID):
-        raise ArgumentError(
-            f"closed_loop: expected a LinearModel and a PID, got {type(plant).__name__} and "
-            f"{type(pid).__name__}"
-        )
-    plant._require_discrete("closed_loop")
+    plant = require_model(plant, "closed_loop")  # a python-control system converted
+    if not isinstance(pid, PID):
+        raise ArgumentError(f"closed_loop: expected a PID, got {type(pid).__name__}")
     if np.any(plant.D != 0):
         raise ModelError("closed_loop: the plant must be strictly proper (D = 0)")
     if not plant.n_inputs == plant.n_outputs == pid.channels:

@@ -417,13 +417,19 @@ def require_model(value: Any, what: str) -> LinearModel:
     ParameterError
         When ``value`` is ``None``.
     ModelError
-        When it is something else than a :class:`LinearModel`, or a continuous one.
+        When it is something else than a :class:`LinearModel` or a system
+        python-control can turn into a state space, or a continuous one.
     """
     if value is None:
         raise ParameterError(f"{what}: expected a discrete LinearModel, got None")
     from ilc_opt.systems._control import is_control_system
 
     if is_control_system(value):  # a python-control system: converted, its names kept
+        if getattr(value, "dt", None) in (None, 0):
+            raise ModelError(
+                f"{what}: expected a discrete-time system (dt > 0), got a continuous one; use "
+                f"control.c2d(sys, dt)"
+            )
         value = LinearModel.from_statespace(value)
     if not isinstance(value, LinearModel):
         raise ModelError(f"{what}: expected a LinearModel, got {type(value).__name__}")

@@ -15,8 +15,9 @@ IDENT = io.LinearModel(np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.
     [
         ({"signal": 5}, io.ArgumentError, "signal: expected the name"),
         ({"signal": ""}, io.ArgumentError, "signal: expected the name"),
-        ({"model": None}, io.ArgumentError, "model: expected a LinearModel"),
-        ({"model": "plant"}, io.ArgumentError, "model: expected a LinearModel"),
+        ({"model": None}, io.ParameterError, "model: expected a discrete LinearModel"),
+        ({"model": "plant"}, io.ModelError, "model: expected a LinearModel"),
+        ({"model": io.LinearModel([[0.5]], [[1.0]], [[1.0]])}, io.ModelError, "discrete model"),
         ({"lower": "low"}, io.ArgumentError, "s.lower"),
         ({"upper": [1.0, np.nan]}, io.BoundsError, "NaN"),
         ({"upper": -np.inf}, io.InfeasibleError, "upper bound -inf"),

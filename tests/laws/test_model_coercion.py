@@ -74,3 +74,96 @@ def test_a_users_law_taking_a_model_gets_it_coerced_too():
     assert type(law.model) is io.LinearModel and law.model.n_inputs == 1
     assert Mine(law.model).model is law.model  # a LinearModel is kept as it is
     assert list(constructor_parameters(Mine)) == ["model", "gain"]
+
+
+# -- MIMO, and the two-mass plant of a user ----------------------------------------------
+#: A 2 × 2 discrete state space (3 states, stable, seeded) and its transfer function matrix.
+#: python-control realises a MIMO transfer function only with Slycot; without it ilc-opt
+#: realises it entry by entry (12 states here): another realisation of the same map.
+_RNG = np.random.default_rng(7)
+MIMO_SS = control.ss(
+    [[0.6, 0.2, 0.0], [-0.1, 0.5, 0.1], [0.0, 0.2, 0.3]],
+    _RNG.standard_normal((3, 2)),
+    _RNG.standard_normal((2, 3)),
+    np.zeros((2, 2)),
+    DT,
+)
+MIMO_TF = control.tf(MIMO_SS)
+
+
+def _independent(sys_) -> io.LinearModel:
+    """The LinearModel of ``control.ss(sys_)``'s matrices, built by hand (names aside)."""
+    ss = control.ss(sys_) if sys_ is not MIMO_TF else MIMO_SS
+    return io.LinearModel(*(np.asarray(getattr(ss, k), dtype=float) for k in "ABCD"), ss.dt)
+
+
+def _mimo_trial():
+    rng = np.random.default_rng(11)
+    return (
+        0.1 * rng.standard_normal((2, N)),
+        rng.standard_normal((2, N)),
+        rng.standard_normal((2, N)),
+    )
+
+
+@pytest.mark.parametrize("system", ["tf", "ss"])
+@pytest.mark.parametrize("name", MODEL_BASED)
+def test_a_law_on_a_mimo_system_is_the_law_on_an_independent_model(name, system):
+    """Same next input (to 1e-10) as the law on ``LinearModel(A, B, C, D)`` of the state space:
+    for the transfer function through another realisation (the entrywise one)."""
+    sys_ = MIMO_TF if system == "tf" else MIMO_SS
+    model = _independent(sys_)
+    coerced = LAWS[name](sys_, **example_hyper(name, sys_)).model
+    assert (coerced.n_inputs, coerced.n_outputs) == (2, 2)
+    np.testing.assert_allclose(coerced.markov_parameters(8), model.markov_parameters(8), atol=1e-12)
+    u, e, y = _mimo_trial()
+    signals = {"s": u.copy()}
+    got = LAWS[name](sys_, **example_hyper(name, sys_)).update(u, e, y=y, signals=signals).u
+    want = LAWS[name](model, **example_hyper(name, model)).update(u, e, y=y, signals=signals).u
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10 * np.abs(want).max())
+
+
+def two_mass(dt: float = 1e-3):
+    """Motor inertia J1, load J2, shaft stiffness k and damping d; torque in, load angle out:
+    ``G(s) = (d s + k) / (s² (J1 J2 s² + d (J1 + J2) s + k (J1 + J2)))``, ZOH at ``dt``."""
+    J1, J2, k, d = 0.02, 0.05, 40.0, 0.02
+    den = np.polymul([J1 * J2, d * (J1 + J2), k * (J1 + J2)], [1.0, 0.0, 0.0])
+    return control.c2d(control.tf([d, k], den), dt)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda m: io.NormOptimalILC(m, 1.0, 1e-6),
+        lambda m: io.ConstrainedNormOptimalILC(m, 1.0, 1e-6, bounds=io.Bounds(u_max=0.5)),
+        lambda m: io.GradientILC(m),
+    ],
+    ids=["norm_optimal", "constrained", "gradient"],
+)
+def test_the_two_mass_transfer_function_at_1_khz_with_2000_samples(make):
+    """The issue's case: ``control.c2d(control.tf(...), 1e-3)``, N = 2000, as TF and SS."""
+    Gd = two_mass()
+    model = _independent(Gd)
+    M = 2000
+    t = np.arange(M) * 1e-3
+    e = 0.1 * np.sin(np.pi * t / 2.0)[None] ** 2
+    u = np.zeros((1, M))
+    want = make(model).update(u, e)
+    assert np.abs(want.u).max() > 0
+    for sys_ in (Gd, control.ss(Gd)):
+        got = make(sys_).update(u, e)
+        np.testing.assert_allclose(got.u, want.u, rtol=0, atol=1e-10 * np.abs(want.u).max())
+        assert got.predicted_error_norm == pytest.approx(want.predicted_error_norm, rel=1e-10)
+
+
+CONTINUOUS = [control.tf([1.0], [1.0, 1.0]), control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])]
+
+
+@pytest.mark.parametrize("sys_", CONTINUOUS, ids=["tf", "ss"])
+@pytest.mark.parametrize("name", MODEL_BASED)
+def test_a_continuous_system_is_refused_by_every_law_with_the_way_out(name, sys_):
+    hyper = example_hyper(name, control.c2d(sys_, DT))
+    with pytest.raises(io.ModelError, match=r"expected a discrete-time system \(dt > 0\), got a"):
+        LAWS[name](sys_, **hyper)
+    with pytest.raises(io.ModelError, match=r"continuous one; use control\.c2d"):
+        LAWS[name](sys_, **hyper)
