@@ -13,21 +13,83 @@ from ilc_opt.lifted.ltv import shifted_output
 from ilc_opt.lifted.operator import LiftedOperator
 from ilc_opt.systems.linear import RELATIVE_DEGREE_TOL, LinearModel
 
-__all__ = ["LiftedLaw", "check_decoupling"]
+__all__ = ["LiftedLaw", "check_decoupling", "decoupling_matrix", "equilibrated"]
+
+
+#: Sweeps of the row-and-column equilibration at most (it halves the spread of the
+#: row and column maxima per sweep: 1e24 takes about 40).
+EQUILIBRATION_SWEEPS = 100
+
+
+def equilibrated(M: np.ndarray, sweeps: int = EQUILIBRATION_SWEEPS) -> np.ndarray:
+    """``M`` scaled by rows and columns until every non-zero row and column has max ``|·|`` 1.
+
+    Ruiz's iteration: each sweep divides row ``i`` by ``sqrt(max_j |M_ij|)``
+    and column ``j`` by ``sqrt(max_i |M_ij|)``; it converges linearly for any
+    matrix (zero rows and columns are left as they are). The rank of ``M``,
+    and a singular value ratio of the result, does not depend on how the rows
+    and columns of ``M`` were scaled before. Stops once the maxima are within
+    ``1e-9`` of 1.
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., p, m)
+        One matrix or a stack.
+
+    References
+    ----------
+    D. Ruiz, "A scaling algorithm to equilibrate both rows and columns norms in
+    matrices", Rutherford Appleton Laboratory report RAL-TR-2001-034, 2001.
+    """
+    M = np.array(M, dtype=float)
+    for _ in range(sweeps):
+        a = np.abs(M)
+        rows, cols = a.max(axis=-1, keepdims=True), a.max(axis=-2, keepdims=True)
+        rows, cols = np.where(rows > 0, rows, 1.0), np.where(cols > 0, cols, 1.0)
+        if max(np.abs(rows - 1).max(), np.abs(cols - 1).max()) <= 1e-9:
+            break
+        M = M / np.sqrt(rows) / np.sqrt(cols)
+    return M
+
+
+def decoupling_matrix(model: LinearModel) -> np.ndarray:
+    """``D̃`` of ``model`` per sample, ``(T, p, m)`` (``T = 1`` for a constant model), with its
+    rounding-level entries set to zero.
+
+    Row ``i`` of ``D̃`` is row ``i`` of the Markov parameter ``h_(r_i)`` at
+    output ``i``'s delay (:func:`~ilc_opt.lifted.ltv.shifted_output`). An
+    entry at most ``RELATIVE_DEGREE_TOL = 1e-8`` times the largest of its
+    output and input among ``h_0 ... h_n``
+    (:meth:`~ilc_opt.LinearModel.markov_peaks`) is rounding (e.g. a coupling a
+    python-control realisation left at 1e-17) and counts as zero, as a row
+    does for the relative degree: a ratio that no rescaling of an input or an
+    output changes.
+    """
+    if model.is_time_varying:
+        samples = model.horizon - max(model.relative_degrees)
+        Dt = np.array(shifted_output(model, samples)[1]) if samples >= 1 else None
+    else:
+        Dt = np.array(shifted_output(model)[1])[None]
+    if Dt is None:
+        return np.zeros((0, model.n_outputs, model.n_inputs))
+    Dt[np.abs(Dt) <= RELATIVE_DEGREE_TOL * model.markov_peaks()] = 0.0
+    return Dt
 
 
 def check_decoupling(model: LinearModel, who: str, allow_singular: bool) -> None:
     """Refuse a model whose outputs cannot be steered independently at their own delays.
 
     The decoupling matrix ``D̃`` (row ``i``: row ``i`` of the Markov parameter
-    ``h_(r_i)`` at output ``i``'s delay; per sample for a time-varying model)
-    is the block diagonal of the lifted ``G``. With at most as many outputs as
-    inputs, a rank below ``p`` means a combination ``zᵀ y`` of outputs
-    (``zᵀ D̃ = 0``) that no input moves at its first sample: ``G`` is singular
-    and that part of the error never decreases. The rank is taken on ``D̃``
-    with unit rows (so output units do not matter), singular values at most
-    ``1e-8`` of the largest counting as zero. With more outputs than inputs
-    not every output can be tracked anyway and nothing is checked.
+    ``h_(r_i)`` at output ``i``'s delay; per sample for a time-varying model;
+    :func:`decoupling_matrix`) is the block diagonal of the lifted ``G``.
+    With at most as many outputs as inputs, a rank below ``p`` means a
+    combination ``zᵀ y`` of outputs (``zᵀ D̃ = 0``) that no input moves at its
+    first sample: ``G`` is singular and that part of the error never
+    decreases. The rank does not depend on the units of the outputs or the
+    inputs, and neither does the test: it is taken on ``D̃`` equilibrated by
+    rows and columns (:func:`equilibrated`), singular values at most ``1e-8``
+    of the largest counting as zero. With more outputs than inputs not every
+    output can be tracked anyway and nothing is checked.
 
     Raises
     ------
@@ -38,21 +100,16 @@ def check_decoupling(model: LinearModel, who: str, allow_singular: bool) -> None
     p, m = model.n_outputs, model.n_inputs
     if p > m:
         return
-    if model.is_time_varying:
-        samples = model.horizon - max(model.relative_degrees)
-        if samples < 1:
-            return  # no trial fits the model; the operator says so when one is run
-        Dt = shifted_output(model, samples)[1]
-    else:
-        Dt = shifted_output(model)[1][None]
-    rows = np.linalg.norm(Dt, axis=2, keepdims=True)
-    U, s, _ = np.linalg.svd(Dt / np.where(rows > 0, rows, 1.0))
+    Dt = decoupling_matrix(model)
+    if not len(Dt):
+        return  # no trial fits the model; the operator says so when one is run
+    U, s, _ = np.linalg.svd(equilibrated(Dt))
     worst = int(np.argmin(s[:, -1] / np.maximum(s[:, 0], np.finfo(float).tiny)))
     null = s[worst] <= RELATIVE_DEGREE_TOL * s[worst, 0]
     if not null.any():
         return
     z = U[worst][:, : len(s[worst])][:, null]  # left null vectors, (p, k)
-    zero = [i for i in range(p) if rows[worst, i, 0] == 0]
+    zero = [i for i in range(p) if not Dt[worst, i].any()]
     tied = [i for i in range(p) if np.abs(z[i]).max() > 1e-6 and i not in zero]
     label = lambda i: f"{model.output_names[i]} (output {i}, r={model.relative_degrees[i]})"  # noqa: E731
     parts = []

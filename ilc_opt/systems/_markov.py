@@ -63,17 +63,35 @@ def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
     return out
 
 
+def _ltv_markov(A, B, C, D, count: int):
+    """``h_k(t)`` for ``t = 0 .. T-1-k``, stacked ``(T-k, p, m)``, for ``k = 0 .. count-1``
+    (``k < T``), of per-sample matrices ``(T, ·, ·)``: ``h_k(t) = C_(t+k) A_(t+k-1) ... B_t``."""
+    T = A.shape[0]
+    yield D
+    P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
+    for k in range(1, min(count, T)):
+        yield np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
+        P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+
+
 def ltv_markov_rows(A, B, C, D, count: int) -> np.ndarray:
     """``max_t ‖row i of h_k(t)‖`` as a ``(count, p)`` array, for per-sample matrices
     ``(T, ·, ·)``, with ``h_k(t) = C_(t+k) A_(t+k-1) ... A_(t+1) B_t``."""
-    T = A.shape[0]
     out = np.zeros((count, C.shape[1]))
-    out[0] = np.linalg.norm(D, axis=2).max(axis=0)
-    P = B  # P_k(t) = A_(t+k-1) ... A_(t+1) B_t, for t = 0 .. T-k
-    for k in range(1, min(count, T)):
-        h = np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
+    for k, h in enumerate(_ltv_markov(A, B, C, D, count)):
         out[k] = np.linalg.norm(h, axis=2).max(axis=0) if len(h) else 0.0
-        P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+    return out
+
+
+def markov_peaks(A, B, C, D, count: int, varying: bool) -> np.ndarray:
+    """``max_k max_t |h_k(t)[i, j]|`` over ``k = 0 .. count-1``, shape ``(p, m)``: the
+    scale of each entry of the Markov parameters (of a constant model when not ``varying``)."""
+    if not varying:
+        return np.abs(markov_parameters(A, B, C, D, count)).max(axis=0)
+    out = np.zeros(D.shape[1:])
+    for h in _ltv_markov(A, B, C, D, count):
+        if len(h):
+            out = np.maximum(out, np.abs(h).max(axis=0))
     return out
 
 

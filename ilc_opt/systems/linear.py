@@ -356,6 +356,15 @@ class LinearModel:
             )
         return degrees
 
+    def markov_peaks(self) -> np.ndarray:
+        """``max_k max_t |h_k(t)[i, j]|`` over ``h_0 ... h_n``, ``(p, m)``: each entry's scale.
+
+        An entry of a Markov parameter at most ``RELATIVE_DEGREE_TOL`` times
+        this is rounding, as a row is in :attr:`relative_degrees`; the ratio
+        does not change when an input or an output is rescaled.
+        """
+        return _markov.markov_peaks(*self._mats(), self.n_states + 1, self.is_time_varying)
+
     def _detect_degrees(self) -> tuple[int, ...]:
         count, mats = self.n_states + 1, self._mats()
         rows = (
