@@ -167,3 +167,22 @@ def test_a_continuous_system_is_refused_by_every_law_with_the_way_out(name, sys_
         LAWS[name](sys_, **hyper)
     with pytest.raises(io.ModelError, match=r"continuous one; use control\.c2d"):
         LAWS[name](sys_, **hyper)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known defect, reported: LinearModel.markov_parameters builds A^k B by repeated "
+    "squaring, which on the companion-form realisation control.ss gives this transfer "
+    "function is off by 0.097 at N = 2000 where max |h_k| = 0.029 (step-by-step products, "
+    "and exact rational arithmetic, agree to 1e-10); the lifted operator's FFT path, "
+    "lifted_matrix and method='lifted' inherit it, the Riccati sweep does not",
+)
+def test_the_markov_parameters_of_the_two_mass_transfer_function_at_2000_samples():
+    model = _independent(two_mass())
+    M = 2000
+    want, x = np.zeros(M), model.B[:, 0]
+    for k in range(M):  # h_(k+1) = C A^k B, one product per step
+        want[k] = (model.C @ x)[0]
+        x = model.A @ x
+    got = model.markov_parameters(M + 1)[1:, 0, 0]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * np.abs(want).max())
