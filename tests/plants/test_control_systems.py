@@ -64,7 +64,7 @@ def test_linear_plant_takes_the_system_and_its_signal_models(key, rng):
     sys_ = SYSTEMS[key]
     m = by_hand(sys_).n_inputs
     offset = rng.standard_normal((by_hand(sys_).n_outputs, N))
-    plant = io.LinearPlant(sys_, offset, signals={"bare": sys_, "pair": (sys_, offset)})
+    plant = io.LinearPlant(sys_, offset, signal_models={"bare": sys_, "pair": (sys_, offset)})
     u = rng.standard_normal((m, N))
     data = plant.run(u)
     degrees = by_hand(sys_).relative_degrees
@@ -112,7 +112,7 @@ def test_closed_loop_ilc_takes_systems(key, rng):
         s = np.abs(b.signals[name]).max()
         np.testing.assert_allclose(a.signals[name], b.signals[name], rtol=0, atol=1e-10 * s)
     # Built by hand from python-control systems, it holds LinearModels.
-    loop = ClosedLoopILC(model=sys_, offset=got.offset, signals={"u": (sys_, None)})
+    loop = ClosedLoopILC(model=sys_, offset=got.offset, signal_models={"u": (sys_, None)})
     assert isinstance(loop.model, io.LinearModel)
     data = loop.plant().run(f)  # signal "u" is the loop's model with no offset: y - offset
     np.testing.assert_allclose(data.signals["u"], data.y - got.offset, rtol=0, atol=1e-10 * scale)
@@ -146,8 +146,8 @@ CONTINUOUS = {
 DISCRETE = control.c2d(CONTINUOUS["tf"], DT)
 HELPERS = {
     "LinearPlant": lambda s: io.LinearPlant(s),
-    "LinearPlant signals": lambda s: io.LinearPlant(DISCRETE, signals={"s": s}),
-    "LinearPlant signal pair": lambda s: io.LinearPlant(DISCRETE, signals={"s": (s, None)}),
+    "LinearPlant signals": lambda s: io.LinearPlant(DISCRETE, signal_models={"s": s}),
+    "LinearPlant signal pair": lambda s: io.LinearPlant(DISCRETE, signal_models={"s": (s, None)}),
     "closed_loop_ilc plant": lambda s: closed_loop_ilc(s, DISCRETE, np.ones((1, 5))),
     "closed_loop_ilc controller": lambda s: closed_loop_ilc(DISCRETE, s, np.ones((1, 5))),
     "ClosedLoopILC": lambda s: ClosedLoopILC(s, np.ones((1, 5)), {}),
