@@ -32,6 +32,7 @@ _EXPORTS = {
     "ParameterError": "errors",
     "SolverError": "errors",
     "StepSizeError": "errors",
+    "UnstableFilterWarning": "errors",
     "Experiment": "experiment",
     "PID": "systems.feedback",
     "closed_loop": "systems.feedback",

@@ -26,6 +26,7 @@ __all__ = [
     "SaveError",
     "SolverError",
     "StepSizeError",
+    "UnstableFilterWarning",
 ]
 
 
@@ -121,3 +122,11 @@ class LawCheckError(ILCError, RuntimeError):
 
 class ILCWarning(UserWarning):
     """A warning from ilc-opt: something runs as asked, but a guarantee is weaker than usual."""
+
+
+class UnstableFilterWarning(ILCWarning):
+    """A filter the toolkit built or was given is unstable: run over a trial, it grows.
+
+    E.g. :func:`~ilc_opt.model_inverse` of a model with zeros outside the
+    unit circle; the message names the poles and a stable alternative.
+    """

@@ -99,17 +99,25 @@ def finite_result(result: UpdateResult, law: Any) -> UpdateResult:
     ------
     NonFiniteError
         Naming the law, when the next input holds NaN or inf (the caller,
-        e.g. :func:`~ilc_opt.run_trials`, adds the trial).
+        e.g. :func:`~ilc_opt.run_trials`, adds the trial), and why: the law's
+        :meth:`Law.divergence_hint` when it has one (an unstable filter),
+        else that the error may be too large for the model or hold NaN.
     """
     name = f"{type(law).__name__} ({getattr(law, 'name', '?')})"
     u = real_array(result.u, f"{name}: the next input")
     bad = ~np.isfinite(u)
     if bad.any():
         where = tuple(int(i) for i in np.argwhere(bad)[0])
+        hint = getattr(law, "divergence_hint", None)
+        cause = hint() if callable(hint) else None
+        if cause is None:
+            cause = (
+                "the error it was given may be too large for the model (largest |e| overflows "
+                "the arithmetic) or hold NaN"
+            )
         raise NonFiniteError(
             f"{name}: expected a finite next input, got {u[where]} at index {where} "
-            f"({int(bad.sum())} of {u.size} values); the error it was given may be too "
-            f"large for the model (largest |e| overflows the arithmetic) or hold NaN"
+            f"({int(bad.sum())} of {u.size} values); {cause}"
         )
     for key in ("beta", "predicted_error_norm"):
         value = getattr(result, key)
@@ -296,6 +304,15 @@ class Law:
             The trial's input ``(m, N)``, error and outputs ``(p, N)``.
         outputs : sequence of array_like, each (p, N)
             The outputs of the probes run so far for this update, in order.
+        """
+        return None
+
+    def divergence_hint(self) -> str | None:
+        """Why this law itself may give a non-finite next input, or ``None`` (here: always).
+
+        The message of the :class:`~ilc_opt.NonFiniteError` such an input
+        raises says this instead of its generic cause (an error too large for
+        the model); :class:`~ilc_opt.FilterILC` names its unstable filter.
         """
         return None
 
