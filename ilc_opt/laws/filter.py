@@ -10,22 +10,21 @@ and a robustness filter ``Q``. :class:`~ilc_opt.PTypeILC` is the case
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
 
 from ilc_opt._checks import as_signal, check_finite, positive_float, positive_int, real_array
-from ilc_opt.errors import DimensionError, ModelError, ParameterError
+from ilc_opt.errors import DimensionError, ModelError, ParameterError, UnstableFilterWarning
 from ilc_opt.laws.base import Law, UpdateResult
-from ilc_opt.laws.lti import (
+from ilc_opt.laws.frequency import (
     FrequencyCheck,
-    as_filter,
-    filter_response,
-    grid_response,
-    run_filter,
-    transposed,
-    unit_circle_poles,
+    describe_poles,
+    filter_check,
+    outside_unit_circle,
 )
+from ilc_opt.laws.lti import as_filter, grid_realization, run_filter, transposed
 from ilc_opt.laws.qfilter import ButterworthQ
 from ilc_opt.systems.linear import LinearModel, require_model
 
@@ -85,7 +84,10 @@ class FilterILC(Law):
     ``sup_ω |Q(e^{jω})(1 − e^{jω·lead} L(e^{jω}) G(e^{jω}))| < 1`` (the
     survey's condition for the Q-filtered law), where ``G`` is the model on
     the ILC time grid; it is the condition for convergence in the limit of
-    long trials, not a bound for every finite ``N``.
+    long trials, not a bound for every finite ``N``, and it holds only for
+    stable filters: an ``L`` or ``Q`` with a pole outside the unit circle
+    (the inverse of a model with such zeros) grows along the trial, which
+    the check reports and the error of a non-finite update names.
     """
 
     name = "filter"
@@ -213,27 +215,35 @@ class FilterILC(Law):
             )
 
     # -- frequency domain ---------------------------------------------------------
-    def frequency_check(self, model: LinearModel, n: int = 2048) -> FrequencyCheck:
-        """``|Q(e^{jω})(1 − e^{jω·lead} L(e^{jω}) G(e^{jω}))|`` on ``n`` frequencies ``0 ... π``.
+    def frequency_check(self, model: Any, n: int = 2048) -> FrequencyCheck:
+        """``sup_ω |Q(e^{jω})(1 − e^{jω·lead} L(e^{jω}) G(e^{jω}))|``, and the law's stability.
 
         ``G`` is ``model`` on the ILC time grid (row ``i`` of its transfer
-        function times ``z^(r_i)``, see ``ilc_opt.laws.lti.grid_response``);
+        function times ``z^(r_i)``, see ``ilc_opt.laws.lti.grid_realization``);
         ``Q`` is the zero-phase filter's magnitude (``|Q_f|²`` of the filter
         run forwards and backwards). For ``m`` inputs the value at each
         frequency is the largest singular value of the ``(m, m)`` matrix.
+        The supremum is searched for, not sampled
+        (:func:`~ilc_opt.laws.frequency.peak_search`: ``n`` frequencies, more
+        around every pole near the unit circle, each peak polished), so a
+        lightly damped resonance between grid points is found; the poles
+        outside the unit circle of ``L``, ``Q`` and the model are reported
+        (such a filter grows along the trial whatever its frequency response).
 
         Parameters
         ----------
-        model : LinearModel
-            The discrete, time-invariant model of the plant (ILC input to outputs).
+        model : LinearModel or control system
+            The discrete, time-invariant model of the plant (ILC input to
+            outputs), taken as every law takes its model.
         n : int
-            Number of frequencies.
+            Frequencies ``0 ... π`` of the grid the search starts from.
 
         Returns
         -------
         FrequencyCheck
-            The frequencies (rad/sample and Hz), the magnitudes and their
-            maximum (below 1: convergence in the limit of long trials).
+            The frequencies (rad/sample and Hz) and magnitudes evaluated, their
+            supremum, where it is and how it was found, and the unstable
+            poles; ``converges`` is ``max < 1`` with every pole stable.
 
         Raises
         ------
@@ -245,71 +255,41 @@ class FilterILC(Law):
         """
         model = as_filter(require_model(model, "frequency_check"), "model")
         self.check_plant(model)
-        n = positive_int(n, "n")
-        omega = np.linspace(0.0, np.pi, n)
-        m, p = model.n_inputs, model.n_outputs
-        # At a pole of L or Q on the unit circle (an inverse's integrator, where G has the
-        # zero it cancels) everything is evaluated just outside it, at (1 + 1e-9) e^{jω}.
-        poles = np.zeros(n, dtype=bool)
-        for f in (self.L, self.Q):
-            if isinstance(f, LinearModel):
-                poles |= unit_circle_poles(f, omega)
-        radius = np.where(poles, 1 + 1e-9, 1.0)
-        G = grid_response(model, omega, radius)  # (n, p, m)
-        L = self._learning_response(omega, m, p, radius)
-        lead = (radius * np.exp(1j * omega)) ** self.lead
-        M = np.eye(m)[None] - lead[:, None, None] * (L @ G)
-        M = self._q_response(omega, m, radius) @ M
-        magnitude = np.linalg.svd(M, compute_uv=False)[:, 0]
-        dt = model.dt
-        return FrequencyCheck(omega, omega / (2 * np.pi * dt), magnitude, float(magnitude.max()))
+        return filter_check(self.L, self.lead, self.Q, model, positive_int(n, "n"))
 
-    def plot_frequency_check(self, model: LinearModel, n: int = 2048, ax: Any = None) -> Any:
+    def plot_frequency_check(self, model: Any, n: int = 2048, ax: Any = None) -> Any:
         """Draw :meth:`frequency_check` with the line at 1; returns the matplotlib ``Axes``.
 
         Parameters
         ----------
-        model : LinearModel
+        model : LinearModel or control system
             The discrete model of the plant.
         n : int
-            Number of frequencies.
+            Frequencies of the grid the search starts from.
         ax : matplotlib.axes.Axes, optional
         """
         return self.frequency_check(model, n).plot(ax=ax)
 
-    def _learning_response(
-        self, omega: np.ndarray, m: int, p: int, radius: np.ndarray
-    ) -> np.ndarray:
-        siso = isinstance(self.L, LinearModel) and self.L.n_inputs == self.L.n_outputs == 1
-        if isinstance(self.L, LinearModel) and not (siso and m == p and m > 1):
-            L = filter_response(self.L, omega, radius)
-        elif siso:
-            return filter_response(self.L, omega, radius) * np.eye(m)[None]
-        elif self.L.ndim == 0:
-            if m != p:
-                raise DimensionError(
-                    f"L: a scalar gain pairs inputs and outputs, but the model has {m} inputs "
-                    f"and {p} outputs"
-                )
-            return self.L * np.eye(m)[None].astype(complex)
-        else:
-            L = np.broadcast_to(self.L, (len(omega), *self.L.shape)).astype(complex)
-        if L.shape[1:] != (m, p):
-            raise DimensionError(
-                f"L: expected a map from the model's {p} outputs to its {m} inputs, got "
-                f"{L.shape[1]} × {L.shape[2]}"
-            )
-        return L
+    def divergence_hint(self) -> str | None:
+        """Why the next input may not be finite: an unstable ``L`` or ``Q``, else ``None``.
 
-    def _q_response(self, omega: np.ndarray, m: int, radius: np.ndarray) -> np.ndarray:
-        if self.Q is None:
-            return np.eye(m)[None]
-        if isinstance(self.Q, ButterworthQ):
-            return self.Q.response(omega)[:, None, None] * np.eye(m)[None]
-        H = filter_response(self.Q, omega, radius)
-        if H.shape[1] == 1:
-            H = H * np.eye(m)[None]
-        return np.conj(np.swapaxes(H, 1, 2)) @ H  # forwards then backwards: Hᴴ H
+        Such a filter, run from rest over the trial, answers with a mode that
+        grows as ``|p|^t`` (``p`` its pole outside the unit circle) and
+        overflows on long trials whatever the error.
+        """
+        names = {"L": "the learning filter L", "Q": "the robustness filter Q"}
+        bad = [
+            f"{names[what]} is unstable (poles {describe_poles(poles)} outside the unit circle)"
+            for what, f in (("L", self.L), ("Q", self.Q))
+            if isinstance(f, LinearModel) and len(poles := outside_unit_circle(f.A))
+        ]
+        if not bad:
+            return None
+        return (
+            f"{'; '.join(bad)}: run from rest over the trial it grows as |p|^t and overflows "
+            f"(for the inverse of a model with zeros outside the unit circle use a stable "
+            f"approximate inverse, see model_inverse)"
+        )
 
 
 class PDTypeILC(FilterILC):
@@ -354,7 +334,7 @@ class PDTypeILC(FilterILC):
         super().__init__(filt, lead=0, Q=Q)
 
 
-def model_inverse(model: LinearModel, gain: Any = 1.0) -> LinearModel:
+def model_inverse(model: Any, gain: Any = 1.0) -> LinearModel:
     """``gain · G⁻¹``: the inverse of a square model on the ILC time grid, as a causal filter.
 
     On the grid ``y_i(r_i) ... y_i(N-1+r_i)`` the model is
@@ -365,13 +345,15 @@ def model_inverse(model: LinearModel, gain: Any = 1.0) -> LinearModel:
     with ``D̃`` on its diagonal). As ``L`` of a :class:`FilterILC` with
     ``lead = 0`` and ``Q = None`` it gives ``e_{k+1} = (1 − gain) e_k`` on
     the model. Its poles are the model's zeros on the grid: a zero outside
-    the unit circle makes it grow along the trial.
+    the unit circle (e.g. the sampling zero near ``−9.9`` that zero-order
+    hold gives a plant of relative degree 4) makes it grow along the trial
+    as ``|z|^t``, and a warning says so.
 
     Parameters
     ----------
-    model : LinearModel
-        A discrete, time-invariant model with as many inputs as outputs
-        and an invertible decoupling matrix.
+    model : LinearModel or control system
+        A discrete, time-invariant model with as many inputs as outputs and
+        an invertible decoupling matrix, taken as every law takes its model.
     gain : float or array_like (m, m)
         Multiplies the inverse (from the left).
 
@@ -379,18 +361,24 @@ def model_inverse(model: LinearModel, gain: Any = 1.0) -> LinearModel:
     -------
     LinearModel
         The filter from the ``p`` errors to the ``m`` inputs.
+
+    Warns
+    -----
+    UnstableFilterWarning
+        When the model has zeros outside the unit circle, so the inverse is
+        unstable. A stable approximate inverse is the way then: the zero
+        phase error tracking controller (ZPETC; M. Tomizuka, "Zero phase error
+        tracking algorithm for digital control", ASME J. Dyn. Syst. Meas.
+        Control 109(1), 1987), or the inverse of the minimum-phase part with
+        a ``lead``; or a law that needs no inverse
+        (:class:`~ilc_opt.NormOptimalILC`, :class:`~ilc_opt.GradientILC`).
     """
     model = as_filter(require_model(model, "model_inverse"), "model")
     m, p = model.n_inputs, model.n_outputs
     if m != p:
         raise DimensionError(f"model_inverse: expected a square model, got {p} × {m}")
-    A, B, C, D = model.A, model.B, model.C, model.D
-    Cs = np.empty_like(C)
-    Ds = np.empty_like(D)
-    for i, r in enumerate(model.relative_degrees):
-        Ar = np.linalg.matrix_power(A, r)
-        Cs[i] = C[i] @ Ar
-        Ds[i] = D[i] if r == 0 else C[i] @ np.linalg.matrix_power(A, r - 1) @ B
+    grid = grid_realization(model)
+    A, B, Cs, Ds = grid.A, grid.B, grid.C, grid.D
     if np.linalg.cond(Ds) > 1e12:
         raise ModelError("model_inverse: the decoupling matrix of the model is singular")
     Di = np.linalg.inv(Ds)
@@ -399,4 +387,16 @@ def model_inverse(model: LinearModel, gain: Any = 1.0) -> LinearModel:
     if K.shape != (m, m):
         raise DimensionError(f"gain: expected a scalar or an ({m}, {m}) matrix, got {K.shape}")
     check_finite(K, "gain")
-    return LinearModel(A - B @ Di @ Cs, B @ Di, -K @ Di @ Cs, K @ Di, model.dt)
+    inverse = LinearModel(A - B @ Di @ Cs, B @ Di, -K @ Di @ Cs, K @ Di, model.dt)
+    zeros = outside_unit_circle(inverse.A)  # its poles: the model's zeros on the grid
+    if len(zeros):
+        warnings.warn(
+            f"model_inverse: the model has zeros outside the unit circle ({describe_poles(zeros)}"
+            f"), so its inverse is unstable: run from rest it grows along the trial as |z|^t "
+            f"and overflows; use a stable approximate inverse instead (ZPETC, or the inverse "
+            f"of the minimum-phase part with a lead in FilterILC), or a law that needs no "
+            f"inverse (NormOptimalILC, GradientILC)",
+            UnstableFilterWarning,
+            stacklevel=2,
+        )
+    return inverse

@@ -9,7 +9,6 @@ degree plays no part: the time grid is the signal's).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,11 +17,12 @@ from ilc_opt.errors import ModelError
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = [
-    "FrequencyCheck",
     "as_filter",
     "filter_response",
-    "grid_response",
+    "grid_realization",
+    "minimal",
     "run_filter",
+    "series",
     "unit_circle_poles",
 ]
 
@@ -46,12 +46,10 @@ def as_filter(value: Any, what: str) -> LinearModel:
     """
     if isinstance(value, LinearModel):
         model = value
-    elif all(hasattr(value, k) for k in ("A", "B", "C", "D")):
-        model = LinearModel.from_statespace(value)
-    elif hasattr(value, "num") and hasattr(value, "den"):
-        import control  # only for a python-control TransferFunction
-
-        model = LinearModel.from_statespace(control.ss(value))
+    elif all(hasattr(value, k) for k in ("A", "B", "C", "D")) or (
+        hasattr(value, "num") and hasattr(value, "den")
+    ):
+        model = LinearModel.from_statespace(value)  # as every model is taken (require_model)
     else:
         raise ModelError(
             f"{what}: expected a scalar, a gain matrix or a discrete LTI filter (LinearModel, "
@@ -78,6 +76,8 @@ def filter_response(model: LinearModel, omega: np.ndarray, radius: Any = 1.0) ->
     """``H(z) = C (z I − A)⁻¹ B + D`` at ``z = radius e^{jω}`` (rad/sample), ``(n, p, m)``."""
     z = np.asarray(radius) * np.exp(1j * np.asarray(omega, dtype=float))
     n = model.n_states
+    if n == 0:  # a static gain
+        return np.broadcast_to(model.D, (len(z), *model.D.shape)).astype(complex)
     B = np.broadcast_to(model.B, (len(z), *model.B.shape))
     X = np.linalg.solve(z[:, None, None] * np.eye(n) - model.A[None], B)
     return np.einsum("pn,knm->kpm", model.C, X) + model.D[None]
@@ -86,69 +86,86 @@ def filter_response(model: LinearModel, omega: np.ndarray, radius: Any = 1.0) ->
 def unit_circle_poles(model: LinearModel, omega: np.ndarray) -> np.ndarray:
     """Where ``e^{jω}`` is a pole of ``model`` (to rounding), ``(n,)`` of bool."""
     z = np.exp(1j * np.asarray(omega, dtype=float))
+    if model.n_states == 0:  # a static gain has no poles
+        return np.zeros(len(z), dtype=bool)
     M = z[:, None, None] * np.eye(model.n_states) - model.A[None]
     smallest = np.linalg.svd(M, compute_uv=False)[:, -1]
     return smallest <= 1e-10 * max(1.0, float(np.linalg.norm(model.A, 2)))
 
 
-def grid_response(model: LinearModel, omega: np.ndarray, radius: Any = 1.0) -> np.ndarray:
-    """The model's frequency response on the ILC time grid, ``(n, p, m)``.
+def grid_realization(model: LinearModel) -> LinearModel:
+    """The model on the ILC time grid as a proper system ``(A, B, C_s, D̃)``: ``z^(r_i)`` row ``i``.
 
-    The errors of ilc-opt are recorded on ``y_i(r_i) ... y_i(N-1+r_i)``
-    (docs/conventions.md), so the ``G`` an update law sees is row ``i`` of the
-    transfer function times ``z^(r_i)``: ``Σ_k g_k z^(-k)`` with the blocks
-    ``g_k`` of the lifted ``G`` (paper eq 20).
+    On the grid ``y_i(r_i) ... y_i(N-1+r_i)`` the outputs are
+    ``y_s(t) = C_s x(t) + D̃ u(t)``, row ``i`` of ``C_s`` that of ``C A^(r_i)``
+    and row ``i`` of the decoupling matrix ``D̃`` that of ``C A^(r_i - 1) B``
+    (``D`` when ``r_i = 0``): ``z^r C (zI − A)⁻¹ B = C A^(r−1) B +
+    C A^r (zI − A)⁻¹ B`` when ``C A^k B = 0`` for ``k < r − 1``. Its Markov
+    parameters are the blocks ``g_k`` of the lifted ``G`` (paper eq 20).
     """
-    z = np.asarray(radius) * np.exp(1j * np.asarray(omega, dtype=float))
-    shift = z[:, None] ** np.asarray(model.relative_degrees)[None, :]
-    return filter_response(model, omega, radius) * shift[:, :, None]
+    A, B, C, D = model.A, model.B, model.C, model.D
+    Cs, Ds = np.empty_like(C), np.empty_like(D)
+    for i, r in enumerate(model.relative_degrees):
+        Cs[i] = C[i] @ np.linalg.matrix_power(A, r)
+        Ds[i] = D[i] if r == 0 else C[i] @ np.linalg.matrix_power(A, r - 1) @ B
+    return LinearModel(A, B, Cs, Ds, model.dt)
 
 
-@dataclass(frozen=True)
-class FrequencyCheck:
-    """The classic frequency-domain convergence check of a filter-based law.
+def series(first: LinearModel, second: LinearModel) -> LinearModel:
+    """``second · first``: ``first``'s outputs into ``second``'s inputs, states ``[x_1; x_2]``."""
+    n1, n2 = first.n_states, second.n_states
+    A = np.block(
+        [[first.A, np.zeros((n1, n2))], [second.B @ first.C, second.A]],
+    )
+    B = np.vstack([first.B, second.B @ first.D])
+    C = np.hstack([second.D @ first.C, second.C])
+    return LinearModel(A, B, C, second.D @ first.D, first.dt)
 
-    Attributes
-    ----------
-    omega : ndarray, shape (n,)
-        Normalised frequencies ``ω`` in rad/sample, ``0 ... π``.
-    frequencies : ndarray, shape (n,)
-        The same in Hz, ``ω / (2π dt)``.
-    magnitude : ndarray, shape (n,)
-        ``|Q(e^{jω}) (1 − e^{jω·lead} L(e^{jω}) G(e^{jω}))|``; for several
-        inputs, the largest singular value of that ``(m, m)`` matrix.
-    max : float
-        The largest magnitude: below 1, the law converges for long trials
-        (and monotonically in the limit of long trials); above 1, some
-        frequency grows from trial to trial.
+
+def _controllable(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, tol: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, C)`` on its controllable subspace, by the orthogonal staircase.
+
+    Each step takes the SVD of the block that drives the states not yet
+    reached (``B``, then the sub-diagonal block of ``A`` just formed) and
+    rotates those states so that its range comes first; singular values
+    below ``tol[0]`` (of ``B``) or ``tol[1]`` (of a block of ``A``) count as
+    zero (P. Van Dooren, "The generalized
+    eigenstructure problem in linear system theory", IEEE Trans. Automat.
+    Control 26(1), 1981).
     """
+    n = A.shape[0]
+    T, k, Z = np.eye(n), 0, B
+    while k < n:
+        U, s, _ = np.linalg.svd(Z, full_matrices=True)
+        r = int((s > tol[0 if k == 0 else 1]).sum())
+        if r == 0:
+            break
+        P = np.eye(n)
+        P[k:, k:] = U
+        A, T = P.T @ A @ P, T @ P
+        Z, k = A[k + r :, k : k + r], k + r
+    return A[:k, :k], (T.T @ B)[:k], (C @ T)[:, :k]
 
-    omega: np.ndarray
-    frequencies: np.ndarray
-    magnitude: np.ndarray
-    max: float
 
-    @property
-    def converges(self) -> bool:
-        """``max < 1``."""
-        return bool(self.max < 1.0)
+def minimal(model: LinearModel, rtol: float = 1e-10) -> LinearModel:
+    """``model`` without its uncontrollable and unobservable modes: the same transfer function.
 
-    def plot(self, ax: Any = None) -> Any:
-        """Draw the magnitude against frequency with the line at 1; returns the ``Axes``.
-
-        Parameters
-        ----------
-        ax : matplotlib.axes.Axes, optional
-        """
-        import matplotlib.pyplot as plt
-
-        if ax is None:
-            _, ax = plt.subplots(figsize=(6, 3.5))
-        f = self.frequencies
-        ax.semilogx(f[1:], self.magnitude[1:], label="|Q(1 − z^lead L G)|")
-        ax.axhline(1.0, color="k", linestyle="--", linewidth=1, label="1 (convergence limit)")
-        ax.set_xlabel("frequency (Hz)")
-        ax.set_ylabel("magnitude")
-        ax.set_title(f"frequency check: max {self.max:.3g}")
-        ax.legend(loc="best")
-        return ax
+    The controllable part (:func:`_controllable`), then the observable part
+    of that (the same on the transposed system). A coupling below ``rtol``
+    times ``‖B‖`` (``‖C‖``) or ``‖A‖`` counts as none: the modes of a
+    filter's pole that cancels a model's zero, as an inverse's do, go, so
+    ``L G`` is evaluated without the rounding of ``|L| |G| ≫ |L G|``.
+    """
+    A, B, C = model.A, model.B, model.C
+    # the scales of the system as given: a part that rounding alone couples is judged by them
+    scale = rtol * max(float(np.linalg.norm(A, 2)), 1.0)
+    tol_in = (rtol * float(np.linalg.norm(B, 2)), scale)
+    tol_out = (rtol * float(np.linalg.norm(C, 2)), scale)
+    if A.shape[0]:
+        A, B, C = _controllable(A, B, C, tol_in)
+    if A.shape[0]:
+        At, Ct, Bt = _controllable(A.T, C.T, B.T, tol_out)
+        A, B, C = At.T, Bt.T, Ct.T
+    return LinearModel(A, B, C, model.D, model.dt)

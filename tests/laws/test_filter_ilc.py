@@ -215,6 +215,9 @@ def test_gradient_is_unaffected(square_model):  # the shared ButterworthQ keeps 
     assert (q.cutoff, q.order, q.name) == (1.0, 2, "gradient_q")
 
 
+# the degree-2 model has a zero outside the unit circle (−1.27): its inverse is unstable and
+# model_inverse warns, but N = 40 samples are too few for it to grow past the arithmetic
+@pytest.mark.filterwarnings("ignore::ilc_opt.UnstableFilterWarning")
 @pytest.mark.parametrize("degree", [1, 2])
 def test_model_inverse_contracts_a_mimo_error_by_one_minus_the_gain(make_model, rng, degree):
     model = make_model(5, 2, 2, relative_degree=degree)
