@@ -1,13 +1,21 @@
-"""Markov parameters ``h_0 = D``, ``h_k = C A^(k-1) B`` of a linear model, by matrix products.
+"""Markov parameters ``h_0 = D``, ``h_k = C A^(k-1) B`` of a linear model, step by step.
 
-:func:`markov_parameters` (constant models) doubles the block row
-``W = [B, AB, ..., A^(k-1) B]`` (``n × k m``): ``W`` followed by ``A^k W``
-is the row up to ``A^(2k-1) B``, one matrix product (GEMM) per doubling, and
-one more, ``C W``, gives every ``h_k``. Once ``‖A^k‖_F < MARKOV_FLOOR``
-(``1e-40``) every later block ``A^(qk+j) B = (A^k)^q A^j B`` is below
-``1e-40`` times the largest block already in ``W`` (``‖A^k‖_2 ≤ ‖A^k‖_F``),
-so those parameters are set to zero instead of grinding through denormal
-numbers (about 30 times slower arithmetic).
+:func:`markov_parameters` (constant models) steps ``W_k = A^(k-1) B`` one
+product at a time, ``W_(k+1) = A W_k``, and one more product, ``C W``, gives
+every ``h_k``. Each step's rounding error then travels through the true powers
+of ``A`` (like a simulation's), so the parameters are right to about ``ε``
+times the largest of them. Doubling the row (``[W, A^k W]`` with ``A^k`` by
+repeated squaring) is faster but wrong on lightly damped, non-normal
+realisations: each squaring multiplies the relative error by about the
+transient growth of ``A``'s powers, and on the companion form python-control
+gives a two-mass transfer function at 1 kHz the parameters came out 0.097 off
+at N = 2000 where the largest is 0.029. Once a block is below
+:data:`MARKOV_FLOOR` (``1e-40``) times the largest so far, the powers
+``A^k`` are stepped alongside; once ``‖A^k‖_F < MARKOV_FLOOR`` every later
+block ``A^(qk+j) B = (A^k)^q A^j B`` is below ``1e-40`` times the largest
+block already in ``W`` (``‖A^k‖_2 ≤ ‖A^k‖_F``), so those parameters are set
+to zero instead of grinding through denormal numbers (about 30 times slower
+arithmetic).
 
 What it allocates is bounded before anything is: ``W`` and the parameters
 take ``(n + p) · count · m`` floats, at most :data:`MARKOV_LIMIT` bytes. A
@@ -22,10 +30,12 @@ import numpy as np
 
 from ilc_opt.errors import ModelError, ParameterError
 
-#: ``h_k`` is set to zero from the first doubling where ``‖A^k‖_F`` is below this.
+#: ``h_k`` is set to zero once ``‖A^k‖_F`` is below this (module docstring).
 MARKOV_FLOOR = 1e-40
 #: The most bytes :func:`markov_parameters` allocates (its row ``W`` and the result): 4 GiB.
 MARKOV_LIMIT = 4 << 30
+#: Steps between two checks of the floor (a check costs about as much as a step).
+_CHECK_EVERY = 64
 
 
 def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
@@ -40,16 +50,34 @@ def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
             f"({size / 2**30:.3g} GiB)"
         )
     need = count - 1
-    W, Ak = B, A
+    W = np.zeros((need, n, m))
+    x, peak, P, k = np.array(B, dtype=float), 0.0, None, 0
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
-        while W.shape[1] < need * m and np.linalg.norm(Ak) >= MARKOV_FLOOR:
-            W = np.hstack([W, Ak @ W])
-            Ak = Ak @ Ak
-        k = min(W.shape[1] // m, need)
+        while k < need:  # blocks of _CHECK_EVERY steps, then the floor is checked
+            stop = min(k + _CHECK_EVERY, need)
+            for j in range(k, stop):  # x = A^j B
+                W[j] = x
+                x = A @ x
+            sizes = np.abs(W[k:stop]).max(axis=(1, 2)) if n and m else np.zeros(stop - k)
+            if not np.isfinite(sizes).all():
+                break  # refused below
+            peak = max(peak, float(sizes.max()))
+            if P is None and sizes[-1] <= MARKOV_FLOOR * peak:
+                P = _stepped_power(A, k)  # from here the powers are stepped alongside
+            cut = None
+            for j in range(k, stop if P is not None else k):  # P = A^j
+                if np.linalg.norm(P) < MARKOV_FLOOR:
+                    cut = j
+                    break
+                P = A @ P
+            if cut is not None:
+                W[cut:stop] = 0.0  # every block from A^cut B on is below the floor
+                break
+            k = stop
         out = np.zeros((count, p, m))
         out[0] = D
-        if k:
-            out[1 : k + 1] = (C @ W[:, : k * m]).reshape(p, k, m).transpose(1, 0, 2)
+        if need:
+            out[1:] = np.einsum("pn,knm->kpm", C, W)
     finite = np.isfinite(out).all(axis=(1, 2))
     if not finite.all():
         first = int(np.argmin(finite))
@@ -72,6 +100,14 @@ def _ltv_markov(A, B, C, D, count: int):
     for k in range(1, min(count, T)):
         yield np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
         P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+
+
+def _stepped_power(A: np.ndarray, k: int) -> np.ndarray:
+    """``A^k`` one product at a time (repeated squaring loses it on non-normal ``A``)."""
+    P = np.eye(A.shape[0])
+    for _ in range(k):
+        P = A @ P
+    return P
 
 
 def ltv_markov_rows(A, B, C, D, count: int) -> np.ndarray:

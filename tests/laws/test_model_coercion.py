@@ -169,14 +169,6 @@ def test_a_continuous_system_is_refused_by_every_law_with_the_way_out(name, sys_
         LAWS[name](sys_, **hyper)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known defect, reported: LinearModel.markov_parameters builds A^k B by repeated "
-    "squaring, which on the companion-form realisation control.ss gives this transfer "
-    "function is off by 0.097 at N = 2000 where max |h_k| = 0.029 (step-by-step products, "
-    "and exact rational arithmetic, agree to 1e-10); the lifted operator's FFT path, "
-    "lifted_matrix and method='lifted' inherit it, the Riccati sweep does not",
-)
 def test_the_markov_parameters_of_the_two_mass_transfer_function_at_2000_samples():
     model = _independent(two_mass())
     M = 2000
@@ -186,3 +178,31 @@ def test_the_markov_parameters_of_the_two_mass_transfer_function_at_2000_samples
         x = model.A @ x
     got = model.markov_parameters(M + 1)[1:, 0, 0]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6 * np.abs(want).max())
+
+
+def test_the_markov_parameters_agree_with_exact_rational_arithmetic():
+    """h_k of the two-mass realisation against C A^(k-1) B in exact fractions (k ≤ 300)."""
+    from fractions import Fraction
+
+    model = _independent(two_mass())
+    A = [[Fraction(v) for v in row] for row in model.A]
+    x = [Fraction(v) for v in model.B[:, 0]]
+    c = [Fraction(v) for v in model.C[0]]
+    want = []
+    for _ in range(300):
+        want.append(float(sum(ci * xi for ci, xi in zip(c, x, strict=True))))
+        x = [sum(a * xj for a, xj in zip(row, x, strict=True)) for row in A]
+    got = model.markov_parameters(301)[1:, 0, 0]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-8 * np.abs(want).max())
+
+
+def test_the_lifted_and_riccati_norm_optimal_steps_agree_on_the_two_mass_plant():
+    """The dense lifted solve (Markov parameters) and the Riccati sweep (a simulation) are
+    one optimum; with wrong Markov parameters they were 0.1 apart at N = 2000."""
+    Gd = two_mass()
+    M = 2000
+    rng = np.random.default_rng(3)
+    u, e = np.zeros((1, M)), np.sin(np.linspace(0, 6, M))[None] + 0.01 * rng.standard_normal(M)
+    dense = io.NormOptimalILC(Gd, 1.0, 1e-6, method="lifted").update(u, e).u
+    sweep = io.NormOptimalILC(Gd, 1.0, 1e-6, method="riccati").update(u, e).u
+    np.testing.assert_allclose(dense, sweep, rtol=0, atol=1e-5 * np.abs(sweep).max())
