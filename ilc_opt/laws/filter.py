@@ -24,6 +24,7 @@ from ilc_opt.laws.frequency import (
     filter_check,
     outside_unit_circle,
 )
+from ilc_opt.laws.lifted_law import check_decoupling
 from ilc_opt.laws.lti import as_filter, grid_realization, run_filter, transposed
 from ilc_opt.laws.qfilter import ButterworthQ
 from ilc_opt.systems.linear import LinearModel, require_model
@@ -379,8 +380,7 @@ def model_inverse(model: Any, gain: Any = 1.0) -> LinearModel:
         raise DimensionError(f"model_inverse: expected a square model, got {p} × {m}")
     grid = grid_realization(model)
     A, B, Cs, Ds = grid.A, grid.B, grid.C, grid.D
-    if np.linalg.cond(Ds) > 1e12:
-        raise ModelError("model_inverse: the decoupling matrix of the model is singular")
+    check_decoupling(model, "model_inverse", allow_singular=False)  # whatever the units
     Di = np.linalg.inv(Ds)
     K = real_array(gain, "gain")
     K = K * np.eye(m) if K.ndim == 0 else K

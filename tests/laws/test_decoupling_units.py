@@ -136,3 +136,15 @@ def test_markov_peaks_against_the_products_in_numpy(rng):
             P = As[t + k] @ P
     ltv = io.LinearModel(As, Bs, Cs, Ds, dt=1.0)
     np.testing.assert_allclose(ltv.markov_peaks(), want, rtol=1e-13)
+
+
+def test_model_inverse_does_not_depend_on_input_units():
+    """The inverse of the model with input 2 in units 1e-13 is the unit model's inverse
+    with its output 2 scaled by 1e13 (Markov parameters compared; cond(D̃) is 1e13)."""
+    A, C = np.diag([0.5, 0.6]), np.array([[1.0, 1.0], [1.0, -1.0]])
+    S = np.diag([1.0, 1e-13])
+    unit = io.model_inverse(io.LinearModel(A, np.eye(2), C, dt=1.0), 0.5)
+    scaled = io.model_inverse(io.LinearModel(A, S, C, dt=1.0), 0.5)
+    want = np.linalg.inv(S) @ unit.markov_parameters(20)
+    got = scaled.markov_parameters(20)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
