@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from ilc_opt.errors import ModelError
 from ilc_opt.lifted.ltv import next_state_output
 from ilc_opt.systems.linear import LinearModel
+from ilc_opt.systems.realization import input_normal, transformed
 
 __all__ = ["SparsePrediction"]
 
@@ -52,35 +53,45 @@ class SparsePrediction:
     ``Δu`` holds the ``m N`` input changes time-major; each registered model
     adds its states ``x(1) ... x(N)`` (time-major), bound to ``Δu`` by
     ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``; models with equal ``A`` and
-    ``B`` share one block of states.
+    ``B`` share one block of states. Each block's states are in the input-normal
+    coordinates of its ``A``, ``B`` over the trial
+    (:func:`~ilc_opt.systems.realization.input_normal`): the same predictions,
+    a QP that the backends solve on badly scaled realisations (a transfer
+    function's companion form).
     """
 
     def __init__(self, n_inputs: int, N: int, models: Sequence[LinearModel] = ()) -> None:
         self.m, self.N = n_inputs, N
-        self._models: list[LinearModel] = []  # one per state block
+        self._models: list[LinearModel] = []  # one per state block, in its coordinates
         self._offsets: list[int] = []
-        self._blocks: list[tuple[LinearModel, int]] = []  # every model given -> its block
+        self._transforms: list[np.ndarray | None] = []  # x = T x̃ of each block
+        self._blocks: list[tuple[LinearModel, int, LinearModel]] = []  # given, block, as used
         self._maps: list[tuple[LinearModel, sp.csr_matrix]] = []
         self.size = n_inputs * N
+        given: list[LinearModel] = []  # the first model of each block, as given
         for model in models:
-            if any(model is known for known, _ in self._blocks):
+            if any(model is known for known, _, _ in self._blocks):
                 continue
             # Models with the same dynamics (e.g. one loop with outputs y and one with
             # outputs u_total) share one block of states: only C and D differ.
-            block = next(
-                (i for i, known in enumerate(self._models) if _same_dynamics(known, model)), None
-            )
+            block = next((i for i, known in enumerate(given) if _same_dynamics(known, model)), None)
             if block is None:
-                block = len(self._models)
-                self._models.append(model)
+                block = len(given)
+                given.append(model)
+                self._transforms.append(input_normal(model, N))
                 self._offsets.append(self.size)
                 self.size += model.n_states * N
-            self._blocks.append((model, block))
+            T = self._transforms[block]
+            used = model if T is None else transformed(model, T)
+            if block == len(self._models):
+                self._models.append(used)
+            self._blocks.append((model, block, used))
 
-    def _index(self, model: LinearModel) -> int:
-        for known, block in self._blocks:
+    def _index(self, model: LinearModel) -> tuple[int, LinearModel]:
+        """The block of ``model`` and the model in that block's coordinates."""
+        for known, block, used in self._blocks:
             if known is model:
-                return block
+                return block, used
         raise ModelError("SparsePrediction: the model was not registered at construction")
 
     def output_map(self, model: LinearModel) -> sp.csr_matrix:
@@ -109,7 +120,7 @@ class SparsePrediction:
         return np.arange(self.N)[:, None] + ahead[None, :]
 
     def _output_map(self, model: LinearModel) -> sp.csr_matrix:
-        i = self._index(model)
+        i, model = self._index(model)
         N, n = self.N, model.n_states
         Cn, C0, D0 = next_state_output(model, N)
         # Outputs with r ≥ 1 read x(k+1) (stored block k) only, those with r = 0 read

@@ -49,34 +49,11 @@ def markov_parameters(A, B, C, D, count: int) -> np.ndarray:
             f"this model (n={n}, p={p}, m={m}: {MARKOV_LIMIT >> 30} GiB), got {count} "
             f"({size / 2**30:.3g} GiB)"
         )
-    need = count - 1
-    W = np.zeros((need, n, m))
-    x, peak, P, k = np.array(B, dtype=float), 0.0, None, 0
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
-        while k < need:  # blocks of _CHECK_EVERY steps, then the floor is checked
-            stop = min(k + _CHECK_EVERY, need)
-            for j in range(k, stop):  # x = A^j B
-                W[j] = x
-                x = A @ x
-            sizes = np.abs(W[k:stop]).max(axis=(1, 2)) if n and m else np.zeros(stop - k)
-            if not np.isfinite(sizes).all():
-                break  # refused below
-            peak = max(peak, float(sizes.max()))
-            if P is None and sizes[-1] <= MARKOV_FLOOR * peak:
-                P = _stepped_power(A, k)  # from here the powers are stepped alongside
-            cut = None
-            for j in range(k, stop if P is not None else k):  # P = A^j
-                if np.linalg.norm(P) < MARKOV_FLOOR:
-                    cut = j
-                    break
-                P = A @ P
-            if cut is not None:
-                W[cut:stop] = 0.0  # every block from A^cut B on is below the floor
-                break
-            k = stop
-        out = np.zeros((count, p, m))
-        out[0] = D
-        if need:
+    W = controllability_blocks(A, B, count - 1)
+    out = np.zeros((count, p, m))
+    out[0] = D
+    if count > 1:
+        with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
             out[1:] = np.einsum("pn,knm->kpm", C, W)
     finite = np.isfinite(out).all(axis=(1, 2))
     if not finite.all():
@@ -100,6 +77,40 @@ def _ltv_markov(A, B, C, D, count: int):
     for k in range(1, min(count, T)):
         yield np.einsum("tpn,tnm->tpm", C[k:], P[: T - k])
         P = np.einsum("tab,tbm->tam", A[k:T], P[: T - k])
+
+
+def controllability_blocks(A: np.ndarray, B: np.ndarray, need: int) -> np.ndarray:
+    """``A^k B`` for ``k = 0 … need-1``, shape ``(need, n, m)``, stepped (module docstring).
+
+    Blocks past the floor are zero; a block that overflowed holds ``inf`` or NaN
+    (and stops the stepping), which the caller refuses.
+    """
+    n, m = B.shape
+    W = np.zeros((need, n, m))
+    x, peak, P, k = np.array(B, dtype=float), 0.0, None, 0
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
+        while k < need:  # blocks of _CHECK_EVERY steps, then the floor is checked
+            stop = min(k + _CHECK_EVERY, need)
+            for j in range(k, stop):  # x = A^j B
+                W[j] = x
+                x = A @ x
+            sizes = np.abs(W[k:stop]).max(axis=(1, 2)) if n and m else np.zeros(stop - k)
+            if not np.isfinite(sizes).all():
+                break  # the caller refuses it
+            peak = max(peak, float(sizes.max()))
+            if P is None and sizes[-1] <= MARKOV_FLOOR * peak:
+                P = _stepped_power(A, k)  # from here the powers are stepped alongside
+            cut = None
+            for j in range(k, stop if P is not None else k):  # P = A^j
+                if np.linalg.norm(P) < MARKOV_FLOOR:
+                    cut = j
+                    break
+                P = A @ P
+            if cut is not None:
+                W[cut:stop] = 0.0  # every block from A^cut B on is below the floor
+                break
+            k = stop
+    return W
 
 
 def _stepped_power(A: np.ndarray, k: int) -> np.ndarray:

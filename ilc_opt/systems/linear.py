@@ -282,12 +282,10 @@ class LinearModel:
         self._require_lti("discretize")
         if self.is_discrete:
             raise ModelError(f"discretize: the model is already discrete (dt={self._dt})")
-        n, m = self.n_states, self.n_inputs
-        block = np.zeros((n + m, n + m))
-        block[:n, :n] = self._A
-        block[:n, n:] = self._B
         import scipy.linalg  # only discretisation needs it (keeps a law's import light)
 
+        n, m = self.n_states, self.n_inputs
+        block = np.block([[self._A, self._B], [np.zeros((m, n + m))]])
         phi = scipy.linalg.expm(block * dt)
         return self._with(A=phi[:n, :n], B=phi[:n, n:], dt=dt)
 
