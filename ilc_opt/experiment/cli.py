@@ -5,7 +5,7 @@
     ilc-opt init EXP --config experiment.toml       # checks it, writes EXP/inputs/trial_0001.csv
     # run trial 1 on the rig with that input, log its outputs to measured.csv
     ilc-opt step EXP measured.csv --trial 1         # records trial 1, writes inputs/trial_0002.csv
-    ilc-opt status EXP                              # trial table and EXP/convergence.png
+    ilc-opt status EXP [--figure]                   # trial table (and EXP/convergence.png)
     ilc-opt export EXP --out history.npz            # the whole history as one History file
 
 Every refusal (a bad log, a repeated log, a log of another trial than the
@@ -35,8 +35,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
-import shlex
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -44,6 +42,7 @@ from ilc_opt.cli import Command, say
 from ilc_opt.errors import ExperimentError, FileFormatError
 from ilc_opt.experiment.journal import orphans_error
 from ilc_opt.experiment.lock import exclusive
+from ilc_opt.experiment.report import guard_line, next_command, status_table
 from ilc_opt.experiment.store import MAX_JSON_BYTES, STATE, input_file, reading_log
 from ilc_opt.io.atomic import check_regular, read_bounded
 
@@ -62,28 +61,6 @@ def _one_line_os_errors(path: Path) -> Iterator[None]:
         from ilc_opt._imports import one_line
 
         raise ExperimentError(f"{path}: cannot write it ({one_line(exc)})") from exc
-
-
-def _norm(value: float | None) -> str:
-    return "-" if value is None or not math.isfinite(value) else f"{value:.4e}"
-
-
-def next_command(
-    path: Path, trial: int, log: str | Path = "MEASURED.csv", probe: int | None = None
-) -> str:
-    """The exact command that records the log of ``trial`` in the store ``path``.
-
-    Parameters
-    ----------
-    path : pathlib.Path
-        The store.
-    trial : int
-        The trial the log is of.
-    log : str or pathlib.Path
-        The log file (a placeholder by default).
-    """
-    command = f"ilc-opt step {shlex.quote(str(path))} {shlex.quote(str(log))} --trial {trial}"
-    return command if probe is None else f"{command} --probe {probe}"
 
 
 def _committed(path: Path) -> tuple[int, int, dict | None] | None:
@@ -248,7 +225,7 @@ def _step_and_report(args: argparse.Namespace, before: list[tuple | None]) -> in
     lines = [line, "  ‖e‖ by trial: " + "  ".join(f"{j}: {norms[j - 1]:.4e}" for j in shown)]
     event = result.guard_event
     if event is not None:
-        lines.append(_guard_line(event))
+        lines.append(guard_line(event))
     if result.stopped:
         say(
             *lines,
@@ -265,82 +242,8 @@ def _step_and_report(args: argparse.Namespace, before: list[tuple | None]) -> in
     return 0
 
 
-def _guard_line(event: dict) -> str:
-    """One line on a divergence the guard acted on (an entry of ``state.json``'s guard events)."""
-    line = (
-        f"trial {event['trial']} diverged: ‖e‖ = {event['error_norm']:.4e} > "
-        f"{event['factor']:g} × best {event['best_error_norm']:.4e} (trial {event['best_trial']})"
-    )
-    if event["action"] == "stop":
-        return line + "; the guard stops the experiment"
-    return (
-        line + f"; next input from trial {event['best_trial']} with step scale {event['scale']:g}"
-    )
-
-
-# -- status -------------------------------------------------------------------------
-def status_table(exp) -> str:
-    """The trial table of ``ilc-opt status`` for an :class:`~ilc_opt.experiment.Experiment`.
-
-    Parameters
-    ----------
-    exp : Experiment
-        The opened experiment.
-
-    Returns
-    -------
-    str
-        A header line, one row per trial (total and per-channel ``‖e‖``, its
-        ratio to the previous trial, the ``‖e‖`` the law predicted for it,
-        the law's step and status), the divergence guard and its events, the
-        next input and the exact command that records its log (or that the
-        guard stopped the experiment) and the errors recorded.
-    """
-    lines = [
-        f"{exp.path}: law {exp.law}, {len(exp.output_names)} outputs × {exp.samples} samples, "
-        f"dt = {exp.dt:g} s, relative degree {exp.relative_degree}, {exp.trials} trials"
-    ]
-    names = exp.output_names
-    head = f"{'trial':>5} {'‖e‖':>11} {'×prev':>7}" + "".join(f" {n[:11]:>11}" for n in names)
-    lines.append(head + f" {'predicted':>11} {'step':>11}  status")
-    logs, updates = exp.logs, exp.updates
-    awaiting = {"step": None, "status": "probes of its update running"}
-    if len(updates) < len(logs):  # waiting for a probe experiment of the update after it
-        updates = [*updates, awaiting]
-    for i, (log, update) in enumerate(zip(logs, updates, strict=True)):
-        ratio = "-" if i == 0 else f"{log['error_norm'] / logs[i - 1]['error_norm']:.3g}"
-        predicted = None if i == 0 else updates[i - 1]["predicted_error_norm"]
-        row = f"{log['trial']:>5} {_norm(log['error_norm']):>11} {ratio:>7}"
-        row += "".join(f" {_norm(v):>11}" for v in log["channel_error_norms"])
-        row += f" {_norm(predicted):>11} {_norm(update['step']):>11}  {update['status']}"
-        lines.append(row)
-    guard = exp.config.guard
-    if guard is not None:
-        events = exp.guard_events
-        lines.append(
-            f"divergence guard: factor {guard['factor']:g}, shrink {guard['shrink']:g}, action "
-            f"{guard['action']}; step scale {exp.step_scale:g}; {len(events)} events"
-        )
-        lines += [f"  {_guard_line(event)}" for event in events]
-    pending = exp.pending_probe
-    if pending is not None:
-        k, K = pending["trial"], pending["probe"]
-        lines.append(f"next input (probe {K} after trial {k}, not yet recorded): {exp.next_input}")
-        lines.append(f"next: run it, then `{next_command(exp.path, k, probe=K)}`")
-    elif exp.stopped is not None:
-        lines.append(f"stopped by the divergence guard at trial {exp.stopped['trial']}: no input")
-    else:
-        k = exp.trials + 1
-        lines.append(f"next input (trial {k}, not yet recorded): {exp.next_input}")
-        lines.append(f"next: run trial {k} with it, then `{next_command(exp.path, k)}`")
-    errors = exp.errors
-    if errors:
-        last = errors[-1]
-        lines.append(
-            f"failed steps recorded: {len(errors)}; last: trial {last['trial']}, "
-            f"{last['type']}: {last['message']}"
-        )
-    return "\n".join(lines)
+#: ``--figure`` given without a path: EXP/convergence.png.
+_DEFAULT_FIGURE = Path("\0default")
 
 
 def _status_arguments(parser: argparse.ArgumentParser) -> None:
@@ -348,8 +251,12 @@ def _status_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--figure",
         type=Path,
+        nargs="?",
+        const=_DEFAULT_FIGURE,
         default=None,
-        help="where to write the convergence figure (default EXP/convergence.png)",
+        metavar="PATH",
+        help="also write the convergence figure, to PATH (default EXP/convergence.png); "
+        "without it status only reads the store, and answers at once",
     )
     parser.add_argument(
         "--repair",
@@ -390,14 +297,14 @@ def _status(args: argparse.Namespace) -> int:
     orphans = exp.store.unlisted()[1]
     if orphans:
         say(f"warning: {orphans_error(exp.path, orphans)}")
-    if exp.trials == 0:
+    if exp.trials == 0 or args.figure is None:
         return 0
     from ilc_opt.loop.plots import save_figure
 
     ax = exp.history().plot_convergence(channels=len(exp.output_names) > 1)
     ax.set_title(f"{exp.path.name}: {exp.law}")
     ax.xaxis.get_major_locator().set_params(integer=True)
-    figure = args.figure or exp.path / "convergence.png"
+    figure = exp.path / "convergence.png" if args.figure == _DEFAULT_FIGURE else args.figure
     with _one_line_os_errors(figure):
         written = save_figure(ax.figure, figure, dpi=120)
     say(f"wrote {written}")
@@ -435,7 +342,7 @@ STEP = Command(
     run=_step,
 )
 STATUS = Command(
-    help="print an experiment's trial table and write its convergence figure",
+    help="print an experiment's trial table (--figure: and write its convergence figure)",
     add_arguments=_status_arguments,
     run=_reading(_status),
 )

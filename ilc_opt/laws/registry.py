@@ -10,9 +10,9 @@ what a study falls back to for a law it has no settings of its own for.
 
 from __future__ import annotations
 
+import importlib
 import inspect
-from collections.abc import Callable
-from types import MappingProxyType
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -22,33 +22,48 @@ from ilc_opt.constraints.bounds import Bounds, gather_bounds
 from ilc_opt.constraints.signal import SignalConstraint
 from ilc_opt.errors import ParameterError
 from ilc_opt.laws.base import Law, UpdateLaw, constructor_parameters
-from ilc_opt.laws.constrained.norm_optimal import ConstrainedNormOptimalILC
-from ilc_opt.laws.constrained.projected_gradient import ProjectedGradientILC
-from ilc_opt.laws.custom.law import CustomCostILC
-from ilc_opt.laws.filter import FilterILC, PDTypeILC, model_inverse
-from ilc_opt.laws.gradient import GradientILC
-from ilc_opt.laws.model_free import ModelFreeGradientILC
-from ilc_opt.laws.norm_optimal import NormOptimalILC
-from ilc_opt.laws.optimal_gain import OptimalGainGradientILC
-from ilc_opt.laws.ptype import PTypeILC
-from ilc_opt.laws.qfilter import ButterworthQ
 from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["LAWS", "example_hyper", "law_class", "law_parameters", "make_law"]
 
+
+class _Laws(Mapping):
+    """Law name → class, each class imported from its module when first looked up.
+
+    So a command that names one law (``ilc-opt step`` of an experiment) loads
+    that law's code only, and naming none loads none.
+    """
+
+    def __init__(self, where: dict[str, str]) -> None:
+        self._where = where
+
+    def __getitem__(self, name: str) -> type[Law]:
+        module, _, attribute = self._where[name].partition(":")
+        return getattr(importlib.import_module(f"ilc_opt.laws.{module}"), attribute)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._where)
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def __repr__(self) -> str:
+        return f"LAWS({', '.join(self._where)})"
+
+
 #: Law name → class, in the table order of ``ilc-opt compare``.
-LAWS = MappingProxyType(
+LAWS: Mapping[str, type[Law]] = _Laws(
     {
-        "gradient": GradientILC,
-        "optimal_gain": OptimalGainGradientILC,
-        "p_type": PTypeILC,
-        "norm_optimal": NormOptimalILC,
-        "constrained_norm_optimal": ConstrainedNormOptimalILC,
-        "projected_gradient": ProjectedGradientILC,
-        "custom": CustomCostILC,
-        "filter": FilterILC,
-        "pd_type": PDTypeILC,
-        "model_free_gradient": ModelFreeGradientILC,
+        "gradient": "gradient:GradientILC",
+        "optimal_gain": "optimal_gain:OptimalGainGradientILC",
+        "p_type": "ptype:PTypeILC",
+        "norm_optimal": "norm_optimal:NormOptimalILC",
+        "constrained_norm_optimal": "constrained.norm_optimal:ConstrainedNormOptimalILC",
+        "projected_gradient": "constrained.projected_gradient:ProjectedGradientILC",
+        "custom": "custom.law:CustomCostILC",
+        "filter": "filter:FilterILC",
+        "pd_type": "filter:PDTypeILC",
+        "model_free_gradient": "model_free:ModelFreeGradientILC",
     }
 )
 
@@ -63,6 +78,18 @@ def _quadratic(e: Any, u: Any, u_prev: Any) -> Any:
     import casadi as ca
 
     return ca.sumsqr(e) + 0.1 * ca.sumsqr(u - u_prev)
+
+
+def _model_inverse(model: LinearModel, gain: float) -> LinearModel:
+    from ilc_opt.laws.filter import model_inverse
+
+    return model_inverse(model, gain)
+
+
+def _butterworth(cutoff: float, dt: float) -> Any:
+    from ilc_opt.laws.qfilter import ButterworthQ
+
+    return ButterworthQ(cutoff, dt)
 
 
 def _inverse_gain(model: LinearModel, scale: float) -> np.ndarray:
@@ -94,14 +121,14 @@ _EXAMPLES: dict[str, Callable[[LinearModel], dict[str, Any]]] = {
     "projected_gradient": lambda model: {"bounds": Bounds(u_min=-10.0, u_max=10.0)},
     "custom": lambda model: {"cost": _quadratic},
     "filter": lambda model: {
-        "L": model_inverse(model, 0.5),
+        "L": _model_inverse(model, 0.5),
         "lead": 1,
         "Q": {"cutoff": 2.0, "dt": model.dt},
     },
     "pd_type": lambda model: {
         "kp": _inverse_gain(model, 0.5),
         "kd": _inverse_gain(model, 0.05),
-        "Q": ButterworthQ(2.0, model.dt),
+        "Q": _butterworth(2.0, model.dt),
         "dt": model.dt,
     },
     # beta=None: the first update also estimates the step size by power iteration

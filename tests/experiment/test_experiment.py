@@ -167,6 +167,8 @@ def test_cli_reproduces_run_trials(bench, law, capsys):
     assert cli("status", bench.exp) == 0
     out = capsys.readouterr().out
     assert "y_a" in out and f"next input (trial {trials + 1}" in out
+    assert not (bench.exp / "convergence.png").exists()  # only with --figure
+    assert cli("status", bench.exp, "--figure") == 0
     assert (bench.exp / "convergence.png").stat().st_size > 0
     assert cli("export", bench.exp, "--out", bench.folder / "h.npz") == 0
     loaded = History.load(bench.folder / "h.npz")
@@ -195,8 +197,21 @@ def test_subprocess_workflow_and_one_line_errors(bench):
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
     assert "bad.csv: row 4, column 3 ('y_b')" in done.stderr and snapshot(bench.exp) == before
-    done = run("status", "EXP")
+    done = run("status", "EXP", "--figure")
     assert done.returncode == 0 and "convergence.png" in done.stdout, done.stderr
+    code = (  # status alone reads the store: no law, no plotting, no CasADi or SciPy
+        "import sys; from ilc_opt.cli import main; main(['status', 'EXP']); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('matplotlib', 'casadi', 'scipy') or m.startswith('ilc_opt.laws.')))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=bench.folder
+    )
+    loaded = done.stdout.strip().splitlines()[-1]
+    assert loaded == "['ilc_opt.laws.base', 'ilc_opt.laws.registry', 'ilc_opt.laws.wrapper']", (
+        loaded,
+        done.stderr,
+    )
 
 
 # -- bad logs: exit 2, one line, the store byte for byte unchanged ----------------------------
