@@ -14,32 +14,53 @@ Signals are passed time-major, ``(N, k)`` C-contiguous numpy arrays: row
 each chunk reads and writes numpy memory in place through
 ``Function.buffer`` (no ``DM`` copies).
 
-The chunk is compiled to C by CasADi's shell JIT (the system C compiler,
-:data:`FLAGS`: no fused multiply-adds, so the compiled chunk does the
-interpreter's operations in the interpreter's order) once the step has run more than
-:data:`COMPILE_AFTER` samples in the process, when a compiler exists and the
-environment variable ``ILC_OPT_JIT`` is not ``0``; otherwise, or when the
-compile fails, CasADi's interpreter runs it. Compiled chunks are cached per
-(step, chunk size, compiled or not) in the process, under a lock, so equal
-steps built by different objects share one compile; objects holding a
-:class:`Chunked` pickle (only the step travels, the cache is rebuilt where it
-is unpickled).
+The chunk is compiled to C (CasADi's code generator, then the system C compiler with
+:data:`FLAGS`: no fused multiply-adds, so the compiled chunk does the interpreter's
+operations in the interpreter's order) once the step has run more than
+:data:`COMPILE_AFTER` samples in the process, or from its first call when this machine
+compiled it before (below), when a compiler exists and the environment variable
+``ILC_OPT_JIT`` is not ``0``; otherwise, or when the compile fails, CasADi's
+interpreter runs it. Compiled chunks are cached per (step, chunk size, compiled or not)
+in the process, under a lock, so equal steps built by different objects share one
+compile; objects holding a :class:`Chunked` pickle (only the step travels, the cache is
+rebuilt where it is unpickled).
+
+**On disk.** Every compiled library is also kept in ``jit/`` of the user's cache folder
+(:func:`~ilc_opt.io.cache.user_cache_dir`: ``$ILC_OPT_CACHE``, else
+``$XDG_CACHE_HOME/ilc-opt``, else ``~/.cache/ilc-opt`` on Linux), a
+:class:`~ilc_opt.io.cache.DiskCache` of at most :data:`DISK_BYTES`: written atomically,
+its SHA-256 checked before it is loaded (a file that does not match is deleted and the
+step compiled again), least recently used evicted. The key is the SHA-256 of the
+serialised step (the exact CasADi expression graph, constants included), the chunk's
+kind and size, the flags, CasADi's version, the compiler (path, size and date of its
+driver), the platform and, for ``-march=native``, the processor. A second process (a new
+``ilc-opt step``, a notebook kernel, a test worker) then loads the library (about a
+millisecond) instead of compiling it. ``ILC_OPT_JIT=0`` reads and writes nothing there;
+deleting the folder (``rm -r ~/.cache/ilc-opt/jit``) clears it. :data:`STATS` counts
+compiles and loads (the cache's own counts are :data:`ilc_opt.io.cache.STATS`).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import logging
 import os
+import platform
 import shutil
+import subprocess
 import tempfile
 import threading
-from collections import OrderedDict
+import time
+from collections import Counter, OrderedDict
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from ilc_opt.errors import DimensionError
+from ilc_opt.io.cache import DiskCache, user_cache_dir
 
 #: Samples per compiled chunk.
 CHUNK = 500
@@ -53,10 +74,14 @@ INTERPRETED_CHUNK = 99
 #: (15 states): a linear sweep step compiles in 0.25-0.6 s and then saves 2.3 µs a
 #: sample (2.4 against 0.1), the Riccati step in 1.2-1.8 s and saves 15 µs a sample;
 #: both pay off after about 100 000 samples. Short trials of many different models are
-#: never compiled.
+#: never compiled. A step this machine compiled before (the disk cache) is loaded
+#: from its first call whatever its samples.
 COMPILE_AFTER = 100_000
 #: Compiled chunks kept per process (least recently used dropped first).
 CACHE_SIZE = 128
+#: Bytes of compiled libraries kept in the disk cache (least recently used deleted first).
+#: A chunk of the Hummingbird closed loop's steps (15 states) is 50 to 110 kB.
+DISK_BYTES = 256 * 2**20
 
 #: C compiler flags: no fused multiply-adds, so compiled and interpreted chunks agree.
 #: ``-O2``: the closed-loop RK4 step of the Hummingbird bench ran at 8.5 µs a sample
@@ -69,57 +94,129 @@ FLAGS = ("-O2", "-ffp-contract=off")
 #: constrained laws ran 13 % faster (45.6 against 52.4 ms a sweep of 10 000 stages). A
 #: compiler that refuses the flag compiles with :data:`FLAGS` alone.
 NATIVE = ("-march=native",)
+#: Compiles (``"compiled"``) and loads from the disk cache (``"loaded"``) in this process.
+STATS: Counter[str] = Counter()
 
 _LOCK = threading.Lock()
 _CHUNKS: OrderedDict[tuple, ca.Function] = OrderedDict()
 _SAMPLES: dict[str, int] = {}
+_LOG = logging.getLogger("ilc_opt.jit")
+_SUFFIX = ".dll" if os.name == "nt" else ".so"
 
 
 def clear_cache() -> None:
-    """Forget every chunk built in this process and every sample count."""
+    """Forget every chunk built in this process and every sample count (the disk cache stays)."""
     with _LOCK:
         _CHUNKS.clear()
         _SAMPLES.clear()
 
 
+def _enabled() -> bool:
+    return os.environ.get("ILC_OPT_JIT", "1") != "0"
+
+
 def compiler_available() -> bool:
     """``True`` when a C compiler is on the PATH and ``ILC_OPT_JIT`` is not ``0``."""
-    if os.environ.get("ILC_OPT_JIT", "1") == "0":
-        return False
-    return any(shutil.which(c) for c in ("cc", "gcc"))
+    return _enabled() and _compiler() is not None
 
 
-def compile_c(fn: ca.Function, name: str) -> ca.Function:
-    """``fn`` compiled by CasADi's shell JIT, its files in a temporary folder removed after.
+def _compiler() -> str | None:
+    """The C compiler run: ``gcc`` (CasADi's shell compiler's default), else ``cc``."""
+    return shutil.which("gcc") or shutil.which("cc")
 
-    CasADi writes the C source and objects to its ``directory`` option (the
-    working directory by default); its own clean-up is off because the
-    folder is removed whole, the loaded library staying in memory.
 
-    Compiled with :data:`FLAGS` and :data:`NATIVE`, or with :data:`FLAGS` alone
-    when that fails.
+def disk_cache() -> DiskCache | None:
+    """The disk cache of compiled chunks (module docstring); ``None`` with ``ILC_OPT_JIT=0``."""
+    if not _enabled():
+        return None
+    return DiskCache(user_cache_dir() / "jit", _SUFFIX, DISK_BYTES)
+
+
+@functools.lru_cache(maxsize=8)
+def _toolchain(compiler: str | None) -> str:
+    """What besides the step decides the compiled code: CasADi, the compiler, the machine."""
+    parts = [ca.CasadiMeta.version(), ca.CasadiMeta.git_revision(), platform.system()]
+    parts += [platform.machine(), _processor()]
+    if compiler is not None:
+        real = os.path.realpath(compiler)
+        info = os.stat(real)
+        parts += [real, str(info.st_size), str(info.st_mtime_ns)]
+    return "\n".join(parts)
+
+
+def _processor() -> str:
+    """The processor's model and features (``-march=native`` compiles for them)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            text = fh.read(1 << 16)
+    except OSError:
+        return platform.processor()
+    keys = ("vendor_id", "model name", "flags", "Features", "CPU part")
+    block = text.split("\n\n", 1)[0]  # the first processor
+    return "\n".join(line for line in block.splitlines() if line.startswith(keys))
+
+
+def compile_c(fn: ca.Function, key: str | None = None) -> ca.Function:
+    """``fn`` compiled to C and loaded (``casadi.external``), from the disk cache if it has ``key``.
+
+    CasADi's code generator writes the C source to a temporary folder, the
+    compiler (:func:`_compiler`) builds a shared library there with
+    :data:`FLAGS` and :data:`NATIVE` (or :data:`FLAGS` alone when that fails),
+    which is loaded and, under ``key``, stored in :func:`disk_cache`; the
+    folder is removed after, the loaded library staying in memory. A cached
+    library is loaded only after its digest was checked.
 
     Raises
     ------
     RuntimeError
-        When no compiler works (CasADi's error).
+        When no compiler works (the compiler's message).
     """
+    cache = disk_cache() if key is not None else None
+    if cache is not None:
+        path = cache.get(key)
+        if path is not None:
+            try:
+                loaded = ca.external(fn.name(), str(path))
+            except RuntimeError:  # evicted by another process meanwhile
+                pass
+            else:
+                STATS["loaded"] += 1
+                _LOG.debug("loaded %s from %s", fn.name(), path)
+                return loaded
+    with tempfile.TemporaryDirectory(prefix="ilc_opt_jit_", ignore_cleanup_errors=True) as folder:
+        start = time.perf_counter()
+        try:
+            lib = _build(fn, folder, FLAGS + NATIVE)
+        except RuntimeError:
+            lib = _build(fn, folder, FLAGS)
+        STATS["compiled"] += 1
+        loaded = ca.external(fn.name(), str(lib))
+        _LOG.debug("compiled %s in %.2f s", fn.name(), time.perf_counter() - start)
+        if cache is not None:
+            try:
+                _LOG.debug("stored %s at %s", fn.name(), cache.put(key, lib.read_bytes()))
+            except OSError as err:  # a read-only or full cache folder: compiled, not kept
+                _LOG.debug("not stored in the disk cache: %s", err)
+    return loaded
+
+
+def _build(fn: ca.Function, folder: str, flags: tuple[str, ...]) -> Path:
+    """The shared library of ``fn`` built in ``folder``."""
+    compiler = _compiler()
+    if compiler is None:
+        raise RuntimeError("no C compiler (gcc or cc) on the PATH")
+    gen = ca.CodeGenerator(f"{fn.name()}.c", {})
+    gen.add(fn)
+    source = gen.generate(os.path.join(folder, ""))
+    lib = Path(folder) / f"{fn.name()}{_SUFFIX}"
+    cmd = [compiler, "-fPIC", "-shared", *flags, source, "-o", str(lib)]
     try:
-        return _compiled(fn, name, FLAGS + NATIVE)
-    except RuntimeError:
-        return _compiled(fn, name, FLAGS)
-
-
-def _compiled(fn: ca.Function, name: str, flags: tuple[str, ...]) -> ca.Function:
-    with tempfile.TemporaryDirectory(prefix="ilc_opt_jit_") as folder:
-        options = {"flags": list(flags), "directory": os.path.join(folder, ""), "cleanup": False}
-        inputs = fn.mx_in()
-        return ca.Function(
-            name,
-            inputs,
-            fn.call(inputs),
-            {"jit": True, "compiler": "shell", "jit_cleanup": False, "jit_options": options},
-        )
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as err:
+        raise RuntimeError(f"{' '.join(cmd)}: {err}") from err
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-2000:]}")
+    return lib
 
 
 class Chunked:
@@ -166,7 +263,7 @@ class Chunked:
         self.size = min(self.chunk, INTERPRETED_CHUNK)
         self.jit = compiler_available() if jit is None else bool(jit)
         self.compile_after = COMPILE_AFTER if compile_after is None else int(compile_after)
-        self._key = hashlib.sha1(step.serialize().encode()).hexdigest()
+        self._key = hashlib.sha256(step.serialize().encode()).hexdigest()
         self.n_in, self.n_out = step.n_in(), step.n_out()
         self._in_sizes = [step.numel_in(i) for i in range(self.n_in)]
         self._out_sizes = [step.numel_out(i) for i in range(self.n_out)]
@@ -174,6 +271,7 @@ class Chunked:
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["step"] = self.step.serialize()
+        state.pop("_on_disk", None)  # a fact of this machine, looked up again where unpickled
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -195,13 +293,26 @@ class Chunked:
         with _LOCK:
             done = _SAMPLES.get(self._key, 0) + samples
             _SAMPLES[self._key] = done
-            compiled = self.jit and done > self.compile_after
+            compiled = self.jit and (done > self.compile_after or self._on_disk_cache())
             fn = self._chunk(compiled)
             if compiled and fn is None:  # no working compiler or headers: interpret
                 self.jit, compiled = False, False
                 fn = self._chunk(False)
             self._compiled = compiled
             return fn, self.size
+
+    def _disk_key(self, size: int) -> str:
+        """The disk cache key of the compiled chunk of ``size`` samples (module docstring)."""
+        kind = "mapaccum" if self.recursive else "map"
+        parts = [self._key, kind, str(size), *FLAGS, *NATIVE, _toolchain(_compiler())]
+        return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
+
+    def _on_disk_cache(self) -> bool:
+        """Whether the disk cache holds this step's compiled chunk (looked up once per object)."""
+        if "_on_disk" not in self.__dict__:
+            cache = disk_cache()
+            self._on_disk = cache is not None and cache.has(self._disk_key(self.chunk))
+        return self._on_disk
 
     def _chunk(self, compiled: bool) -> ca.Function | None:
         """The cached or new chunk (``None`` when compiling fails); under the lock."""
@@ -211,14 +322,17 @@ class Chunked:
         if key in _CHUNKS:
             _CHUNKS.move_to_end(key)
             return _CHUNKS[key]
+        disk_key = self._disk_key(size) if compiled else None
+        name = f"chunk_{disk_key[:16]}" if compiled else "chunk"  # one name per library
         if self.recursive:
-            fn = self.step.mapaccum("chunk", size)
+            fn = self.step.mapaccum(name, size)
         else:
-            fn = self.step.map("chunk", "serial", size, [], [])
+            fn = self.step.map(name, "serial", size, [], [])
         if compiled:
             try:
-                fn = compile_c(fn, "chunk_jit")
-            except RuntimeError:
+                fn = compile_c(fn, disk_key)
+            except RuntimeError as err:
+                _LOG.debug("interpreted: %s", err)
                 return None
         _CHUNKS[key] = fn
         while len(_CHUNKS) > CACHE_SIZE:

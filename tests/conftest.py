@@ -13,6 +13,7 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,6 +95,16 @@ def random_stable_model(
 
 
 # -- fixtures ------------------------------------------------------------------------
+@pytest.fixture(scope="session", autouse=True)
+def compiled_step_cache(tmp_path_factory) -> Path:
+    """The disk cache of compiled steps (``ILC_OPT_CACHE``) in a folder of this session, for
+    every test and every process a test starts: nothing is written to the user's cache."""
+    folder = tmp_path_factory.mktemp("ilc_opt_cache")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("ILC_OPT_CACHE", str(folder))
+        yield folder
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     """A seeded generator, fresh for every test (tests stay order-independent)."""

@@ -653,9 +653,10 @@ def test_the_jit_writes_only_in_a_temporary_folder_it_removes(
 ):
     """Defect 9: the CasADi JIT wrote ``jit_tmp*.c`` and ``.o`` files to the working directory."""
     _jit.clear_cache()  # a chunk compiled by an earlier test would not call the compiler
-    work, temp = tmp_path / "work", tmp_path / "temp"
+    work, temp, cache = tmp_path / "work", tmp_path / "temp", tmp_path / "cache"
     work.mkdir()
     temp.mkdir()
+    monkeypatch.setenv("ILC_OPT_CACHE", str(cache))  # empty: the step is compiled here
     monkeypatch.chdir(work)
     monkeypatch.setattr(tempfile, "tempdir", str(temp))
     ref = 0.1 * np.ones((3, 30))
@@ -669,6 +670,7 @@ def test_the_jit_writes_only_in_a_temporary_folder_it_removes(
     files = [arg for call in calls for arg in call.split()[1:] if arg.startswith("/")]
     if shutil.which("gcc") or shutil.which("cc"):
         assert plant.jit and calls and files
+        assert len(list((cache / "jit").glob("*.so"))) == 1  # kept, atomically, for later
     assert all(Path(f).resolve().is_relative_to(temp.resolve()) for f in files), calls
     assert list(work.iterdir()) == [] and list(temp.iterdir()) == []
 
