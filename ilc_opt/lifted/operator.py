@@ -23,6 +23,7 @@ time-reversed simulation in O(N) time and memory, or by FFT.
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -255,7 +256,15 @@ class LiftedOperator:
             method = "fft" if not model.is_time_varying and self.N >= _FFT_MIN else "sweep"
         self.method = method
         self._sweeps = ltv.SweepLifted(model, self.N)
-        self._fft = _Convolution(shifted_markov(model, self.N), self.N) if method == "fft" else None
+
+    @functools.cached_property
+    def _fft(self) -> _Convolution | None:
+        """The FFT convolution of ``"fft"`` (else ``None``), built on first use: a law that
+        needs only ``N`` (norm-optimal ILC's Riccati form) never computes the Markov
+        parameters and their DFT (0.3 s at N = 1e5 on the Hummingbird loop)."""
+        if self.method != "fft":
+            return None
+        return _Convolution(shifted_markov(self.model, self.N), self.N)
 
     @property
     def shape(self) -> tuple[int, int]:

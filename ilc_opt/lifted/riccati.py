@@ -16,7 +16,9 @@ factorisation of ``Ruu(i) = L Lᵀ`` (``m × m``; the pivots are returned, and a
 pivot ``≤ 0`` is the loss of positive definiteness the error names), only the
 upper triangle of ``P(i)`` computed, and passed from sample to sample (``P``
 stays exactly symmetric, half the data per sample). The step runs in compiled fixed-size chunks
-(:class:`~ilc_opt._jit.Chunked`). Each trial then runs two chunked sweeps:
+(:class:`~ilc_opt._jit.Chunked`). Each trial then runs two chunked sweeps (when the first
+trial will compile them, :data:`SWEEP_TRIALS`, they are compiled in the background while the
+Riccati recursion runs):
 backwards from ``ξ(N) = 0``::
 
     g(i) = D̃ᵀ Q e_k(i) − S u_k(i) + Bᵀ ξ(i+1),     k(i) = Ruu(i)⁻¹ g(i)
@@ -51,6 +53,11 @@ from ilc_opt.systems.sweep import flat, sample_matrix, symbols
 
 #: Relative change of ``P`` still to come, estimated, below which the stationary tail is taken.
 TAIL_TOL = 1e-14
+#: Trials the per-trial sweeps are counted for at the first one, towards
+#: :data:`~ilc_opt._jit.COMPILE_AFTER`: a law runs them every trial, so a trial length
+#: that compiles them by the second trial compiles them at the first, in the background
+#: while the Riccati gains run, instead of stalling the second update.
+SWEEP_TRIALS = 2
 
 
 def cholesky_inverse(M) -> tuple:
@@ -145,8 +152,11 @@ class RiccatiCore:
         #: Samples ``0 ... tail-1`` take the stationary gains (0: every sample computed).
         self.tail = 0
         self._const = [M[0] for M in (A, B, Ct, Dt)]
-        self.K, self.Rinv = self._gains()
         self._backward, self._forward = self._sweeps()
+        self._trials = 0
+        for sweep in (self._backward, self._forward):  # compiled while the gains run
+            sweep.prefetch(SWEEP_TRIALS * self.N)
+        self.K, self.Rinv = self._gains()
 
     # -- the Riccati recursion ------------------------------------------------
     def _matrices(self, sym: type) -> tuple[list, list]:
@@ -233,9 +243,10 @@ class RiccatiCore:
         last input ``u`` ``(m, N)``; ``G Δu*`` is the forward sweep's own output
         ``C̃(i) x(i) + D̃(i) Δu(i)`` (no separate product with ``G``)."""
         N, n = self.N, self.n
+        planned = SWEEP_TRIALS * N if self._trials == 0 else N
+        self._trials += 1
         extra = [] if self.S is None else [(self.S @ u).T]
-        _, k = self._backward(
-            [e.T, *extra, self.K, self.Rinv, *self._data], N, np.zeros(n), reverse=True
-        )
-        _, du, change = self._forward([self.K, k, *self._data], N, np.zeros(n))
+        ins = [e.T, *extra, self.K, self.Rinv, *self._data]
+        _, k = self._backward(ins, N, np.zeros(n), reverse=True, planned=planned)
+        _, du, change = self._forward([self.K, k, *self._data], N, np.zeros(n), planned=planned)
         return du.T, change.T

@@ -20,10 +20,13 @@ operations in the interpreter's order) once the step has run more than
 :data:`COMPILE_AFTER` samples in the process, or from its first call when this machine
 compiled it before (below), when a compiler exists and the environment variable
 ``ILC_OPT_JIT`` is not ``0``; otherwise, or when the compile fails, CasADi's
-interpreter runs it. Compiled chunks are cached per (step, chunk size, compiled or not)
-in the process, under a lock, so equal steps built by different objects share one
-compile; objects holding a :class:`Chunked` pickle (only the step travels, the cache is
-rebuilt where it is unpickled).
+interpreter runs it (:mod:`ilc_opt._jit.build` compiles and loads). Compiled chunks are
+cached per (step, chunk size, compiled or not) in the process, under a lock, so equal
+steps built by different objects share one compile; objects holding a :class:`Chunked`
+pickle (only the step travels, the cache is rebuilt where it is unpickled). A caller that
+knows a step will soon be run long enough to compile it starts the compile in a background
+thread (:meth:`Chunked.prefetch`, the compiler being a process of its own) and goes on with
+other work meanwhile; the call that needs the chunk waits for what is left of it.
 
 **On disk.** Every compiled library is also kept in ``jit/`` of the user's cache folder
 (:func:`~ilc_opt.io.cache.user_cache_dir`: ``$ILC_OPT_CACHE``, else
@@ -42,25 +45,34 @@ compiles and loads (the cache's own counts are :data:`ilc_opt.io.cache.STATS`).
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import logging
 import os
-import platform
-import shutil
-import subprocess
-import tempfile
 import threading
-import time
-from collections import Counter, OrderedDict
-from pathlib import Path
+from collections import OrderedDict
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ilc_opt._jit.build import FLAGS, NATIVE, STATS, SUFFIX, Build, compiler, toolchain
 from ilc_opt.errors import DimensionError
 from ilc_opt.io.cache import DiskCache, user_cache_dir
+
+__all__ = [
+    "CACHE_SIZE",
+    "CHUNK",
+    "COMPILE_AFTER",
+    "DISK_BYTES",
+    "FLAGS",
+    "INTERPRETED_CHUNK",
+    "NATIVE",
+    "STATS",
+    "Chunked",
+    "clear_cache",
+    "compiler_available",
+    "disk_cache",
+]
 
 #: Samples per compiled chunk.
 CHUNK = 500
@@ -70,38 +82,26 @@ CHUNK = 500
 #: steps, none compiled) went from 109 to 83 ms.
 INTERPRETED_CHUNK = 99
 #: A step is compiled once it has run (counting the call about to run) more than this
-#: many samples in the process. Measured break-even on the Hummingbird closed loop
-#: (15 states): a linear sweep step compiles in 0.25-0.6 s and then saves 2.3 µs a
-#: sample (2.4 against 0.1), the Riccati step in 1.2-1.8 s and saves 15 µs a sample;
-#: both pay off after about 100 000 samples. Short trials of many different models are
-#: never compiled. A step this machine compiled before (the disk cache) is loaded
-#: from its first call whatever its samples.
-COMPILE_AFTER = 100_000
+#: many samples in the process. Measured break-even in one process on the Hummingbird
+#: closed loop (15 states): a linear sweep step compiles in 0.25-0.6 s and then saves
+#: 2.3 µs a sample (2.4 against 0.1), the Riccati step in 1.2-1.8 s and saves 15 µs a
+#: sample; both pay off after about 100 000 samples. The compile is kept on disk and a
+#: later process loads it from its first call whatever its samples, so half of that:
+#: the compiling process is at most one compile behind, every later one ahead. Short
+#: trials of many different models are never compiled.
+COMPILE_AFTER = 50_000
 #: Compiled chunks kept per process (least recently used dropped first).
 CACHE_SIZE = 128
 #: Bytes of compiled libraries kept in the disk cache (least recently used deleted first).
 #: A chunk of the Hummingbird closed loop's steps (15 states) is 50 to 110 kB.
 DISK_BYTES = 256 * 2**20
 
-#: C compiler flags: no fused multiply-adds, so compiled and interpreted chunks agree.
-#: ``-O2``: the closed-loop RK4 step of the Hummingbird bench ran at 8.5 µs a sample
-#: against 13.5 µs for ``-Os`` (same compile time); the Riccati step compiles in 1.5 s
-#: (1.2 s for ``-Os``, 0.7 s for ``-O0``, which runs it 3 times slower).
-FLAGS = ("-O2", "-ffp-contract=off")
-#: Tried first, with :data:`FLAGS`: code for this machine's instruction set (the chunk is
-#: compiled where it runs). Without contraction or fast-math the operations and their
-#: order are the interpreter's still. The interior-point factorisation step of the
-#: constrained laws ran 13 % faster (45.6 against 52.4 ms a sweep of 10 000 stages). A
-#: compiler that refuses the flag compiles with :data:`FLAGS` alone.
-NATIVE = ("-march=native",)
-#: Compiles (``"compiled"``) and loads from the disk cache (``"loaded"``) in this process.
-STATS: Counter[str] = Counter()
-
 _LOCK = threading.Lock()
-_CHUNKS: OrderedDict[tuple, ca.Function] = OrderedDict()
+#: Per (step, samples, compiled): the chunk, a :class:`~ilc_opt._jit.build.Build` not yet
+#: loaded (compiling, maybe in another thread), or ``None`` (the compile failed).
+_CHUNKS: OrderedDict[tuple, ca.Function | Build | None] = OrderedDict()
 _SAMPLES: dict[str, int] = {}
 _LOG = logging.getLogger("ilc_opt.jit")
-_SUFFIX = ".dll" if os.name == "nt" else ".so"
 
 
 def clear_cache() -> None:
@@ -117,106 +117,14 @@ def _enabled() -> bool:
 
 def compiler_available() -> bool:
     """``True`` when a C compiler is on the PATH and ``ILC_OPT_JIT`` is not ``0``."""
-    return _enabled() and _compiler() is not None
-
-
-def _compiler() -> str | None:
-    """The C compiler run: ``gcc`` (CasADi's shell compiler's default), else ``cc``."""
-    return shutil.which("gcc") or shutil.which("cc")
+    return _enabled() and compiler() is not None
 
 
 def disk_cache() -> DiskCache | None:
     """The disk cache of compiled chunks (module docstring); ``None`` with ``ILC_OPT_JIT=0``."""
     if not _enabled():
         return None
-    return DiskCache(user_cache_dir() / "jit", _SUFFIX, DISK_BYTES)
-
-
-@functools.lru_cache(maxsize=8)
-def _toolchain(compiler: str | None) -> str:
-    """What besides the step decides the compiled code: CasADi, the compiler, the machine."""
-    parts = [ca.CasadiMeta.version(), ca.CasadiMeta.git_revision(), platform.system()]
-    parts += [platform.machine(), _processor()]
-    if compiler is not None:
-        real = os.path.realpath(compiler)
-        info = os.stat(real)
-        parts += [real, str(info.st_size), str(info.st_mtime_ns)]
-    return "\n".join(parts)
-
-
-def _processor() -> str:
-    """The processor's model and features (``-march=native`` compiles for them)."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
-            text = fh.read(1 << 16)
-    except OSError:
-        return platform.processor()
-    keys = ("vendor_id", "model name", "flags", "Features", "CPU part")
-    block = text.split("\n\n", 1)[0]  # the first processor
-    return "\n".join(line for line in block.splitlines() if line.startswith(keys))
-
-
-def compile_c(fn: ca.Function, key: str | None = None) -> ca.Function:
-    """``fn`` compiled to C and loaded (``casadi.external``), from the disk cache if it has ``key``.
-
-    CasADi's code generator writes the C source to a temporary folder, the
-    compiler (:func:`_compiler`) builds a shared library there with
-    :data:`FLAGS` and :data:`NATIVE` (or :data:`FLAGS` alone when that fails),
-    which is loaded and, under ``key``, stored in :func:`disk_cache`; the
-    folder is removed after, the loaded library staying in memory. A cached
-    library is loaded only after its digest was checked.
-
-    Raises
-    ------
-    RuntimeError
-        When no compiler works (the compiler's message).
-    """
-    cache = disk_cache() if key is not None else None
-    if cache is not None:
-        path = cache.get(key)
-        if path is not None:
-            try:
-                loaded = ca.external(fn.name(), str(path))
-            except RuntimeError:  # evicted by another process meanwhile
-                pass
-            else:
-                STATS["loaded"] += 1
-                _LOG.debug("loaded %s from %s", fn.name(), path)
-                return loaded
-    with tempfile.TemporaryDirectory(prefix="ilc_opt_jit_", ignore_cleanup_errors=True) as folder:
-        start = time.perf_counter()
-        try:
-            lib = _build(fn, folder, FLAGS + NATIVE)
-        except RuntimeError:
-            lib = _build(fn, folder, FLAGS)
-        STATS["compiled"] += 1
-        loaded = ca.external(fn.name(), str(lib))
-        _LOG.debug("compiled %s in %.2f s", fn.name(), time.perf_counter() - start)
-        if cache is not None:
-            try:
-                _LOG.debug("stored %s at %s", fn.name(), cache.put(key, lib.read_bytes()))
-            except OSError as err:  # a read-only or full cache folder: compiled, not kept
-                _LOG.debug("not stored in the disk cache: %s", err)
-    return loaded
-
-
-def _build(fn: ca.Function, folder: str, flags: tuple[str, ...]) -> Path:
-    """The shared library of ``fn`` built in ``folder``."""
-    compiler = _compiler()
-    if compiler is None:
-        raise RuntimeError("no C compiler (gcc or cc) on the PATH")
-    gen = ca.CodeGenerator(f"{fn.name()}.c", {})
-    gen.add(fn)
-    source = gen.generate(os.path.join(folder, ""))
-    lib = Path(folder) / f"{fn.name()}{_SUFFIX}"
-    cmd = [compiler, "-fPIC", "-shared", *flags, source, "-o", str(lib)]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    except OSError as err:
-        raise RuntimeError(f"{' '.join(cmd)}: {err}") from err
-    if done.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-2000:]}")
-    return lib
+    return DiskCache(user_cache_dir() / "jit", SUFFIX, DISK_BYTES)
 
 
 class Chunked:
@@ -289,22 +197,48 @@ class Chunked:
         return self._prepared(samples)[0]
 
     def _prepared(self, samples: int) -> tuple[ca.Function, int]:
-        """:meth:`function` and the chunk's samples, decided together under the lock."""
+        """:meth:`function` and the chunk's samples, decided together."""
         with _LOCK:
             done = _SAMPLES.get(self._key, 0) + samples
             _SAMPLES[self._key] = done
-            compiled = self.jit and (done > self.compile_after or self._on_disk_cache())
-            fn = self._chunk(compiled)
-            if compiled and fn is None:  # no working compiler or headers: interpret
-                self.jit, compiled = False, False
-                fn = self._chunk(False)
-            self._compiled = compiled
-            return fn, self.size
+            compiled = self._wants_compiled(done)
+            key, fn = self._entry(compiled)
+        if isinstance(fn, Build):  # loaded (or compiled) outside the lock
+            build = fn
+            try:
+                fn = build.load()
+            except RuntimeError as err:  # no working compiler or headers: interpret
+                _LOG.debug("%s interpreted: %s", self.step.name(), err)
+                fn = None
+            with _LOCK:
+                if _CHUNKS.get(key) is build:
+                    _CHUNKS[key] = fn
+        if fn is None:
+            self.jit = compiled = False
+            with _LOCK:
+                fn = self._entry(False)[1]
+        self._compiled = compiled
+        self.size = self.chunk if compiled else min(self.chunk, INTERPRETED_CHUNK)
+        return fn, self.size
+
+    def prefetch(self, samples: int) -> None:
+        """Start compiling, in a background thread, the chunk that a call counting ``samples``
+        more samples would compile (nothing else; no sample is counted): the call then finds
+        it compiled, or waits for the rest of the compile."""
+        with _LOCK:
+            if not self._wants_compiled(_SAMPLES.get(self._key, 0) + samples):
+                return
+            fn = self._entry(True)[1]
+        if isinstance(fn, Build) and fn.cached is None:
+            threading.Thread(target=fn.compile, name="ilc_opt-jit", daemon=True).start()
+
+    def _wants_compiled(self, done: int) -> bool:
+        return self.jit and (done > self.compile_after or self._on_disk_cache())
 
     def _disk_key(self, size: int) -> str:
         """The disk cache key of the compiled chunk of ``size`` samples (module docstring)."""
         kind = "mapaccum" if self.recursive else "map"
-        parts = [self._key, kind, str(size), *FLAGS, *NATIVE, _toolchain(_compiler())]
+        parts = [self._key, kind, str(size), toolchain(compiler())]
         return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:40]
 
     def _on_disk_cache(self) -> bool:
@@ -314,30 +248,24 @@ class Chunked:
             self._on_disk = cache is not None and cache.has(self._disk_key(self.chunk))
         return self._on_disk
 
-    def _chunk(self, compiled: bool) -> ca.Function | None:
-        """The cached or new chunk (``None`` when compiling fails); under the lock."""
+    def _entry(self, compiled: bool) -> tuple[tuple, ca.Function | Build | None]:
+        """The key and the entry of :data:`_CHUNKS` (made when missing); under the lock."""
         size = self.chunk if compiled else min(self.chunk, INTERPRETED_CHUNK)
         key = (self._key, size, compiled)
-        self.size = size
         if key in _CHUNKS:
             _CHUNKS.move_to_end(key)
-            return _CHUNKS[key]
-        disk_key = self._disk_key(size) if compiled else None
+            return key, _CHUNKS[key]
+        disk_key = self._disk_key(size) if compiled else ""
         name = f"chunk_{disk_key[:16]}" if compiled else "chunk"  # one name per library
         if self.recursive:
             fn = self.step.mapaccum(name, size)
         else:
             fn = self.step.map(name, "serial", size, [], [])
-        if compiled:
-            try:
-                fn = compile_c(fn, disk_key)
-            except RuntimeError as err:
-                _LOG.debug("interpreted: %s", err)
-                return None
-        _CHUNKS[key] = fn
+        entry = Build(fn, disk_cache(), disk_key) if compiled else fn
+        _CHUNKS[key] = entry
         while len(_CHUNKS) > CACHE_SIZE:
             _CHUNKS.popitem(last=False)
-        return fn
+        return key, entry
 
     def __call__(
         self,

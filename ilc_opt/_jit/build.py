@@ -1,0 +1,194 @@
+"""A CasADi function compiled to a shared library and loaded, or loaded from the disk cache.
+
+:class:`Build` does it in three parts, so that the slow one can run in another thread:
+:meth:`Build.__init__` looks the key up in the disk cache or writes the C source with
+CasADi's code generator (in the calling thread: CasADi's symbolic objects are not
+thread-safe); :meth:`Build.compile` runs the system C compiler (any thread; no CasADi call)
+and stores the library in the cache; :meth:`Build.load` loads it with ``casadi.external``
+(the thread that runs the chunk). The source and the compiled library live in a temporary
+folder, removed once the library is loaded (or the build is dropped), the loaded library
+staying in memory.
+
+Compiled with :data:`FLAGS` and :data:`NATIVE`, or with :data:`FLAGS` alone when the
+compiler refuses them. The disk cache's key (:func:`toolchain`) covers what besides the
+function decides the library: the flags, CasADi's version, the compiler (the path, size and
+date of its driver), the platform and, for ``-march=native``, the processor.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+import weakref
+from collections import Counter
+from pathlib import Path
+
+import casadi as ca
+
+from ilc_opt.io.cache import DiskCache
+
+__all__ = ["FLAGS", "NATIVE", "STATS", "SUFFIX", "Build", "compiler", "toolchain"]
+
+#: C compiler flags: no fused multiply-adds, so compiled and interpreted chunks agree.
+#: ``-O2``: the closed-loop RK4 step of the Hummingbird bench ran at 8.5 µs a sample
+#: against 13.5 µs for ``-Os`` (same compile time); the Riccati step compiles in 1.5 s
+#: (1.2 s for ``-Os``, 0.7 s for ``-O0``, which runs it 3 times slower).
+FLAGS = ("-O2", "-ffp-contract=off")
+#: Tried first, with :data:`FLAGS`: code for this machine's instruction set (the chunk is
+#: compiled where it runs). Without contraction or fast-math the operations and their
+#: order are the interpreter's still. The interior-point factorisation step of the
+#: constrained laws ran 13 % faster (45.6 against 52.4 ms a sweep of 10 000 stages). A
+#: compiler that refuses the flag compiles with :data:`FLAGS` alone.
+NATIVE = ("-march=native",)
+#: Compiles (``"compiled"``) and loads from the disk cache (``"loaded"``) in this process.
+STATS: Counter[str] = Counter()
+#: Suffix of the shared libraries.
+SUFFIX = ".dll" if os.name == "nt" else ".so"
+
+_LOG = logging.getLogger("ilc_opt.jit")
+
+
+def compiler() -> str | None:
+    """The C compiler run: ``gcc`` (CasADi's shell compiler's default), else ``cc``."""
+    return shutil.which("gcc") or shutil.which("cc")
+
+
+@functools.lru_cache(maxsize=8)
+def toolchain(compiler: str | None) -> str:
+    """What besides the function decides its compiled library (module docstring)."""
+    parts = [ca.CasadiMeta.version(), ca.CasadiMeta.git_revision(), platform.system()]
+    parts += [platform.machine(), _processor(), *FLAGS, *NATIVE]
+    if compiler is not None:
+        real = os.path.realpath(compiler)
+        info = os.stat(real)
+        parts += [real, str(info.st_size), str(info.st_mtime_ns)]
+    return "\n".join(parts)
+
+
+def _processor() -> str:
+    """The processor's model and features (``-march=native`` compiles for them)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            text = fh.read(1 << 16)
+    except OSError:
+        return platform.processor()
+    keys = ("vendor_id", "model name", "flags", "Features", "CPU part")
+    block = text.split("\n\n", 1)[0]  # the first processor
+    return "\n".join(line for line in block.splitlines() if line.startswith(keys))
+
+
+class Build:
+    """``fn`` compiled and loaded (module docstring).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function; its name names the library's symbols.
+    cache : DiskCache or None
+        Where compiled libraries are looked up and stored (``None``: neither).
+    key : str
+        Its key in ``cache``.
+
+    Attributes
+    ----------
+    cached : pathlib.Path or None
+        The cached library (its digest checked) when the cache had it.
+    """
+
+    def __init__(self, fn: ca.Function, cache: DiskCache | None, key: str) -> None:
+        self.fn, self.cache, self.key = fn, cache, key
+        self.cached = cache.get(key) if cache is not None else None
+        self.error: BaseException | None = None
+        self._lib: Path | None = None
+        self._claimed = threading.Lock()  # held by the one thread that compiles
+        self._compiled = threading.Event()
+        self._loading = threading.Lock()
+        self._loaded: ca.Function | None = None
+        if self.cached is None:
+            self._write_source()
+
+    def _write_source(self) -> None:
+        self._folder = tempfile.mkdtemp(prefix="ilc_opt_jit_")
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._folder, True)
+        gen = ca.CodeGenerator(f"{self.fn.name()}.c", {})
+        gen.add(self.fn)
+        self._source = gen.generate(os.path.join(self._folder, ""))
+
+    def compile(self) -> None:
+        """Run the compiler and store the library in the cache, once (a second call returns at
+        once); never raises (:attr:`error` holds what it raised). Calls no CasADi function."""
+        if self.cached is not None or not self._claimed.acquire(blocking=False):
+            return
+        try:
+            start = time.perf_counter()
+            try:
+                self._lib = self._run(FLAGS + NATIVE)
+            except RuntimeError:
+                self._lib = self._run(FLAGS)
+            STATS["compiled"] += 1
+            _LOG.debug("compiled %s in %.2f s", self.fn.name(), time.perf_counter() - start)
+            if self.cache is not None:
+                try:
+                    path = self.cache.put(self.key, self._lib.read_bytes())
+                    _LOG.debug("stored %s at %s", self.fn.name(), path)
+                except OSError as err:  # a read-only or full cache folder: compiled, not kept
+                    _LOG.debug("%s not stored in the disk cache: %s", self.fn.name(), err)
+        except BaseException as err:  # handed to the thread that loads
+            self.error = err
+        finally:
+            self._compiled.set()
+
+    def _run(self, flags: tuple[str, ...]) -> Path:
+        cc = compiler()
+        if cc is None:
+            raise RuntimeError("no C compiler (gcc or cc) on the PATH")
+        lib = Path(self._folder) / f"{self.fn.name()}{SUFFIX}"
+        cmd = [cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
+        try:
+            done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        except OSError as err:
+            raise RuntimeError(f"{' '.join(cmd)}: {err}") from err
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-2000:]}")
+        return lib
+
+    def load(self) -> ca.Function:
+        """The loaded library, compiled first unless cached (or waited for while another thread
+        compiles it); loaded once, whichever threads ask.
+
+        Raises
+        ------
+        RuntimeError
+            When no compiler works (the compiler's message), or what else the compile raised.
+        """
+        with self._loading:
+            if self._loaded is None:
+                self._loaded = self._load()
+            return self._loaded
+
+    def _load(self) -> ca.Function:
+        if self.cached is not None:
+            try:
+                loaded = ca.external(self.fn.name(), str(self.cached))
+            except RuntimeError:  # evicted by another process since it was checked
+                self.cached = None
+                self._write_source()
+            else:
+                STATS["loaded"] += 1
+                _LOG.debug("loaded %s from %s", self.fn.name(), self.cached)
+                return loaded
+        self.compile()
+        self._compiled.wait()
+        try:
+            if self.error is not None:
+                raise self.error
+            return ca.external(self.fn.name(), str(self._lib))
+        finally:
+            self._cleanup()
