@@ -13,12 +13,14 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 
 import casadi as ca
 import numpy as np
 import pytest
 
 from ilc_opt import _jit
+from ilc_opt._jit import build
 from ilc_opt.io import cache
 
 pytestmark = pytest.mark.skipif(not _jit.compiler_available(), reason="no C compiler")
@@ -111,12 +113,14 @@ def test_a_corrupted_library_is_refused_and_compiled_again(tmp_path):
     data = bytearray(lib.read_bytes())
     data[len(data) // 2] ^= 0xFF
     lib.write_bytes(bytes(data))
-    again = run(tmp_path, "default")  # results checked against numpy in finish()
-    assert again["compiled"] and again["jit"] == {"compiled": 1}
-    assert again["disk"]["refused"] == 1 and again["disk"]["stored"] == 1
+    # refused, never loaded: this process runs on interpreted (its results checked in
+    # finish()) while it compiles the step again, and stores it before it exits
+    again = run(tmp_path, "default")
+    assert again["disk"]["refused"] == 1 and again["jit"].get("loaded", 0) == 0
     (new,) = libraries(tmp_path)  # the refused file deleted, the new one kept
     assert new.read_bytes() != bytes(data)
-    assert run(tmp_path, "default")["jit"] == {"loaded": 1}
+    later = run(tmp_path, "default")
+    assert later["compiled"] and later["jit"] == {"loaded": 1} and later["disk"] == {"hit": 1}
 
 
 def test_two_processes_compiling_one_step_at_once(tmp_path):
@@ -183,6 +187,45 @@ def test_a_used_library_outlives_an_older_unused_one(fresh, monkeypatch):
     monkeypatch.setattr(_jit, "DISK_BYTES", 2 * size + 100)
     _run_in_process(3.0, compile_after=-1)
     assert lib1.exists() and not lib2.exists() and len(libraries(fresh)) == 2
+
+
+def test_prefetch_compiles_in_the_background_what_the_call_then_uses(fresh):
+    run = _jit.Chunked(_step(1.0), chunk=16, compile_after=100)
+    compiled = _jit.STATS["compiled"]
+    run.prefetch(100)  # a call of 100 samples would not compile: nothing is started
+    assert not (fresh / "jit").exists()
+    run.prefetch(101)
+    for _ in range(1200):  # the compile runs with no call waiting for it
+        if libraries(fresh):
+            break
+        time.sleep(0.05)
+    assert len(libraries(fresh)) == 1 and _jit.STATS["compiled"] == compiled + 1
+    xs, ys = run([np.linspace(-1, 1, N).reshape(N, 1)], N, np.zeros(2), planned=101)
+    assert run.compiled and _jit.STATS["compiled"] == compiled + 1  # the prefetched one
+    ref = reference()
+    np.testing.assert_allclose(xs, ref[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ys, ref[1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_a_call_switches_to_the_compiled_chunk_when_it_is_ready(fresh, monkeypatch, reverse):
+    """Interpreted chunks (99 samples) run while the compile runs, the compiled ones (150)
+    from the first chunk after it is ready: the same numbers as the interpreter's alone."""
+    checks = []
+
+    def ready(self):  # not ready when started and before the first chunk, then compiled
+        checks.append(self)
+        return len(checks) > 2 and self._compiled.wait(600)
+
+    monkeypatch.setattr(build.Build, "ready", ready)
+    x = np.linspace(-1, 1, 400).reshape(400, 1)
+    step = _step(1.0)
+    run = _jit.Chunked(step, chunk=150, compile_after=10)
+    mixed = run([x], 400, np.zeros(2), reverse=reverse)
+    assert run.compiled and run.size == 150 and len(checks) == 3
+    plain = _jit.Chunked(step, chunk=150, jit=False)([x], 400, np.zeros(2), reverse=reverse)
+    for a, b in zip(mixed, plain, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_ilc_opt_jit_0_reads_and_writes_nothing(fresh, monkeypatch):

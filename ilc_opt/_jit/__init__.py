@@ -16,17 +16,22 @@ each chunk reads and writes numpy memory in place through
 
 The chunk is compiled to C (CasADi's code generator, then the system C compiler with
 :data:`FLAGS`: no fused multiply-adds, so the compiled chunk does the interpreter's
-operations in the interpreter's order) once the step has run more than
-:data:`COMPILE_AFTER` samples in the process, or from its first call when this machine
-compiled it before (below), when a compiler exists and the environment variable
-``ILC_OPT_JIT`` is not ``0``; otherwise, or when the compile fails, CasADi's
-interpreter runs it (:mod:`ilc_opt._jit.build` compiles and loads). Compiled chunks are
-cached per (step, chunk size, compiled or not) in the process, under a lock, so equal
-steps built by different objects share one compile; objects holding a :class:`Chunked`
-pickle (only the step travels, the cache is rebuilt where it is unpickled). A caller that
-knows a step will soon be run long enough to compile it starts the compile in a background
-thread (:meth:`Chunked.prefetch`, the compiler being a process of its own) and goes on with
-other work meanwhile; the call that needs the chunk waits for what is left of it.
+operations in the interpreter's order and gives its numbers bit for bit) once the step
+has run more than :data:`COMPILE_AFTER` samples in the process, or from its first call
+when this machine compiled it before (below), when a compiler exists and the environment
+variable ``ILC_OPT_JIT`` is not ``0``; otherwise, or when the compile fails, CasADi's
+interpreter runs it (:mod:`ilc_opt._jit.build` compiles and loads).
+
+**No call waits for a compile.** The compiler runs in a background thread (a process of
+its own); the call that started it, and every call until it is done, runs interpreted
+chunks, and switches to compiled ones at the first chunk after the library is ready.
+Only ``compile_after=-1`` (compiled from the first call, as a simulated plant asks)
+waits for it. A caller that knows a step will soon be run long enough starts its compile
+early (:meth:`Chunked.prefetch`). A process that ends while a compile runs waits for it
+at exit, so that the library reaches the disk cache. Compiled chunks are kept per (step,
+chunk size, compiled or not) in the process, under a lock, so equal steps built by
+different objects share one compile; objects holding a :class:`Chunked` pickle (only the
+step travels, the cache is rebuilt where it is unpickled).
 
 **On disk.** Every compiled library is also kept in ``jit/`` of the user's cache folder
 (:func:`~ilc_opt.io.cache.user_cache_dir`: ``$ILC_OPT_CACHE``, else
@@ -139,9 +144,10 @@ class Chunked:
     recursive : bool
         ``True``: a recursion (``mapaccum``); ``False``: a map (``map``).
     jit : bool, optional
-        ``True``: compile once more than :data:`COMPILE_AFTER` samples have
-        run (at once with ``compile_after=-1``); ``False``: always interpret.
-        ``None`` (default): compile when :func:`compiler_available`.
+        ``True``: compile (in the background) once more than :data:`COMPILE_AFTER`
+        samples have run, or at once and waited for with ``compile_after=-1``;
+        ``False``: always interpret. ``None`` (default): compile when
+        :func:`compiler_available`.
     compile_after : int, optional
         Overrides :data:`COMPILE_AFTER` for this object.
     chunk : int, optional
@@ -192,48 +198,79 @@ class Chunked:
         return self.__dict__.get("_compiled", False)
 
     def function(self, samples: int) -> ca.Function:
-        """The chunk to run ``samples`` more samples with (compiled once the count calls for it);
-        :attr:`size` is then its samples."""
-        return self._prepared(samples)[0]
+        """The chunk to run ``samples`` more samples with (compiled once the count calls for it,
+        waiting for the compile); :attr:`size` is then its samples."""
+        fn, _, pending = self._prepared(samples)
+        return fn if pending is None else self._loaded(pending)[0]
 
-    def _prepared(self, samples: int) -> tuple[ca.Function, int]:
-        """:meth:`function` and the chunk's samples, decided together."""
+    def _prepared(self, samples: int) -> tuple[ca.Function, int, Build | None]:
+        """The chunk to start with, its samples, and the compiled chunk still being compiled
+        in the background (``None`` when the first is the one to use)."""
         with _LOCK:
             done = _SAMPLES.get(self._key, 0) + samples
             _SAMPLES[self._key] = done
             compiled = self._wants_compiled(done)
-            key, fn = self._entry(compiled)
-        if isinstance(fn, Build):  # loaded (or compiled) outside the lock
-            build = fn
-            try:
-                fn = build.load()
-            except RuntimeError as err:  # no working compiler or headers: interpret
-                _LOG.debug("%s interpreted: %s", self.step.name(), err)
-                fn = None
+            fn = self._entry(compiled)[1]
+        pending = None
+        if isinstance(fn, Build):
+            if fn.cached is not None or self.compile_after < 0 or fn.start():
+                fn, C = self._loaded(fn)  # cached, asked for at once, or compiled meanwhile
+                return fn, C, None
+            pending, compiled = fn, False
             with _LOCK:
-                if _CHUNKS.get(key) is build:
-                    _CHUNKS[key] = fn
-        if fn is None:
+                fn = self._entry(False)[1]
+        elif fn is None:  # the compile failed
             self.jit = compiled = False
             with _LOCK:
                 fn = self._entry(False)[1]
         self._compiled = compiled
         self.size = self.chunk if compiled else min(self.chunk, INTERPRETED_CHUNK)
+        return fn, self.size, pending
+
+    def _loaded(self, build: Build) -> tuple[ca.Function, int]:
+        """The compiled chunk of ``build`` (waiting for its compile), or the interpreted one
+        when it failed; sets :attr:`compiled` and :attr:`size`."""
+        try:
+            fn = build.load()
+        except RuntimeError as err:  # no working compiler or headers: interpret
+            _LOG.debug("%s interpreted: %s", self.step.name(), err)
+            fn = None
+        with _LOCK:
+            key = (self._key, self.chunk, True)
+            if _CHUNKS.get(key) is build:
+                _CHUNKS[key] = fn
+            self._compiled = fn is not None
+            if fn is None:
+                self.jit = False
+                fn = self._entry(False)[1]
+        self.size = self.chunk if self._compiled else min(self.chunk, INTERPRETED_CHUNK)
         return fn, self.size
 
     def prefetch(self, samples: int) -> None:
         """Start compiling, in a background thread, the chunk that a call counting ``samples``
         more samples would compile (nothing else; no sample is counted): the call then finds
-        it compiled, or waits for the rest of the compile."""
+        it compiled, or runs interpreted chunks until it is."""
         with _LOCK:
             if not self._wants_compiled(_SAMPLES.get(self._key, 0) + samples):
                 return
             fn = self._entry(True)[1]
-        if isinstance(fn, Build) and fn.cached is None:
-            threading.Thread(target=fn.compile, name="ilc_opt-jit", daemon=True).start()
+        if isinstance(fn, Build):
+            fn.start()
 
     def _wants_compiled(self, done: int) -> bool:
         return self.jit and (done > self.compile_after or self._on_disk_cache())
+
+    def _runner(self, fn: ca.Function, C: int, data: list[np.ndarray]) -> tuple:
+        """``fn``'s buffer and call, the held (1-D) inputs spread over ``C`` samples, and the
+        scratch rows of a partial chunk."""
+        first = int(self.recursive)
+        held = [
+            np.ascontiguousarray(np.broadcast_to(a, (C, a.size))) if a.ndim == 1 else None
+            for a in data
+        ]
+        scratch_in = [np.zeros((C, k)) for k in self._in_sizes[first:]]
+        scratch_out = [np.empty((C, k)) for k in self._out_sizes]
+        return (*fn.buffer(), held, scratch_in, scratch_out)
 
     def _disk_key(self, size: int) -> str:
         """The disk cache key of the compiled chunk of ``size`` samples (module docstring)."""
@@ -302,27 +339,27 @@ class Chunked:
             output of the step run on sample ``t`` (for the carried state: the
             state after that sample).
         """
-        fn, C = self._prepared(N if planned is None else planned)
+        fn, C, pending = self._prepared(N if planned is None else planned)
         first = int(self.recursive)
         outs = [np.empty((N, k)) for k in self._out_sizes]
-        held, data = [], []  # data: contiguous, alive while the buffer points into it
+        data = []  # contiguous, alive while the buffer points into them
         for a, k in zip(inputs, self._in_sizes[first:], strict=True):
             a = np.asarray(a, dtype=float)
-            if a.ndim == 1:
-                held.append(np.ascontiguousarray(np.broadcast_to(a, (C, k))))
-            else:
-                held.append(None)
+            if a.ndim > 1:
                 a = np.ascontiguousarray(a.reshape(len(a), k)[:N])
                 if len(a) < N:  # the buffer would read past the end of the array
                     raise DimensionError(f"{self.step.name()}: {len(a)} samples of data, {N} run")
             data.append(a)
-        scratch_in = [np.zeros((C, k)) for k in self._in_sizes[first:]]
-        scratch_out = [np.empty((C, k)) for k in self._out_sizes]
         state = None
         if self.recursive:
             state = np.array(s0, dtype=float).reshape(-1)
-        buf, run = fn.buffer()
-        for start in range(0, N, C):
+        start, runner = 0, None
+        while start < N:
+            if pending is not None and pending.ready():  # compiled meanwhile: switch to it
+                (fn, C), pending, runner = self._loaded(pending), None, None
+            if runner is None:
+                runner = self._runner(fn, C, data)
+            buf, run, held, scratch_in, scratch_out = runner
             size = min(C, N - start)
             rows = slice(N - start - size, N - start) if reverse else slice(start, start + size)
             direct = size == C and not reverse
@@ -347,4 +384,5 @@ class Chunked:
                     o[rows] = s[:size][::-1] if reverse else s[:size]
             if self.recursive:
                 state = np.array(targets[0][size - 1])
+            start += size
         return outs

@@ -34,7 +34,16 @@ import casadi as ca
 
 from ilc_opt.io.cache import DiskCache
 
-__all__ = ["FLAGS", "NATIVE", "STATS", "SUFFIX", "Build", "compiler", "toolchain"]
+__all__ = [
+    "COMPILE_TIMEOUT",
+    "FLAGS",
+    "NATIVE",
+    "STATS",
+    "SUFFIX",
+    "Build",
+    "compiler",
+    "toolchain",
+]
 
 #: C compiler flags: no fused multiply-adds, so compiled and interpreted chunks agree.
 #: ``-O2``: the closed-loop RK4 step of the Hummingbird bench ran at 8.5 µs a sample
@@ -49,6 +58,8 @@ FLAGS = ("-O2", "-ffp-contract=off")
 NATIVE = ("-march=native",)
 #: Compiles (``"compiled"``) and loads from the disk cache (``"loaded"``) in this process.
 STATS: Counter[str] = Counter()
+#: Seconds a compiler run may take before it is stopped (and the chunk interpreted).
+COMPILE_TIMEOUT = 600.0
 #: Suffix of the shared libraries.
 SUFFIX = ".dll" if os.name == "nt" else ".so"
 
@@ -121,6 +132,23 @@ class Build:
         gen.add(self.fn)
         self._source = gen.generate(os.path.join(self._folder, ""))
 
+    def ready(self) -> bool:
+        """Whether :meth:`load` would return at once (cached, or compiled)."""
+        return self.cached is not None or self._compiled.is_set()
+
+    def start(self) -> bool:
+        """Compile in a background thread unless compiled or under way; :meth:`ready`.
+
+        The thread is not a daemon: a process that ends while it compiles waits for it at
+        exit, so that the library reaches the disk cache for the next process (a short
+        ``ilc-opt step`` would otherwise start the same compile every time, and finish none).
+        """
+        if self.ready():
+            return True
+        if not self._claimed.locked():
+            threading.Thread(target=self.compile, name="ilc_opt-jit").start()
+        return False
+
     def compile(self) -> None:
         """Run the compiler and store the library in the cache, once (a second call returns at
         once); never raises (:attr:`error` holds what it raised). Calls no CasADi function."""
@@ -152,8 +180,10 @@ class Build:
         lib = Path(self._folder) / f"{self.fn.name()}{SUFFIX}"
         cmd = [cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        except OSError as err:
+            done = subprocess.run(
+                cmd, capture_output=True, text=True, check=False, timeout=COMPILE_TIMEOUT
+            )
+        except (OSError, subprocess.TimeoutExpired) as err:
             raise RuntimeError(f"{' '.join(cmd)}: {err}") from err
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-2000:]}")

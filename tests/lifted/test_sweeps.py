@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pickle
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -216,6 +217,36 @@ def test_compiled_and_interpreted_give_the_same_numbers(monkeypatch, rng):
         assert compiled == (jit == "1")
     for a, b in zip(*results, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.skipif(not _jit.compiler_available(), reason="no C compiler")
+def test_the_sweeps_compile_at_the_first_update_not_the_second(monkeypatch, tmp_path, rng):
+    """A trial length whose sweeps pass the compile threshold at the second trial compiled
+    them in the second update (a stall of two compiles). The first update starts both
+    compiles (in the background: it runs on interpreted meanwhile), the second starts none,
+    and compiled or not the numbers are the interpreter's."""
+    monkeypatch.setenv("ILC_OPT_CACHE", str(tmp_path))  # nothing compiled before
+    monkeypatch.delenv("ILC_OPT_JIT", raising=False)
+    monkeypatch.setattr(_jit, "COMPILE_AFTER", 60)  # N < 60 < 2 N
+    model, N = make("mimo", rng), 40
+    e, u = rng.standard_normal((3, N)), rng.standard_normal((2, N))
+    law = NormOptimalILC(model, 2.0, 0.1, method="riccati", allow_singular=True)
+    start = _jit.STATS["compiled"]
+    first = law.update(u, e).u
+    for _ in range(2400):  # the two compiles the first update started finish on their own
+        if _jit.STATS["compiled"] == start + 2:
+            break
+        time.sleep(0.05)
+    assert _jit.STATS["compiled"] == start + 2  # the gains' 40 samples stay interpreted
+    second = law.update(first, e).u
+    core = law._riccati[N]
+    assert core._backward.compiled and core._forward.compiled
+    assert _jit.STATS["compiled"] == start + 2
+    monkeypatch.setenv("ILC_OPT_JIT", "0")
+    _jit.clear_cache()
+    law = NormOptimalILC(model, 2.0, 0.1, method="riccati", allow_singular=True)
+    np.testing.assert_array_equal(law.update(u, e).u, first)
+    np.testing.assert_array_equal(law.update(first, e).u, second)
 
 
 def test_markov_parameters_are_the_powers(rng):
