@@ -17,6 +17,7 @@ date of its driver), the platform and, for ``-march=native``, the processor.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import logging
 import os
@@ -36,8 +37,10 @@ from ilc_opt.io.cache import DiskCache
 
 __all__ = [
     "COMPILE_TIMEOUT",
+    "EXIT_WAIT",
     "FLAGS",
     "NATIVE",
+    "NICE",
     "STATS",
     "SUFFIX",
     "Build",
@@ -60,10 +63,34 @@ NATIVE = ("-march=native",)
 STATS: Counter[str] = Counter()
 #: Seconds a compiler run may take before it is stopped (and the chunk interpreted).
 COMPILE_TIMEOUT = 600.0
+#: Niceness of a compiler run in the background (``nice -n``, where there is ``nice``): a
+#: compile is for later chunks, and later processes, so it takes the processor only
+#: when nothing else wants it. On the 2-core test machine, shared, norm-optimal ILC's
+#: first update at N = 1e5 interpreting while three compiles ran took 3.5 s (median of
+#: five fresh processes) against 1.7 s with no compile at all.
+NICE = 19
 #: Suffix of the shared libraries.
 SUFFIX = ".dll" if os.name == "nt" else ".so"
 
+#: Seconds a process that ends waits, at most, for the compiles it runs in the background.
+EXIT_WAIT = 30.0
+
 _LOG = logging.getLogger("ilc_opt.jit")
+_RUNNING: set[Build] = set()  # compiling in the background
+_RUNNING_LOCK = threading.Lock()
+_AT_EXIT: list[bool] = []
+
+
+def _wait_at_exit() -> None:
+    """Let the background compiles finish (:data:`EXIT_WAIT` at most), then stop the rest."""
+    deadline = time.monotonic() + EXIT_WAIT
+    with _RUNNING_LOCK:
+        running = list(_RUNNING)
+    for build in running:
+        if not build._compiled.wait(max(deadline - time.monotonic(), 0.0)):
+            process = build.__dict__.get("_process")
+            if process is not None:
+                process.kill()
 
 
 def compiler() -> str | None:
@@ -139,27 +166,36 @@ class Build:
     def start(self) -> bool:
         """Compile in a background thread unless compiled or under way; :meth:`ready`.
 
-        The thread is not a daemon: a process that ends while it compiles waits for it at
-        exit, so that the library reaches the disk cache for the next process (a short
-        ``ilc-opt step`` would otherwise start the same compile every time, and finish none).
+        A process that ends while it compiles waits for it at exit, :data:`EXIT_WAIT` at
+        most (then the compiler is stopped), so that the library reaches the disk cache for
+        the next process: a short ``ilc-opt step`` would otherwise start the same compile
+        every time, and finish none.
         """
         if self.ready():
             return True
         if not self._claimed.locked():
-            threading.Thread(target=self.compile, name="ilc_opt-jit").start()
+            with _RUNNING_LOCK:
+                _RUNNING.add(self)
+                if not _AT_EXIT:  # registered after weakref.finalize's: runs before it
+                    atexit.register(_wait_at_exit)
+                    _AT_EXIT.append(True)
+            job = threading.Thread(target=self.compile, args=(True,), name="ilc_opt-jit")
+            job.daemon = True
+            job.start()
         return False
 
-    def compile(self) -> None:
-        """Run the compiler and store the library in the cache, once (a second call returns at
-        once); never raises (:attr:`error` holds what it raised). Calls no CasADi function."""
+    def compile(self, background: bool = False) -> None:
+        """Run the compiler (with :data:`NICE` when in the ``background``) and store the library
+        in the cache, once (a second call returns at once); never raises (:attr:`error` holds
+        what it raised). Calls no CasADi function."""
         if self.cached is not None or not self._claimed.acquire(blocking=False):
             return
         try:
             start = time.perf_counter()
             try:
-                self._lib = self._run(FLAGS + NATIVE)
+                self._lib = self._run(FLAGS + NATIVE, background)
             except RuntimeError:
-                self._lib = self._run(FLAGS)
+                self._lib = self._run(FLAGS, background)
             STATS["compiled"] += 1
             _LOG.debug("compiled %s in %.2f s", self.fn.name(), time.perf_counter() - start)
             if self.cache is not None:
@@ -172,21 +208,30 @@ class Build:
             self.error = err
         finally:
             self._compiled.set()
+            with _RUNNING_LOCK:
+                _RUNNING.discard(self)
 
-    def _run(self, flags: tuple[str, ...]) -> Path:
+    def _run(self, flags: tuple[str, ...], background: bool) -> Path:
         cc = compiler()
         if cc is None:
             raise RuntimeError("no C compiler (gcc or cc) on the PATH")
         lib = Path(self._folder) / f"{self.fn.name()}{SUFFIX}"
-        cmd = [cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
+        nice = shutil.which("nice") if background and os.name == "posix" else None
+        prefix = [nice, "-n", str(NICE)] if nice else []
+        cmd = [*prefix, cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
         try:
-            done = subprocess.run(
-                cmd, capture_output=True, text=True, check=False, timeout=COMPILE_TIMEOUT
+            self._process = subprocess.Popen(
+                cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
             )
-        except (OSError, subprocess.TimeoutExpired) as err:
-            raise RuntimeError(f"{' '.join(cmd)}: {err}") from err
-        if done.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()[-2000:]}")
+            _, err = self._process.communicate(timeout=COMPILE_TIMEOUT)
+        except subprocess.TimeoutExpired as exc:
+            self._process.kill()
+            self._process.communicate()
+            raise RuntimeError(f"{' '.join(cmd)}: {exc}") from exc
+        except OSError as exc:
+            raise RuntimeError(f"{' '.join(cmd)}: {exc}") from exc
+        if self._process.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed: {err.strip()[-2000:]}")
         return lib
 
     def load(self) -> ca.Function:
