@@ -5,7 +5,9 @@
 CasADi's code generator (in the calling thread: CasADi's symbolic objects are not
 thread-safe); :meth:`Build.compile` runs the system C compiler (any thread; no CasADi call)
 and stores the library in the cache; :meth:`Build.load` loads it with ``casadi.external``
-(the thread that runs the chunk). The source and the compiled library live in a temporary
+(the thread that runs the chunk). :meth:`Build.start` queues the compile for a background
+worker thread, which runs compiles one at a time in the order started (the process keeps a
+core for its own work meanwhile). The source and the compiled library live in a temporary
 folder, removed once the library is loaded (or the build is dropped), the loaded library
 staying in memory.
 
@@ -22,6 +24,7 @@ import functools
 import logging
 import os
 import platform
+import queue
 import shutil
 import subprocess
 import tempfile
@@ -40,7 +43,6 @@ __all__ = [
     "EXIT_WAIT",
     "FLAGS",
     "NATIVE",
-    "NICE",
     "STATS",
     "SUFFIX",
     "Build",
@@ -63,34 +65,55 @@ NATIVE = ("-march=native",)
 STATS: Counter[str] = Counter()
 #: Seconds a compiler run may take before it is stopped (and the chunk interpreted).
 COMPILE_TIMEOUT = 600.0
-#: Niceness of a compiler run in the background (``nice -n``, where there is ``nice``): a
-#: compile is for later chunks, and later processes, so it takes the processor only
-#: when nothing else wants it. On the 2-core test machine, shared, norm-optimal ILC's
-#: first update at N = 1e5 interpreting while three compiles ran took 3.5 s (median of
-#: five fresh processes) against 1.7 s with no compile at all.
-NICE = 19
 #: Suffix of the shared libraries.
 SUFFIX = ".dll" if os.name == "nt" else ".so"
-
 #: Seconds a process that ends waits, at most, for the compiles it runs in the background.
 EXIT_WAIT = 30.0
 
 _LOG = logging.getLogger("ilc_opt.jit")
-_RUNNING: set[Build] = set()  # compiling in the background
-_RUNNING_LOCK = threading.Lock()
-_AT_EXIT: list[bool] = []
+#: Background compiles, run one at a time in the order started, by one worker thread: the
+#: work the process does meanwhile keeps a core. On the 2-core test machine, shared, three
+#: compiles at once slowed norm-optimal ILC's first update at N = 1e5 (interpreted
+#: meanwhile) from 1.7 to 3.5 s (medians of five fresh processes); with ``nice -n 19``
+#: they kept it at the interpreter's time but did not finish in four updates.
+_QUEUE: queue.SimpleQueue[Build] = queue.SimpleQueue()
+_PENDING: set[Build] = set()  # queued or compiling
+_PENDING_LOCK = threading.Lock()
+_WORKER: list[threading.Thread] = []
+_STOPPING = threading.Event()
+
+
+def _work() -> None:
+    while True:
+        build = _QUEUE.get()
+        if not _STOPPING.is_set():
+            build.compile()
+
+
+def _enqueue(build: Build) -> None:
+    with _PENDING_LOCK:
+        if build in _PENDING:
+            return
+        _PENDING.add(build)
+        if not _WORKER:  # registered after weakref.finalize's hook, so it runs before it
+            atexit.register(_wait_at_exit)
+            _WORKER.append(threading.Thread(target=_work, name="ilc_opt-jit", daemon=True))
+            _WORKER[0].start()
+    _QUEUE.put(build)
 
 
 def _wait_at_exit() -> None:
     """Let the background compiles finish (:data:`EXIT_WAIT` at most), then stop the rest."""
     deadline = time.monotonic() + EXIT_WAIT
-    with _RUNNING_LOCK:
-        running = list(_RUNNING)
-    for build in running:
-        if not build._compiled.wait(max(deadline - time.monotonic(), 0.0)):
-            process = build.__dict__.get("_process")
-            if process is not None:
-                process.kill()
+    with _PENDING_LOCK:
+        pending = list(_PENDING)
+    for build in pending:
+        build._compiled.wait(max(deadline - time.monotonic(), 0.0))
+    _STOPPING.set()
+    for build in pending:
+        process = build.__dict__.get("_process")
+        if process is not None and process.poll() is None:
+            process.kill()
 
 
 def compiler() -> str | None:
@@ -164,7 +187,8 @@ class Build:
         return self.cached is not None or self._compiled.is_set()
 
     def start(self) -> bool:
-        """Compile in a background thread unless compiled or under way; :meth:`ready`.
+        """Queue the compile for the background worker unless compiled or under way (module
+        docstring); :meth:`ready`.
 
         A process that ends while it compiles waits for it at exit, :data:`EXIT_WAIT` at
         most (then the compiler is stopped), so that the library reaches the disk cache for
@@ -174,28 +198,20 @@ class Build:
         if self.ready():
             return True
         if not self._claimed.locked():
-            with _RUNNING_LOCK:
-                _RUNNING.add(self)
-                if not _AT_EXIT:  # registered after weakref.finalize's: runs before it
-                    atexit.register(_wait_at_exit)
-                    _AT_EXIT.append(True)
-            job = threading.Thread(target=self.compile, args=(True,), name="ilc_opt-jit")
-            job.daemon = True
-            job.start()
+            _enqueue(self)
         return False
 
-    def compile(self, background: bool = False) -> None:
-        """Run the compiler (with :data:`NICE` when in the ``background``) and store the library
-        in the cache, once (a second call returns at once); never raises (:attr:`error` holds
-        what it raised). Calls no CasADi function."""
+    def compile(self) -> None:
+        """Run the compiler and store the library in the cache, once (a second call returns at
+        once); never raises (:attr:`error` holds what it raised). Calls no CasADi function."""
         if self.cached is not None or not self._claimed.acquire(blocking=False):
             return
         try:
             start = time.perf_counter()
             try:
-                self._lib = self._run(FLAGS + NATIVE, background)
+                self._lib = self._run(FLAGS + NATIVE)
             except RuntimeError:
-                self._lib = self._run(FLAGS, background)
+                self._lib = self._run(FLAGS)
             STATS["compiled"] += 1
             _LOG.debug("compiled %s in %.2f s", self.fn.name(), time.perf_counter() - start)
             if self.cache is not None:
@@ -208,17 +224,15 @@ class Build:
             self.error = err
         finally:
             self._compiled.set()
-            with _RUNNING_LOCK:
-                _RUNNING.discard(self)
+            with _PENDING_LOCK:
+                _PENDING.discard(self)
 
-    def _run(self, flags: tuple[str, ...], background: bool) -> Path:
+    def _run(self, flags: tuple[str, ...]) -> Path:
         cc = compiler()
         if cc is None:
             raise RuntimeError("no C compiler (gcc or cc) on the PATH")
         lib = Path(self._folder) / f"{self.fn.name()}{SUFFIX}"
-        nice = shutil.which("nice") if background and os.name == "posix" else None
-        prefix = [nice, "-n", str(NICE)] if nice else []
-        cmd = [*prefix, cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
+        cmd = [cc, "-fPIC", "-shared", *flags, self._source, "-o", str(lib)]
         try:
             self._process = subprocess.Popen(
                 cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
