@@ -265,8 +265,8 @@ class Chunked:
         scratch rows of a partial chunk."""
         first = int(self.recursive)
         held = [
-            np.ascontiguousarray(np.broadcast_to(a, (C, a.size))) if a.ndim == 1 else None
-            for a in data
+            np.ascontiguousarray(np.broadcast_to(a, (C, k))) if a.ndim == 1 else None
+            for a, k in zip(data, self._in_sizes[first:], strict=True)
         ]
         scratch_in = [np.zeros((C, k)) for k in self._in_sizes[first:]]
         scratch_out = [np.empty((C, k)) for k in self._out_sizes]
