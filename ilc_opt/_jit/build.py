@@ -71,11 +71,13 @@ SUFFIX = ".dll" if os.name == "nt" else ".so"
 EXIT_WAIT = 30.0
 
 _LOG = logging.getLogger("ilc_opt.jit")
-#: Background compiles, run one at a time in the order started, by one worker thread: the
-#: work the process does meanwhile keeps a core. On the 2-core test machine, shared, three
-#: compiles at once slowed norm-optimal ILC's first update at N = 1e5 (interpreted
-#: meanwhile) from 1.7 to 3.5 s (medians of five fresh processes); with ``nice -n 19``
-#: they kept it at the interpreter's time but did not finish in four updates.
+#: Background compiles, run one at a time in the order started, by one worker thread: on a
+#: machine with a core to spare the process's own work keeps its core. Measured on the
+#: shared 2-core test machine (load about 4), norm-optimal ILC's first update at N = 1e5
+#: from a cold cache, medians of 5-7 fresh processes: 2.3 s interpreted with no compile,
+#: 3.5 s with the three compiles at once or one at a time (the processor is shared
+#: either way), 2.3 s with them under ``nice -n 19``, which then had not finished after
+#: four updates (a process would wait for them at exit every time); so no ``nice``.
 _QUEUE: queue.SimpleQueue[Build] = queue.SimpleQueue()
 _PENDING: set[Build] = set()  # queued or compiling
 _PENDING_LOCK = threading.Lock()
