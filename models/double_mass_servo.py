@@ -11,7 +11,9 @@ gives an unstable loop)::
 
 with ``Jm = Jl = 1``, ``k = 100`` and every damping 1. The controller is the
 series PID ``K(s) = 10 (1 + 1/s)(s + 1)/(0.02 s + 1)`` on ``r − θm``; the ILC
-signal ``v`` is added to the controller's torque (ILC at the plant input).
+signal ``v`` is added to the controller's torque (ILC at the plant input), or
+to the reference (``at="reference"``: the heuristic-ILC example of the same
+library, ``HeuristicILC(Q, L, :ref)``).
 The loop is closed in continuous time and the closed loop, from ``(v, r)`` to
 ``θm``, discretised by zero-order hold at ``dt = 0.02 s``: the set-up of the
 constrained-ILC example of IterativeLearningControl2.jl (``c2d(feedback(P, C),
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ilc_opt import LinearModel, LinearPlant
+from ilc_opt import ArgumentError, LinearModel, LinearPlant
 
 __all__ = ["ServoSetup", "closed_loop", "controller", "ilc_plant", "plant", "reference", "rms"]
 
@@ -84,15 +86,18 @@ def controller(setup: ServoSetup = ServoSetup()) -> LinearModel:
     return LinearModel(A, [[0], [1]], [[a0, a1]], [[g / tau]])
 
 
-def closed_loop(setup: ServoSetup = ServoSetup()) -> LinearModel:
-    """The discrete loop with inputs ``(v, r)`` and output ``θm``.
+def closed_loop(setup: ServoSetup = ServoSetup(), total_input: bool = False) -> LinearModel:
+    """The discrete loop with inputs ``(v, r)`` and output ``θm`` (and the total torque ``u``).
 
     ``u = K(r − y) + v`` with the continuous plant ``(Ap, Bp, Cp)`` and
     controller ``(Ac, Bc, Cc, Dc)``, states ``(xp, xc)``::
 
         A = [[Ap − Bp Dc Cp, Bp Cc], [−Bc Cp, Ac]],   B = [[Bp, Bp Dc], [0, Bc]],
 
-    then zero-order hold at ``dt`` (inputs held between samples).
+    then zero-order hold at ``dt`` (inputs held between samples). With
+    ``total_input`` a second output is the torque the motor gets,
+    ``u = [−Dc Cp, Cc] x + [1, Dc] (v, r)`` (the signal the published example
+    bounds by ±500 in "Constraining the total control input").
     """
     P, K = plant(setup), controller(setup)
     Ap, Bp, Cp = P.A, P.B, P.C
@@ -100,7 +105,11 @@ def closed_loop(setup: ServoSetup = ServoSetup()) -> LinearModel:
     A = np.block([[Ap - Bp @ Dc @ Cp, Bp @ Cc], [-Bc @ Cp, Ac]])
     B = np.block([[Bp, Bp @ Dc], [np.zeros((2, 1)), Bc]])
     C = np.hstack([Cp, np.zeros((1, 2))])
-    loop = LinearModel(A, B, C, None, input_names=["v", "r"], output_names=["theta_m"])
+    D, names = np.zeros((1, 2)), ["theta_m"]
+    if total_input:
+        C = np.vstack([C, np.hstack([-Dc @ Cp, Cc])])
+        D, names = np.vstack([D, np.hstack([np.ones((1, 1)), Dc])]), ["theta_m", "u"]
+    loop = LinearModel(A, B, C, D, input_names=["v", "r"], output_names=names)
     return loop.discretize(setup.dt)
 
 
@@ -112,21 +121,36 @@ def reference(dt: float = 0.02) -> np.ndarray:
     return np.where(t > 2 * np.pi, np.sign(x), r)
 
 
-def ilc_plant(setup: ServoSetup = ServoSetup()) -> tuple[LinearPlant, LinearModel, np.ndarray]:
-    """The loop as ILC sees it: the plant, the model from ``v`` to ``θm``, the reference.
+def ilc_plant(
+    setup: ServoSetup = ServoSetup(), at: str = "input"
+) -> tuple[LinearPlant, LinearModel, np.ndarray]:
+    """The loop as ILC sees it: the plant, the model from the ILC signal to ``θm``, the reference.
+
+    Parameters
+    ----------
+    setup : ServoSetup
+        The constants (``ServoSetup(Jl=1.5)``: the published "actual" plant,
+        50 % more load than modelled).
+    at : {"input", "reference"}
+        Where the ILC signal enters: added to the controller's torque, or to
+        the reference ``r``.
 
     Returns
     -------
     plant : LinearPlant
         ``y = G v + (response to r)`` on ``y(1) ... y(N)``.
     model : LinearModel
-        ``v`` to ``θm`` (the first input of :func:`closed_loop`).
+        ``v`` to ``θm`` (the first input of :func:`closed_loop`), or for
+        ``at="reference"`` ``r`` to ``θm`` (the second).
     target : ndarray, shape (1, N)
         ``r(1) ... r(N)``, what ``y`` must follow.
     """
+    if at not in ("input", "reference"):
+        raise ArgumentError(f"at: expected 'input' or 'reference', got {at!r}")
     loop = closed_loop(setup)
     r = reference(setup.dt)
-    model = LinearModel(loop.A, loop.B[:, :1], loop.C, None, setup.dt, output_names=["theta_m"])
+    B = loop.B[:, :1] if at == "input" else loop.B[:, 1:]
+    model = LinearModel(loop.A, B, loop.C, None, setup.dt, output_names=["theta_m"])
     to_r = LinearModel(loop.A, loop.B[:, 1:], loop.C, None, setup.dt)
     _, y = to_r.simulate(r[None, :])  # y(0) ... y(471) from r(0) ... r(471)
     return LinearPlant(model, offset=y[:, 1:]), model, r[None, 1:]

@@ -16,7 +16,13 @@ from typing import Any
 import numpy as np
 
 from ilc_opt._checks import as_signal, check_finite, positive_float, positive_int, real_array
-from ilc_opt.errors import DimensionError, ModelError, ParameterError, UnstableFilterWarning
+from ilc_opt.errors import (
+    ArgumentError,
+    DimensionError,
+    ModelError,
+    ParameterError,
+    UnstableFilterWarning,
+)
 from ilc_opt.laws.base import Law, UpdateResult
 from ilc_opt.laws.frequency import (
     FrequencyCheck,
@@ -30,6 +36,9 @@ from ilc_opt.laws.qfilter import ButterworthQ
 from ilc_opt.systems.linear import LinearModel, require_model
 
 __all__ = ["FilterILC", "PDTypeILC", "model_inverse"]
+
+#: The orders in which :class:`FilterILC` runs its zero-phase ``Q`` over a trial.
+Q_ORDERS = ("forward-backward", "backward-forward")
 
 
 def _lead(value: Any) -> int:
@@ -53,10 +62,17 @@ class FilterILC(Law):
     taken as zero), and its response is then moved ``lead`` samples earlier,
     so the last ``lead`` samples of the correction see that padding. An LTI
     ``Q`` runs forwards from rest, then backwards from rest at the trial's
-    end (its lifted form is ``T_Qᵀ T_Q`` with ``T_Q`` the lower-triangular
-    Toeplitz matrix of its Markov parameters: zero phase, magnitude
-    ``|Q(e^{jω})|²``); a :class:`~ilc_opt.ButterworthQ` uses
-    ``filtfilt``'s odd-extension padding instead.
+    end (``q_order="forward-backward"``: its lifted form is ``T_Qᵀ T_Q`` with
+    ``T_Q`` the lower-triangular Toeplitz matrix of its Markov parameters:
+    zero phase, magnitude ``|Q(e^{jω})|²``), or backwards from rest at the
+    trial's end first and then forwards from rest (``"backward-forward"``,
+    ``T_Q T_Qᵀ``, the order of ``lsim_zerophase`` in IterativeLearningControl2.jl,
+    whose ``HeuristicILC`` runs ``lsim`` over the reversed signal first). The
+    two have the same magnitude but differ near the ends of the trial when
+    ``Q`` is strictly proper (its first pass starts with a zero there); to
+    reproduce a law published with one of them, use that one. A
+    :class:`~ilc_opt.ButterworthQ` uses ``filtfilt``'s odd-extension padding
+    instead, run over the reversed signal for ``"backward-forward"``.
 
     Each :meth:`~ilc_opt.Law.update`: ``Q(u + q^lead L e)``; no model: ``step`` and
     ``predicted_error_norm`` are ``None``.
@@ -78,6 +94,9 @@ class FilterILC(Law):
         applied forwards and backwards, or the Butterworth specification of
         :class:`~ilc_opt.QFiltered`: a ``ButterworthQ`` or a dict with its
         keys ``cutoff``, ``dt`` and ``order`` (as in an experiment's TOML).
+    q_order : {"forward-backward", "backward-forward"}
+        Which pass of ``Q`` comes first (the ends of the trial: see above);
+        without a ``Q`` nothing is filtered and it has no effect.
 
     Notes
     -----
@@ -93,8 +112,15 @@ class FilterILC(Law):
 
     name = "filter"
 
-    def __init__(self, L: Any, *, lead: int = 0, Q: Any = None) -> None:
+    def __init__(
+        self, L: Any, *, lead: int = 0, Q: Any = None, q_order: str = "forward-backward"
+    ) -> None:
         self.lead = _lead(lead)
+        if not isinstance(q_order, str) or q_order not in Q_ORDERS:
+            raise ArgumentError(
+                f"q_order: expected {Q_ORDERS[0]!r} or {Q_ORDERS[1]!r}, got {q_order!r}"
+            )
+        self.q_order = q_order
         if isinstance(L, LinearModel) or hasattr(L, "A") or hasattr(L, "num"):
             self.L: np.ndarray | LinearModel = as_filter(L, "L")
         else:
@@ -165,7 +191,11 @@ class FilterILC(Law):
         return run_filter(self.L, padded)[:, self.lead :]
 
     def filter(self, u: np.ndarray) -> np.ndarray:
-        """``Q u``, zero phase (the ends: see the class).
+        """``Q u``, zero phase, in the order ``q_order`` (the ends: see the class).
+
+        ``"forward-backward"``: ``T_Qᵀ T_Q u``; ``"backward-forward"``:
+        ``T_Q T_Qᵀ u`` (``T_Qᵀ`` is the filter ``Qᵀ`` run over the reversed
+        signal from rest, the result reversed back).
 
         Parameters
         ----------
@@ -174,20 +204,25 @@ class FilterILC(Law):
         """
         if self.Q is None:
             return u
+        backward_first = self.q_order == "backward-forward"
         if isinstance(self.Q, ButterworthQ):
-            return self.Q.filter(u)
+            return self.Q.filter(u[:, ::-1])[:, ::-1] if backward_first else self.Q.filter(u)
         if self.Q.n_inputs == 1:
-            return np.vstack([self._forward_backward(row[None]) for row in u])
+            return np.vstack([self._zero_phase(row[None], backward_first) for row in u])
         if u.shape[0] != self.Q.n_inputs:
             raise DimensionError(
                 f"Q: a filter of {self.Q.n_inputs} channels needs inputs with that many, got "
                 f"{u.shape[0]}"
             )
-        return self._forward_backward(u)
+        return self._zero_phase(u, backward_first)
 
-    def _forward_backward(self, u: np.ndarray) -> np.ndarray:
-        forward = run_filter(self.Q, u)
-        return run_filter(self._Qt, forward[:, ::-1])[:, ::-1]
+    def _zero_phase(self, u: np.ndarray, backward_first: bool) -> np.ndarray:
+        def backward(v: np.ndarray) -> np.ndarray:  # T_Qᵀ v
+            return run_filter(self._Qt, v[:, ::-1])[:, ::-1]
+
+        if backward_first:
+            return run_filter(self.Q, backward(u))
+        return backward(run_filter(self.Q, u))
 
     def _update(self, u, e, y, signals) -> UpdateResult:
         """``Q(u + q^lead L e)``; no model: ``step`` and ``predicted_error_norm`` are ``None``."""
@@ -222,7 +257,8 @@ class FilterILC(Law):
         ``G`` is ``model`` on the ILC time grid (row ``i`` of its transfer
         function times ``z^(r_i)``, see ``ilc_opt.laws.lti.grid_realization``);
         ``Q`` is the zero-phase filter's magnitude (``|Q_f|²`` of the filter
-        run forwards and backwards). For ``m`` inputs the value at each
+        run both ways; ``Q_fᴴ Q_f`` or, backwards first, ``Q_f Q_fᴴ`` for ``m``
+        channels). For ``m`` inputs the value at each
         frequency is the largest singular value of the ``(m, m)`` matrix.
         The supremum is searched for, not sampled
         (:func:`~ilc_opt.laws.frequency.peak_search`: ``n`` frequencies, more
@@ -256,7 +292,8 @@ class FilterILC(Law):
         """
         model = as_filter(require_model(model, "frequency_check"), "model")
         self.check_plant(model)
-        return filter_check(self.L, self.lead, self.Q, model, positive_int(n, "n"))
+        n = positive_int(n, "n")
+        return filter_check(self.L, self.lead, self.Q, model, n, self.q_order)
 
     def plot_frequency_check(self, model: Any, n: int = 2048, ax: Any = None) -> Any:
         """Draw :meth:`frequency_check` with the line at 1; returns the matplotlib ``Axes``.

@@ -225,8 +225,11 @@ def learning_filter(L: Any, m: int, p: int, dt: float) -> LinearModel:
     return L
 
 
-def _q_response(Q: Any, omega: np.ndarray, m: int, radius: np.ndarray) -> np.ndarray:
-    """The zero-phase ``Q`` at ``omega``, ``(k, m, m)``: ``Hᴴ H`` of a filter run both ways."""
+def _q_response(
+    Q: Any, omega: np.ndarray, m: int, radius: np.ndarray, q_order: str = "forward-backward"
+) -> np.ndarray:
+    """The zero-phase ``Q`` at ``omega``, ``(k, m, m)``: ``Hᴴ H`` of a filter run forwards
+    then backwards (lifted ``T_Qᵀ T_Q``), ``H Hᴴ`` backwards first (``T_Q T_Qᵀ``)."""
     if Q is None:
         return np.eye(m)[None]
     if isinstance(Q, ButterworthQ):
@@ -234,10 +237,13 @@ def _q_response(Q: Any, omega: np.ndarray, m: int, radius: np.ndarray) -> np.nda
     H = filter_response(Q, omega, radius)
     if H.shape[1] == 1:
         H = H * np.eye(m)[None]
-    return np.conj(np.swapaxes(H, 1, 2)) @ H  # forwards then backwards: Hᴴ H
+    Hh = np.conj(np.swapaxes(H, 1, 2))
+    return H @ Hh if q_order == "backward-forward" else Hh @ H
 
 
-def filter_check(L: Any, lead: int, Q: Any, model: LinearModel, n: int) -> FrequencyCheck:
+def filter_check(
+    L: Any, lead: int, Q: Any, model: LinearModel, n: int, q_order: str = "forward-backward"
+) -> FrequencyCheck:
     """The frequency check of ``u ← Q(u + q^lead L e)`` on a discrete LTI ``model``.
 
     ``f(ω) = σ̄(Q(e^{jω}) (I − e^{jω·lead} P(e^{jω})))`` with ``P = L G``,
@@ -259,6 +265,8 @@ def filter_check(L: Any, lead: int, Q: Any, model: LinearModel, n: int) -> Frequ
         The discrete, time-invariant model.
     n : int
         Points of the grid the search starts from.
+    q_order : {"forward-backward", "backward-forward"}
+        The order of ``Q``'s two passes (they differ for a MIMO ``Q``).
     """
     m, p = model.n_inputs, model.n_outputs
     P = minimal(series(grid_realization(model), learning_filter(L, m, p, model.dt)))
@@ -272,7 +280,7 @@ def filter_check(L: Any, lead: int, Q: Any, model: LinearModel, n: int) -> Frequ
         radius = np.where(on_circle, 1 + 1e-9, 1.0)
         shift = (radius * np.exp(1j * omega)) ** lead
         M = np.eye(m)[None] - shift[:, None, None] * filter_response(P, omega, radius)
-        M = _q_response(Q, omega, m, radius) @ M
+        M = _q_response(Q, omega, m, radius, q_order) @ M
         return np.linalg.svd(M, compute_uv=False)[:, 0]
 
     poles = [np.linalg.eigvals(f.A) for f in filters if f.n_states]

@@ -7,6 +7,7 @@ import pytest
 import scipy.signal
 
 from ilc_opt import (
+    ArgumentError,
     ButterworthQ,
     DimensionError,
     FilterILC,
@@ -23,6 +24,7 @@ from ilc_opt import (
     run_trials,
 )
 from ilc_opt.laws.filter import model_inverse
+from ilc_opt.models import double_mass_servo as servo
 
 N = 40
 
@@ -227,3 +229,100 @@ def test_model_inverse_contracts_a_mimo_error_by_one_minus_the_gain(make_model, 
     norms = run_trials(plant, law, reference, 6).error_norms
     np.testing.assert_allclose(norms[1:] / norms[:-1], 0.7, rtol=1e-8)
     np.testing.assert_allclose(law.frequency_check(model, n=64).magnitude, 0.7, rtol=1e-8)
+
+
+# -- the order of Q's two passes -------------------------------------------------------
+def test_backward_forward_q_is_scipy_over_the_reversed_signal_first(make_model, rng):
+    """``q_order="backward-forward"``: lfilter over the reversed signal, reversed back, then
+    lfilter forwards (IterativeLearningControl2.jl's ``lsim_zerophase``); lifted ``T_Q T_Qᵀ``.
+    With a strictly proper Q it differs from the default order near the ends only."""
+    Qf = make_model(2, 1, 1, radius=0.5)  # strictly proper (h_0 = 0), fast decay
+    T = toeplitz_of(Qf, N)
+    u, e = rng.standard_normal((2, N)), np.zeros((2, N))
+    got = FilterILC(0.0, Q=Qf, q_order="backward-forward").update(u, e).u
+    b, a = scipy.signal.ss2tf(Qf.A, Qf.B, Qf.C, Qf.D)
+    backward = scipy.signal.lfilter(b[0], a, u[:, ::-1], axis=1)[:, ::-1]
+    np.testing.assert_allclose(got, scipy.signal.lfilter(b[0], a, backward, axis=1), atol=1e-12)
+    np.testing.assert_allclose(got, np.vstack([T @ (T.T @ row) for row in u]), atol=1e-12)
+    default = FilterILC(0.0, Q=Qf).update(u, e).u
+    assert np.abs(got - default).max() > 1e-3  # the two orders differ ...
+    middle = slice(N // 2 - 2, N // 2 + 2)  # ... at the ends (the Markov parameters decay)
+    assert np.abs(got - default)[:, middle].max() < 1e-3 * np.abs(got - default).max()
+
+
+def test_backward_forward_mimo_q_is_t_q_t_q_transposed(make_model, rng):
+    Qf = make_model(3, 2, 2, relative_degree=0)
+    T = toeplitz_of(Qf, N)
+    u = rng.standard_normal((2, N))
+    got = FilterILC(np.eye(2), Q=Qf, q_order="backward-forward").update(u, np.zeros((2, N))).u
+    np.testing.assert_allclose(lifted(got), T @ (T.T @ lifted(u)), rtol=1e-10, atol=1e-12)
+    fb = FilterILC(np.eye(2), Q=Qf).update(u, np.zeros((2, N))).u
+    np.testing.assert_allclose(lifted(fb), T.T @ (T @ lifted(u)), rtol=1e-10, atol=1e-12)
+
+
+def test_frequency_check_of_a_backward_forward_mimo_q_is_h_h_conjugate(square_model, rng):
+    """Its symbol is ``H Hᴴ`` (``T_Q T_Qᵀ``), the default's ``Hᴴ H``; they differ for a
+    MIMO Q that is not normal."""
+    Qf = LinearModel([[0.5, 0.2], [0.0, 0.3]], [[1.0, 0.4], [0.0, 1.0]], np.eye(2), None, 0.1)
+    L = 0.3 * rng.standard_normal((2, 2))
+    checks = {
+        order: FilterILC(L, lead=1, Q=Qf, q_order=order).frequency_check(square_model, n=17)
+        for order in ("forward-backward", "backward-forward")
+    }
+    A, B, C, D = square_model.A, square_model.B, square_model.C, square_model.D
+    for i, w in enumerate(checks["forward-backward"].omega):
+        z = np.exp(1j * w)
+        H = np.linalg.solve(z * np.eye(2) - Qf.A, Qf.B)
+        M = np.eye(2) - z * L @ (z * (C @ np.linalg.solve(z * np.eye(4) - A, B) + D))
+        fb, bf = np.linalg.norm(H.conj().T @ H @ M, 2), np.linalg.norm(H @ H.conj().T @ M, 2)
+        assert checks["forward-backward"].magnitude[i] == pytest.approx(fb, rel=1e-10)
+        assert checks["backward-forward"].magnitude[i] == pytest.approx(bf, rel=1e-10)
+    assert not np.allclose(
+        checks["forward-backward"].magnitude, checks["backward-forward"].magnitude
+    )
+
+
+def test_backward_forward_butterworth_is_filtfilt_over_the_reversed_signal(rng):
+    u, e = rng.standard_normal((2, N)), np.zeros((2, N))
+    spec = {"cutoff": 1.0, "dt": 0.1, "order": 2}
+    got = FilterILC(0.0, Q=spec, q_order="backward-forward").update(u, e).u
+    bb, aa = scipy.signal.butter(2, 1.0 / (0.5 / 0.1))
+    np.testing.assert_allclose(got, scipy.signal.filtfilt(bb, aa, u[:, ::-1], axis=1)[:, ::-1])
+
+
+@pytest.mark.parametrize("bad", ["backward", "Forward-Backward", None, 1])
+def test_a_bad_q_order_is_refused_naming_both(bad):
+    with pytest.raises(ArgumentError, match="'forward-backward' or 'backward-forward'"):
+        FilterILC(0.5, q_order=bad)
+
+
+def test_heuristic_ilc_reproduces_the_published_errors():
+    """IterativeLearningControl2.jl's HeuristicILC example on the nominal double-mass servo:
+    ``a ← Q(a + L e)`` at the reference, ``L = 0.5 Gr⁻¹``, ``Q`` the ZOH of ``1/(0.05 s + 1)``
+    applied by ``lsim_zerophase``. Against a scipy emulation of the published procedure on
+    its own 472-sample grid (``lsim_noncausal``: ``L z⁻¹`` from rest, the result moved one
+    sample earlier; the reversed pass first), and the RMS errors of iterations 1-5 read
+    from the published figure (its polyline against its tick marks, 5 digits)."""
+    plant, model, target = servo.ilc_plant(at="reference")
+    dt = servo.ServoSetup().dt
+    Q = LinearModel([[-20.0]], [[20.0]], [[1.0]], None).discretize(dt)  # 1/(0.05 s + 1)
+    law = FilterILC(model_inverse(model, 0.5), Q=Q, q_order="backward-forward")
+    ours = [servo.rms(e) for e in run_trials(plant, law, target, 5).errors]
+    # the emulation: Gr = c2d(feedback(P C)) from r to θm as a transfer function
+    loop = servo.closed_loop()
+    num, den = scipy.signal.ss2tf(loop.A, loop.B[:, 1:], loop.C, np.zeros((1, 1)))
+    num = np.trim_zeros(num[0], "f")  # degree n - 1: one sample of delay
+    pole = np.exp(-dt / 0.05)
+    q_filter = ([0.0, 1.0 - pole], [1.0, -pole])
+    r = servo.reference(dt)
+    a, emulated = np.zeros_like(r), []
+    for _ in range(5):
+        e = r - scipy.signal.lfilter(np.r_[0.0, num], den, r + a)
+        emulated.append(np.sqrt(np.mean(e**2)))
+        w = scipy.signal.lfilter(0.5 * den, np.r_[num, 0.0], e)  # 0.5 Gr⁻¹ z⁻¹
+        Le = np.r_[w[1:], w[-1]]  # moved one sample earlier, the last one kept
+        x = scipy.signal.lfilter(*q_filter, (a + Le)[::-1])[::-1]
+        a = scipy.signal.lfilter(*q_filter, x)
+    np.testing.assert_allclose(ours, emulated, rtol=1e-6)  # the 6th-order TF route: ~1e-7
+    published = [0.16050, 0.09310, 0.06600, 0.05632, 0.05303]
+    np.testing.assert_allclose(ours, published, atol=6e-6)
