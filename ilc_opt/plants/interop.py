@@ -7,6 +7,7 @@ convert one where a model is expected) and out through
 :meth:`~ilc_opt.LinearModel.to_statespace`. :func:`closed_loop_ilc` builds what
 ILC added at the plant input of a feedback loop needs. python-control stays
 optional (a clear :class:`~ilc_opt.ModelError` where it is needed and missing).
+ILC may also shift the loop's reference instead (``at="reference"``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ilc_opt._checks import as_signal
-from ilc_opt.errors import ModelError
+from ilc_opt.errors import ArgumentError, ModelError
+from ilc_opt.systems.feedback import ilc_signal_names
 from ilc_opt.systems.linear import LinearModel, require_model
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -28,20 +30,22 @@ __all__ = ["ClosedLoopILC", "closed_loop_ilc"]
 
 @dataclass(frozen=True)
 class ClosedLoopILC:
-    """ILC at the plant input of a feedback loop: what a law and a plant need.
+    """ILC in a feedback loop (at the plant input or the reference): what a law and a plant need.
 
     Attributes
     ----------
     model : LinearModel
         From the ILC signal ``f`` (added to the controller's output at the
-        plant input) to the plant outputs, through the loop; the law's model.
+        plant input, or to the reference) to the plant outputs, through the
+        loop; the law's model.
     offset : ndarray, shape (p, N)
         The loop's outputs for ``f = 0`` (its response to the reference) on
         the samples ``y(r) ... y(N-1+r)`` of the model's relative degree ``r``.
     signal_models : dict of str to (LinearModel, ndarray)
         ``"u"``: the total plant input ``controller output + f``;
-        ``"u_controller"``: the controller's output; each as a model from ``f``
-        and its response to the reference, on its own grid (as
+        ``"u_controller"``: the controller's output (the same signal when
+        ``f`` shifts the reference); each as a model from ``f`` and its
+        response to the reference, on its own grid (as
         :class:`~ilc_opt.LinearPlant` logs them).
     """
 
@@ -60,8 +64,15 @@ class ClosedLoopILC:
         return LinearPlant(self.model, self.offset, signal_models=self.signal_models)
 
 
-def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopILC:
+def closed_loop_ilc(
+    plant: Any, controller: Any, reference: Any, *, at: str = "input"
+) -> ClosedLoopILC:
     """The loop ``u = C(r − y) + f``, ``y = P u`` with the ILC signal ``f`` at the plant input.
+
+    With ``at="reference"`` the ILC signal shifts the reference instead,
+    ``u = C(r + f − y)``: ``f`` has one channel per output and the law's model
+    is the loop from the reference to the outputs (the heuristic ILC of
+    IterativeLearningControl2.jl, ``HeuristicILC(Q, L, :ref)``, learns there).
 
     With ``M = (I + D_c D_p)⁻¹`` the loop's algebraic equation gives
     ``u = M(−D_c C_p x_p + C_c x_c + D_c r + f)`` and then, on the state
@@ -78,6 +89,9 @@ def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopIL
     reference : array_like, shape (p, N)
         The loop's setpoint ``r(0) ... r(N-1)``, held at ``r(N-1)`` after (for
         the samples up to ``N-1+r``).
+    at : {"input", "reference"}
+        Where the ILC signal enters: added to the controller's output at the
+        plant input, or to the reference.
 
     Returns
     -------
@@ -90,7 +104,11 @@ def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopIL
     ModelError
         When a system is continuous, the sizes or sample times differ, or the
         loop is algebraically ill-posed (``I + D_c D_p`` singular).
+    ArgumentError
+        When ``at`` is neither ``"input"`` nor ``"reference"``.
     """
+    if not isinstance(at, str) or at not in ("input", "reference"):
+        raise ArgumentError(f"at: expected 'input' or 'reference', got {at!r}")
     P, K = require_model(plant, "closed_loop_ilc plant"), require_model(controller, "controller")
     m, p = P.n_inputs, P.n_outputs
     if (K.n_inputs, K.n_outputs) != (p, m) or not np.isclose(K.dt, P.dt, rtol=1e-9, atol=0):
@@ -114,13 +132,19 @@ def closed_loop_ilc(plant: Any, controller: Any, reference: Any) -> ClosedLoopIL
     Bf = Bpad @ M - Bcpad @ (Dp @ M)
     Br = Bpad @ (M @ Dc) + Bcpad @ (np.eye(p) - Dp @ M @ Dc)
     states = [f"plant.{s}" for s in P.state_names] + [f"controller.{s}" for s in K.state_names]
-    kw = {"state_names": states, "input_names": P.input_names}
+    f_names = P.input_names
+    if at == "reference":  # f enters as r does: u = M(... + D_c (r + f))
+        Bf, f_names = Br, ilc_signal_names("reference", P.input_names, P.output_names)
+        gains = {"y": Dp @ M @ Dc, "u": M @ Dc, "u_controller": M @ Dc}
+    else:
+        gains = {"y": Dp @ M, "u": M, "u_controller": M - np.eye(m)}
+    kw = {"state_names": states, "input_names": f_names}
     total = {"output_names": P.input_names}
     own = {"output_names": [f"{name}_controller" for name in P.input_names]}
     f_models = {
-        "y": LinearModel(A, Bf, Cy, Dp @ M, P.dt, output_names=P.output_names, **kw),
-        "u": LinearModel(A, Bf, Ku, M, P.dt, **total, **kw),
-        "u_controller": LinearModel(A, Bf, Ku, M - np.eye(m), P.dt, **own, **kw),
+        "y": LinearModel(A, Bf, Cy, gains["y"], P.dt, output_names=P.output_names, **kw),
+        "u": LinearModel(A, Bf, Ku, gains["u"], P.dt, **total, **kw),
+        "u_controller": LinearModel(A, Bf, Ku, gains["u_controller"], P.dt, **own, **kw),
     }
     r_gains = {"y": (Cy, Dp @ M @ Dc), "u": (Ku, M @ Dc), "u_controller": (Ku, M @ Dc)}
     N = r.shape[1]

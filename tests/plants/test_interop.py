@@ -7,7 +7,16 @@ import sys
 import numpy as np
 import pytest
 
-from ilc_opt import GradientILC, LinearModel, LinearPlant, ModelError, run_trials
+from ilc_opt import (
+    ArgumentError,
+    FilterILC,
+    GradientILC,
+    LinearModel,
+    LinearPlant,
+    ModelError,
+    model_inverse,
+    run_trials,
+)
 from ilc_opt.plants.interop import closed_loop_ilc
 
 control = pytest.importorskip("control")
@@ -118,3 +127,32 @@ def test_closed_loop_helper_learns_the_reference(plant_tf, pi_controller):
     hist = run_trials(loop.plant(), GradientILC(loop.model), r, 30)
     assert hist.error_norms[-1] < 0.1 * hist.error_norms[0]
     assert np.all(np.diff(hist.error_norms) <= 1e-12)  # monotone: the model is the loop
+
+
+def test_closed_loop_helper_at_the_reference_matches_forced_response(plant_tf, pi_controller, rng):
+    """``at="reference"``: the ILC signal shifts the setpoint, ``u = C(r + f − y)``, so
+    ``y = PC/(1+PC) (r + f)`` and ``u = C/(1+PC) (r + f)`` (python-control's loops)."""
+    N = 80
+    r = np.sin(2 * np.pi * 0.5 * DT * np.arange(N))[None]
+    loop = closed_loop_ilc(plant_tf, pi_controller, r, at="reference")
+    assert loop.model.input_names == ("y_shift",)
+    f = 0.3 * rng.standard_normal((1, N))
+    data = loop.plant().run(f)
+    rd = loop.model.relative_degree
+    shifted = np.append(r[0], [r[0, -1]] * rd) + np.append(f[0], [0.0] * rd)
+    P, C = plant_tf, pi_controller
+    y = control.forced_response(control.feedback(P * C, 1), U=shifted).outputs
+    u = control.forced_response(control.feedback(C, P), U=shifted).outputs
+    np.testing.assert_allclose(data.y[0], y[rd : rd + N], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(data.signals["u"][0], u[:N], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(data.signals["u_controller"][0], u[:N], rtol=1e-8, atol=1e-10)
+    # the model is the loop from the reference: its inverse halves the error every trial
+    law = FilterILC(model_inverse(loop.model, 0.5))
+    norms = run_trials(loop.plant(), law, r, 5).error_norms
+    np.testing.assert_allclose(norms[1:] / norms[:-1], 0.5, rtol=1e-7)
+
+
+@pytest.mark.parametrize("bad", ["plant input", "ref", None])
+def test_closed_loop_helper_refuses_an_unknown_place(plant_tf, pi_controller, bad):
+    with pytest.raises(ArgumentError, match="at: expected 'input' or 'reference'"):
+        closed_loop_ilc(plant_tf, pi_controller, np.zeros((1, 5)), at=bad)
