@@ -38,6 +38,13 @@ class TrialContext:
     y_next, e_next : casadi.MX
         The law's prediction of the next outputs and error: the last trial's
         measurement plus the model's change, ``y_k + G Δu`` and ``e_k − G Δu``.
+    y_model : casadi.MX
+        The model's own prediction of the next outputs, from scratch:
+        ``G u_next + w`` with ``w`` the law's ``offset`` (the model's response
+        to the reference; zero when none was given). It ignores the
+        measurement, so on a plant that differs from the model it differs
+        from ``y_next`` by the model's error on the whole input, which does
+        not shrink as the input converges.
     u_k, y_k, e_k : casadi.MX
         The last trial as measured (parameters of the problem; ``y_k`` is
         needed from :meth:`~ilc_opt.Law.update` only when used).
@@ -54,6 +61,7 @@ class TrialContext:
     du: ca.MX
     y_next: ca.MX
     e_next: ca.MX
+    y_model: ca.MX
     u_k: ca.MX
     y_k: ca.MX
     e_k: ca.MX

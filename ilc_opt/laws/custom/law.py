@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from ilc_opt._checks import positive_int, safe_norm
-from ilc_opt.errors import ArgumentError, ModelError
+from ilc_opt._checks import as_signal, check_finite, positive_int, safe_norm
+from ilc_opt.errors import ArgumentError, DimensionError, ModelError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.custom.context import TrialContext, convention
 from ilc_opt.laws.custom.problem import NLP_DEFAULTS, Problem, build
@@ -32,7 +32,8 @@ class CustomCostILC(LiftedLaw):
     expressions of the whole next trial, each ``(channels, N)`` on the time
     grid of docs/conventions.md: ``ctx.u_next`` (the decision variable),
     ``ctx.du = u_next − u_k``, the prediction ``ctx.y_next = y_k + G Δu`` and
-    ``ctx.e_next = e_k − G Δu``, the last trial ``ctx.u_k``, ``ctx.y_k``,
+    ``ctx.e_next = e_k − G Δu``, the model's own prediction ``ctx.y_model =
+    G u_next + w`` (``w`` = ``offset``), the last trial ``ctx.u_k``, ``ctx.y_k``,
     ``ctx.e_k``, the predicted logged signals ``ctx.signals[name] = s_k + G_s
     Δu`` (one per entry of ``signal_models``), ``ctx.N`` and ``ctx.dt``.
     ``cost`` returns a scalar expression; ``constraints`` a list of
@@ -68,6 +69,22 @@ class CustomCostILC(LiftedLaw):
                 ca.Opti.bounded(-1.1, ctx.y_next, 1.1),
             ],
         )
+
+    **Two predictions of the next outputs.** ``ctx.y_next = y_k + G Δu``
+    starts from the trial just measured and trusts the model only for the
+    change: its error is the model's error on ``Δu``, which vanishes as the
+    input converges, so an output bound written on it comes to hold on the
+    plant itself (the bounds of the built-in constrained laws are of this
+    kind). ``ctx.y_model = G u_next + w`` is the model's response from scratch,
+    ``w`` its response to the reference (``offset``): it ignores the
+    measurement, and on a plant that differs from the model it is off by the
+    model's error on the whole input, trial after trial. Use ``y_next`` for
+    bounds that must hold on the plant; ``y_model`` to write a published law
+    that predicts from the model (e.g. Liao-McPherson et al.'s constrained
+    ILC as IterativeLearningControl2.jl implements it, ``ŷ = G v + w``), or
+    where the measured ``y_k`` carries disturbances that should not be
+    carried into the prediction. A cost may use one and a constraint the
+    other.
 
     **Prediction without a dense G.** The decision vector is ``z = [Δu; X_1;
     ...]`` of :class:`~ilc_opt.qp.solve.SparsePrediction`: the input change and the
@@ -128,6 +145,11 @@ class CustomCostILC(LiftedLaw):
         Name to LinearModel: models from the ILC signal to logged signals (as in
         :class:`~ilc_opt.SignalConstraint`): ``ctx.signals[name]`` predicts
         each from ``signals[name]`` given to :meth:`~ilc_opt.Law.update`.
+    offset : array_like, shape (p, N), optional
+        ``w`` of ``ctx.y_model = G u_next + w``: the model's outputs for a zero
+        ILC signal (e.g. its response to the reference, the ``offset`` of a
+        :class:`~ilc_opt.LinearPlant` or :class:`~ilc_opt.ClosedLoopILC`). It
+        fixes the trial length ``N``; without it ``w = 0``.
     solver : str
         The qpsolvers backend for the QP path; ``"piqp"`` (a dependency) by
         default.
@@ -156,6 +178,9 @@ class CustomCostILC(LiftedLaw):
     ------
     ArgumentError
         When ``signal_models`` is not a dict.
+    DimensionError
+        When ``offset`` is not ``(p, N)``, or (from :meth:`~ilc_opt.Law.update`)
+        a trial's length differs from its ``N``.
     ModelError
         When ``cost`` or ``constraints`` is not a callable of one or three
         arguments, or a signal model does not fit (here), or (from the first
@@ -178,6 +203,7 @@ class CustomCostILC(LiftedLaw):
         constraints: Callable[..., Any] | None = None,
         *,
         signal_models: Mapping[str, LinearModel] | None = None,
+        offset: Any = None,
         solver: str = DEFAULT_SOLVER,
         solver_settings: dict[str, Any] | None = None,
         nlp_options: dict[str, Any] | None = None,
@@ -189,6 +215,10 @@ class CustomCostILC(LiftedLaw):
             forms.append(convention(constraints, "constraints"))
         self.cost, self.constraints = cost, constraints
         self.signal_models = self._signal_models(signal_models)
+        self.offset = None
+        if offset is not None:
+            self.offset = as_signal(offset, self.model.n_outputs, None, "offset")
+            check_finite(self.offset, "offset")
         self.needs_y = "context" in forms
         self.needs_signals = bool(self.signal_models)
         self.solver_settings = checked_settings(solver, solver_settings)
@@ -234,9 +264,16 @@ class CustomCostILC(LiftedLaw):
         """
         op = self.operator(e.shape[1])
         N = op.N
+        if self.offset is not None and self.offset.shape[1] != N:
+            raise DimensionError(
+                f"e: expected the {self.offset.shape[1]} samples of the law's offset, got {N}"
+            )
         built = N not in self._problems
         problem = self._problem(N, e, u)
-        p = problem.parameters(u, y, e, signals)
+        y_model = None
+        if problem.needs_model:  # G u_k + w, the model's response to u_k from scratch
+            y_model = op.matvec(u) + (0.0 if self.offset is None else self.offset)
+        p = problem.parameters(u, y, e, signals, y_model)
         z, objective, status, extra = problem.solve(
             self._warm.get(N), p, self.solver, self.solver_settings
         )

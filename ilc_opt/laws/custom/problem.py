@@ -73,11 +73,14 @@ class Problem:
     pred : SparsePrediction
         The decision vector's layout (``Δu`` first).
     pack : Evaluator
-        ``(u_k, y_k, e_k, s_k...) -> p``, the solver's parameter vector.
+        ``(u_k, y_k, e_k, ŷ_k, s_k...) -> p``, the solver's parameter vector
+        (``ŷ_k = G u_k + w``, the model's response to the last input from scratch).
     signal_names : tuple of str
         The signals of ``pack``, in order.
     needs_y : bool
         Whether the problem reads ``y_k``.
+    needs_model : bool
+        Whether the problem reads ``ŷ_k`` (the callbacks use ``ctx.y_model``).
     bounds : casadi.Function
         ``p -> (lbg, ubg)``.
     qp, patterns
@@ -94,6 +97,7 @@ class Problem:
     pack: Evaluator
     signal_names: tuple[str, ...]
     needs_y: bool
+    needs_model: bool
     bounds: ca.Function
     qp: ca.Function | None
     patterns: tuple[Pattern, Pattern] | None
@@ -107,9 +111,17 @@ class Problem:
     _kkt: KKTSolver | None = field(default=None, repr=False)
 
     def parameters(
-        self, u: np.ndarray, y: Any, e: np.ndarray, signals: Mapping[str, Any] | None
+        self,
+        u: np.ndarray,
+        y: Any,
+        e: np.ndarray,
+        signals: Mapping[str, Any] | None,
+        y_model: np.ndarray | None = None,
     ) -> np.ndarray:
         """The parameter vector of the last trial; ``y`` and each signal checked where used.
+
+        ``y_model`` is ``G u + w`` (``None`` is taken as zeros: pass it when
+        :attr:`needs_model`).
 
         Raises
         ------
@@ -123,16 +135,17 @@ class Problem:
                 "measured outputs y (p, N); got None"
             )
         y = np.zeros((p, N)) if y is None else y  # checked by Law.update
+        y_model = np.zeros((p, N)) if y_model is None else y_model
         values = []
         for name, rows in zip(self.signal_names, self._signal_rows(), strict=True):
             if signals is None or name not in signals:
                 got = "no signals" if not signals else f"signals {sorted(signals)}"
                 raise DimensionError(f"signals: expected {name!r} (a signal model's), got {got}")
             values.append(as_signal(signals[name], rows, N, f"signals[{name!r}]"))
-        return self.pack(u, y, e, *values)[0]
+        return self.pack(u, y, e, y_model, *values)[0]
 
     def _signal_rows(self) -> list[int]:
-        return [self.pack.function.size1_in(3 + i) for i in range(len(self.signal_names))]
+        return [self.pack.function.size1_in(4 + i) for i in range(len(self.signal_names))]
 
     def solve(
         self, z0: np.ndarray | None, p: np.ndarray, solver: str, settings: dict[str, Any]
@@ -231,6 +244,7 @@ def build(
     opti = ca.Opti()
     z = opti.variable(pred.size)
     u_k, y_k, e_k = opti.parameter(m, N), opti.parameter(p, N), opti.parameter(p, N)
+    model_k = opti.parameter(p, N)  # G u_k + w: the model's response to u_k from scratch
     s_k = [opti.parameter(signal_models[n].n_outputs, N) for n in names]
     dynamics = pred.dynamics()
     if dynamics.shape[0]:
@@ -242,6 +256,7 @@ def build(
         du=du,
         y_next=y_k + change,
         e_next=e_k - change,
+        y_model=model_k + change,
         u_k=u_k,
         y_k=y_k,
         e_k=e_k,
@@ -258,8 +273,10 @@ def build(
             opti.subject_to(constraint)
 
     x, par, f, g = opti.x, opti.p, opti.f, opti.g
-    pack = Evaluator(expanded(ca.Function("pack", [u_k, y_k, e_k, *s_k], [par])))
-    needs_y = bool(ca.depends_on(ca.veccat(f, g, opti.lbg, opti.ubg), ca.vec(y_k)))
+    pack = Evaluator(expanded(ca.Function("pack", [u_k, y_k, e_k, model_k, *s_k], [par])))
+    used = ca.veccat(f, g, opti.lbg, opti.ubg)
+    needs_y = bool(ca.depends_on(used, ca.vec(y_k)))
+    needs_model = bool(ca.depends_on(used, ca.vec(model_k)))
     bounds = expanded(ca.Function("custom_cost_bounds", [par], [opti.lbg, opti.ubg]))
     data = patterns = constant = None
     if ca.is_quadratic(f, x) and ca.is_linear(g, x):
@@ -273,7 +290,7 @@ def build(
         e_test = np.zeros((p, N)) if e_now is None else e_now
         u_test = np.zeros((m, N)) if u_now is None else u_now
         s_test = [np.zeros(s.shape) for s in s_k]
-        p_test = pack(u_test, np.zeros((p, N)), e_test, *s_test)[0]
+        p_test = pack(u_test, np.zeros((p, N)), e_test, np.zeros((p, N)), *s_test)[0]
         if not quadratic_model_holds(data, patterns, x.numel(), p_test):
             data = patterns = None
         elif not (ca.depends_on(hess, par) or ca.depends_on(jac, par)):
@@ -288,6 +305,7 @@ def build(
         pack=pack,
         signal_names=names,
         needs_y=needs_y,
+        needs_model=needs_model,
         bounds=bounds,
         qp=data,
         patterns=patterns,
