@@ -1,9 +1,9 @@
-"""CustomCostILC: the model's own prediction ``ctx.y_model``
-(IterativeLearningControl2.jl's constrained law as published).
+"""CustomCostILC: the model's own prediction ``ctx.y_model``, and dense lifted matrices in
+the callbacks (IterativeLearningControl2.jl's constrained law as published).
 
 References: dense lifted matrices (``lifted_matrix``) solved by numpy or by Clarabel on
-the dense problem, and the RMS errors of the published figures of
-IterativeLearningControl2.jl's constrained-ILC example.
+the dense problem, Clarabel on the law's own QP, and the RMS errors of the published
+figures of IterativeLearningControl2.jl's constrained-ILC example.
 """
 
 from __future__ import annotations
@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from ilc_opt import DimensionError, LinearModel, lifted_matrix, run_trials
+from ilc_opt import DimensionError, LinearModel, LinearPlant, lifted_matrix, run_trials
 from ilc_opt.laws.custom.law import CustomCostILC
 from ilc_opt.models import double_mass_servo as servo
+from ilc_opt.qp.backends.piqp import DENSE_ROW, PIQPWorkspace
 
 N = 24
 
@@ -127,3 +128,89 @@ def test_liao_mcpherson_on_the_actual_plant_reproduces_the_published_errors():
     G = lifted_matrix(model, target.shape[1])
     predicted = G @ hist.inputs[1:, 0].T + nominal.offset[0][:, None]  # ŷ of trials 2-5
     assert np.abs(predicted).max() <= 1.1 + 1e-6
+
+
+def dense_servo_law(model: dict, plant: dict, N: int, y_max: float, u_max: float, solver: str):
+    """The published "total control input" case with dense lifted matrices in the callback:
+    ``|v| ≤ 25``, ``|G v + w| ≤ y_max`` and ``|G_u v + w_u| ≤ u_max`` on the model's
+    prediction (``G_u``: ``v`` to the motor torque, a feed-through), over the first ``N``
+    samples. ``model`` and ``plant`` are ``ServoSetup`` parameters. Returns the law, the
+    plant and the reference."""
+    loop = servo.closed_loop(servo.ServoSetup(**model), total_input=True)
+    A, B, C, D, dt = loop.A, loop.B, loop.C, loop.D, loop.dt
+    G = lifted_matrix(LinearModel(A, B[:, :1], C[:1], None, dt), N)
+    Gu = lifted_matrix(LinearModel(A, B[:, :1], C[1:], D[1:, :1], dt), N)
+    r = servo.reference(dt)[None, : N + 1]
+    _, free = LinearModel(A, B[:, 1:], C, D[:, 1:], dt).simulate(r)
+    w, w_u = ca.DM(free[0, 1 : N + 1]), ca.DM(free[1, :N])
+
+    def limits(ctx):
+        v = ca.reshape(ctx.u_next, N, 1)
+        return [
+            ca.Opti.bounded(-25, ctx.u_next, 25),
+            ca.Opti.bounded(-y_max, ca.mtimes(ca.DM(G), v) + w, y_max),
+            ca.Opti.bounded(-u_max, ca.mtimes(ca.DM(Gu), v) + w_u, u_max),
+        ]
+
+    model = LinearModel(A, B[:, :1], C[:1], None, dt)
+    law = CustomCostILC(model, liao_mcpherson, limits, solver=solver)
+    true = servo.closed_loop(servo.ServoSetup(**plant))
+    _, y_r = LinearModel(true.A, true.B[:, 1:], true.C, None, dt).simulate(r)
+    plant = LinearPlant(LinearModel(true.A, true.B[:, :1], true.C, None, dt), y_r[:, 1:])
+    return law, plant, r[:, 1:]
+
+
+def first_update(model, plant, N, y_max, u_max, solver):
+    law, plant, target = dense_servo_law(model, plant, N, y_max, u_max, solver)
+    data = plant.run(np.zeros((1, N)))
+    return law.update(np.zeros((1, N)), target - data.y, data.y)
+
+
+#: The published case (the nominal model on the actual plant, ±1.1 on θm, ±500 on the
+#: torque, N = 471) and servos with other masses, stiffness, dampings and PID gain,
+#: bounds and N = 200 (model and plant alike), on which PIQP, without refining its KKT
+#: solves, stopped at its iteration limit.
+RANDOM = [
+    {"Jl": 0.628, "k": 85.52, "bl": 1.702, "c": 1.373, "gain": 6.412},
+    {"Jl": 1.607, "k": 193.4, "bl": 0.926, "c": 1.473, "gain": 15.44},
+    {"Jl": 1.091, "k": 121.95, "bl": 0.72, "c": 1.548, "gain": 9.38},
+]
+HARD = [
+    ({}, {"Jl": 1.5}, 471, 1.1, 500.0),
+    (RANDOM[0], RANDOM[0], 200, 1.106, 429.9),
+    (RANDOM[1], RANDOM[1], 200, 1.02, 387.8),
+    (RANDOM[2], RANDOM[2], 200, 1.07, 561.3),
+]
+
+
+@pytest.mark.parametrize(("model", "plant", "N", "y_max", "u_max"), HARD)
+def test_dense_lifted_matrices_in_the_callback_are_solved_by_the_default_backend(
+    model, plant, N, y_max, u_max
+):
+    """The default backend (PIQP) reaches Clarabel's optimum of the law's own QP."""
+    pytest.importorskip("clarabel")
+    ours = first_update(model, plant, N, y_max, u_max, "piqp")
+    theirs = first_update(model, plant, N, y_max, u_max, "clarabel")
+    assert ours.info["qp"].solver == "piqp"
+    scale = np.abs(theirs.u).max()
+    np.testing.assert_allclose(ours.u, theirs.u, atol=1e-4 * scale)
+    assert ours.info["objective"] == pytest.approx(theirs.info["objective"], rel=1e-7)
+
+
+def test_piqp_refines_its_kkt_solves_only_for_dense_rows(rng):
+    """The workspace turns refinement on for a row above ``DENSE_ROW`` non-zeros, not for a
+    banded problem, and never against a setting the user gave."""
+    n = 2 * DENSE_ROW
+    P = sp.identity(n, format="csc")
+    q = rng.standard_normal(n)
+    banded = sp.diags([np.ones(n), -np.ones(n - 1)], [0, 1], format="csc")
+    dense = sp.csc_matrix(np.ones((1, n)))
+    refine = "iterative_refinement_always_enabled"
+    for G, expected, settings in [
+        (banded, False, {}),
+        (dense, True, {}),
+        (dense, False, {refine: False}),
+    ]:
+        ws = PIQPWorkspace(**settings)
+        ws.solve(P, q, G=G, h=np.ones(G.shape[0]))
+        assert getattr(ws._solver.settings, refine) is expected

@@ -14,7 +14,21 @@ with PIQP's own timers):
   symbolic factorisation of the KKT matrix) and, while the matrices stay the
   same, only updates the vectors (``SparseSolver.update``) on later trials.
 
-The solution is the same problem's: the rows are passed as they come."""
+The solution is the same problem's: the rows are passed as they come.
+
+**Dense rows.** A row with more than :data:`DENSE_ROW` non-zeros in ``P``, ``A``
+or ``G`` (a dense lifted matrix written into a custom cost or constraint, one
+row coupling every sample of the trial) makes PIQP refine every KKT solve
+(``iterative_refinement_always_enabled``) unless the settings say otherwise.
+Without it, once PIQP's regularisation reaches its floor (1e-10) the factorised
+KKT systems of such problems lose their accuracy and the iterates diverge to
+``PIQP_MAX_ITER_REACHED``: on Liao-McPherson's constrained servo with a bound on
+the total plant input written with dense lifted matrices (N = 471, rows of up to
+471 non-zeros) PIQP stopped so after 250 iterations where Clarabel solved it;
+refined, PIQP solves it in 18 iterations to Clarabel's objective (9 digits). On
+sparse QPs refinement costs a quarter to a half more time per solve (measured on
+the custom-cost tutorial's rate-limited QP, N = 400, and the servo's QP written
+with sparse predictions, N = 471), so it is left off there."""
 
 from __future__ import annotations
 
@@ -35,12 +49,28 @@ from ilc_opt.qp.result import (
     split_data,
 )
 
-__all__ = ["PIQP", "PIQP_DEFAULTS", "PIQPWorkspace"]
+__all__ = ["DENSE_ROW", "PIQP", "PIQP_DEFAULTS", "PIQPWorkspace"]
 
 #: PIQP settings used unless the user passes ``solver_settings``: a duality gap of
 #: 1e-10, for one or two more interior-point iterations than PIQP's own 1e-8, which
 #: can leave a box-constrained projection short of the exact clip.
 PIQP_DEFAULTS = {"eps_duality_gap_abs": 1e-10, "eps_duality_gap_rel": 1e-10}
+
+#: Non-zeros in one row of ``P``, ``A`` or ``G`` above which PIQP refines every KKT
+#: solve (see the module). The rows of a stage-wise trial QP have at most about
+#: ``1 + n + m`` (states and inputs of one sample); a row coupling the samples of
+#: a trial has up to ``N``.
+DENSE_ROW = 64
+
+_REFINE = "iterative_refinement_always_enabled"
+
+
+def _has_dense_rows(*matrices: sp.spmatrix | None) -> bool:
+    """Whether any row of the given sparse matrices has more than :data:`DENSE_ROW` non-zeros."""
+    for M in matrices:
+        if M is not None and M.shape[0] and np.diff(sp.csr_matrix(M).indptr).max() > DENSE_ROW:
+            return True
+    return False
 
 
 class PIQPWorkspace:
@@ -52,7 +82,9 @@ class PIQPWorkspace:
     call whose ``P``, ``A`` and ``G`` are unchanged only updates ``q``, ``b``, the
     row bounds and the box (``SparseSolver.update``): the KKT ordering and
     symbolic factorisation are kept. A failed solve sets PIQP up afresh next
-    time.
+    time. A problem with dense rows (:data:`~ilc_opt.qp.backends.piqp.DENSE_ROW`) is set
+    up with every KKT solve refined, unless ``iterative_refinement_always_enabled`` is
+    given.
 
     Parameters
     ----------
@@ -76,9 +108,10 @@ class PIQPWorkspace:
         """
         return {**self.__dict__, "_solver": None, "_matrices": None}
 
-    def _setup(self, piqp: Any) -> Any:
+    def _setup(self, piqp: Any, dense: bool = False) -> Any:
         solver = piqp.SparseSolver()
-        for key, value in self.settings.items():
+        settings = {_REFINE: True, **self.settings} if dense else self.settings
+        for key, value in settings.items():
             if key == "kkt_solver" and isinstance(value, str):
                 value = getattr(piqp.KKTSolver, value)
             setattr(solver.settings, key, value)
@@ -116,8 +149,8 @@ class PIQPWorkspace:
             )
         )
         with quiet(False):
-            if fresh:
-                self._solver = self._setup(piqp)
+            if fresh:  # P is symmetric: its dense columns are its dense rows
+                self._solver = self._setup(piqp, _has_dense_rows(P, A, G2))
                 self._solver.setup(Pu, q, A, b, G2, h_l, h_u, lb, ub)
                 self._matrices = matrices
                 self.setups += 1
