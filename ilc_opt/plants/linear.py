@@ -39,6 +39,10 @@ class LinearPlant(Plant):
     model : LinearModel or control system
         Discrete model from the ILC signal to the outputs (a python-control
         ``StateSpace`` or ``TransferFunction`` is converted, as a law's is).
+        For ILC that shifts the reference of a feedback loop, the loop from the
+        reference to the outputs (and its response to the reference as
+        ``offset``; for a python-control loop, :func:`~ilc_opt.closed_loop_ilc`
+        with ``at="reference"`` builds both).
     offset : array_like, shape (p, N), optional
         The trial-invariant part of the output (e.g. the response to the
         reference through the closed loop). It fixes ``N``.
