@@ -55,7 +55,7 @@ class SparsePrediction:
     ``x(i+1) = A x(i) + B Δu(i)``, ``x(0) = 0``; models with equal ``A`` and
     ``B`` share one block of states. Each block's states are in the input-normal
     coordinates of its ``A``, ``B`` over the trial
-    (:func:`~ilc_opt.systems.realization.input_normal`): the same predictions,
+    (``ilc_opt.systems.realization.input_normal``): the same predictions,
     a QP that the backends solve on badly scaled realisations (a transfer
     function's companion form).
     """
