@@ -23,17 +23,17 @@ from typing import Any
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 
 N = 8
-MODEL = io.LinearModel([[0.5, 0.1], [0.0, 0.4]], [[1.0], [0.5]], [[1.0, 0.0]], dt=0.1)
-CONTINUOUS = io.LinearModel([[-1.0]], [[1.0]], [[1.0]])
+MODEL = ilc.LinearModel([[0.5, 0.1], [0.0, 0.4]], [[1.0], [0.5]], [[1.0, 0.0]], dt=0.1)
+CONTINUOUS = ilc.LinearModel([[-1.0]], [[1.0]], [[1.0]])
 REF = np.ones((1, N))
 
 
 def _csv(tmp: Path) -> Path:
     path = tmp / "signals.csv"
-    io.write_signals(path, np.ones((1, N)), ["y"], dt=0.1)
+    ilc.write_signals(path, np.ones((1, N)), ["y"], dt=0.1)
     return path
 
 
@@ -66,7 +66,7 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
         "allow_singular": False,
     },
     "History": lambda tmp: {**_history(), "dt": 0.1, "law": "gradient", "relative_degree": 1},
-    "LawWrapper": lambda tmp: {"law": io.GradientILC(MODEL)},
+    "LawWrapper": lambda tmp: {"law": ilc.GradientILC(MODEL)},
     "LiftedOperator": lambda tmp: {"model": MODEL, "N": N, "method": "auto"},
     "LinearModel": lambda tmp: {
         "A": [[0.5]],
@@ -94,7 +94,7 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
     "PID": lambda tmp: {"kp": 1.0, "ki": 0.1, "kd": 0.01, "dt": 0.1, "tf": 0.05, "channels": 1},
     "PTypeILC": lambda tmp: {"gain": 0.5},
     "PerturbedPlant": lambda tmp: {
-        "base": io.LinearPlant(MODEL),
+        "base": ilc.LinearPlant(MODEL),
         "x0_std": np.full(2, 0.1),
         "noise_std": 0.01,
         "seed": 0,
@@ -102,10 +102,10 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
     "ProjectedGradientILC": lambda tmp: {
         "model": MODEL,
         "beta": 1.0,
-        "bounds": io.Bounds(u_max=1.0),
+        "bounds": ilc.Bounds(u_max=1.0),
         "allow_divergent": False,
     },
-    "QFiltered": lambda tmp: {"law": io.GradientILC(MODEL), "cutoff": 2.0, "dt": 0.1, "order": 2},
+    "QFiltered": lambda tmp: {"law": ilc.GradientILC(MODEL), "cutoff": 2.0, "dt": 0.1, "order": 2},
     "SignalConstraint": lambda tmp: {
         "signal": "s",
         "model": MODEL,
@@ -115,19 +115,19 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
         "rate": 0.5,
         "rate_of": None,
     },
-    "as_plant": lambda tmp: {"obj": io.LinearPlant(MODEL)},
+    "as_plant": lambda tmp: {"obj": ilc.LinearPlant(MODEL)},
     "from_lifted": lambda tmp: {"vector": np.zeros(4), "channels": 2},
     "lifted_matrix": lambda tmp: {"model": MODEL, "N": N},
     "make_law": lambda tmp: {"name": "gradient", "model": MODEL},
     "model_inverse": lambda tmp: {"model": MODEL, "gain": 1.0},
     "read_signals": lambda tmp: {**READ_SAMPLE, "path": _csv(tmp)},
     "run_trials": lambda tmp: {
-        "plant": io.LinearPlant(MODEL),
-        "law": io.GradientILC(MODEL),
+        "plant": ilc.LinearPlant(MODEL),
+        "law": ilc.GradientILC(MODEL),
         "reference": REF,
         "trials": 2,
         "u0": np.zeros((1, N)),
-        "guard": io.DivergenceGuard(),
+        "guard": ilc.DivergenceGuard(),
         "progress": False,
         "callback": lambda k, h: None,
     },
@@ -196,7 +196,7 @@ def kind(value: Any) -> str:
         return "array"
     if isinstance(value, list):
         return "names"
-    if isinstance(value, io.LinearModel):
+    if isinstance(value, ilc.LinearModel):
         return "model"
     if callable(value) and not hasattr(value, "update") and not hasattr(value, "run"):
         return "callable"
@@ -332,7 +332,7 @@ def _assert_typed(call: Callable[[], Any], what: str, handled: str | None) -> No
         return
     try:
         call()
-    except io.ILCError as exc:
+    except ilc.ILCError as exc:
         assert "expected" in str(exc), f"{what}: the message says nothing expected: {exc}"
         return
     except Exception as exc:
@@ -343,9 +343,9 @@ def _assert_typed(call: Callable[[], Any], what: str, handled: str | None) -> No
 def test_every_public_name_is_in_the_battery_or_says_why_not():
     names = {
         n
-        for n in io.__all__
+        for n in ilc.__all__
         if not (
-            isinstance(getattr(io, n), type) and issubclass(getattr(io, n), Exception | Warning)
+            isinstance(getattr(ilc, n), type) and issubclass(getattr(ilc, n), Exception | Warning)
         )
     }
     assert names == set(VALID) | set(NOT_GENERATED), names ^ (set(VALID) | set(NOT_GENERATED))
@@ -353,7 +353,7 @@ def test_every_public_name_is_in_the_battery_or_says_why_not():
 
 def test_every_valid_call_is_valid(tmp_path):
     for name in VALID:
-        getattr(io, name)(**_valid_call(name, tmp_path))
+        getattr(ilc, name)(**_valid_call(name, tmp_path))
 
 
 @pytest.fixture(scope="module")
@@ -366,7 +366,7 @@ def _cases() -> list[tuple[str, str, str]]:
     out = []
     for name in VALID:
         sample = READ_SAMPLE if name == "read_signals" else VALID[name](Path("/unused"))
-        for param in inspect.signature(getattr(io, name)).parameters:
+        for param in inspect.signature(getattr(ilc, name)).parameters:
             if param in sample:
                 out += [(name, param, label) for label in bad_values(sample[param])]
     return out
@@ -384,14 +384,14 @@ def test_a_generated_bad_call_is_refused_with_a_typed_error(folder, name, param,
     handled = HANDLED.get((name, param, label))
     what = f"{name}({param}={label})"
     if (name, param, label) in AT_USE:
-        built = getattr(io, name)(**given)
+        built = getattr(ilc, name)(**given)
         _assert_typed(lambda: AT_USE[name, param, label](built), f"{what}.update", None)
         return
     if (name, param, label) not in KNOWN:
-        _assert_typed(lambda: getattr(io, name)(**given), what, handled)
+        _assert_typed(lambda: getattr(ilc, name)(**given), what, handled)
         return
     try:
-        _assert_typed(lambda: getattr(io, name)(**given), what, handled)
+        _assert_typed(lambda: getattr(ilc, name)(**given), what, handled)
     except pytest.fail.Exception:
         pytest.xfail(KNOWN[name, param, label])
     pytest.fail(f"{what} is refused now: remove it from KNOWN")
@@ -402,11 +402,11 @@ def test_the_battery_holds_at_least_200_generated_calls():
 
 
 # -- the cases measured on the library, and method calls ------------------------------------------
-UNSTABLE = io.LinearModel([[3.0]], [[1.0]], [[1.0]], dt=0.1)
+UNSTABLE = ilc.LinearModel([[3.0]], [[1.0]], [[1.0]], dt=0.1)
 
 
 def _history_file(tmp: Path, **meta: Any) -> Path:
-    path = io.History(**_history(), dt=0.1, law="x").save(tmp / "h.npz")
+    path = ilc.History(**_history(), dt=0.1, law="x").save(tmp / "h.npz")
     with np.load(path) as data:
         content = {k: data[k] for k in data.files}
     stored = json.loads(str(content["__metadata__"]))
@@ -416,48 +416,48 @@ def _history_file(tmp: Path, **meta: Any) -> Path:
 
 
 EXTRA: dict[str, Callable[[Path], Any]] = {
-    "History.load(dt='x')": lambda tmp: io.History.load(_history_file(tmp, dt="x")),
-    "History.load(dt=-1)": lambda tmp: io.History.load(_history_file(tmp, dt=-1)),
-    "History.load(law=5)": lambda tmp: io.History.load(_history_file(tmp, law=5)),
-    "History.load(empty file)": lambda tmp: io.History.load(_empty(tmp)),
-    "GradientILC(pole at 3).update(N=700)": lambda tmp: io.GradientILC(UNSTABLE).update(
+    "History.load(dt='x')": lambda tmp: ilc.History.load(_history_file(tmp, dt="x")),
+    "History.load(dt=-1)": lambda tmp: ilc.History.load(_history_file(tmp, dt=-1)),
+    "History.load(law=5)": lambda tmp: ilc.History.load(_history_file(tmp, law=5)),
+    "History.load(empty file)": lambda tmp: ilc.History.load(_empty(tmp)),
+    "GradientILC(pole at 3).update(N=700)": lambda tmp: ilc.GradientILC(UNSTABLE).update(
         np.zeros((1, 700)), np.ones((1, 700))
     ),
     "markov_parameters(10**12)": lambda tmp: MODEL.markov_parameters(10**12),
     "markov_parameters(0)": lambda tmp: MODEL.markov_parameters(0),
-    "NormOptimalILC(Q=1e308).update": lambda tmp: io.NormOptimalILC(
+    "NormOptimalILC(Q=1e308).update": lambda tmp: ilc.NormOptimalILC(
         MODEL, 1e308, 1.0, method="lifted"
     ).update(np.zeros((1, N)), REF),
-    "run_trials(guard='x')": lambda tmp: io.run_trials(
-        io.LinearPlant(MODEL), io.GradientILC(MODEL), REF, 2, guard="x"
+    "run_trials(guard='x')": lambda tmp: ilc.run_trials(
+        ilc.LinearPlant(MODEL), ilc.GradientILC(MODEL), REF, 2, guard="x"
     ),
-    "make_law(bounds={'u_maxx': 1})": lambda tmp: io.make_law(
+    "make_law(bounds={'u_maxx': 1})": lambda tmp: ilc.make_law(
         "projected_gradient", MODEL, bounds={"u_maxx": 1.0}
     ),
-    "Bounds(u_max=-inf)": lambda tmp: io.Bounds(u_max=-np.inf),
-    "Bounds(u_min=inf)": lambda tmp: io.Bounds(u_min=np.inf),
-    "Bounds(y_min=[1, 2], y_max=[1, 2, 3])": lambda tmp: io.Bounds(y_min=[1, 2], y_max=[1, 2, 3]),
-    "SignalConstraint(model=None)": lambda tmp: io.SignalConstraint("s", None),
-    "SignalConstraint(rate_of=5)": lambda tmp: io.SignalConstraint("s", MODEL, rate_of=5),
-    "GradientILC.update(e=NaN)": lambda tmp: io.GradientILC(MODEL).update(
+    "Bounds(u_max=-inf)": lambda tmp: ilc.Bounds(u_max=-np.inf),
+    "Bounds(u_min=inf)": lambda tmp: ilc.Bounds(u_min=np.inf),
+    "Bounds(y_min=[1, 2], y_max=[1, 2, 3])": lambda tmp: ilc.Bounds(y_min=[1, 2], y_max=[1, 2, 3]),
+    "SignalConstraint(model=None)": lambda tmp: ilc.SignalConstraint("s", None),
+    "SignalConstraint(rate_of=5)": lambda tmp: ilc.SignalConstraint("s", MODEL, rate_of=5),
+    "GradientILC.update(e=NaN)": lambda tmp: ilc.GradientILC(MODEL).update(
         np.zeros((1, N)), np.full((1, N), np.nan)
     ),
-    "GradientILC.update(e wrong shape)": lambda tmp: io.GradientILC(MODEL).update(
+    "GradientILC.update(e wrong shape)": lambda tmp: ilc.GradientILC(MODEL).update(
         np.zeros((1, N)), np.zeros((2, N))
     ),
-    "NormOptimalILC.update(u of another N)": lambda tmp: io.NormOptimalILC(MODEL, 1.0, 0.1).update(
+    "NormOptimalILC.update(u of another N)": lambda tmp: ilc.NormOptimalILC(MODEL, 1.0, 0.1).update(
         np.zeros((1, N + 1)), REF
     ),
     "LinearModel.discretize(dt=-1)": lambda tmp: CONTINUOUS.discretize(-1.0),
     "LinearModel.discretize(dt='x')": lambda tmp: CONTINUOUS.discretize("x"),
-    "LiftedOperator.matvec(wrong size)": lambda tmp: io.LiftedOperator(MODEL, N).matvec(
+    "LiftedOperator.matvec(wrong size)": lambda tmp: ilc.LiftedOperator(MODEL, N).matvec(
         np.zeros(N + 1)
     ),
-    "History.probes(trial=0)": lambda tmp: io.History(**_history()).probes(0),
-    "History.sample_times(channel=5)": lambda tmp: io.History(**_history()).sample_times(5),
-    "closed_loop(pid='x')": lambda tmp: io.closed_loop(MODEL, "x"),
-    "closed_loop(ilc_input='x')": lambda tmp: io.closed_loop(
-        MODEL, io.PID(1.0, 0.0, 0.0, 0.1), ilc_input="x"
+    "History.probes(trial=0)": lambda tmp: ilc.History(**_history()).probes(0),
+    "History.sample_times(channel=5)": lambda tmp: ilc.History(**_history()).sample_times(5),
+    "closed_loop(pid='x')": lambda tmp: ilc.closed_loop(MODEL, "x"),
+    "closed_loop(ilc_input='x')": lambda tmp: ilc.closed_loop(
+        MODEL, ilc.PID(1.0, 0.0, 0.0, 0.1), ilc_input="x"
     ),
 }
 

@@ -8,17 +8,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import ilc_opt as io
+import ilc_opt as ilc
 
 N = 25
 pytestmark = pytest.mark.filterwarnings("ignore::ilc_opt.errors.ILCWarning")
 
 
-def stable_system(seed: int, n: int, m: int, p: int) -> io.LinearModel:
+def stable_system(seed: int, n: int, m: int, p: int) -> ilc.LinearModel:
     rng = np.random.default_rng(seed)
     A = rng.standard_normal((n, n))
     A *= rng.uniform(0.1, 0.95) / max(abs(np.linalg.eigvals(A)))
-    return io.LinearModel(A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), None, dt=0.1)
+    return ilc.LinearModel(
+        A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), None, dt=0.1
+    )
 
 
 systems = st.builds(
@@ -42,8 +44,8 @@ def test_norm_optimal_is_monotone_for_any_positive_weights(model, q, r, seed):
     ref = np.random.default_rng(seed).standard_normal((model.n_outputs, N))
     # Random systems may have fewer states than outputs, so a singular G: the
     # theorem holds for those too.
-    law = io.NormOptimalILC(model, q, r, allow_singular=True)
-    hist = io.run_trials(io.LinearPlant(model), law, ref, 4)
+    law = ilc.NormOptimalILC(model, q, r, allow_singular=True)
+    hist = ilc.run_trials(ilc.LinearPlant(model), law, ref, 4)
     assert np.all(np.diff(hist.error_norms) <= 1e-12 * hist.error_norms[0])
 
 
@@ -52,7 +54,7 @@ def test_norm_optimal_is_monotone_for_any_positive_weights(model, q, r, seed):
 def test_gradient_is_monotone_below_the_step_bound(model, fraction, seed):
     """‖e_{k+1}‖ ≤ ‖e_k‖ for every 0 < β < 2/σ̄(G)² (correction 3 to the paper)."""
     ref = np.random.default_rng(seed).standard_normal((model.n_outputs, N))
-    beta = fraction * 2.0 / io.LiftedOperator(model, N).norm() ** 2
-    law = io.GradientILC(model, beta, allow_singular=True)
-    hist = io.run_trials(io.LinearPlant(model), law, ref, 4)
+    beta = fraction * 2.0 / ilc.LiftedOperator(model, N).norm() ** 2
+    law = ilc.GradientILC(model, beta, allow_singular=True)
+    hist = ilc.run_trials(ilc.LinearPlant(model), law, ref, 4)
     assert np.all(np.diff(hist.error_norms) <= 1e-12 * hist.error_norms[0])

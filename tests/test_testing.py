@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.laws import Law, UpdateResult
 from ilc_opt.testing import CHECKS, check_law, example_model
 
@@ -65,16 +65,16 @@ def test_a_correct_user_law_passes_every_check_as_class_instance_or_factory():
 
 def test_a_law_that_changes_its_input_fails_the_check_no_mutation():
     with pytest.raises(
-        io.LawCheckError, match=r"'no_mutation'.*mutating.*u: the update changed"
+        ilc.LawCheckError, match=r"'no_mutation'.*mutating.*u: the update changed"
     ) as info:
         check_law(Mutating)
     assert info.value.check == "no_mutation"
-    assert isinstance(info.value, io.ILCError) and not isinstance(info.value, AssertionError)
+    assert isinstance(info.value, ilc.ILCError) and not isinstance(info.value, AssertionError)
 
 
 def test_a_law_that_returns_a_wrong_shape_fails_the_check_result():
     with pytest.raises(
-        io.LawCheckError, match=r"'result'.*expected shape \(2, 60\).*\(60, 2\)"
+        ilc.LawCheckError, match=r"'result'.*expected shape \(2, 60\).*\(60, 2\)"
     ) as info:
         check_law(WrongShape)
     assert info.value.check == "result"
@@ -85,16 +85,16 @@ def test_a_law_that_raises_or_cannot_be_built_fails_naming_the_check():
         def _update(self, u, e, y, signals):
             raise KeyError("gain")
 
-    with pytest.raises(io.LawCheckError, match=r"'result'.*KeyError") as info:
+    with pytest.raises(ilc.LawCheckError, match=r"'result'.*KeyError") as info:
         check_law(Crashing)
     assert info.value.check == "result" and isinstance(info.value.__cause__, KeyError)
-    with pytest.raises(io.LawCheckError, match="'build'") as info:
+    with pytest.raises(ilc.LawCheckError, match="'build'") as info:
         check_law(Proportional, hyper={"gain": 1.0, "speed": 2.0})
     assert info.value.check == "build"
 
 
 def test_a_law_that_ignores_the_shapes_fails_the_check_wrong_shape():
-    with pytest.raises(io.LawCheckError, match=r"'wrong_shape'.*expected DimensionError"):
+    with pytest.raises(ilc.LawCheckError, match=r"'wrong_shape'.*expected DimensionError"):
         check_law(OnlyTheProtocol())
 
 
@@ -103,7 +103,7 @@ def test_a_law_moving_a_perfect_input_fails_zero_error_unless_skipped():
         def _update(self, u, e, y, signals):
             return UpdateResult(u=0.9 * u + self.gain * e)
 
-    with pytest.raises(io.LawCheckError, match=r"'zero_error'.*moved the input by up to 0.03"):
+    with pytest.raises(ilc.LawCheckError, match=r"'zero_error'.*moved the input by up to 0.03"):
         check_law(Drifting)
     assert check_law(Drifting, skip=["zero_error"])["zero_error"] == "skipped: asked to"
 
@@ -112,16 +112,16 @@ def test_checks_run_on_the_model_given_and_a_law_reading_y_skips_ignoring_it():
     class ReadsY(Proportional):
         needs_y = True
 
-    model = io.LinearModel([[0.5]], [[1.0]], [[1.0]], dt=0.05)
+    model = ilc.LinearModel([[0.5]], [[1.0]], [[1.0]], dt=0.05)
     outcome = check_law(ReadsY, model=model, checks=["result", "ignores_y_and_signals"])
     assert outcome["result"] == "passed"
     assert outcome["ignores_y_and_signals"].startswith("skipped: the law reads y")
 
 
 def test_a_wrong_call_of_check_law_is_refused():
-    with pytest.raises(io.ParameterError, match=r"checks.*'speed'"):
+    with pytest.raises(ilc.ParameterError, match=r"checks.*'speed'"):
         check_law(Proportional, checks=["speed"])
-    with pytest.raises(io.ArgumentError, match="hyper"):
+    with pytest.raises(ilc.ArgumentError, match="hyper"):
         check_law(Proportional(example_model()), hyper={"gain": 1.0})
-    with pytest.raises(io.ArgumentError, match="law"):
+    with pytest.raises(ilc.ArgumentError, match="law"):
         check_law(42)

@@ -74,13 +74,13 @@ def _ours(law: str, model, rotors, settings=None):
     (the constrained law with the rotor-speed limits alone: no smoothness weight, no
     nonlinear prediction, as the dense baseline poses it). ``settings``: PIQP's, for the
     untimed check solve by a second backend (:data:`TIGHT`); else the law's default backend."""
-    import ilc_opt as io
+    import ilc_opt as ilc
 
     setup = replace(paper_setup(1), rotor_smoothness=0.0)
     hyper = setup.hyper_for(law, model, rotors)
     if law == "constrained_norm_optimal" and settings is not None:
         hyper["solver"], hyper["solver_settings"] = "piqp", settings
-    return io.make_law(law, model, **hyper)
+    return ilc.make_law(law, model, **hyper)
 
 
 def _dense(law: str, impl: str, model, mu, rotors):

@@ -54,16 +54,16 @@ def _installed() -> list[str]:
 
 
 def _one(case, solver: str, J_ref: float) -> dict:
-    import ilc_opt as io
+    import ilc_opt as ilc
 
     from .qp_battery import cost, violation
 
     kwargs = case.law_kwargs()
-    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, solver=solver, **kwargs)
+    law = ilc.ConstrainedNormOptimalILC(case.model, case.Q, case.R, solver=solver, **kwargs)
     start = time.perf_counter()
     try:
         res = law.update(case.u, case.e, y=case.y, signals=case.signals)
-    except io.ILCError as exc:
+    except ilc.ILCError as exc:
         return {"ok": False, "error": type(exc).__name__, "time_s": time.perf_counter() - start}
     elapsed = time.perf_counter() - start
     rel = (cost(case, res.u) - J_ref) / abs(J_ref)
@@ -91,23 +91,23 @@ def run_battery(count: int, N_max: int, solvers, log=print) -> dict:
 
 
 def _infeasible_sets():
-    import ilc_opt as io
+    import ilc_opt as ilc
 
-    model = io.LinearModel(np.diag([0.9, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], None, 0.1)
-    ident = io.LinearModel(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.eye(1), 0.1)
+    model = ilc.LinearModel(np.diag([0.9, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], None, 0.1)
+    ident = ilc.LinearModel(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.eye(1), 0.1)
     return model, {
         "output out of reach": {"u_min": -1e-3, "u_max": 1e-3, "y_min": 50.0},
         "rate against output": {"du_max": 1e-4, "u_min": -1.0, "u_max": 0.2, "y_min": 1.0},
         "signal against input": {
             "u_max": 0.1,
-            "signal_bounds": [io.SignalConstraint("s", ident, lower=0.5)],
+            "signal_bounds": [ilc.SignalConstraint("s", ident, lower=0.5)],
         },
     }
 
 
 def run_infeasible(solvers) -> dict:
     """The error each backend raises on constraint sets that cannot hold."""
-    import ilc_opt as io
+    import ilc_opt as ilc
 
     model, sets = _infeasible_sets()
     N = 50
@@ -116,17 +116,17 @@ def run_infeasible(solvers) -> dict:
     for name, kw in sets.items():
         out[name] = {}
         for s in solvers:
-            law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, bounds=io.Bounds(**kw))
+            law = ilc.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=s, bounds=ilc.Bounds(**kw))
             try:
                 law.update(z, np.ones((1, N)), y=z, signals={"s": z})
                 out[name][s] = "solved"
-            except io.ILCError as exc:
+            except ilc.ILCError as exc:
                 out[name][s] = type(exc).__name__
     return out
 
 
 def _hummingbird(N: int):
-    import ilc_opt as io
+    import ilc_opt as ilc
     from ilc_opt.models.hummingbird import rotor_speed_limits
 
     from ..hummingbird_setup import PaperSetup, bench
@@ -136,7 +136,7 @@ def _hummingbird(N: int):
     plant = bench(setup, ref)
     first = plant.run(np.zeros((3, N)))
     model, total = plant.linear_model(), plant.linear_model("u_total")
-    linear = io.LinearPlant(
+    linear = ilc.LinearPlant(
         model, offset=first.y, signal_models={"u_total": (total, first.signals["u_total"])}
     )
     return setup, ref, model, rotor_speed_limits(total), linear
@@ -144,19 +144,19 @@ def _hummingbird(N: int):
 
 def run_timing(sizes, solvers, repeats: int, log=print) -> dict:
     """Per-update times of the Hummingbird rotor-limit QP for each backend and size."""
-    import ilc_opt as io
+    import ilc_opt as ilc
 
     out: dict = {}
     for N in sizes:
         setup, ref, model, rotors, plant = _hummingbird(N)
         out[str(N)] = {}
         for s in solvers:
-            law = io.ConstrainedNormOptimalILC(
-                model, setup.Q, setup.R, bounds=io.Bounds(signal_bounds=[rotors]), solver=s
+            law = ilc.ConstrainedNormOptimalILC(
+                model, setup.Q, setup.R, bounds=ilc.Bounds(signal_bounds=[rotors]), solver=s
             )
             try:
-                hist = io.run_trials(plant, law, ref, repeats + 2)
-            except io.ILCError as exc:
+                hist = ilc.run_trials(plant, law, ref, repeats + 2)
+            except ilc.ILCError as exc:
                 out[str(N)][s] = {"error": f"{type(exc).__name__}: {exc}"[:200]}
                 log(f"  N={N:>6} {s:<9} failed: {type(exc).__name__}")
                 continue

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt import lifted_matrix, to_lifted
 from ilc_opt.laws.constrained._parts import stage_form
 from ilc_opt.laws.gradient import GradientILC
@@ -36,8 +36,8 @@ def system(make_model, rng):
 def test_without_active_constraints_equals_norm_optimal(make_model, rng, solver, r):
     model = make_model(n=4, m=2, p=2, relative_degree=r)
     e, u = rng.standard_normal((2, N)), rng.standard_normal((2, N))
-    want = io.NormOptimalILC(model, 3.0, 0.5).update(u, e).u
-    got = io.ConstrainedNormOptimalILC(model, 3.0, 0.5, solver=solver).update(u, e).u
+    want = ilc.NormOptimalILC(model, 3.0, 0.5).update(u, e).u
+    got = ilc.ConstrainedNormOptimalILC(model, 3.0, 0.5, solver=solver).update(u, e).u
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6 * np.abs(want).max())
 
 
@@ -51,8 +51,8 @@ def test_input_bounds_match_bounded_least_squares(system, solver):
     A = np.vstack([np.sqrt(q) * G, np.sqrt(r) * np.eye(2 * N)])
     b = np.concatenate([np.sqrt(q) * to_lifted(e), np.zeros(2 * N)])
     ref = scipy.optimize.lsq_linear(A, b, bounds=(-umax, umax), tol=1e-12, method="bvls")
-    law = io.ConstrainedNormOptimalILC(
-        model, q, r, solver=solver, bounds=io.Bounds(u_min=-umax, u_max=umax)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, q, r, solver=solver, bounds=ilc.Bounds(u_min=-umax, u_max=umax)
     )
     res = law.update(u, e)
     assert np.sum(np.isclose(np.abs(ref.x), umax)) > 0, "the test needs active bounds"
@@ -77,8 +77,8 @@ def test_kkt_conditions_with_rate_and_output_bounds(system, solver):
     q, r = 1.0, 0.05
     u = np.zeros((2, N))
     y = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(
-        model, q, r, solver=solver, bounds=io.Bounds(du_max=0.15, y_min=-0.8, y_max=0.8)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, q, r, solver=solver, bounds=ilc.Bounds(du_max=0.15, y_min=-0.8, y_max=0.8)
     )
     x = to_lifted(law.update(u, e, y=y).u)
     G, H, g = dense_problem(model, e, q, r)
@@ -99,10 +99,10 @@ def test_predictions_start_from_the_measured_trial(system):
     model, _ = system
     rng = np.random.default_rng(3)
     offset = 0.3 * rng.standard_normal((2, N))
-    plant = io.LinearPlant(model, offset=offset)
+    plant = ilc.LinearPlant(model, offset=offset)
     ref = 2.0 * np.ones((2, N))
-    law = io.ConstrainedNormOptimalILC(model, 10.0, 0.01, bounds=io.Bounds(y_max=1.0))
-    hist = io.run_trials(plant, law, ref, 4)
+    law = ilc.ConstrainedNormOptimalILC(model, 10.0, 0.01, bounds=ilc.Bounds(y_max=1.0))
+    hist = ilc.run_trials(plant, law, ref, 4)
     assert hist.outputs[1:].max() <= 1.0 + 1e-5
     assert np.isclose(hist.outputs[-1].max(), 1.0, atol=1e-4)  # the bound is active
 
@@ -112,10 +112,10 @@ def test_cost_decreases_monotonically_on_the_model(system):
     model, _ = system
     rng = np.random.default_rng(4)
     ref = rng.standard_normal((2, N))
-    law = io.ConstrainedNormOptimalILC(
-        model, 1.0, 0.1, bounds=io.Bounds(u_min=-0.3, u_max=0.3, du_max=0.2)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, 1.0, 0.1, bounds=ilc.Bounds(u_min=-0.3, u_max=0.3, du_max=0.2)
     )
-    hist = io.run_trials(io.LinearPlant(model), law, ref, 6)
+    hist = ilc.run_trials(ilc.LinearPlant(model), law, ref, 6)
     assert np.all(np.diff(hist.error_norms) <= 1e-9)
     assert np.abs(hist.inputs).max() <= 0.3 + 1e-7
 
@@ -123,18 +123,18 @@ def test_cost_decreases_monotonically_on_the_model(system):
 def test_signal_constraint_on_a_logged_signal(system):
     """A SignalConstraint bounds T s + c with s predicted from the plant's log."""
     model, e = system
-    ident = io.LinearModel(
+    ident = ilc.LinearModel(
         np.zeros((1, 1)), np.zeros((1, 2)), np.zeros((2, 1)), np.eye(2), dt=model.dt
     )  # s = u (r = 0)
     T = np.array([[1.0, 1.0]])
-    cons = io.SignalConstraint("u_total", ident, lower=-0.2, upper=0.25, matrix=T, offset=[0.05])
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signal_bounds=[cons]))
+    cons = ilc.SignalConstraint("u_total", ident, lower=-0.2, upper=0.25, matrix=T, offset=[0.05])
+    law = ilc.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=ilc.Bounds(signal_bounds=[cons]))
     u = 0.01 * np.ones((2, N))
     res = law.update(u, e, y=np.zeros((2, N)), signals={"u_total": u})
     s = T @ res.u + 0.05
     assert s.min() >= -0.2 - 1e-6 and s.max() <= 0.25 + 1e-6
     assert np.isclose(s.max(), 0.25, atol=1e-5) or np.isclose(s.min(), -0.2, atol=1e-5)
-    with pytest.raises(io.DimensionError, match="u_total"):
+    with pytest.raises(ilc.DimensionError, match="u_total"):
         law.update(u, e, y=np.zeros((2, N)), signals={})
 
 
@@ -142,7 +142,7 @@ def test_projected_gradient_without_constraints_is_gradient(system):
     model, e = system
     u = np.zeros((2, N))
     want = GradientILC(model).update(u, e).u
-    got = io.ProjectedGradientILC(model).update(u, e).u
+    got = ilc.ProjectedGradientILC(model).update(u, e).u
     np.testing.assert_allclose(got, want, atol=1e-6 * np.abs(want).max())
 
 
@@ -152,7 +152,7 @@ def test_projection_onto_a_box_is_clipping(system):
     u = np.zeros((2, N))
     step = GradientILC(model).update(u, e).u
     bound = 0.5 * np.abs(step).max()
-    res = io.ProjectedGradientILC(model, bounds=io.Bounds(u_min=-bound, u_max=bound)).update(u, e)
+    res = ilc.ProjectedGradientILC(model, bounds=ilc.Bounds(u_min=-bound, u_max=bound)).update(u, e)
     np.testing.assert_allclose(res.u, np.clip(step, -bound, bound), atol=1e-7)
     np.testing.assert_allclose(res.info["unprojected"], step, atol=1e-12)
 
@@ -160,7 +160,7 @@ def test_projection_onto_a_box_is_clipping(system):
 def test_bounds_that_cannot_hold_are_refused_before_any_trial(system):
     model, _ = system
 
-    class CountingPlant(io.LinearPlant):
+    class CountingPlant(ilc.LinearPlant):
         runs = 0
 
         def run(self, u):
@@ -169,31 +169,31 @@ def test_bounds_that_cannot_hold_are_refused_before_any_trial(system):
 
     plant = CountingPlant(model)
     ref = np.ones((2, N))
-    with pytest.raises(io.InfeasibleError, match="exceeds upper bound"):
-        io.run_trials(
+    with pytest.raises(ilc.InfeasibleError, match="exceeds upper bound"):
+        ilc.run_trials(
             plant,
-            io.ConstrainedNormOptimalILC(model, 1, 1, bounds=io.Bounds(u_min=1, u_max=0)),
+            ilc.ConstrainedNormOptimalILC(model, 1, 1, bounds=ilc.Bounds(u_min=1, u_max=0)),
             ref,
             3,
         )
-    with pytest.raises(io.InfeasibleError, match="u0"):
-        law = io.ConstrainedNormOptimalILC(model, 1, 1, bounds=io.Bounds(u_min=-0.1, u_max=0.1))
-        io.run_trials(plant, law, ref, 3, u0=np.ones((2, N)))
+    with pytest.raises(ilc.InfeasibleError, match="u0"):
+        law = ilc.ConstrainedNormOptimalILC(model, 1, 1, bounds=ilc.Bounds(u_min=-0.1, u_max=0.1))
+        ilc.run_trials(plant, law, ref, 3, u0=np.ones((2, N)))
     assert CountingPlant.runs == 0
 
 
 def test_infeasible_qp_ends_the_run_with_the_history_saved(system, tmp_path):
     model, _ = system
     ref = np.ones((2, N))
-    law = io.ConstrainedNormOptimalILC(
-        model, 1, 1, bounds=io.Bounds(u_min=-1e-3, u_max=1e-3, y_min=50.0)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, 1, 1, bounds=ilc.Bounds(u_min=-1e-3, u_max=1e-3, y_min=50.0)
     )
     path = tmp_path / "h.npz"
-    with pytest.raises(io.InfeasibleError, match="after trial 1") as info:
-        io.run_trials(io.LinearPlant(model), law, ref, 5, save_to=path)
-    assert isinstance(info.value, io.ILCError) and isinstance(info.value, RuntimeError)
+    with pytest.raises(ilc.InfeasibleError, match="after trial 1") as info:
+        ilc.run_trials(ilc.LinearPlant(model), law, ref, 5, save_to=path)
+    assert isinstance(info.value, ilc.ILCError) and isinstance(info.value, RuntimeError)
     assert info.value.history.trials == 1
-    saved = io.History.load(path)
+    saved = ilc.History.load(path)
     np.testing.assert_array_equal(saved.outputs, info.value.history.outputs)
 
 
@@ -202,37 +202,37 @@ def test_solver_failures_are_errors_not_none(system):
     model, e = system
     u = np.zeros((2, N))
     for solver in SOLVERS:
-        law = io.ConstrainedNormOptimalILC(
+        law = ilc.ConstrainedNormOptimalILC(
             model,
             1,
             1e-3,
             solver=solver,
             solver_settings={"max_iter": 2},
-            bounds=io.Bounds(u_min=-0.01, u_max=0.01),
+            bounds=ilc.Bounds(u_min=-0.01, u_max=0.01),
         )
-        with pytest.raises(io.SolverError, match=r"status.*can hold") as info:
+        with pytest.raises(ilc.SolverError, match=r"status.*can hold") as info:
             law.update(u, e)
-        assert not isinstance(info.value, io.InfeasibleError)
+        assert not isinstance(info.value, ilc.InfeasibleError)
 
 
 def test_unknown_solvers_and_settings_are_refused_at_construction(system):
     model, _ = system
-    with pytest.raises(io.ParameterError, match="qpsolvers backend"):
-        io.ConstrainedNormOptimalILC(model, 1, 1, solver="no_such_solver")
-    with pytest.raises(io.SolverError, match="not installed"):
-        io.ProjectedGradientILC(model, solver="qpswift")  # a qpsolvers backend, not installed
-    with pytest.raises(io.ParameterError, match="polishing"):  # the osqp 0.6 name
-        io.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp", solver_settings={"polish": True})
-    with pytest.raises(io.ParameterError, match="no settings"):  # qpsolvers would drop it
-        io.ConstrainedNormOptimalILC(model, 1, 1, solver_settings={"eps_absolute": 1e-9})
-    law = io.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp")
+    with pytest.raises(ilc.ParameterError, match="qpsolvers backend"):
+        ilc.ConstrainedNormOptimalILC(model, 1, 1, solver="no_such_solver")
+    with pytest.raises(ilc.SolverError, match="not installed"):
+        ilc.ProjectedGradientILC(model, solver="qpswift")  # a qpsolvers backend, not installed
+    with pytest.raises(ilc.ParameterError, match="polishing"):  # the osqp 0.6 name
+        ilc.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp", solver_settings={"polish": True})
+    with pytest.raises(ilc.ParameterError, match="no settings"):  # qpsolvers would drop it
+        ilc.ConstrainedNormOptimalILC(model, 1, 1, solver_settings={"eps_absolute": 1e-9})
+    law = ilc.ConstrainedNormOptimalILC(model, 1, 1, solver="osqp")
     assert law.solver_settings["polishing"] is True and "polish" not in law.solver_settings
 
 
 def test_warm_start_reuses_the_previous_solution(system):
     model, e = system
-    law = io.ConstrainedNormOptimalILC(
-        model, 1.0, 0.1, solver="osqp", bounds=io.Bounds(u_min=-0.3, u_max=0.3)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, 1.0, 0.1, solver="osqp", bounds=ilc.Bounds(u_min=-0.3, u_max=0.3)
     )
     u = np.zeros((2, N))
     first = law.update(u, e)
@@ -244,8 +244,8 @@ def test_warm_start_reuses_the_previous_solution(system):
 def test_sparse_qp_has_linear_size(make_model):
     """O(N) non-zeros: doubling N doubles (about) the non-zeros of every matrix."""
     model = make_model(n=4, m=2, p=2)
-    law = io.ConstrainedNormOptimalILC(
-        model, 1.0, 0.1, bounds=io.Bounds(u_min=-1, u_max=1, du_max=1)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, 1.0, 0.1, bounds=ilc.Bounds(u_min=-1, u_max=1, du_max=1)
     )
     sizes = []
     for n_samples in (100, 200):
@@ -258,12 +258,12 @@ def test_sparse_qp_has_linear_size(make_model):
 def test_bad_constraint_data_is_refused(system):
     model, e = system
     u = np.zeros((2, N))
-    with pytest.raises(io.ParameterError, match="du_max"):
-        io.ConstrainedNormOptimalILC(model, 1, 1, bounds=io.Bounds(du_max=-0.1)).update(u, e)
-    law = io.ConstrainedNormOptimalILC(model, 1, 1, bounds=io.Bounds(y_max=1.0))
-    with pytest.raises(io.DimensionError, match="y"):
+    with pytest.raises(ilc.ParameterError, match="du_max"):
+        ilc.ConstrainedNormOptimalILC(model, 1, 1, bounds=ilc.Bounds(du_max=-0.1)).update(u, e)
+    law = ilc.ConstrainedNormOptimalILC(model, 1, 1, bounds=ilc.Bounds(y_max=1.0))
+    with pytest.raises(ilc.DimensionError, match="y"):
         law.update(u, e, y=np.zeros((N, 2)))  # transposed
-    with pytest.raises(io.DimensionError, match="u0"):
+    with pytest.raises(ilc.DimensionError, match="u0"):
         law.check_initial(np.zeros(N))
 
 
@@ -280,8 +280,8 @@ def test_input_weight_smoothness_and_relaxation_without_active_constraints(syste
         q * G.T @ G + r * np.eye(2 * N) + W, q * G.T @ to_lifted(e) - W @ to_lifted(u)
     )
     want = u + alpha * du.reshape(N, 2).T
-    law = io.ConstrainedNormOptimalILC(
-        model, q, r, S=s, smoothness=w, alpha=alpha, bounds=io.Bounds(u_max=1e3)
+    law = ilc.ConstrainedNormOptimalILC(
+        model, q, r, S=s, smoothness=w, alpha=alpha, bounds=ilc.Bounds(u_max=1e3)
     )
     np.testing.assert_allclose(law.update(u, e).u, want, rtol=1e-6, atol=1e-7)
 
@@ -289,7 +289,9 @@ def test_input_weight_smoothness_and_relaxation_without_active_constraints(syste
 def identity_signal(model):
     """``s = u`` (relative degree 0), for constraints on the input through a signal."""
     m = model.n_inputs
-    return io.LinearModel(np.zeros((1, 1)), np.zeros((1, m)), np.zeros((m, 1)), np.eye(m), model.dt)
+    return ilc.LinearModel(
+        np.zeros((1, 1)), np.zeros((1, m)), np.zeros((m, 1)), np.eye(m), model.dt
+    )
 
 
 def test_signal_rate_limit_is_optimal_by_kkt(system):
@@ -297,9 +299,9 @@ def test_signal_rate_limit_is_optimal_by_kkt(system):
     model, e = system
     q, r, rate = 1.0, 0.05, 0.08
     T = np.array([[1.0, -0.5]])
-    cons = io.SignalConstraint("s", identity_signal(model), matrix=T, rate=rate)
+    cons = ilc.SignalConstraint("s", identity_signal(model), matrix=T, rate=rate)
     u = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(model, q, r, bounds=io.Bounds(signal_bounds=[cons]))
+    law = ilc.ConstrainedNormOptimalILC(model, q, r, bounds=ilc.Bounds(signal_bounds=[cons]))
     x = to_lifted(law.update(u, e, signals={"s": u}).u)
     _, H, g = dense_problem(model, e, q, r)
     D = np.kron(np.eye(N - 1, N, k=1) - np.eye(N - 1, N), T)
@@ -314,11 +316,11 @@ def test_a_nonlinear_rate_limit_is_met_exactly_on_the_linear_prediction(system):
     the exact φ holds and binds (Newton: a few QPs)."""
     model, e = system
     cube = lambda v: (v**3, 3 * v**2)  # noqa: E731
-    cons = io.SignalConstraint(
+    cons = ilc.SignalConstraint(
         "s", identity_signal(model), matrix=[[1.0, 0.0]], offset=[3.0], rate=0.05, rate_of=cube
     )
     u = np.zeros((2, N))
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=io.Bounds(signal_bounds=[cons]))
+    law = ilc.ConstrainedNormOptimalILC(model, 1.0, 0.01, bounds=ilc.Bounds(signal_bounds=[cons]))
     res = law.update(u, e, signals={"s": u})
     v = res.u[0] + 3.0  # the constrained row at the next input (s = u exactly)
     change = np.abs(np.diff(v**3))
@@ -328,23 +330,23 @@ def test_a_nonlinear_rate_limit_is_met_exactly_on_the_linear_prediction(system):
 
 def test_a_constraint_on_a_signal_the_plant_does_not_log_is_refused_before_any_trial(system):
     model, _ = system
-    plant = io.LinearPlant(model, signal_models={"V": identity_signal(model)})
-    cons = io.SignalConstraint("u_total", identity_signal(model), upper=1.0)
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 0.1, bounds=io.Bounds(signal_bounds=[cons]))
-    with pytest.raises(io.DimensionError, match=r"'u_total'.*logs only \['V'\]"):
-        io.run_trials(plant, law, np.ones((2, N)), 3)
+    plant = ilc.LinearPlant(model, signal_models={"V": identity_signal(model)})
+    cons = ilc.SignalConstraint("u_total", identity_signal(model), upper=1.0)
+    law = ilc.ConstrainedNormOptimalILC(model, 1.0, 0.1, bounds=ilc.Bounds(signal_bounds=[cons]))
+    with pytest.raises(ilc.DimensionError, match=r"'u_total'.*logs only \['V'\]"):
+        ilc.run_trials(plant, law, np.ones((2, N)), 3)
 
 
 def test_a_biproper_signal_is_predicted_on_its_own_grid(make_model, rng):
     """Output r = 1, signal r = 0 (a loop's total input): the law's prediction of the
     next trial's signal is what the plant then logs, sample for sample."""
     model = make_model(4, 1, 1)
-    total = io.LinearModel(model.A, model.B, rng.standard_normal((1, 4)), [[1.0]], model.dt)
+    total = ilc.LinearModel(model.A, model.B, rng.standard_normal((1, 4)), [[1.0]], model.dt)
     offset = 0.1 * rng.standard_normal((1, N))
-    plant = io.LinearPlant(model, signal_models={"V": (total, offset)})
-    cons = io.SignalConstraint("V", total, lower=-0.3, upper=0.3)
-    law = io.ConstrainedNormOptimalILC(model, 10.0, 1e-3, bounds=io.Bounds(signal_bounds=[cons]))
-    hist = io.run_trials(plant, law, np.ones((1, N)), 3)
+    plant = ilc.LinearPlant(model, signal_models={"V": (total, offset)})
+    cons = ilc.SignalConstraint("V", total, lower=-0.3, upper=0.3)
+    law = ilc.ConstrainedNormOptimalILC(model, 10.0, 1e-3, bounds=ilc.Bounds(signal_bounds=[cons]))
+    hist = ilc.run_trials(plant, law, np.ones((1, N)), 3)
     first = law.update(hist.inputs[1], hist.errors[1], hist.outputs[1], {"V": hist.signals["V"][1]})
     measured = plant.run(first.u).signals["V"]
     np.testing.assert_allclose(first.info["predicted_signals"]["V"], measured, atol=1e-12)

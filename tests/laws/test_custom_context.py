@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt import DimensionError, LinearPlant, ModelError, lifted_matrix, run_trials
 from ilc_opt.laws.custom.law import CustomCostILC
 from ilc_opt.models import double_mass_servo as servo
@@ -49,7 +49,7 @@ def test_context_cost_equal_to_norm_optimal_gives_its_update(system):
     law = CustomCostILC(model, lambda ctx: q * ca.sumsqr(ctx.e_next) + r * ca.sumsqr(ctx.du))
     got = law.update(u, e)
     assert got.info["kind"] == "qp"
-    want = io.NormOptimalILC(model, q, r).update(u, e)
+    want = ilc.NormOptimalILC(model, q, r).update(u, e)
     np.testing.assert_allclose(got.u, want.u, rtol=1e-7, atol=1e-8)
     dense = dense_norm_optimal(lifted_matrix(model, N), u, e, q, r)
     np.testing.assert_allclose(got.u, dense, rtol=1e-7, atol=1e-8)
@@ -135,7 +135,7 @@ def test_signal_prediction_uses_its_own_model(make_model, rng):
         law.update(u, e)
 
 
-def ltv_dense(model: io.LinearModel, N: int, r: int) -> np.ndarray:
+def ltv_dense(model: ilc.LinearModel, N: int, r: int) -> np.ndarray:
     """Dense ``G`` of a time-varying model: responses to unit impulses by a numpy loop."""
     A, B, C = model.A, model.B, model.C
     m, p = B.shape[2], C.shape[1]
@@ -155,7 +155,7 @@ def ltv_dense(model: io.LinearModel, N: int, r: int) -> np.ndarray:
 def test_time_varying_model_matches_a_dense_solve(rng):
     n, m, p, T = 4, 2, 2, N + 2
     A = np.stack([0.6 * np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(T)])
-    model = io.LinearModel(
+    model = ilc.LinearModel(
         A, rng.standard_normal((T, n, m)), rng.standard_normal((T, p, n)), dt=0.1
     )
     assert model.is_time_varying and model.relative_degree == 1
@@ -215,7 +215,7 @@ def test_bad_callbacks_are_refused_at_construction(system, cost, message):
     model, _, _ = system
     with pytest.raises(ModelError, match=message) as info:
         CustomCostILC(model, cost)
-    assert isinstance(info.value, io.ILCError)
+    assert isinstance(info.value, ilc.ILCError)
 
 
 @pytest.mark.parametrize(
@@ -251,7 +251,7 @@ def test_the_traits_say_what_the_callbacks_and_signal_models_may_read(system, ma
         model, lambda ctx: ca.sumsqr(ctx.e_next) + ca.sumsqr(ctx.du), signal_models={"s": other}
     )
     assert signal.needs_signals and not CustomCostILC.needs_y and not CustomCostILC.needs_signals
-    with pytest.raises(io.ArgumentError, match="signal_models") as info:
+    with pytest.raises(ilc.ArgumentError, match="signal_models") as info:
         CustomCostILC(model, lambda ctx: ca.sumsqr(ctx.e_next), signal_models=[other])
     assert isinstance(info.value, TypeError)
 

@@ -12,27 +12,27 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.laws import LAWS
 from ilc_opt.laws.base import constructor_parameters
 from ilc_opt.laws.lifted_law import check_decoupling, equilibrated
 from ilc_opt.laws.registry import example_hyper
 
 #: The issue's model: invertible, with input 1 in units a billion times larger.
-ISSUE = io.LinearModel(np.diag([0.5, 0.6]), np.diag([1.0, 1e-9]), [[1, 1], [1, -1]], dt=1)
+ISSUE = ilc.LinearModel(np.diag([0.5, 0.6]), np.diag([1.0, 1e-9]), [[1, 1], [1, -1]], dt=1)
 CHECKED = [name for name, cls in LAWS.items() if "allow_singular" in constructor_parameters(cls)]
 
 
-def with_decoupling(Dt: np.ndarray) -> io.LinearModel:
+def with_decoupling(Dt: np.ndarray) -> ilc.LinearModel:
     """A model whose decoupling matrix is ``Dt`` ``(p, m)``: ``x⁺ = ½ x + u``, ``y = Dt x``."""
     m = Dt.shape[1]
-    return io.LinearModel(0.5 * np.eye(m), np.eye(m), Dt, dt=1.0)
+    return ilc.LinearModel(0.5 * np.eye(m), np.eye(m), Dt, dt=1.0)
 
 
-def refused(model: io.LinearModel) -> bool:
+def refused(model: ilc.LinearModel) -> bool:
     try:
         check_decoupling(model, "check", allow_singular=False)
-    except io.ModelError:
+    except ilc.ModelError:
         return True
     return False
 
@@ -52,8 +52,10 @@ def test_norm_optimal_on_the_issues_model_is_the_dense_solve():
     e = np.random.default_rng(1).standard_normal((2, N))
     R = 1e-20  # the input of unit 1e-9 needs little weight to be used
     want = np.linalg.solve(G.T @ G + R * np.eye(2 * N), G.T @ e.T.reshape(-1))
-    got = io.NormOptimalILC(ISSUE, 1.0, R, method="lifted").update(np.zeros((2, N)), e)
-    np.testing.assert_allclose(io.to_lifted(got.u), want, rtol=1e-8, atol=1e-8 * np.abs(want).max())
+    got = ilc.NormOptimalILC(ISSUE, 1.0, R, method="lifted").update(np.zeros((2, N)), e)
+    np.testing.assert_allclose(
+        ilc.to_lifted(got.u), want, rtol=1e-8, atol=1e-8 * np.abs(want).max()
+    )
     predicted = np.linalg.norm(e.T.reshape(-1) - G @ want)
     assert got.predicted_error_norm == pytest.approx(predicted, rel=1e-6)
     assert predicted < 0.01 * np.linalg.norm(e)  # both inputs are used
@@ -102,29 +104,29 @@ def test_a_column_that_is_rounding_is_not_blown_up_into_rank():
     A = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 1.0, 0.5]])
     B = np.array([[1.0, 0.0], [0.0, 1.0], [0.3, 1e-17]])
     C = np.array([[1.0, 0.0, 1.0], [2.0, 0.0, -1.0]])
-    model = io.LinearModel(A, B, C, dt=1.0)
+    model = ilc.LinearModel(A, B, C, dt=1.0)
     assert model.relative_degrees == (1, 1)
     Dt = C @ B
     assert 0 < np.abs(Dt[:, 1]).max() < 1e-16  # rounding-level column
     assert refused(model)
-    with pytest.raises(io.ModelError, match="steered independently"):
-        io.NormOptimalILC(model, 1.0, 1e-3)
+    with pytest.raises(ilc.ModelError, match="steered independently"):
+        ilc.NormOptimalILC(model, 1.0, 1e-3)
 
 
 def test_a_time_varying_model_is_checked_per_sample_without_units():
     T = 12
     A, B, C = (np.repeat(M[None], T, axis=0) for M in (ISSUE.A, ISSUE.B, ISSUE.C))
-    io.GradientILC(io.LinearModel(A, B, C, dt=1.0))  # refused before
+    ilc.GradientILC(ilc.LinearModel(A, B, C, dt=1.0))  # refused before
     B = B.copy()
     B[7] = np.diag([1.0, 0.0])  # at sample 7 input 1 does nothing: D̃ singular there
-    with pytest.raises(io.ModelError, match="at sample 7"):
-        io.GradientILC(io.LinearModel(A, B, C, dt=1.0))
+    with pytest.raises(ilc.ModelError, match="at sample 7"):
+        ilc.GradientILC(ilc.LinearModel(A, B, C, dt=1.0))
 
 
 def test_markov_peaks_against_the_products_in_numpy(rng):
     n, m, p, T = 3, 2, 2, 6
     A, B, C, D = (rng.standard_normal(s) for s in ((n, n), (n, m), (p, n), (p, m)))
-    lti = io.LinearModel(0.5 * A, B, C, D, dt=1.0)
+    lti = ilc.LinearModel(0.5 * A, B, C, D, dt=1.0)
     h = [D] + [C @ np.linalg.matrix_power(0.5 * A, k - 1) @ B for k in range(1, n + 1)]
     np.testing.assert_allclose(lti.markov_peaks(), np.abs(h).max(axis=0), rtol=1e-13)
     As, Bs, Cs, Ds = (rng.standard_normal((T, *s)) for s in ((n, n), (n, m), (p, n), (p, m)))
@@ -134,7 +136,7 @@ def test_markov_peaks_against_the_products_in_numpy(rng):
         for k in range(1, min(n + 1, T - t)):
             want = np.maximum(want, np.abs(Cs[t + k] @ P))
             P = As[t + k] @ P
-    ltv = io.LinearModel(As, Bs, Cs, Ds, dt=1.0)
+    ltv = ilc.LinearModel(As, Bs, Cs, Ds, dt=1.0)
     np.testing.assert_allclose(ltv.markov_peaks(), want, rtol=1e-13)
 
 
@@ -143,8 +145,8 @@ def test_model_inverse_does_not_depend_on_input_units():
     with its output 2 scaled by 1e13 (Markov parameters compared; cond(D̃) is 1e13)."""
     A, C = np.diag([0.5, 0.6]), np.array([[1.0, 1.0], [1.0, -1.0]])
     S = np.diag([1.0, 1e-13])
-    unit = io.model_inverse(io.LinearModel(A, np.eye(2), C, dt=1.0), 0.5)
-    scaled = io.model_inverse(io.LinearModel(A, S, C, dt=1.0), 0.5)
+    unit = ilc.model_inverse(ilc.LinearModel(A, np.eye(2), C, dt=1.0), 0.5)
+    scaled = ilc.model_inverse(ilc.LinearModel(A, S, C, dt=1.0), 0.5)
     want = np.linalg.inv(S) @ unit.markov_parameters(20)
     got = scaled.markov_parameters(20)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import random_stable_model
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.laws import LAWS, Law, LawWrapper, as_law, make_law
 from ilc_opt.laws.base import constructor_parameters
 from ilc_opt.laws.registry import example_hyper
@@ -32,10 +32,10 @@ CONSTRAINED = example_hyper("constrained_norm_optimal", MODEL)
 IDENT = CONSTRAINED["bounds"].signal_bounds[0].model
 
 #: A linear plant of the model (the probe experiments of the model-free law run on it).
-LINEAR = io.LinearPlant(MODEL)
+LINEAR = ilc.LinearPlant(MODEL)
 
 
-class Plant(io.Plant):
+class Plant(ilc.Plant):
     """Linearises along any trial to the model itself (and ``s`` to ``IDENT``)."""
 
     n_inputs, n_outputs, can_linearise = M, P, True
@@ -55,20 +55,20 @@ def _law(name):
 
 
 WRAPPERS = {
-    "q_filtered(norm_optimal)": lambda: io.QFiltered(_law("norm_optimal"), cutoff=2.0, dt=0.1),
-    "q_filtered(constrained)": lambda: io.QFiltered(
+    "q_filtered(norm_optimal)": lambda: ilc.QFiltered(_law("norm_optimal"), cutoff=2.0, dt=0.1),
+    "q_filtered(constrained)": lambda: ilc.QFiltered(
         _law("constrained_norm_optimal"), cutoff=2.0, dt=0.1
     ),
-    "relinearized(constrained)": lambda: io.RelinearizedLaw(
+    "relinearized(constrained)": lambda: ilc.RelinearizedLaw(
         Plant(), "constrained_norm_optimal", **CONSTRAINED
     ),
-    "relinearized(factory)": lambda: io.RelinearizedLaw(
-        Plant(), lambda model: io.NormOptimalILC(model, 1.0, 0.1)
+    "relinearized(factory)": lambda: ilc.RelinearizedLaw(
+        Plant(), lambda model: ilc.NormOptimalILC(model, 1.0, 0.1)
     ),
 }
 #: Laws of the registry built a second way: what a trait per instance changes.
 VARIANTS = {
-    "custom(ctx, y and signals)": lambda: io.CustomCostILC(
+    "custom(ctx, y and signals)": lambda: ilc.CustomCostILC(
         MODEL,
         lambda ctx: ca.sumsqr(ctx.e_next) + 0.1 * ca.sumsqr(ctx.du),
         lambda ctx: [ctx.y_next <= 50.0, ca.Opti.bounded(-5.0, ctx.signals["s"], 5.0)],
@@ -146,12 +146,12 @@ def test_wrappers_pass_on_model_hooks_and_traits(case):
     inner = law._inner
     assert law.model is inner.model is not None
     assert law.warm_started == inner.warm_started
-    bounded = isinstance(inner, io.ConstrainedNormOptimalILC)
+    bounded = isinstance(inner, ilc.ConstrainedNormOptimalILC)
     u0 = np.full((M, N), 20.0)  # outside u_max = 10
     if bounded:
-        with pytest.raises(io.InfeasibleError, match="u0"):
+        with pytest.raises(ilc.InfeasibleError, match="u0"):
             law.check_initial(u0)
-        with pytest.raises(io.DimensionError, match="s"):
+        with pytest.raises(ilc.DimensionError, match="s"):
             law.check_plant(type("NoS", (), {"signal_names": ("u_total",)})())
     else:
         law.check_initial(u0)  # an unbounded law accepts any first input
@@ -160,7 +160,7 @@ def test_wrappers_pass_on_model_hooks_and_traits(case):
 def test_run_trials_calls_check_initial_through_a_wrapper_before_any_trial():
     runs = []
 
-    class Counting(io.LinearPlant):
+    class Counting(ilc.LinearPlant):
         signal_names = ("s",)
 
         def run(self, u):
@@ -168,8 +168,8 @@ def test_run_trials_calls_check_initial_through_a_wrapper_before_any_trial():
             return super().run(u)
 
     law = WRAPPERS["q_filtered(constrained)"]()
-    with pytest.raises(io.InfeasibleError, match="u0"):
-        io.run_trials(Counting(MODEL), law, np.ones((P, N)), 2, u0=np.full((M, N), 20.0))
+    with pytest.raises(ilc.InfeasibleError, match="u0"):
+        ilc.run_trials(Counting(MODEL), law, np.ones((P, N)), 2, u0=np.full((M, N), 20.0))
     assert runs == []
 
 
@@ -180,19 +180,19 @@ def test_a_law_of_the_protocol_alone_keeps_working_with_its_own_hooks():
         name = "mine"
 
         def update(self, u, e, y=None, signals=None):
-            return io.UpdateResult(u=np.asarray(u) + 0.5 * np.asarray(e))
+            return ilc.UpdateResult(u=np.asarray(u) + 0.5 * np.asarray(e))
 
         def check_initial(self, u0):
             seen.append(np.array(u0))
 
-    plant = io.LinearPlant(MODEL)
+    plant = ilc.LinearPlant(MODEL)
     ref = np.ones((P, N))
-    hist = io.run_trials(plant, Mine(), ref, 3)
+    hist = ilc.run_trials(plant, Mine(), ref, 3)
     assert hist.law == "mine" and hist.trials == 3 and len(seen) == 1
     np.testing.assert_array_equal(hist.inputs[1], 0.5 * (ref - hist.outputs[0]))
     adapted = as_law(Mine())
     assert isinstance(adapted, Law) and adapted.model is None and not adapted.warm_started
-    with pytest.raises(io.ArgumentError, match="update"):
+    with pytest.raises(ilc.ArgumentError, match="update"):
         as_law(object())
 
 
@@ -202,12 +202,12 @@ def test_law_update_refuses_a_next_input_that_is_not_finite():
         model = MODEL
 
         def _update(self, u, e, y, signals):
-            return io.UpdateResult(u=u * np.inf)
+            return ilc.UpdateResult(u=u * np.inf)
 
     u, e, _, _ = signals_of("broken")
-    with pytest.raises(io.NonFiniteError, match="broken"):
+    with pytest.raises(ilc.NonFiniteError, match="broken"):
         Broken().update(u, e)
-    with pytest.raises(io.ArgumentError, match="signals"):
+    with pytest.raises(ilc.ArgumentError, match="signals"):
         Broken().update(u, e, signals=[("s", u)])
 
 
@@ -228,7 +228,9 @@ def test_traits_replace_the_name_tables():
 
 
 def test_relinearized_law_poses_its_signal_constraints_along_the_trial():
-    along = io.LinearModel(np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), 2 * np.eye(M), 0.1)
+    along = ilc.LinearModel(
+        np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), 2 * np.eye(M), 0.1
+    )
     asked = []
 
     class Along(Plant):
@@ -236,7 +238,7 @@ def test_relinearized_law_poses_its_signal_constraints_along_the_trial():
             asked.append(output)
             return along if output == "s" else MODEL
 
-    law = io.RelinearizedLaw(Along(), "constrained_norm_optimal", **CONSTRAINED)
+    law = ilc.RelinearizedLaw(Along(), "constrained_norm_optimal", **CONSTRAINED)
     assert (
         law._inner.bounds.signal_bounds[0].model is IDENT
     )  # before any trial: the operating point
@@ -245,23 +247,23 @@ def test_relinearized_law_poses_its_signal_constraints_along_the_trial():
     assert asked == ["y", "s"]
     assert law.last_law.bounds.signal_bounds[0].model is along
     assert law.last_law.bounds.u_max == 10.0  # the rest of the bounds as given
-    with pytest.raises(io.ArgumentError, match="factory"):
-        io.RelinearizedLaw(Plant(), lambda model: io.GradientILC(model), beta=1.0)
-    with pytest.raises(io.ParameterError, match="expected one of"):
-        io.RelinearizedLaw(Plant(), "fancy")
+    with pytest.raises(ilc.ArgumentError, match="factory"):
+        ilc.RelinearizedLaw(Plant(), lambda model: ilc.GradientILC(model), beta=1.0)
+    with pytest.raises(ilc.ParameterError, match="expected one of"):
+        ilc.RelinearizedLaw(Plant(), "fancy")
 
 
 def test_a_wrapper_passes_on_the_probes_and_a_law_that_runs_none_refuses_them():
     """QFiltered(model-free) on a linear plant: QFiltered(gradient ILC on the true model)."""
     ref = np.vstack([np.sin(np.linspace(0, 3, N)), np.cos(np.linspace(0, 2, N))])
-    free = io.QFiltered(make_law("model_free_gradient", None, beta=0.02), cutoff=2.0, dt=0.1)
+    free = ilc.QFiltered(make_law("model_free_gradient", None, beta=0.02), cutoff=2.0, dt=0.1)
     assert free.needs_probes and free.model is None
-    hist = io.run_trials(LINEAR, free, ref, 3)
+    hist = ilc.run_trials(LINEAR, free, ref, 3)
     np.testing.assert_array_equal(hist.probe_counts, [M * P, M * P, 0])
-    exact = io.QFiltered(io.GradientILC(MODEL, beta=0.02), cutoff=2.0, dt=0.1)
-    np.testing.assert_allclose(hist.inputs, io.run_trials(LINEAR, exact, ref, 3).inputs, atol=1e-9)
+    exact = ilc.QFiltered(ilc.GradientILC(MODEL, beta=0.02), cutoff=2.0, dt=0.1)
+    np.testing.assert_allclose(hist.inputs, ilc.run_trials(LINEAR, exact, ref, 3).inputs, atol=1e-9)
     u, e, y, _ = signals_of("p_type")
-    with pytest.raises(io.ArgumentError, match="probes"):
+    with pytest.raises(ilc.ArgumentError, match="probes"):
         _law("p_type").update(u, e, y=y, probes=[y])
-    with pytest.raises(io.ArgumentError, match="probes"):
-        io.RelinearizedLaw(Plant(), "model_free_gradient")
+    with pytest.raises(ilc.ArgumentError, match="probes"):
+        ilc.RelinearizedLaw(Plant(), "model_free_gradient")

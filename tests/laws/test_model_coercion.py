@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.laws import LAWS, Law
 from ilc_opt.laws.base import constructor_parameters
 from ilc_opt.laws.registry import example_hyper
@@ -30,19 +30,19 @@ def _trial():
 
 
 def test_the_failing_cases_of_the_issue():
-    assert isinstance(io.NormOptimalILC(TF, 1.0, 1e-6).model, io.LinearModel)
-    law = io.ConstrainedNormOptimalILC(TF, 1.0, 1e-6, bounds=io.Bounds(u_max=1.0))
-    assert isinstance(law.model, io.LinearModel)
+    assert isinstance(ilc.NormOptimalILC(TF, 1.0, 1e-6).model, ilc.LinearModel)
+    law = ilc.ConstrainedNormOptimalILC(TF, 1.0, 1e-6, bounds=ilc.Bounds(u_max=1.0))
+    assert isinstance(law.model, ilc.LinearModel)
 
 
 @pytest.mark.parametrize("system", ["tf", "ss"])
 @pytest.mark.parametrize("name", MODEL_BASED)
 def test_a_law_on_a_python_control_system_is_the_law_on_its_linear_model(name, system):
     sys_ = TF if system == "tf" else SS
-    model = io.LinearModel.from_statespace(sys_)
+    model = ilc.LinearModel.from_statespace(sys_)
     hyper = example_hyper(name, model)
     on_system = LAWS[name](sys_, **hyper)
-    assert type(on_system.model) is io.LinearModel
+    assert type(on_system.model) is ilc.LinearModel
     np.testing.assert_array_equal(on_system.model.A, model.A)
     u, e, y = _trial()
     signals = {"s": u.copy()}
@@ -52,12 +52,12 @@ def test_a_law_on_a_python_control_system_is_the_law_on_its_linear_model(name, s
 
 
 def test_a_continuous_system_or_a_non_model_is_refused_naming_the_law():
-    with pytest.raises(io.ModelError, match="NormOptimalILC"):
-        io.NormOptimalILC(control.tf([1.0], [1.0, 1.0]), 1.0, 1e-6)
-    with pytest.raises(io.ModelError, match=r"GradientILC.*LinearModel.*str"):
-        io.GradientILC("plant")
-    with pytest.raises(io.ParameterError, match=r"NormOptimalILC.*None"):
-        io.NormOptimalILC(None, 1.0, 1e-6)
+    with pytest.raises(ilc.ModelError, match="NormOptimalILC"):
+        ilc.NormOptimalILC(control.tf([1.0], [1.0, 1.0]), 1.0, 1e-6)
+    with pytest.raises(ilc.ModelError, match=r"GradientILC.*LinearModel.*str"):
+        ilc.GradientILC("plant")
+    with pytest.raises(ilc.ParameterError, match=r"NormOptimalILC.*None"):
+        ilc.NormOptimalILC(None, 1.0, 1e-6)
 
 
 def test_a_users_law_taking_a_model_gets_it_coerced_too():
@@ -68,10 +68,10 @@ def test_a_users_law_taking_a_model_gets_it_coerced_too():
             self.model, self.gain = model, gain
 
         def _update(self, u, e, y, signals):
-            return io.UpdateResult(u=u + self.gain * e)
+            return ilc.UpdateResult(u=u + self.gain * e)
 
     law = Mine(TF)
-    assert type(law.model) is io.LinearModel and law.model.n_inputs == 1
+    assert type(law.model) is ilc.LinearModel and law.model.n_inputs == 1
     assert Mine(law.model).model is law.model  # a LinearModel is kept as it is
     assert list(constructor_parameters(Mine)) == ["model", "gain"]
 
@@ -91,10 +91,10 @@ MIMO_SS = control.ss(
 MIMO_TF = control.tf(MIMO_SS)
 
 
-def _independent(sys_) -> io.LinearModel:
+def _independent(sys_) -> ilc.LinearModel:
     """The LinearModel of ``control.ss(sys_)``'s matrices, built by hand (names aside)."""
     ss = control.ss(sys_) if sys_ is not MIMO_TF else MIMO_SS
-    return io.LinearModel(*(np.asarray(getattr(ss, k), dtype=float) for k in "ABCD"), ss.dt)
+    return ilc.LinearModel(*(np.asarray(getattr(ss, k), dtype=float) for k in "ABCD"), ss.dt)
 
 
 def _mimo_trial():
@@ -134,9 +134,9 @@ def two_mass(dt: float = 1e-3):
 @pytest.mark.parametrize(
     "make",
     [
-        lambda m: io.NormOptimalILC(m, 1.0, 1e-6),
-        lambda m: io.ConstrainedNormOptimalILC(m, 1.0, 1e-6, bounds=io.Bounds(u_max=0.5)),
-        lambda m: io.GradientILC(m),
+        lambda m: ilc.NormOptimalILC(m, 1.0, 1e-6),
+        lambda m: ilc.ConstrainedNormOptimalILC(m, 1.0, 1e-6, bounds=ilc.Bounds(u_max=0.5)),
+        lambda m: ilc.GradientILC(m),
     ],
     ids=["norm_optimal", "constrained", "gradient"],
 )
@@ -163,9 +163,9 @@ CONTINUOUS = [control.tf([1.0], [1.0, 1.0]), control.ss([[-1.0]], [[1.0]], [[1.0
 @pytest.mark.parametrize("name", MODEL_BASED)
 def test_a_continuous_system_is_refused_by_every_law_with_the_way_out(name, sys_):
     hyper = example_hyper(name, control.c2d(sys_, DT))
-    with pytest.raises(io.ModelError, match=r"expected a discrete-time system \(dt > 0\), got a"):
+    with pytest.raises(ilc.ModelError, match=r"expected a discrete-time system \(dt > 0\), got a"):
         LAWS[name](sys_, **hyper)
-    with pytest.raises(io.ModelError, match=r"continuous one; use control\.c2d"):
+    with pytest.raises(ilc.ModelError, match=r"continuous one; use control\.c2d"):
         LAWS[name](sys_, **hyper)
 
 
@@ -203,6 +203,6 @@ def test_the_lifted_and_riccati_norm_optimal_steps_agree_on_the_two_mass_plant()
     M = 2000
     rng = np.random.default_rng(3)
     u, e = np.zeros((1, M)), np.sin(np.linspace(0, 6, M))[None] + 0.01 * rng.standard_normal(M)
-    dense = io.NormOptimalILC(Gd, 1.0, 1e-6, method="lifted").update(u, e).u
-    sweep = io.NormOptimalILC(Gd, 1.0, 1e-6, method="riccati").update(u, e).u
+    dense = ilc.NormOptimalILC(Gd, 1.0, 1e-6, method="lifted").update(u, e).u
+    sweep = ilc.NormOptimalILC(Gd, 1.0, 1e-6, method="riccati").update(u, e).u
     np.testing.assert_allclose(dense, sweep, rtol=0, atol=1e-5 * np.abs(sweep).max())

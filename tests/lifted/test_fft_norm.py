@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt import lifted_matrix, to_lifted
 
 
@@ -14,7 +14,7 @@ from ilc_opt import lifted_matrix, to_lifted
 def test_both_methods_match_the_dense_matrix(make_model, rng, r, method):
     model = make_model(n=5, m=3, p=2, relative_degree=r)
     N = 70
-    op = io.LiftedOperator(model, N, method=method)
+    op = ilc.LiftedOperator(model, N, method=method)
     G = lifted_matrix(model, N)
     v, w = rng.standard_normal((3, N)), rng.standard_normal((2, N))
     scale = np.abs(G).max() * N
@@ -24,10 +24,10 @@ def test_both_methods_match_the_dense_matrix(make_model, rng, r, method):
 
 def test_auto_picks_fft_for_constant_models_only(make_model, rng):
     model = make_model(n=3, m=1, p=1)
-    assert io.LiftedOperator(model, 200).method == "fft"
-    assert io.LiftedOperator(model, 10).method == "sweep"
-    with pytest.raises(io.ParameterError):
-        io.LiftedOperator(model, 10, method="dense")
+    assert ilc.LiftedOperator(model, 200).method == "fft"
+    assert ilc.LiftedOperator(model, 10).method == "sweep"
+    with pytest.raises(ilc.ParameterError):
+        ilc.LiftedOperator(model, 10, method="dense")
 
 
 def test_markov_parameters_by_doubling_equal_a_plain_loop(make_model):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt import lifted_matrix, to_lifted
 from ilc_opt.models.hummingbird import HummingbirdParams, attitude_model
 
@@ -22,7 +22,7 @@ def ltv_model(rng, n=4, m=2, p=3, r=1, T=N + 3):
         for t in range(T - 1):
             null = np.linalg.svd(C[t + 1])[2][p:].T
             B[t] = null @ null.T @ B[t]
-    return io.LinearModel(A, B, C, D, dt=0.1)
+    return ilc.LinearModel(A, B, C, D, dt=0.1)
 
 
 def loop_response(model, u, r, x0=None):
@@ -42,7 +42,7 @@ def loop_response(model, u, r, x0=None):
 def test_matrix_free_dense_and_loop_agree(rng, r, m, p):
     model = ltv_model(rng, m=m, p=p, r=r)
     assert model.is_time_varying and model.relative_degree == r
-    op, G = io.LiftedOperator(model, N), lifted_matrix(model, N)
+    op, G = ilc.LiftedOperator(model, N), lifted_matrix(model, N)
     v, w = rng.standard_normal((m, N)), rng.standard_normal((p, N))
     want = loop_response(model, v, r)
     np.testing.assert_allclose(op.matvec(v), want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
@@ -56,20 +56,20 @@ def test_matrix_free_dense_and_loop_agree(rng, r, m, p):
 def test_constant_matrices_as_ltv_give_the_lti_operator(make_model, rng):
     lti = make_model(n=4, m=2, p=2)
     T = N + 2
-    ltv = io.LinearModel(
+    ltv = ilc.LinearModel(
         *(np.broadcast_to(M, (T, *M.shape)) for M in (lti.A, lti.B, lti.C)), None, dt=lti.dt
     )
     np.testing.assert_allclose(lifted_matrix(ltv, N), lifted_matrix(lti, N), atol=1e-12)
     e = rng.standard_normal((2, N))
-    a = io.NormOptimalILC(lti, 2.0, 0.1).update(np.zeros((2, N)), e).u
-    b = io.NormOptimalILC(ltv, 2.0, 0.1, method="riccati").update(np.zeros((2, N)), e).u
+    a = ilc.NormOptimalILC(lti, 2.0, 0.1).update(np.zeros((2, N)), e).u
+    b = ilc.NormOptimalILC(ltv, 2.0, 0.1, method="riccati").update(np.zeros((2, N)), e).u
     np.testing.assert_allclose(a, b, atol=1e-10)
 
 
 def test_too_short_a_horizon_is_refused(rng):
     model = ltv_model(rng, T=N)  # r = 1 needs N + 1 samples of matrices
-    with pytest.raises(io.DimensionError, match="needs matrices for"):
-        io.LiftedOperator(model, N)
+    with pytest.raises(ilc.DimensionError, match="needs matrices for"):
+        ilc.LiftedOperator(model, N)
 
 
 @pytest.mark.parametrize("r", [0, 1, 2])
@@ -77,8 +77,8 @@ def test_norm_optimal_lifted_and_riccati_agree_for_ltv(rng, r):
     model = ltv_model(rng, r=r)
     e = rng.standard_normal((3, N))
     Q = np.diag([1.0, 2.0, 0.5])
-    a = io.NormOptimalILC(model, Q, 0.3, method="lifted").update(np.zeros((2, N)), e).u
-    b = io.NormOptimalILC(model, Q, 0.3, method="riccati").update(np.zeros((2, N)), e).u
+    a = ilc.NormOptimalILC(model, Q, 0.3, method="lifted").update(np.zeros((2, N)), e).u
+    b = ilc.NormOptimalILC(model, Q, 0.3, method="riccati").update(np.zeros((2, N)), e).u
     np.testing.assert_allclose(b, a, rtol=1e-8, atol=1e-8 * np.abs(a).max())
 
 
@@ -86,15 +86,15 @@ def test_norm_optimal_lifted_and_riccati_agree_for_ltv(rng, r):
 def test_sparse_qp_matches_norm_optimal_for_ltv(rng, r):
     model = ltv_model(rng, r=r)
     e, u = rng.standard_normal((3, N)), rng.standard_normal((2, N))
-    want = io.NormOptimalILC(model, 1.5, 0.2, method="lifted").update(u, e).u
-    got = io.ConstrainedNormOptimalILC(model, 1.5, 0.2).update(u, e).u
+    want = ilc.NormOptimalILC(model, 1.5, 0.2, method="lifted").update(u, e).u
+    got = ilc.ConstrainedNormOptimalILC(model, 1.5, 0.2).update(u, e).u
     np.testing.assert_allclose(got, want, atol=1e-5 * np.abs(want).max())
 
 
 def test_gradient_is_monotone_on_an_ltv_plant(rng):
     model = ltv_model(rng)
     ref = rng.standard_normal((3, N))
-    hist = io.run_trials(io.LinearPlant(model), io.GradientILC(model), ref, 6)
+    hist = ilc.run_trials(ilc.LinearPlant(model), ilc.GradientILC(model), ref, 6)
     assert np.all(np.diff(hist.error_norms) < 0)
 
 
@@ -117,18 +117,18 @@ def test_linearize_along_matches_finite_differences_of_the_simulator(rng):
 
 def test_relinearized_law_refuses_what_it_cannot_use(make_model):
     model = make_model(n=3, m=2, p=2)
-    with pytest.raises(io.ModelError, match="linear_model_along"):
-        io.RelinearizedLaw(io.LinearPlant(model), lambda m: io.GradientILC(m))
+    with pytest.raises(ilc.ModelError, match="linear_model_along"):
+        ilc.RelinearizedLaw(ilc.LinearPlant(model), lambda m: ilc.GradientILC(m))
 
     class Fake:
         n_inputs = n_outputs = 2
 
         def run(self, u):  # pragma: no cover - never reached
-            return io.TrialData(y=u)
+            return ilc.TrialData(y=u)
 
         def linear_model_along(self, signals):  # pragma: no cover - never reached
             return model
 
-    law = io.RelinearizedLaw(Fake(), lambda m: io.GradientILC(m))
-    with pytest.raises(io.DimensionError, match="signals"):
+    law = ilc.RelinearizedLaw(Fake(), lambda m: ilc.GradientILC(m))
+    with pytest.raises(ilc.DimensionError, match="signals"):
         law.update(np.zeros((2, 5)), np.zeros((2, 5)))

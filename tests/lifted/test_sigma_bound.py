@@ -14,51 +14,51 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg
 
-import ilc_opt as io
+import ilc_opt as ilc
 import ilc_opt.lifted.sigma
 from ilc_opt.lifted.sigma import bounded_real, circulant_bound
 
 
-def svds_norm(op: io.LiftedOperator) -> float:
+def svds_norm(op: ilc.LiftedOperator) -> float:
     """σ̄ by ARPACK to (near) machine precision: the reference for long trials."""
     v0 = np.random.default_rng(7).standard_normal(op.shape[1])
     lin = op.as_linear_operator()
     return float(scipy.sparse.linalg.svds(lin, k=1, tol=1e-12, v0=v0, return_singular_vectors=0)[0])
 
 
-def dense_norm(model: io.LinearModel, N: int) -> float:
-    return float(np.linalg.norm(io.lifted_matrix(model, N), 2))
+def dense_norm(model: ilc.LinearModel, N: int) -> float:
+    return float(np.linalg.norm(ilc.lifted_matrix(model, N), 2))
 
 
-def assert_certified(op: io.LiftedOperator, exact: float) -> io.lifted.NormBound:
+def assert_certified(op: ilc.LiftedOperator, exact: float) -> ilc.lifted.NormBound:
     bound = op.norm_bound()
     assert exact <= bound.value <= 1.1 * exact, (bound, exact)
     assert bound.lower <= exact * (1 + 1e-10), (bound, exact)
     return bound
 
 
-def monotone_default_gradient(model: io.LinearModel, N: int, trials: int = 100, seed: int = 0):
+def monotone_default_gradient(model: ilc.LinearModel, N: int, trials: int = 100, seed: int = 0):
     """Run the default gradient law on the exact model; every trial must lower ‖e‖."""
     rng = np.random.default_rng(seed)
     reference = rng.standard_normal((model.n_outputs, N))
-    history = io.run_trials(io.LinearPlant(model), io.GradientILC(model), reference, trials)
+    history = ilc.run_trials(ilc.LinearPlant(model), ilc.GradientILC(model), reference, trials)
     steps = np.diff(history.error_norms)
     assert np.all(steps <= 1e-12 * history.error_norms[0]), steps.max()
     return history
 
 
-def mode_50hz() -> io.LinearModel:
+def mode_50hz() -> ilc.LinearModel:
     """The reported case: a 50 Hz mode, ζ = 1e-3, at 1 kHz, next to a fast real pole."""
     dt, z, wn = 1e-3, 1e-3, 204.5 * np.pi / 2047 / 1e-3
     A = [[-10, 0, 0], [0, 0, 1], [0, -(wn**2), -2 * z * wn]]
-    return io.LinearModel(A, [[3], [0], [1e-3 * wn**2]], [[1, 1, 0]]).discretize(dt)
+    return ilc.LinearModel(A, [[3], [0], [1e-3 * wn**2]], [[1, 1, 0]]).discretize(dt)
 
 
 def rotation(rho: float, w: float) -> np.ndarray:
     return rho * np.array([[np.cos(w), -np.sin(w)], [np.sin(w), np.cos(w)]])
 
 
-def between_grid_points(grid: int) -> tuple[io.LinearModel, int]:
+def between_grid_points(grid: int) -> tuple[ilc.LinearModel, int]:
     """A narrow resonance (peak 2) half-way between two points of a ``grid``-point sweep
     of [0, π], next to a broad low-pass of DC gain 1.8 that beats the sampled
     resonance; and a trial length of a few decay times of the resonance."""
@@ -67,11 +67,11 @@ def between_grid_points(grid: int) -> tuple[io.LinearModel, int]:
     half_width = spacing / 6  # 1 − ρ: a third of the distance to the nearest grid point
     A = np.zeros((3, 3))
     A[:2, :2], A[2, 2] = rotation(1 - half_width, w0), 0.5
-    model = io.LinearModel(A, [[1], [0], [1]], [[4 * half_width, 0, 0.9]], dt=1.0)
+    model = ilc.LinearModel(A, [[1], [0], [1]], [[4 * half_width, 0, 0.9]], dt=1.0)
     return model, int(4 / half_width)
 
 
-def grid_maximum(model: io.LinearModel, grid: int) -> float:
+def grid_maximum(model: ilc.LinearModel, grid: int) -> float:
     z = np.exp(1j * np.linspace(0, np.pi, grid))
     n = model.n_states
     H = [model.C @ np.linalg.solve(x * np.eye(n) - model.A, model.B) + model.D for x in z]
@@ -82,7 +82,7 @@ def grid_maximum(model: io.LinearModel, grid: int) -> float:
 def test_lightly_damped_mode_between_grid_points_is_not_missed():
     """Regression: 0.301 from the 2048-point H∞ sweep against σ̄ = 0.466 at N = 20000."""
     model, N = mode_50hz(), 20_000
-    op = io.LiftedOperator(model, N)
+    op = ilc.LiftedOperator(model, N)
     exact = svds_norm(op)
     assert exact == pytest.approx(0.4656, abs=1e-3)
     assert grid_maximum(model, 2048) < 0.7 * exact  # what a sampled sweep sees
@@ -92,8 +92,8 @@ def test_lightly_damped_mode_between_grid_points_is_not_missed():
 
 def test_pole_radius_near_one_gives_a_tight_bound_for_a_short_trial():
     """Regression: the H∞ norm 50,000 against σ̄ = 788 at N = 2500 (β 4,000 times too small)."""
-    model, N = io.LinearModel(rotation(1 - 1e-5, 0.3), [[1], [0]], [[1, 0]], dt=1.0), 2500
-    op = io.LiftedOperator(model, N)
+    model, N = ilc.LinearModel(rotation(1 - 1e-5, 0.3), [[1], [0]], [[1, 0]], dt=1.0), 2500
+    op = ilc.LiftedOperator(model, N)
     exact = svds_norm(op)
     assert exact == pytest.approx(788.9, abs=0.5)
     bound = assert_certified(op, exact)
@@ -107,7 +107,7 @@ def test_resonance_between_any_fixed_grid(grid):
     """A resonance between the points of a fixed sweep: the sweep is 10 % or more below σ̄,
     the certified value is not below it (and no grid is involved in it)."""
     model, N = between_grid_points(grid)
-    op = io.LiftedOperator(model, N)
+    op = ilc.LiftedOperator(model, N)
     exact = svds_norm(op)
     assert grid_maximum(model, grid) < 0.9 * exact
     assert_certified(op, exact)
@@ -124,27 +124,27 @@ def lightly_damped_mimo(rng, n_modes=3, m=2, p=2, rho=0.999):
     A = np.zeros((n, n))
     for i, b in enumerate(blocks):
         A[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = b
-    return io.LinearModel(A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), dt=0.1)
+    return ilc.LinearModel(A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), dt=0.1)
 
 
 def per_channel_plant():
     A = [[0.5, 0, 0], [0, 0.6, 0], [0, 1, 0.7]]
-    return io.LinearModel(A, [[1, 0.3], [0, 1], [0, 0]], [[1, 0, 0], [0, 0, 1]], dt=1.0)
+    return ilc.LinearModel(A, [[1, 0.3], [0, 1], [0, 0]], [[1, 0, 0], [0, 0, 1]], dt=1.0)
 
 
-def time_varying(model: io.LinearModel, T: int, rng) -> io.LinearModel:
+def time_varying(model: ilc.LinearModel, T: int, rng) -> ilc.LinearModel:
     """The model with a slowly varying gain on its states, per sample (LTV)."""
     A = np.stack([model.A * (1 + 0.03 * np.sin(0.05 * t)) for t in range(T)])
     B = np.stack([model.B * (1 + 0.2 * np.cos(0.03 * t)) for t in range(T)])
-    return io.LinearModel(A, B, model.C, model.D, model.dt)
+    return ilc.LinearModel(A, B, model.C, model.D, model.dt)
 
 
 SYSTEMS = {
     "lightly damped MIMO": lambda rng: lightly_damped_mimo(rng),
-    "relative degree 2": lambda rng: io.LinearModel(
+    "relative degree 2": lambda rng: ilc.LinearModel(
         rotation(0.995, 0.7) @ np.diag([1, 1]), [[0], [1]], [[1, 0]], dt=1.0
     ),
-    "feedthrough (r = 0)": lambda rng: io.LinearModel(
+    "feedthrough (r = 0)": lambda rng: ilc.LinearModel(
         rotation(0.99, 1.1), [[1], [0]], [[1, 0]], [[0.3]], dt=1.0
     ),
     "per-channel r = (1, 2)": lambda rng: per_channel_plant(),
@@ -159,7 +159,7 @@ def test_bound_against_the_dense_svd(name, rng):
     if name == "relative degree 2":
         assert model.relative_degree == 2
     N = 300  # a lifted size above the dense-SVD threshold: the matrix-free path
-    op = io.LiftedOperator(model, N)
+    op = ilc.LiftedOperator(model, N)
     assert max(op.shape) > ilc_opt.lifted.sigma.DENSE_NORM_MAX
     bound = assert_certified(op, dense_norm(model, N))
     assert bound.method in ("circulant bound", "bounded-real Riccati")
@@ -173,7 +173,7 @@ def test_bounded_real_test_is_exact(name, rng):
     """The Riccati test passes just above σ̄ and fails just below it (dense SVD)."""
     model = SYSTEMS[name](rng)
     N = 120
-    op = io.LiftedOperator(model, N)
+    op = ilc.LiftedOperator(model, N)
     exact = dense_norm(model, N)
     assert bounded_real(op, exact * (1 + 1e-6))
     assert not bounded_real(op, exact * (1 - 1e-6))
@@ -182,7 +182,7 @@ def test_bounded_real_test_is_exact(name, rng):
 def test_circulant_bound_is_an_upper_bound(make_model):
     for seed, N in enumerate((70, 97, 256)):
         model = make_model(5, 3, 2, relative_degree=seed % 3, radius=0.97)
-        op = io.LiftedOperator(model, N)
+        op = ilc.LiftedOperator(model, N)
         assert op._circulant_bound()[0] >= dense_norm(model, N) * (1 - 1e-12)
     # a single bin's σ̄ against numpy's SVD of that bin
     gf = np.random.default_rng(1).standard_normal((5, 3, 2)) * (1 + 1j)
@@ -191,7 +191,7 @@ def test_circulant_bound_is_an_upper_bound(make_model):
 
 def test_bound_is_reported_with_its_method(rng):
     model = lightly_damped_mimo(rng)
-    law = io.GradientILC(model)
+    law = ilc.GradientILC(model)
     assert "not computed" in repr(law)
     res = law.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
     bound = law.operator(300).norm_bound()
@@ -202,7 +202,7 @@ def test_bound_is_reported_with_its_method(rng):
     }
     assert res.beta == pytest.approx(1 / bound.value**2)
     assert "N=300" in repr(law) and bound.method in repr(law)
-    projected = io.ProjectedGradientILC(model)
+    projected = ilc.ProjectedGradientILC(model)
     projected.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
     assert "N=300" in repr(projected) and bound.method in repr(projected)
     assert law.beta_bound(300) == pytest.approx(2 / bound.value**2)
@@ -210,7 +210,7 @@ def test_bound_is_reported_with_its_method(rng):
 
 def test_a_given_norm_is_used_and_reported_as_given(rng):
     model = lightly_damped_mimo(rng)
-    op = io.LiftedOperator(model, 300)
+    op = ilc.LiftedOperator(model, 300)
     op._norm = 5.0
     assert op.norm() == 5.0 and op.norm_bound().method == "given"
 
@@ -219,12 +219,12 @@ def test_an_assumed_norm_sets_the_gradient_gain_and_a_bad_one_is_refused(rng):
     """assume_norm (the H∞ bound of a benchmark, say) replaces the certificate: the default
     gain is 1/value², the bound says "given"; the dense G is the lifted matrix."""
     model = lightly_damped_mimo(rng)
-    law = io.GradientILC(model)
+    law = ilc.GradientILC(model)
     law.operator(300).assume_norm(5.0)
     res = law.update(np.zeros((2, 300)), rng.standard_normal((2, 300)))
     assert res.beta == pytest.approx(1 / 25.0) and res.info["sigma_method"] == "given"
     for bad in (0.0, -1.0, float("nan"), None):
-        with pytest.raises(io.ParameterError):
+        with pytest.raises(ilc.ParameterError):
             law.operator(300).assume_norm(bad)
-    small = io.LiftedOperator(model, 7)
-    np.testing.assert_array_equal(small.dense(), io.lifted_matrix(model, 7))
+    small = ilc.LiftedOperator(model, 7)
+    np.testing.assert_array_equal(small.dense(), ilc.lifted_matrix(model, 7))

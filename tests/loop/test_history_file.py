@@ -15,7 +15,7 @@ import zipfile
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 
 K, M, P, N = 3, 2, 1, 8
 
@@ -23,9 +23,9 @@ K, M, P, N = 3, 2, 1, 8
 @pytest.fixture
 def saved(tmp_path, make_model):
     model = make_model(3, M, P)
-    identity = io.LinearModel(np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), np.eye(M), 0.1)
-    plant = io.LinearPlant(model, signal_models={"u_self": identity})
-    history = io.run_trials(plant, io.GradientILC(model), np.ones((P, N)), K)
+    identity = ilc.LinearModel(np.zeros((1, 1)), np.zeros((1, M)), np.zeros((M, 1)), np.eye(M), 0.1)
+    plant = ilc.LinearPlant(model, signal_models={"u_self": identity})
+    history = ilc.run_trials(plant, ilc.GradientILC(model), np.ones((P, N)), K)
     return history, history.save(tmp_path / "run.npz")
 
 
@@ -44,7 +44,7 @@ def rewrite(path, tmp_path, meta=None, **arrays):
 
 def test_a_saved_history_loads_back_equal(saved):
     history, path = saved
-    back = io.History.load(path)
+    back = ilc.History.load(path)
     np.testing.assert_array_equal(back.inputs, history.inputs)
     np.testing.assert_array_equal(back.signals["u_self"], history.signals["u_self"])
     assert (back.dt, back.law, back.output_names) == (history.dt, history.law, history.output_names)
@@ -69,8 +69,8 @@ def test_a_saved_history_loads_back_equal(saved):
     ],
 )
 def test_inconsistent_arrays_are_refused(saved, tmp_path, arrays, match):
-    with pytest.raises(io.FileFormatError, match=match):
-        io.History.load(rewrite(saved[1], tmp_path, **arrays))
+    with pytest.raises(ilc.FileFormatError, match=match):
+        ilc.History.load(rewrite(saved[1], tmp_path, **arrays))
 
 
 @pytest.mark.parametrize(
@@ -92,12 +92,12 @@ def test_inconsistent_arrays_are_refused(saved, tmp_path, arrays, match):
     ],
 )
 def test_bad_metadata_fields_are_refused(saved, tmp_path, meta, match):
-    with pytest.raises(io.FileFormatError, match=match):
-        io.History.load(rewrite(saved[1], tmp_path, meta))
+    with pytest.raises(ilc.FileFormatError, match=match):
+        ilc.History.load(rewrite(saved[1], tmp_path, meta))
 
 
 def test_dt_none_and_empty_names_are_valid(saved, tmp_path):
-    back = io.History.load(rewrite(saved[1], tmp_path, {"dt": None, "input_names": []}))
+    back = ilc.History.load(rewrite(saved[1], tmp_path, {"dt": None, "input_names": []}))
     assert back.dt is None and back.input_names == ("u0", "u1")
 
 
@@ -106,13 +106,13 @@ def test_a_cut_file_and_an_empty_file_are_format_errors(saved, tmp_path):
     for size in (0, 10, len(data) // 2, len(data) - 30):
         cut = tmp_path / f"cut{size}.npz"
         cut.write_bytes(data[:size])
-        with pytest.raises(io.FileFormatError, match="cut"):
-            io.History.load(cut)
+        with pytest.raises(ilc.FileFormatError, match="cut"):
+            ilc.History.load(cut)
 
 
 def test_an_object_array_is_a_format_error(saved, tmp_path):
-    with pytest.raises(io.FileFormatError, match="object"):
-        io.History.load(rewrite(saved[1], tmp_path, inputs=np.array([None, 1], dtype=object)))
+    with pytest.raises(ilc.FileFormatError, match="object"):
+        ilc.History.load(rewrite(saved[1], tmp_path, inputs=np.array([None, 1], dtype=object)))
 
 
 def _huge_member() -> bytes:
@@ -132,5 +132,5 @@ def test_a_header_claiming_a_huge_array_is_refused_before_allocating(saved, tmp_
             np.save(buffer, data[name])
             member = _huge_member() if name == "outputs" else buffer.getvalue()
             out.writestr(f"{name}.npy", member)
-    with pytest.raises(io.FileFormatError, match="outputs"):
-        io.History.load(path)
+    with pytest.raises(ilc.FileFormatError, match="outputs"):
+        ilc.History.load(path)

@@ -13,7 +13,7 @@ import control as ct
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 
 DT, N = 0.01, 120
 
@@ -48,11 +48,11 @@ def simulate(loop, v, r):
 @pytest.fixture(scope="module")
 def setup():
     loop = dc_motor_loop()
-    model = io.LinearModel.from_statespace(loop["omega", "v"])
-    voltage = io.LinearModel.from_statespace(loop["V", "v"])
+    model = ilc.LinearModel.from_statespace(loop["omega", "v"])
+    voltage = ilc.LinearModel.from_statespace(loop["V", "v"])
     r = np.minimum(DT * np.arange(N + 1) / 0.3, 1.0) * 10.0  # rad/s, a ramp to 10
     free = simulate(loop, np.zeros(N), r)  # the loop's response to the reference alone
-    plant = io.LinearPlant(
+    plant = ilc.LinearPlant(
         model, offset=free[0:1, 1:], signal_models={"V": (voltage, free[1:2, :N])}
     )
     return loop, model, voltage, r, plant
@@ -75,12 +75,12 @@ def test_outputs_and_voltage_match_python_control(setup, rng):
 
 def test_bad_signal_models_are_refused(setup):
     _, model, voltage, _, _ = setup
-    other_dt = io.LinearModel(voltage.A, voltage.B, voltage.C, voltage.D, 0.02)
-    with pytest.raises(io.DimensionError, match="dt"):
-        io.LinearPlant(model, signal_models={"V": other_dt})
-    with pytest.raises(io.ModelError, match="LinearModel"):
-        io.LinearPlant(model, signal_models={"V": (np.eye(2), None)})
-    with pytest.raises(io.DimensionError, match="offset"):
-        io.LinearPlant(
+    other_dt = ilc.LinearModel(voltage.A, voltage.B, voltage.C, voltage.D, 0.02)
+    with pytest.raises(ilc.DimensionError, match="dt"):
+        ilc.LinearPlant(model, signal_models={"V": other_dt})
+    with pytest.raises(ilc.ModelError, match="LinearModel"):
+        ilc.LinearPlant(model, signal_models={"V": (np.eye(2), None)})
+    with pytest.raises(ilc.DimensionError, match="offset"):
+        ilc.LinearPlant(
             model, offset=np.zeros((1, N)), signal_models={"V": (voltage, np.zeros((1, 7)))}
         )

@@ -30,7 +30,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-import ilc_opt as io
+import ilc_opt as ilc
 
 #: The bounds a case may have: input, input rate, output, logged signal.
 KINDS = ("u", "du", "y", "s")
@@ -41,10 +41,10 @@ class Case:
     """One constrained update: the law's data and the last trial's."""
 
     seed: int
-    model: io.LinearModel
+    model: ilc.LinearModel
     Q: float
     R: float
-    bounds: io.Bounds
+    bounds: ilc.Bounds
     u: np.ndarray
     e: np.ndarray
     y: np.ndarray
@@ -55,7 +55,7 @@ class Case:
         return self.u.shape[1]
 
     @property
-    def signal(self) -> io.SignalConstraint | None:
+    def signal(self) -> ilc.SignalConstraint | None:
         return self.bounds.signal_bounds[0] if self.bounds.signal_bounds else None
 
     def law_kwargs(self) -> dict:
@@ -68,16 +68,16 @@ class Case:
 
     @cached_property
     def G(self) -> np.ndarray:
-        return io.lifted_matrix(self.model, self.N)
+        return ilc.lifted_matrix(self.model, self.N)
 
     @cached_property
     def G_signal(self) -> np.ndarray | None:
-        return None if self.signal is None else io.lifted_matrix(self.signal.model, self.N)
+        return None if self.signal is None else ilc.lifted_matrix(self.signal.model, self.N)
 
 
 def _lifted(G: np.ndarray, du: np.ndarray, rows: int) -> np.ndarray:
     """``G Δu`` for ``Δu`` shaped ``(m, N)``, as a signal ``(rows, N)``."""
-    return (G @ io.to_lifted(du)).reshape(-1, rows).T
+    return (G @ ilc.to_lifted(du)).reshape(-1, rows).T
 
 
 def _smooth(rng: np.random.Generator, rows: int, N: int, scale: float) -> np.ndarray:
@@ -105,13 +105,13 @@ def random_case(seed: int, N_max: int = 300) -> Case:
     radius = rng.uniform(0.5, 0.99) if rng.random() < 0.5 else 1 - 10 ** rng.uniform(-4, -2)
     A *= radius / max(abs(np.linalg.eigvals(A)))
     B, C = rng.standard_normal((n, m)), rng.standard_normal((p, n))
-    model = io.LinearModel(A, B, C, None, 0.01)
+    model = ilc.LinearModel(A, B, C, None, 0.01)
     Q = float(10 ** rng.uniform(-1, 3))
     R = Q / float(10 ** rng.uniform(0, 6))
     u = _smooth(rng, m, N, 0.1)
     du = _smooth(rng, m, N, 1.0)  # u* = u + du is feasible
     y, e = _smooth(rng, p, N, 1.0), _smooth(rng, p, N, 3.0)
-    signal = io.LinearModel(A, B, rng.standard_normal((m, n)), rng.standard_normal((m, m)), 0.01)
+    signal = ilc.LinearModel(A, B, rng.standard_normal((m, n)), rng.standard_normal((m, m)), 0.01)
     s = _smooth(rng, m, N, 1.0)
     has = dict(zip(KINDS, rng.random(4) < 0.6, strict=True))
     if not any(has.values()):
@@ -127,22 +127,22 @@ def random_case(seed: int, N_max: int = 300) -> Case:
     if has["du"]:
         kw["du_max"] = float(np.abs(np.diff(u + du, axis=1)).max() * (1 + rng.uniform(0, 0.2)))
     if has["y"]:
-        kw["y_min"], kw["y_max"] = band(y + _lifted(io.lifted_matrix(model, N), du, p))
+        kw["y_min"], kw["y_max"] = band(y + _lifted(ilc.lifted_matrix(model, N), du, p))
     signals = {}
     if has["s"]:
-        lower, upper = band(s + _lifted(io.lifted_matrix(signal, N), du, m))
-        kw["signal_bounds"] = [io.SignalConstraint("s", signal, lower=lower, upper=upper)]
+        lower, upper = band(s + _lifted(ilc.lifted_matrix(signal, N), du, m))
+        kw["signal_bounds"] = [ilc.SignalConstraint("s", signal, lower=lower, upper=upper)]
         signals["s"] = s
-    return Case(seed, model, Q, R, io.Bounds(**kw), u, e, y, signals)
+    return Case(seed, model, Q, R, ilc.Bounds(**kw), u, e, y, signals)
 
 
 def tiny_siso() -> Case:
     """``x⁺ = 0.9 x + u``, ``y = x``, ``dt = 0.1``, ``N = 150``, ``Q = 1``, ``R = 1e-3``,
     ``|u| ≤ 1``, ``|Δ_t u| ≤ 1e-3``, ``y ≥ 0.5``, from ``u = 0`` with ``e = 1``
     (``u = 0.5`` is feasible; OSQP stops at its iteration limit)."""
-    model = io.LinearModel([[0.9]], [[1.0]], [[1.0]], None, 0.1)
+    model = ilc.LinearModel([[0.9]], [[1.0]], [[1.0]], None, 0.1)
     zero = np.zeros((1, 150))
-    bounds = io.Bounds(u_min=-1.0, u_max=1.0, du_max=1e-3, y_min=0.5)
+    bounds = ilc.Bounds(u_min=-1.0, u_max=1.0, du_max=1e-3, y_min=0.5)
     return Case(-1, model, 1.0, 1e-3, bounds, zero, np.ones_like(zero), zero)
 
 
@@ -162,15 +162,15 @@ def double_mass_servo() -> Case:
     A = [[0, 1, 0, 0], [-k, -2, k, 1], [0, 0, 0, 1], [k, 1, -k, -2]]
     plant = control.ss(A, [[0], [1], [0], [0]], [[1, 0, 0, 0]], 0)
     pid = control.tf(10 * np.array([1.0, 2.0, 1.0]), [0.02, 1.0, 0.0])
-    ilc = io.LinearModel.from_statespace(control.c2d(control.feedback(plant, pid), Ts))
-    ref = io.LinearModel.from_statespace(control.c2d(control.feedback(plant * pid, 1), Ts))
+    loop = ilc.LinearModel.from_statespace(control.c2d(control.feedback(plant, pid), Ts))
+    ref = ilc.LinearModel.from_statespace(control.c2d(control.feedback(plant * pid, 1), Ts))
     t = np.arange(0, 3 * np.pi + 1e-9, Ts)
     x = np.sin(t)
     y = np.sign(x) * ((np.abs(x) + 0.01) ** 0.2 - 0.01**0.2)
     r = np.where(t > 2 * np.pi, np.sign(y), y)[None]
-    y0 = io.LiftedOperator(ref, r.shape[1]).matvec(r)
-    bounds = io.Bounds(u_min=-25.0, u_max=25.0, y_min=-1.1, y_max=1.1)
-    return Case(-2, ilc, 1000.0, 1e-3, bounds, np.zeros_like(r), r - y0, y0)
+    y0 = ilc.LiftedOperator(ref, r.shape[1]).matvec(r)
+    bounds = ilc.Bounds(u_min=-25.0, u_max=25.0, y_min=-1.1, y_max=1.1)
+    return Case(-2, loop, 1000.0, 1e-3, bounds, np.zeros_like(r), r - y0, y0)
 
 
 def cost(case: Case, u_next: np.ndarray) -> float:
@@ -204,16 +204,16 @@ def _optimum(case: Case, Eu, Y, S, dynamics=None) -> tuple[float, np.ndarray]:
     """``(J, u_{k+1})`` at the optimum over ``z``, where ``Δu = Eu z``, ``G Δu = Y z``,
     ``G_s Δu = S z`` and ``dynamics z = 0`` (no equality rows when ``None``)."""
     b, N, m = case.bounds, case.N, case.model.n_inputs
-    uk = io.to_lifted(case.u)
+    uk = ilc.to_lifted(case.u)
     P = 2 * (case.Q * (Y.T @ Y) + case.R * (Eu.T @ Eu))
-    q = -2 * case.Q * (Y.T @ io.to_lifted(case.e))
-    bands = [(Eu, b.u_min, b.u_max, uk), (Y, b.y_min, b.y_max, io.to_lifted(case.y))]
+    q = -2 * case.Q * (Y.T @ ilc.to_lifted(case.e))
+    bands = [(Eu, b.u_min, b.u_max, uk), (Y, b.y_min, b.y_max, ilc.to_lifted(case.y))]
     if b.du_max is not None:
         D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(m))
         bands.append((D @ Eu, -b.du_max, b.du_max, D @ uk))
     if case.signal is not None:
         c = case.signal
-        bands.append((S, c.lower, c.upper, io.to_lifted(case.signals["s"])))
+        bands.append((S, c.lower, c.upper, ilc.to_lifted(case.signals["s"])))
     # lo ≤ M z + offset ≤ hi as the rows M z ≤ hi − offset and −M z ≤ offset − lo.
     rows, rhs = [], []
     for M, lo, hi, offset in bands:

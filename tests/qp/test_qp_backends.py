@@ -26,7 +26,7 @@ from qp_cases import (
     violation,
 )
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.qp.result import one_sided, two_sided_duals
 from ilc_opt.qp.solve import DEFAULT_SOLVER, PIQPWorkspace, infeasibility, solve_qp, solver_settings
 
@@ -36,7 +36,7 @@ TOL = 1e-6
 
 
 def _law(case, solver):
-    return io.ConstrainedNormOptimalILC(
+    return ilc.ConstrainedNormOptimalILC(
         case.model, case.Q, case.R, solver=solver, **case.law_kwargs()
     )
 
@@ -45,9 +45,9 @@ def _outcome(case, solver, J_ref):
     """``"optimal"``, or the name of the typed error; never a wrong answer in silence."""
     try:
         res = _law(case, solver).update(case.u, case.e, y=case.y, signals=case.signals)
-    except io.InfeasibleError:
+    except ilc.InfeasibleError:
         return "infeasible"
-    except io.SolverError:
+    except ilc.SolverError:
         return "failed"
     rel = abs(cost(case, res.u) - J_ref) / abs(J_ref)
     assert rel <= TOL and violation(case, res.u) <= TOL, (solver, case.describe(), rel)
@@ -86,27 +86,27 @@ def test_the_failing_cases_of_the_issue_are_solved_by_default():
 @pytest.mark.skipif("osqp" not in BACKENDS, reason="osqp is a dependency")
 def test_osqp_fails_the_tiny_case_with_a_typed_error_that_says_it_is_feasible():
     case = tiny_siso()
-    with pytest.raises(io.SolverError, match="can hold") as info:
+    with pytest.raises(ilc.SolverError, match="can hold") as info:
         _law(case, "osqp").update(case.u, case.e, y=case.y)
-    assert not isinstance(info.value, io.InfeasibleError)
+    assert not isinstance(info.value, ilc.InfeasibleError)
 
 
 def _infeasible(solver):
-    model = io.LinearModel(np.diag([0.9, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], None, 0.1)
-    ident = io.LinearModel(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.eye(1), 0.1)
+    model = ilc.LinearModel(np.diag([0.9, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], None, 0.1)
+    ident = ilc.LinearModel(np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.eye(1), 0.1)
     sets = [
-        io.Bounds(u_min=-1e-3, u_max=1e-3, y_min=50.0),
-        io.Bounds(du_max=1e-4, u_min=-1.0, u_max=0.2, y_min=1.0),
-        io.Bounds(u_max=0.1, signal_bounds=[io.SignalConstraint("s", ident, lower=0.5)]),
+        ilc.Bounds(u_min=-1e-3, u_max=1e-3, y_min=50.0),
+        ilc.Bounds(du_max=1e-4, u_min=-1.0, u_max=0.2, y_min=1.0),
+        ilc.Bounds(u_max=0.1, signal_bounds=[ilc.SignalConstraint("s", ident, lower=0.5)]),
     ]
-    return [io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=solver, bounds=b) for b in sets]
+    return [ilc.ConstrainedNormOptimalILC(model, 1.0, 1e-3, solver=solver, bounds=b) for b in sets]
 
 
 @pytest.mark.parametrize("solver", [*BACKENDS, "stagewise"])
 def test_infeasible_sets_raise_infeasible_error_whatever_the_backend(solver):
     z = np.zeros((1, 50))
     for law in _infeasible(solver):
-        with pytest.raises(io.InfeasibleError, match="least relative violation"):
+        with pytest.raises(ilc.InfeasibleError, match="least relative violation"):
             law.update(z, np.ones_like(z), y=z, signals={"s": z})
 
 

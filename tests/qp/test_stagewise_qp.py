@@ -15,7 +15,7 @@ import pytest
 import scipy.sparse as sp
 from qp_cases import cost, dense_reference, random_case, violation
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.qp.backends._stage_ipm import StageIPM, _Steps
 from ilc_opt.qp.backends.stagewise import StagewiseWorkspace
 from ilc_opt.qp.result import _precondition, one_sided
@@ -66,11 +66,11 @@ def _simulated(qp, v):
 
 def _two_block_law(N=40, rate=None, **kw):
     """A 2-state SISO loop and a signal of a one-state filter of the input: two state blocks."""
-    model = io.LinearModel([[0.9, 0.1], [0.0, 0.7]], [[0.0], [1.0]], [[1.0, 0.0]], None, 0.1)
-    lag = io.LinearModel([[0.5]], [[1.0]], [[1.0]], [[0.2]], 0.1)
-    signal = io.SignalConstraint("f", lag, lower=-0.5, upper=0.5, rate=rate)
-    bounds = io.Bounds(u_max=0.8, signal_bounds=[signal])
-    law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, **kw)
+    model = ilc.LinearModel([[0.9, 0.1], [0.0, 0.7]], [[0.0], [1.0]], [[1.0, 0.0]], None, 0.1)
+    lag = ilc.LinearModel([[0.5]], [[1.0]], [[1.0]], [[0.2]], 0.1)
+    signal = ilc.SignalConstraint("f", lag, lower=-0.5, upper=0.5, rate=rate)
+    bounds = ilc.Bounds(u_max=0.8, signal_bounds=[signal])
+    law = ilc.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, **kw)
     t = np.arange(N)
     e = np.sin(t / 5.0)[None, :]
     return law, np.zeros((1, N)), e, np.zeros((1, N)), {"f": np.zeros((1, N))}
@@ -148,7 +148,7 @@ def test_a_cost_weight_across_two_stages_is_refused():
     k = first.stage.size
     across = first.weight + sp.coo_matrix(([0.1, 0.1], ([0, k - 1], [k - 1, 0])), shape=(k, k))
     bad = replace(form, terms=(replace(first, weight=across), *form.terms[1:]))
-    with pytest.raises(io.ParameterError, match="couple rows of one stage"):
+    with pytest.raises(ilc.ParameterError, match="couple rows of one stage"):
         stage_qp(bad, np.zeros(form.pred.size), None, None, [], None, None)
 
 
@@ -178,7 +178,7 @@ def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():
 @pytest.mark.parametrize("seed", range(12))
 def test_random_cases_reach_the_dense_optimum(seed):
     case = random_case(seed, 300)
-    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
+    law = ilc.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
     seen = _captured(law, case.u, case.e, case.y, case.signals)
     res = law.update(case.u, case.e, y=case.y, signals=case.signals)
     J_ref, _ = dense_reference(case)
@@ -191,7 +191,7 @@ def test_random_cases_reach_the_dense_optimum(seed):
 
 def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
     case = random_case(7, 300)  # input, rate, output and signal bounds
-    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
+    law = ilc.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
     seen = _captured(law, case.u, case.e, case.y, case.signals)
     res = seen["result"]
     assert res.solver == "stagewise"
@@ -214,14 +214,14 @@ def test_a_time_varying_model_against_piqp():
     A = np.stack([[[0.8 + 0.1 * np.sin(k / 7.0), 0.1], [0.0, 0.6]] for k in t])
     B = np.stack([[[0.0], [1.0 + 0.2 * np.cos(k / 5.0)]] for k in t])
     C = np.broadcast_to(np.array([[1.0, 0.0]]), (N + 2, 1, 2)).copy()
-    model = io.LinearModel(A, B, C, None, 0.1)
+    model = ilc.LinearModel(A, B, C, None, 0.1)
     e = np.sin(np.arange(N) / 4.0)[None, :]
     u, y = np.zeros((1, N)), np.zeros((1, N))
-    bounds = io.Bounds(u_min=-0.3, u_max=0.3, y_max=0.4)
-    ours = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds)
+    bounds = ilc.Bounds(u_min=-0.3, u_max=0.3, y_max=0.4)
+    ours = ilc.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds)
     seen = _captured(ours, u, e, y)
     assert seen["result"].solver == "stagewise" and not _stage_form(seen)[0].const
-    ref = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="piqp")
+    ref = ilc.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="piqp")
     a, b = ours.update(u, e, y=y), ref.update(u, e, y=y)
     np.testing.assert_allclose(a.u, b.u, atol=1e-6 * np.abs(b.u).max())
 
@@ -281,9 +281,9 @@ def test_the_structure_is_kept_across_trials_and_each_update_equals_a_fresh_law(
 
 
 def test_stagewise_is_refused_where_there_is_no_stage_structure_and_its_settings_are_checked():
-    with pytest.raises(io.ParameterError, match="stage-wise QP of a constrained law"):
+    with pytest.raises(ilc.ParameterError, match="stage-wise QP of a constrained law"):
         solve_qp(sp.eye(2), np.ones(2), solver="stagewise")
-    with pytest.raises(io.ParameterError, match="stagewise has no settings"):
+    with pytest.raises(ilc.ParameterError, match="stagewise has no settings"):
         solver_settings("stagewise", {"eps_duality_gap_abs": 1e-9})
     assert solver_settings("stagewise", {"max_iter": 80}) == {"max_iter": 80}
 

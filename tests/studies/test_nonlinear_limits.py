@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speed_limits, rotor_speeds
 from ilc_opt.studies.hummingbird_setup import PaperSetup, bench
 
@@ -52,12 +52,12 @@ def test_predicted_and_simulated_rotor_speeds_agree_after_the_sqp(step_update):
 
 def test_the_slew_limit_is_a_rate_limit_on_the_rotor_speeds():
     """rate_of gives Ω = sqrt(Ω²) and dΩ/dΩ² = 1/(2Ω) (floored at Ω_min)."""
-    total = io.LinearModel(np.zeros((1, 1)), np.zeros((1, 3)), np.zeros((3, 1)), np.eye(3), 0.02)
+    total = ilc.LinearModel(np.zeros((1, 1)), np.zeros((1, 3)), np.zeros((3, 1)), np.eye(3), 0.02)
     c = rotor_speed_limits(total, slew=150.0)
     w2 = np.array([[400.0**2, 500.0**2, 10.0]])
     omega, slope = c.rate_of(w2)
     np.testing.assert_allclose(omega, [[400.0, 500.0, P.omega_min]])
     np.testing.assert_allclose(slope, 0.5 / omega)
     assert c.rate == 150.0
-    with pytest.raises(io.ParameterError, match="slew"):
+    with pytest.raises(ilc.ParameterError, match="slew"):
         rotor_speed_limits(total, slew=-1.0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ilc_opt as io
+import ilc_opt as ilc
 from ilc_opt import ModelFreeGradientILC, run_trials
 
 
@@ -55,10 +55,10 @@ def test_adaptive_tightening_keeps_the_rotor_limits_with_the_hover_model_alone()
     model, rotors = plant.linear_model(), rotor_speed_limits(plant.linear_model("u_total"))
     clipped = {}
     for tighten in (False, True):
-        law = io.ConstrainedNormOptimalILC(
-            model, setup.Q, setup.R, tighten=tighten, bounds=io.Bounds(signal_bounds=[rotors])
+        law = ilc.ConstrainedNormOptimalILC(
+            model, setup.Q, setup.R, tighten=tighten, bounds=ilc.Bounds(signal_bounds=[rotors])
         )
-        clipped[tighten] = saturated_samples(io.run_trials(plant, law, ref, 6))
+        clipped[tighten] = saturated_samples(ilc.run_trials(plant, law, ref, 6))
     assert np.all(clipped[False][1:] > 0)
     assert np.all(clipped[True][2:] == 0)
 
@@ -76,8 +76,8 @@ def test_linearisation_along_a_trial_predicts_it_better_than_hover():
     base = plant.run(np.zeros((3, setup.N)))
     dv = 2e-4 * np.sin(np.linspace(0, 6, setup.N))[None] * np.ones((3, 1))
     actual = plant.run(dv).y - base.y
-    along = io.LiftedOperator(plant.linear_model_along(base.signals), setup.N).matvec(dv)
-    hover = io.LiftedOperator(plant.linear_model(), setup.N).matvec(dv)
+    along = ilc.LiftedOperator(plant.linear_model_along(base.signals), setup.N).matvec(dv)
+    hover = ilc.LiftedOperator(plant.linear_model(), setup.N).matvec(dv)
     err_along = np.linalg.norm(actual - along) / np.linalg.norm(actual)
     err_hover = np.linalg.norm(actual - hover) / np.linalg.norm(actual)
     assert err_along < 0.02
@@ -100,4 +100,4 @@ def test_relinearisation_study_shortened():
 def test_the_example_rigs_plant_is_a_plant():
     from ilc_opt.studies.example_experiment.rig import plant as rig_plant
 
-    assert isinstance(rig_plant(), io.Plant)
+    assert isinstance(rig_plant(), ilc.Plant)
