@@ -24,3 +24,18 @@ def test_corrections_page_lists_each_correction():
     text = (DOCS / "corrections.md").read_text()
     for needle in ("Eq 14", "Gyroscopic", "Eq 36", "2/\\bar\\sigma(G)^2", "Relative degree"):
         assert needle in text
+
+
+def test_one_alias_for_ilc_opt_that_shadows_nothing():
+    """``import ilc_opt as ilc`` everywhere: no alias that is a standard-library module."""
+    import sys
+
+    root = DOCS.parent
+    files = [*DOCS.rglob("*.md"), *root.glob("studies/**/*.py"), *root.glob("tests/**/*.py")]
+    files += [*root.glob("models/**/*.py"), root / "README.md"]
+    aliases = {}
+    for path in files:
+        for alias in re.findall(r"^\s*import ilc_opt as (\w+)", path.read_text(), re.M):
+            aliases.setdefault(alias, []).append(path.relative_to(root).as_posix())
+    assert set(aliases) <= {"ilc"}, {a: f[:3] for a, f in aliases.items() if a != "ilc"}
+    assert not set(aliases) & set(sys.stdlib_module_names)
