@@ -1,21 +1,23 @@
 """Model-free gradient ILC: ``u_{k+1} = u_k + β Gᵀ e_k`` with ``Gᵀ e_k`` measured by probes.
 
-For a lifted ``G`` that is lower-triangular Toeplitz (an LTI plant on the ILC
-time grid, from rest), ``Gᵀ = T G T`` with ``T`` the time reversal, so one
+For a lifted ``G`` that is lower-triangular Toeplitz (a time-invariant plant
+on the ILC time grid), ``Gᵀ = T G T`` with ``T`` the time reversal, so one
 extra experiment measures ``Gᵀ e``: run ``u_k + α T e``, subtract the trial's
 own output, reverse time, divide by ``α`` (the model-free gradient ILC that
-IterativeLearningControl2.jl also ships).
+IterativeLearningControl2.jl also ships). A time-varying plant's ``G`` is not
+Toeplitz and the identity fails: the law warns when the plant says so.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Generator, Sequence
 from typing import Any
 
 import numpy as np
 
 from ilc_opt._checks import as_signal, check_finite, positive_float, positive_int, safe_norm
-from ilc_opt.errors import DimensionError, ParameterError
+from ilc_opt.errors import DimensionError, ILCWarning, ParameterError
 from ilc_opt.laws.base import Law, UpdateResult
 from ilc_opt.laws.gradient import parse_beta
 
@@ -35,7 +37,7 @@ class ModelFreeGradientILC(Law):
     matrix, whatever the relative degrees, and ``G_ilᵀ = T G_il T``. Probe
     ``(i, l)`` runs ``u_k`` plus ``α T e_i`` on input ``l``; its output ``i``
     minus the trial's, reversed and divided by ``α``, is exactly
-    ``G_ilᵀ e_i`` on a linear plant (the free response and every
+    ``G_ilᵀ e_i`` on a linear time-invariant plant (the free response and every
     trial-invariant part cancel in the difference). ``(Gᵀ e)_l = Σ_i G_ilᵀ e_i``
     then takes **one probe per output channel and input channel**, ``m p``
     in all (1 for SISO; one per output channel for a single input): a probe's
@@ -75,9 +77,23 @@ class ModelFreeGradientILC(Law):
 
     Notes
     -----
-    Exact on linear plants (equal to :class:`~ilc_opt.GradientILC` on the
-    plant's true model, to rounding). On a nonlinear plant the probe measures
-    the linearisation along the trial, to first order in ``α``.
+    Exact on linear time-invariant plants (equal to
+    :class:`~ilc_opt.GradientILC` on the plant's true model, to rounding). On
+    a nonlinear plant the probe measures the linearisation along the trial,
+    to first order in ``α`` — and that linearisation is time-varying, so the
+    measured direction is an approximation of ``Gᵀ e`` whose quality depends
+    on how much the dynamics change along the trial.
+
+    **Time-varying plants.** The probe relies on ``G_il = T G_ilᵀ T``, which
+    holds for a Toeplitz ``G`` only: on a time-varying linear plant (per-sample
+    ``A_t, B_t, C_t, D_t``) it measures ``T G T e``, the gradient of the
+    time-reversed plant, not ``Gᵀ e``, and the update is no steepest descent
+    (a random LTV plant gives a measured ``Gᵀ e`` tens of percent off). The true
+    ``Gᵀ e`` would need the adjoint system run backwards in time, an experiment
+    no plant can do. :meth:`check_plant` therefore warns (:class:`~ilc_opt.ILCWarning`)
+    before the first trial when the plant reports ``time_varying``; use a
+    model-based law with the time-varying model there (:class:`~ilc_opt.GradientILC`,
+    :class:`~ilc_opt.NormOptimalILC`).
     """
 
     name = "model_free_gradient"
@@ -97,6 +113,29 @@ class ModelFreeGradientILC(Law):
 
     def _repr_note(self) -> str:
         return "; β = 1/σ̂² (power iteration)" if self.beta is None else ""
+
+    def check_plant(self, plant: Any) -> None:
+        """Warn when the plant is time-varying: the probes measure ``Gᵀ e`` of LTI plants only.
+
+        :func:`~ilc_opt.run_trials` calls it before the first trial; an
+        :class:`~ilc_opt.ILCWarning` when ``plant.time_varying`` (see the Notes
+        of the class), nothing otherwise.
+
+        Parameters
+        ----------
+        plant : Plant
+            The plant the law will learn on.
+        """
+        if plant.time_varying:
+            warnings.warn(
+                f"{self.name}: the plant {type(plant).__name__} is time-varying, but the probes "
+                f"measure Gᵀe through Gᵀ = T G T (T the time reversal), which holds for "
+                f"time-invariant plants only: the measured direction is not the gradient and "
+                f"convergence is not guaranteed; use GradientILC or NormOptimalILC with the "
+                f"time-varying model",
+                ILCWarning,
+                stacklevel=3,
+            )
 
     def probe_count(self, m: int, p: int, *, first: bool = False) -> int:
         """Probes of one update: ``m p``, plus the power iteration's after the first trial.

@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
 from ilc_opt import (
     GradientILC,
     History,
+    ILCWarning,
+    LinearModel,
     LinearPlant,
     ModelFreeGradientILC,
     ParameterError,
+    from_lifted,
     lifted_matrix,
     run_trials,
+    to_lifted,
 )
 
 N = 35
@@ -86,3 +92,40 @@ def test_missing_or_extra_probes_are_refused(square_model, rng):
         law.update(u, e)
     with pytest.raises(ParameterError, match="beta: expected a positive"):
         ModelFreeGradientILC(-1.0)
+
+
+def measured_gradient(plant, reference):
+    """``Gᵀ e_1`` as the law measures it: with ``β = 1`` and ``u_1 = 0``, ``u_2 = Gᵀ e_1``."""
+    hist = run_trials(plant, ModelFreeGradientILC(1.0, probe_scale=0.5), reference, 2)
+    return hist.inputs[1] - hist.inputs[0], hist.errors[0]
+
+
+def test_probe_is_exact_on_a_time_invariant_plant_and_silent(make_model, rng):
+    model = make_model(4, 2, 2)
+    plant = LinearPlant(model, x0=rng.standard_normal(4))
+    reference = rng.standard_normal((2, N))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ILCWarning)
+        g, e = measured_gradient(plant, reference)
+    dense = from_lifted(lifted_matrix(model, N).T @ to_lifted(e), 2)  # the dense lifted Gᵀe
+    np.testing.assert_allclose(g, dense, rtol=0, atol=1e-10 * np.abs(dense).max())
+
+
+def test_probe_is_off_on_a_time_varying_plant_and_says_so(rng):
+    """T G T ≠ Gᵀ when G is not Toeplitz: the measured direction is no gradient, and a warning."""
+    n, T = 3, N + 2
+    A = np.stack([0.5 * np.eye(n) + 0.15 * rng.standard_normal((n, n)) for _ in range(T)])
+    model = LinearModel(A, rng.standard_normal((T, n, 1)), rng.standard_normal((T, 1, n)), dt=0.1)
+    plant = LinearPlant(model)
+    assert plant.time_varying
+    reference = rng.standard_normal((1, N))
+    with pytest.warns(ILCWarning, match="time-varying") as caught:
+        g, e = measured_gradient(plant, reference)
+    assert len(caught) == 1
+    dense = from_lifted(lifted_matrix(model, N).T @ to_lifted(e), 1)
+    off = np.linalg.norm(g - dense) / np.linalg.norm(dense)
+    # what the probe measures is the gradient of the time-reversed plant, T G T e
+    G = lifted_matrix(model, N)
+    reversed_ = from_lifted((G[::-1, ::-1] @ to_lifted(e)), 1)
+    np.testing.assert_allclose(g, reversed_, rtol=0, atol=1e-10 * np.abs(reversed_).max())
+    assert off > 0.2, off
