@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ilc_opt._checks import flag, safe_norm
-from ilc_opt.errors import ParameterError, StepSizeError
+from ilc_opt.errors import ILCWarning, ParameterError, StepSizeError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.lifted_law import LiftedLaw
 from ilc_opt.lifted.operator import LiftedOperator
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["GradientILC", "checked_gain", "describe_bounds", "parse_beta"]
+
+#: A first update whose predicted error-norm factor ``‖(I − β G Gᵀ) e‖ / ‖e‖`` is
+#: above this is reported as too slow to be of use: at 0.98 a tenfold reduction of
+#: the error takes ``ln 10 / −ln 0.98 ≈ 114`` trials.
+SLOW_FACTOR = 0.98
 
 
 def parse_beta(beta: float | None) -> float | None:
@@ -117,6 +124,18 @@ class GradientILC(LiftedLaw):
     :class:`~ilc_opt.ParameterError` above 4 GiB, before allocating), and an
     unstable model whose parameters leave the float range over ``N`` samples
     is a :class:`~ilc_opt.ModelError`.
+
+    **Slow convergence is reported.** Per singular value ``σᵢ`` of ``G`` the
+    error contracts by ``|1 − β σᵢ²|`` per trial, so an error whose content lies
+    where ``σᵢ ≪ σ̄`` (the reference's frequencies on a lightly damped plant,
+    whose resonance sets ``σ̄``) is learned at a rate near 1 whatever
+    ``β < 2/σ̄²``. The first update for each trial length computes the
+    predicted factor ``ρ = ‖(I − β G Gᵀ) e‖ / ‖e‖`` (eq 28) anyway; when
+    ``ρ >`` :data:`SLOW_FACTOR` the law warns once (:class:`~ilc_opt.ILCWarning`
+    with ``ρ`` and the trials a tenfold reduction would take,
+    ``ln 10 / −ln ρ``), pointing to :class:`~ilc_opt.NormOptimalILC` and
+    :class:`~ilc_opt.OptimalGainGradientILC`, whose steps do not shrink
+    with ``σ̄``.
     """
 
     name = "gradient"
@@ -132,6 +151,8 @@ class GradientILC(LiftedLaw):
         super().__init__(model, allow_singular=allow_singular)
         self.beta = parse_beta(beta)
         self.allow_divergent = flag(allow_divergent, "allow_divergent")
+        self._rate_checked: set[int] = set()  # trial lengths whose first update was checked
+        self._slow_warned = False
 
     def _repr_note(self) -> str:
         return f"; {describe_bounds(self)}"
@@ -182,9 +203,32 @@ class GradientILC(LiftedLaw):
             direction = op.rmatvec(e)
             predicted = e - beta * op.matvec(direction)
             u_next = u + beta * direction
+        predicted_norm = safe_norm(predicted)
+        if op.N not in self._rate_checked:
+            self._rate_checked.add(op.N)
+            self._check_rate(predicted_norm, safe_norm(e), beta)
         return UpdateResult(
             u=u_next,
             beta=beta,
-            predicted_error_norm=safe_norm(predicted),
+            predicted_error_norm=predicted_norm,
             info=op.norm_bound().info(),
+        )
+
+    def _check_rate(self, predicted: float, now: float, beta: float) -> None:
+        """Warn once if the predicted factor ``ρ = predicted / now`` tops :data:`SLOW_FACTOR`."""
+        if not (now > 0 and np.isfinite(predicted)) or self._slow_warned:
+            return
+        rho = predicted / now
+        if not SLOW_FACTOR < rho < 1:  # ρ ≥ 1: not convergent at all, a matter for the guard
+            return
+        self._slow_warned = True
+        trials = np.log(10.0) / -np.log(rho)
+        warnings.warn(
+            f"{self.name}: the predicted error-norm factor of this update is ρ = {rho:.6f} per "
+            f"trial (‖(I − βGGᵀ)e‖/‖e‖ with β = {beta:.4g}): a tenfold reduction would take "
+            f"about {trials:,.0f} trials. The error lies where G's gain is far below σ̄(G) "
+            f"(e.g. a lightly damped mode sets σ̄), and no β < 2/σ̄² learns it faster; "
+            f"NormOptimalILC or OptimalGainGradientILC take steps that do not shrink with σ̄",
+            ILCWarning,
+            stacklevel=4,
         )

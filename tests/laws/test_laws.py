@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
@@ -10,9 +12,11 @@ from ilc_opt import (
     DimensionError,
     GradientILC,
     ILCError,
+    ILCWarning,
     LinearModel,
     LinearPlant,
     ModelError,
+    NormOptimalILC,
     OptimalGainGradientILC,
     ParameterError,
     PTypeILC,
@@ -21,6 +25,7 @@ from ilc_opt import (
     UpdateResult,
     from_lifted,
     lifted_matrix,
+    run_trials,
     to_lifted,
 )
 
@@ -268,3 +273,48 @@ def test_lifted_laws_reject_non_discrete_models():
             make(cont)
         with pytest.raises(ModelError, match="LinearModel"):
             make("not a model")
+
+
+def resonance(zeta: float, dt: float = 1e-3) -> LinearModel:
+    """``ω² / (s² + 2ζω s + ω²)``, ω = 2π·20 rad/s, ZOH-sampled: lightly damped for small ζ."""
+    w = 2 * np.pi * 20
+    return LinearModel([[0, 1], [-(w**2), -2 * zeta * w]], [[0], [w**2]], [[1, 0]]).discretize(dt)
+
+
+def smooth_step(N: int, dt: float = 1e-3) -> np.ndarray:
+    s = np.clip(dt * np.arange(1, N + 1) / 0.5, 0, 1)
+    return (10 * s**3 - 15 * s**4 + 6 * s**5)[None]
+
+
+def test_gradient_warns_once_when_its_predicted_rate_is_slow():
+    """ζ = 0.01: σ̄ is set by the resonance, the smooth step's content sees a gain far below
+    it, so the default β learns it at a factor near 1 per trial; the warning gives that factor
+    (checked against the dense lifted G and the measured second trial) and points elsewhere."""
+    from ilc_opt.laws.gradient import SLOW_FACTOR
+
+    N = 2000
+    model, ref = resonance(0.01), smooth_step(N)
+    law = GradientILC(model)
+    with pytest.warns(ILCWarning, match="NormOptimalILC or OptimalGainGradientILC") as caught:
+        hist = run_trials(LinearPlant(model), law, ref, 4)
+    assert len([w for w in caught if "error-norm factor" in str(w.message)]) == 1
+    G, e = lifted_matrix(model, N), ref[0]
+    rho = np.linalg.norm(e - law.gain(N) * G @ (G.T @ e)) / np.linalg.norm(e)  # dense, eq 28
+    assert SLOW_FACTOR < rho < 1
+    assert hist.error_norms[1] / hist.error_norms[0] == pytest.approx(rho, rel=1e-9)
+    message = str(caught[0].message)
+    assert f"ρ = {rho:.6f}" in message
+    assert f"about {np.log(10) / -np.log(rho):,.0f} trials" in message
+    # the faster laws it points to are faster indeed, on the same trials
+    no = run_trials(LinearPlant(model), NormOptimalILC(model, 1.0, 1e-6), ref, 4)
+    assert no.error_norms[-1] < 1e-3 * hist.error_norms[-1]
+
+
+def test_gradient_is_silent_on_a_well_damped_plant():
+    N = 2000
+    model, ref = resonance(0.7), smooth_step(N)
+    law = GradientILC(model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ILCWarning)
+        hist = run_trials(LinearPlant(model), law, ref, 4)
+    assert hist.error_norms[1] / hist.error_norms[0] < 0.5  # fast: nothing to report
