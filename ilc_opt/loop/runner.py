@@ -67,8 +67,9 @@ def run_trials(
         the trials where it acted are in ``metadata["guard_events"]`` and the
         step scale of every update in ``metadata["step_scales"]``.
     progress : bool
-        Show a bar of the trials on stderr (:func:`~ilc_opt.progress.progress_bar`:
-        only when stderr is a terminal).
+        Show a bar of the trials, with ``‖e‖`` of the last trial beside it
+        (:func:`~ilc_opt.progress.progress_bar`: a widget in a Jupyter notebook,
+        a text bar when stderr is a terminal, nothing in a log file or a pipe).
     callback : callable, optional
         ``callback(trial, history)`` after each trial, with ``history`` the
         trials run so far (``trial`` of them). Returning ``True`` stops the run
@@ -170,6 +171,7 @@ def run_trials(
             logs.append(data.signals)
             norms.append(safe_norm(reference - y))
             bar.update(1)
+            bar.set_postfix_str(f"‖e‖ {norms[-1]:.4g}")  # redrawn: trials are the slow part
             if callback is not None and _stops(callback(k, finish())):
                 stopped = f"trial {k}: the callback returned True"
                 break

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -101,3 +103,93 @@ def test_long_commands_take_quiet(command):
     ep.load().add_arguments(parser)
     assert parser.parse_args(["--quiet"]).quiet is True
     assert parser.parse_args([]).quiet is False
+
+
+def test_the_bar_shows_the_last_trials_error_norm(setup, monkeypatch):
+    plant, law, ref = setup
+    term = FakeTerminal()
+    monkeypatch.setattr("sys.stderr", term)
+    hist = run_trials(plant, law, ref, 4, progress=True)
+    frames = term.getvalue().split("\r")
+    last = [f for f in frames if "4/4" in f][-1]  # the frame drawn after the last trial
+    assert f"‖e‖ {hist.error_norms[-1]:.4g}" in last
+    for k in (1, 2, 3):  # each trial's frame shows that trial's norm
+        frame = next(f for f in frames if f"{k}/4" in f)
+        assert f"‖e‖ {hist.error_norms[k - 1]:.4g}" in frame
+
+
+def test_kind_of_bar_in_each_place(monkeypatch):
+    """A notebook kernel gets a widget (text without ipywidgets), a terminal text, a pipe none."""
+    import importlib.util
+
+    import ilc_opt.progress as progress
+
+    real_find_spec = importlib.util.find_spec
+
+    installed = {"ipywidgets": False}
+
+    def find_spec(name, *args):  # ipywidgets installed or not, as the case says
+        if name == "ipywidgets":
+            return object() if installed[name] else None
+        return real_find_spec(name, *args)
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    assert not progress.in_notebook()  # pytest is no kernel
+    assert progress.bar_kind(True, FakeTerminal()) == "text"
+    assert progress.bar_kind(True, io.StringIO()) is None
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    for have_widgets, kind in ((True, "widget"), (False, "text")):
+        installed["ipywidgets"] = have_widgets
+        assert progress.bar_kind(True, io.StringIO()) == kind  # the kernel's stderr: no tty
+        assert progress.bar_kind(False, io.StringIO()) is None
+
+
+def test_a_notebook_without_widgets_gets_a_text_bar_in_the_cell(setup, monkeypatch):
+    import importlib.util
+
+    import ilc_opt.progress as progress
+
+    if importlib.util.find_spec("ipywidgets") is not None:
+        pytest.skip("ipywidgets installed: the notebook gets a widget (next test)")
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    cell = io.StringIO()  # a kernel's stderr is no terminal
+    monkeypatch.setattr("sys.stderr", cell)
+    plant, law, ref = setup
+    hist = run_trials(plant, law, ref, 3, progress=True)
+    assert "gradient" in cell.getvalue() and f"‖e‖ {hist.error_norms[-1]:.4g}" in cell.getvalue()
+
+
+def test_a_notebook_with_widgets_gets_a_widget(monkeypatch):
+    pytest.importorskip("ipywidgets")
+    from tqdm.notebook import tqdm as widget
+
+    import ilc_opt.progress as progress
+
+    monkeypatch.setattr(progress, "in_notebook", lambda: True)
+    bar = progress_bar(3, "work", True, file=io.StringIO())
+    try:
+        assert isinstance(bar, widget) and not bar.disable
+    finally:
+        bar.close()
+
+
+def test_in_notebook_reads_the_kernels_shell(monkeypatch):
+    """The detection itself: ipykernel's shell loaded and IPython's shell a ZMQ one."""
+    import types
+
+    import ilc_opt.progress as progress
+
+    class ZMQInteractiveShell:
+        pass
+
+    fake_ipython = types.SimpleNamespace(get_ipython=lambda: ZMQInteractiveShell())
+    monkeypatch.setitem(sys.modules, "ipykernel.zmqshell", types.ModuleType("ipykernel.zmqshell"))
+    monkeypatch.setitem(sys.modules, "IPython", fake_ipython)
+    for key in [k for k in os.environ if k == "QT_API" or k.startswith("SPYDER")]:
+        monkeypatch.delenv(key)
+    assert progress.in_notebook()
+    monkeypatch.setenv("QT_API", "pyqt5")  # a Qt console draws no widgets
+    assert not progress.in_notebook()
+    monkeypatch.delenv("QT_API")
+    fake_ipython.get_ipython = lambda: None  # ipykernel imported, but no shell running
+    assert not progress.in_notebook()
