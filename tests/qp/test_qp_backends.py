@@ -217,3 +217,100 @@ def test_the_constrained_law_sets_piqp_up_once_and_matches_fresh_laws():
         u = 0.5 * (u + res.u)  # a feasible input (convex set) that changes the vectors
     (ws,) = law._workspaces.values()
     assert isinstance(ws, PIQPWorkspace) and ws.setups == 1
+
+
+def _tiny(N: int):
+    """:func:`qp_cases.tiny_siso` over ``N`` samples: feasible, and OSQP stalls on it."""
+    model = io.LinearModel([[0.9]], [[1.0]], [[1.0]], None, 0.1)
+    bounds = io.Bounds(u_min=-1.0, u_max=1.0, du_max=1e-3, y_min=0.5)
+    law = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="osqp")
+    zero = np.zeros((1, N))
+    return law, (zero, np.ones_like(zero)), {"y": zero}
+
+
+def _osqp_spy(monkeypatch):
+    """The OSQP workspaces the laws make, each kept to read its iterations."""
+    import ilc_opt.qp.backends.osqp as backend
+
+    made = []
+    original = backend.OSQPWorkspace.__init__
+
+    def init(self, **settings):
+        original(self, **settings)
+        made.append(self)
+
+    monkeypatch.setattr(backend.OSQPWorkspace, "__init__", init)
+    return made
+
+
+def test_osqp_stops_a_hard_case_within_an_iteration_budget_in_proportion_to_its_size(monkeypatch):
+    """Without ``max_iter`` the limit is 2 iterations per variable (the floor lowered here so
+    that small cases show it): the stalling case stops at exactly that many for each trial
+    length, and the message says so (a ``max_iter`` given: the next test)."""
+    import ilc_opt.qp.backends.osqp as backend
+
+    monkeypatch.setattr(backend, "OSQP_MIN_ITER", 100)
+    made = _osqp_spy(monkeypatch)
+    sizes = {}
+    for N in (150, 300):
+        law, (u, e), kw = _tiny(N)
+        with pytest.raises(io.SolverError, match="maximum iterations reached") as caught:
+            law.update(u, e, **kw)
+        ws = made[-1]
+        message = str(caught.value)
+        n = int(message.split("the limit for ")[1].split(" variables")[0].replace(",", ""))
+        assert ws.iteration_limit == backend.osqp_max_iter(n) == 2 * n
+        assert ws.iterations == 2 * n  # every one of them run, in chunks, and no more
+        assert f"after {2 * n:,} iterations (the limit for {n:,} variables" in message
+        sizes[N] = n
+    assert sizes[300] == 2 * sizes[150]  # the variables grow with N, and so does the limit
+    assert backend.osqp_max_iter(10**7) == backend.OSQP_MAX_ITER  # bounded above
+    monkeypatch.undo()
+    assert backend.osqp_max_iter(10) == backend.OSQP_MIN_ITER  # and below
+
+
+def test_osqp_in_chunks_takes_the_iterates_of_one_run(monkeypatch):
+    """The chunks continue from the last iterate: iterations and solution as one call."""
+    import ilc_opt.qp.backends.osqp as backend
+
+    n = 300
+    L = sp.diags([2.0 * np.ones(n), -np.ones(n - 1), -np.ones(n - 1)], [0, 1, -1], format="csc")
+    q = 1e-3 * np.random.default_rng(n).standard_normal(n)
+    box = {"lb": -np.ones(n), "ub": np.ones(n)}
+    whole = backend.OSQPWorkspace(**backend.OSQP_DEFAULTS).solve((L @ L).tocsc(), q, **box)
+    monkeypatch.setattr(backend, "OSQP_CHUNK", 37)
+    chunked = backend.OSQPWorkspace(**backend.OSQP_DEFAULTS).solve((L @ L).tocsc(), q, **box)
+    assert whole.iterations > 37 and chunked.iterations == whole.iterations
+    np.testing.assert_array_equal(chunked.x, whole.x)
+
+
+def test_a_long_osqp_solve_shows_its_progress_on_a_terminal(monkeypatch):
+    """A bar of the iterations to the limit (a ``max_iter`` given, kept), with the residuals."""
+    import io as text_io
+
+    import ilc_opt.qp.backends.osqp as backend
+
+    class Terminal(text_io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(backend, "OSQP_BAR_DELAY", 0.0)  # "long" from the start
+    monkeypatch.setattr(backend, "OSQP_CHUNK", 100)
+    made = _osqp_spy(monkeypatch)
+    for stream, shown in ((Terminal(), True), (text_io.StringIO(), False)):
+        monkeypatch.setattr("sys.stderr", stream)
+        law, (u, e), kw = _tiny(150)
+        law = io.ConstrainedNormOptimalILC(
+            law.model,
+            1.0,
+            1e-3,
+            bounds=law.bounds,
+            solver="osqp",
+            solver_settings={"max_iter": 600},
+        )
+        with pytest.raises(io.SolverError, match=r"600 iterations \(the limit of solver_settings"):
+            law.update(u, e, **kw)
+        assert made[-1].iterations == 600
+        text = stream.getvalue()
+        assert ("variables" in text and "/600" in text and "residuals" in text) is shown
+        assert (text == "") is not shown  # a pipe or a log file: nothing
