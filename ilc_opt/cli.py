@@ -4,6 +4,8 @@ Sub-commands are plugged in through the entry-point group
 ``ilc_opt.commands``: each entry point names a :class:`Command`. The studies
 register theirs in ``pyproject.toml``, so this module never imports the
 studies or the concrete models, and a user's package can add commands too.
+``ilc-opt --help`` lists them by group (:data:`COMMAND_GROUPS`) from the
+entry points' names alone: it imports none of them.
 """
 
 from __future__ import annotations
@@ -22,6 +24,35 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["Command", "add_quiet", "main", "say"]
 
 GROUP = "ilc_opt.commands"
+
+#: The commands ilc-opt plugs in, by group, in the order ``ilc-opt --help`` lists
+#: them, each with its one line of help (the same as its :class:`Command`'s ``help``,
+#: which a test holds it to): listing them so imports none of them. A command another
+#: package plugs in is listed under "other commands", with the package it comes from.
+COMMAND_GROUPS: dict[str, dict[str, str]] = {
+    "studies (the Hummingbird bench of the paper; tables, figures and results.json)": {
+        "paper": "reproduce the paper's study (PID vs gradient ILC on the Hummingbird bench)",
+        "compare": "compare every update law on the Hummingbird bench of the paper study",
+        "rotor-limits": "rotor saturation against the rotor-limited QP laws on the paper's step",
+        "custom-cost": "a custom ILC cost (smooth feedforward) against norm-optimal ILC on the "
+        "Hummingbird",
+        "relinearize": "hover model against relinearisation along the last trial, at large angles",
+        "robustness": "the laws under noise, disturbances, reset errors, model mismatch and "
+        "actuator lag",
+    },
+    "rig workflow (one trial at a time on a real rig: docs/tutorials/real_rig.md)": {
+        "init": "create an experiment from a TOML file and write the first input",
+        "step": "record the log of the latest trial on the rig and write the next input (exit 3: "
+        "the divergence guard stopped the experiment)",
+        "status": "print an experiment's trial table and write its convergence figure",
+        "export": "write an experiment's whole history as one History file",
+    },
+    "benchmarks (ours against dense lifted baselines, side by side)": {
+        "benchmark": "time the update laws and the nonlinear trial against dense lifted baselines",
+        "benchmark-qp": "the QP backends of the constrained laws: do they solve, are failures "
+        "typed, how fast",
+    },
+}
 
 
 class Command(NamedTuple):
@@ -179,6 +210,34 @@ def _prog(name: str) -> str:
     return f"ilc-opt {name}" if name else "ilc-opt"
 
 
+def _listing(found: dict[str, EntryPoint]) -> str:
+    """The commands of ``found`` by group (:data:`COMMAND_GROUPS`), for ``ilc-opt --help``."""
+    import textwrap
+
+    known = {name for group in COMMAND_GROUPS.values() for name in group}
+    groups = {
+        title: {name: text for name, text in group.items() if name in found}
+        for title, group in COMMAND_GROUPS.items()
+    }
+    others = {}
+    for name in sorted(set(found) - known):
+        dist = found[name].dist
+        where = f"from {dist.name}" if dist is not None else found[name].value
+        others[name] = f"({where}; see `ilc-opt {name} --help`)"
+    groups["other commands"] = others
+    width = max(len(name) for name in found) + 4 if found else 4
+    lines = []
+    for title, group in groups.items():
+        if not group:
+            continue
+        lines += ["", f"{title}:"]
+        for name, text in group.items():
+            wrapped = textwrap.wrap(text, 78 - width) or [""]
+            lines.append(f"  {name:<{width - 2}}{wrapped[0]}")
+            lines += [" " * width + more for more in wrapped[1:]]
+    return "\n".join(lines[1:])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ilc-opt`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
 
@@ -198,23 +257,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     name, started = argv[0] if argv and not argv[0].startswith("-") else "", False
     try:
         _open_standard_fds()
+        import argparse
         from importlib.metadata import entry_points
 
         found = {ep.name: ep for ep in entry_points(group=GROUP)}
-        if argv and argv[0] in found:
-            commands = {argv[0]: _load(found[argv[0]])}
-        else:
-            commands = {name: _load(found[name]) for name in sorted(found)}
+        # Only the command asked for is imported; the listing of --help needs none.
+        commands = {argv[0]: _load(found[argv[0]])} if argv and argv[0] in found else {}
         parser = _parser_class()(
-            prog="ilc-opt", description="Optimisation-centric iterative learning control."
+            prog="ilc-opt",
+            description="Optimisation-centric iterative learning control.",
+            epilog=_listing(found),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         from ilc_opt._version import __version__
 
         parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-        sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-        for key, command in commands.items():
-            p = sub.add_parser(key, help=command.help, description=command.help)
-            command.add_arguments(p)
+        sub = parser.add_subparsers(
+            dest="command", metavar="COMMAND", required=True, help="one of those below"
+        )
+        for key in sorted(found):  # no help= here: the epilog lists them, by group
+            if key in commands:
+                p = sub.add_parser(key, description=commands[key].help)
+                commands[key].add_arguments(p)
+            else:
+                sub.add_parser(key)
         args = parser.parse_args(argv)
         args.command_line = ["ilc-opt", *argv]  # as typed: the studies record it (provenance)
         name, started = args.command, True
