@@ -244,7 +244,7 @@ def _osqp_spy(monkeypatch):
 
 
 def test_osqp_stops_a_hard_case_within_an_iteration_budget_in_proportion_to_its_size(monkeypatch):
-    """Without ``max_iter`` the limit is 2 iterations per variable (the floor lowered here so
+    """Without ``max_iter`` the limit is 4 iterations per variable (the floor lowered here so
     that small cases show it): the stalling case stops at exactly that many for each trial
     length, and the message says so (a ``max_iter`` given: the next test)."""
     import ilc_opt.qp.backends.osqp as backend
@@ -259,9 +259,10 @@ def test_osqp_stops_a_hard_case_within_an_iteration_budget_in_proportion_to_its_
         ws = made[-1]
         message = str(caught.value)
         n = int(message.split("the limit for ")[1].split(" variables")[0].replace(",", ""))
-        assert ws.iteration_limit == backend.osqp_max_iter(n) == 2 * n
-        assert ws.iterations == 2 * n  # every one of them run, in chunks, and no more
-        assert f"after {2 * n:,} iterations (the limit for {n:,} variables" in message
+        limit = backend.OSQP_ITER_PER_VARIABLE * n
+        assert ws.iteration_limit == backend.osqp_max_iter(n) == limit == 4 * n
+        assert ws.iterations == limit  # every one of them run, in chunks, and no more
+        assert f"after {limit:,} iterations (the limit for {n:,} variables" in message
         sizes[N] = n
     assert sizes[300] == 2 * sizes[150]  # the variables grow with N, and so does the limit
     assert backend.osqp_max_iter(10**7) == backend.OSQP_MAX_ITER  # bounded above

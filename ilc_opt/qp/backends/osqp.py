@@ -46,7 +46,7 @@ OSQP_DEFAULTS = {
 
 #: The iteration limit without a ``max_iter`` setting, per variable of the QP, and
 #: its floor and ceiling (:func:`osqp_max_iter`).
-OSQP_ITER_PER_VARIABLE = 2
+OSQP_ITER_PER_VARIABLE = 4
 OSQP_MIN_ITER = 10_000
 OSQP_MAX_ITER = 100_000
 #: Iterations per call of OSQP's solve; between two the progress bar is updated.
@@ -58,16 +58,19 @@ OSQP_BAR_DELAY = 2.0
 def osqp_max_iter(n: int) -> int:
     """OSQP's iteration limit for a QP of ``n`` variables when ``max_iter`` is not set.
 
-    ``clip(OSQP_ITER_PER_VARIABLE · n, OSQP_MIN_ITER, OSQP_MAX_ITER)`` = ``clip(2 n,
+    ``clip(OSQP_ITER_PER_VARIABLE · n, OSQP_MIN_ITER, OSQP_MAX_ITER)`` = ``clip(4 n,
     10⁴, 10⁵)``. An OSQP iteration is a solve with the factorised KKT matrix, whose
-    cost grows with the problem, so a fixed limit of 10⁵ ran for minutes on the
-    stage-wise QP of a long trial (about 0.5 ms per iteration at 6,000 variables)
-    before reporting "maximum iterations reached"; with this limit a solve that does
-    not converge stops after a number of iterations in proportion to the problem.
-    Solves that converge are unchanged: a lightly damped trial QP of 6,000 variables
-    converged in 7,575 iterations, 1.3 per variable. No time limit is set (OSQP's
-    ``time_limit`` would make the result depend on the machine's speed); pass
-    ``solver_settings={"max_iter": ...}`` (or ``"time_limit"``) for another limit.
+    cost grows with the problem, so the fixed limit of 10⁵ it replaces ran for a
+    minute and more on the stage-wise QP of a long trial (about 0.5 ms per iteration
+    at 6,000 variables) before reporting "maximum iterations reached"; with this
+    limit a solve that does not converge stops after a number of iterations in
+    proportion to the problem. Solves that converge needed fewer: the trial QP of a
+    lightly damped plant (6,000 variables) 7,575 iterations, 1.3 per variable; a
+    1-D biharmonic QP of 6,000 variables, conditioned like ``n⁴``, 21,550, 3.6 per
+    variable. No time limit is set (OSQP's ``time_limit`` would make the result
+    depend on the machine's speed); pass ``solver_settings={"max_iter": ...}`` (or
+    ``"time_limit"``) for another limit, or use the default solver, which does not
+    stall on such problems.
 
     Parameters
     ----------
