@@ -49,6 +49,14 @@ class ClosedLoopILC:
     offset: np.ndarray
     signals: dict[str, tuple[LinearModel, np.ndarray]]
 
+    def __repr__(self) -> str:
+        """The model, its output names, and the shapes of the offset and signals: no arrays."""
+        signals = ", ".join(f"{name} {np.shape(off)}" for name, (_, off) in self.signals.items())
+        return (
+            f"ClosedLoopILC(model={self.model!r}, outputs={self.model.output_names}, "
+            f"offset {np.shape(self.offset)}, signals {signals or 'none'})"
+        )
+
     def plant(self) -> LinearPlant:
         """The loop as a :class:`~ilc_opt.LinearPlant` logging ``u`` and ``u_controller``."""
         from ilc_opt.plants.linear import LinearPlant

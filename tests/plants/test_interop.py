@@ -118,3 +118,15 @@ def test_closed_loop_helper_learns_the_reference(plant_tf, pi_controller):
     hist = run_trials(loop.plant(), GradientILC(loop.model), r, 30)
     assert hist.error_norms[-1] < 0.1 * hist.error_norms[0]
     assert np.all(np.diff(hist.error_norms) <= 1e-12)  # monotone: the model is the loop
+
+
+def test_closed_loop_repr_is_short_and_names_what_it_holds(plant_tf, pi_controller):
+    """No array is printed, whatever N: the model, the names, the shapes."""
+    N = 5000
+    loop = closed_loop_ilc(plant_tf, pi_controller, np.ones((1, N)))
+    text = repr(loop)
+    assert len(text) < 300 and "\n" not in text and "array" not in text
+    assert repr(loop.model) in text and str(loop.model.output_names) in text
+    assert loop.offset.shape == (1, N) and f"offset (1, {N})" in text
+    for name, (_, offset) in loop.signals.items():
+        assert f"{name} {offset.shape}" in text
