@@ -6,6 +6,7 @@ a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
 ``nitpicky``).
 """
 
+import os
 import re
 
 import ilc_opt
@@ -50,6 +51,26 @@ nb_execution_raise_on_error = True  # a failing cell fails the build, -W or not
 nb_execution_show_tb = True  # print the traceback in the build log (CI)
 nb_execution_timeout = 300  # seconds per cell; every tutorial cell takes a few
 nb_merge_streams = True
+
+
+def _kernel_over_ipc() -> None:
+    """The tutorials' kernel talks to the build over local IPC sockets, not TCP.
+
+    myst-nb starts an ipykernel through nbclient, whose kernel manager uses TCP on
+    localhost by default, and ipykernel warns "Kernel is running over TCP without
+    encryption" for every notebook executed. Unix domain sockets (beside the kernel's
+    connection file, in Jupyter's runtime directory) carry nothing over the network,
+    which is what the warning asks for. myst-nb passes no configuration to the kernel
+    manager, so the transport's default is set here; not on Windows (no IPC sockets).
+    """
+    if os.name != "posix":
+        return
+    from jupyter_client.connect import ConnectionFileMixin
+
+    ConnectionFileMixin.transport.default_value = "ipc"
+
+
+_kernel_over_ipc()
 
 
 # -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------
