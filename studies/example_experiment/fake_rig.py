@@ -4,8 +4,11 @@ A real bench reads ``EXP/inputs/trial_NNNN.csv``, runs the trial and logs the
 outputs; this script does the same with the nonlinear Hummingbird model of
 ``rig.py`` (PID, rotor limits), optionally with measurement noise::
 
-    python fake_rig.py EXP measured.csv            # one trial: writes measured.csv
-    python fake_rig.py EXP measured.csv --steps 5  # five rounds of trial + `ilc-opt step --trial`
+    python fake_rig.py EXP /tmp/measured.csv            # one trial: writes the log
+    python fake_rig.py EXP /tmp/measured.csv --steps 5  # five rounds of trial + `ilc-opt step`
+
+It writes the log and nothing else: ``rig.py`` is imported without writing its
+bytecode into this folder (which stays as checked out).
 
 The log has a ``time`` column and the outputs ``phi, theta, psi`` at
 ``t = dt ... N·dt`` (relative degree 1), as a data logger would write it.
@@ -28,9 +31,11 @@ HERE = Path(__file__).resolve().parent
 
 
 def _rig():
-    """``rig.py`` next to this file (the module the experiment's TOML names)."""
+    """``rig.py`` next to this file (the module the experiment's TOML names), imported
+    without writing ``__pycache__`` here."""
     if str(HERE) not in sys.path:
         sys.path.insert(0, str(HERE))
+    sys.dont_write_bytecode = True  # this script's process only
     return importlib.import_module("rig")
 
 
