@@ -4,8 +4,9 @@ The paper (Section IV) states different
 things for its two trajectories:
 
 - **Trajectory I, the sinusoid** (Table III, simulation, gradient ILC): the
-  error norm falls at every trial ("monotonic convergence": 1.93, 1.38,
-  0.332, 0.309 in θ at trials 1, 3, 6, 16), every ILC trial is below the PID
+  error norm falls at every trial ("monotonic convergence": 1.92, 1.38,
+  0.332, 0.309 in θ and 1.93, 1.38, 0.331, 0.303 in φ at trials 1, 3, 6,
+  16), every ILC trial is below the PID
   alone (2.82), and by trial 16 the error is 2.82 / 0.309 = 9.1 times (θ) and
   2.82 / 0.303 = 9.3 times (φ) below the PID.
 - **Trajectory II, the step** (Section IV-A, Fig. 8, experimental, gradient
@@ -17,8 +18,11 @@ things for its two trajectories:
   monotonically, ``‖e_{k+1}‖ < ‖e_k‖`` unless ``e_k = 0`` (on the model).
 
 Each claim is checked on roll φ and pitch θ separately, on our simulated
-bench; our trial 1 runs the PID alone (the paper's first iteration already
-learns), so a "trial k" of ours is one update behind the paper's.
+bench, and cites the paper's figure of that channel; our trial 1 runs the PID
+alone (the paper's first iteration already learns), so a "trial k" of ours is
+one update behind the paper's. Our figures are printed as the table prints
+them (:func:`rad`), each with the trial it is of, so that every one can be
+found in the table or the convergence figure.
 """
 
 from __future__ import annotations
@@ -30,11 +34,17 @@ import numpy as np
 
 from ilc_opt import History
 
-__all__ = ["PAPER_CLAIMS", "ClaimCheck", "PaperClaim", "check_claims", "claim_lines"]
+__all__ = ["PAPER_CLAIMS", "ClaimCheck", "PaperClaim", "check_claims", "claim_lines", "rad"]
 
 #: Channels the paper reports: roll φ and pitch θ (the first two outputs).
 CHANNELS = (0, 1)
 LABELS = {0: "roll φ", 1: "pitch θ"}
+
+
+def rad(value: float) -> str:
+    """An error norm as the study tables print it: 4 decimals, scientific once that no
+    longer fits (the same digits in the table, the notes and the claims)."""
+    return f"{value:.4f}" if abs(value) < 1e4 else f"{value:.3e}"
 
 
 @dataclass(frozen=True)
@@ -48,8 +58,9 @@ class PaperClaim:
         (``"<law>.<channel>.<key>"``).
     statement : str
         What it says, in words.
-    paper : str
-        The paper's own figure and where it is.
+    paper : str or dict of int to str
+        The paper's own figure and where it is; per channel (``0`` roll φ,
+        ``1`` pitch θ) where the paper gives one for each.
     check : callable
         ``check(norms, pid, channel) -> (holds, ours)``: ``norms`` the law's
         error norms of the channel per trial, ``pid`` the PID's.
@@ -59,8 +70,12 @@ class PaperClaim:
     law: str
     key: str
     statement: str
-    paper: str
+    paper: str | dict[int, str]
     check: Callable[[np.ndarray, float, int], tuple[bool, str]]
+
+    def paper_for(self, channel: int) -> str:
+        """The paper's figure for ``channel`` (the one text when it gives one for all)."""
+        return self.paper if isinstance(self.paper, str) else self.paper[channel]
 
 
 @dataclass(frozen=True)
@@ -72,20 +87,27 @@ class ClaimCheck:
     label: str
     holds: bool
     ours: str
+    paper: str = ""
 
 
 def _monotone(norms: np.ndarray, pid: float, channel: int, last: int | None = None):
     e = norms[:last]
-    rise = float(np.max(np.diff(e), initial=0.0))
-    how = "falls at every trial" if rise <= 0 else f"rises by up to {rise:.3g} rad"
-    return rise <= 0, f"{e[0]:.4g} → {e[-1]:.4g} rad over trials 1-{len(e)}, {how}"
+    steps = np.diff(e)
+    rise = float(np.max(steps, initial=0.0))
+    how = "falls at every trial"
+    if rise > 0:
+        k = int(np.argmax(steps)) + 2
+        how = f"rises by up to {rad(rise)} rad (trial {k - 1} → {k})"
+    return rise <= 0, f"{rad(e[0])} → {rad(e[-1])} rad from trial 1 to {len(e)}, {how}"
 
 
 def _below_pid(norms: np.ndarray, pid: float, channel: int):
     later = norms[1:]
-    worst = float(later.max()) if later.size else float("nan")
-    ours = f"worst of trials 2-{len(norms)} {worst:.4g} rad, PID {pid:.4g}"
-    return bool(later.size and worst < pid), ours
+    if not later.size:
+        return False, f"no trial after the first, PID {rad(pid)} rad"
+    k = int(np.argmax(later)) + 2
+    ours = f"worst of trials 2-{len(norms)} {rad(later.max())} rad (trial {k}), PID {rad(pid)}"
+    return bool(later.max() < pid), ours
 
 
 #: The paper's Table III at trial 16: PID 2.82, gradient ILC 0.303 (φ) and 0.309 (θ).
@@ -97,14 +119,14 @@ FIG_8_RATIO = 1.315 / 0.548
 def _ratio_to_pid(norms: np.ndarray, pid: float, channel: int):
     ratio = pid / norms[-1]
     return bool(ratio >= TABLE_III_RATIO[channel]), (
-        f"PID {pid:.4g} → {norms[-1]:.4g} rad at trial {len(norms)}, {ratio:.3g}× below"
+        f"PID {rad(pid)} → {rad(norms[-1])} rad at trial {len(norms)}, {ratio:.3g}× below"
     )
 
 
 def _ratio_by_six(norms: np.ndarray, pid: float, channel: int):
     k = min(6, len(norms))
     ratio = norms[0] / norms[k - 1]
-    ours = f"{norms[0]:.4g} → {norms[k - 1]:.4g} rad by trial {k}, {ratio:.3g}×"
+    ours = f"{rad(norms[0])} → {rad(norms[k - 1])} rad from trial 1 to {k}, {ratio:.3g}×"
     return bool(ratio >= FIG_8_RATIO), ours
 
 
@@ -127,7 +149,10 @@ PAPER_CLAIMS = (
         "gradient",
         "monotone",
         "error falls at every trial",
-        "Table III: θ 1.93, 1.38, 0.332, 0.309 at trials 1, 3, 6, 16",
+        {
+            0: "Table III: φ 1.93, 1.38, 0.331, 0.303 at trials 1, 3, 6, 16",
+            1: "Table III: θ 1.92, 1.38, 0.332, 0.309 at trials 1, 3, 6, 16",
+        },
         _monotone,
     ),
     PaperClaim(
@@ -143,7 +168,10 @@ PAPER_CLAIMS = (
         "gradient",
         "ratio_by_last",
         "ends at least as far below the PID as in Table III",
-        "Table III: PID 2.82 → 0.303 (φ), 0.309 (θ) at trial 16, 9.3× and 9.1×",
+        {
+            0: "Table III: PID 2.82 → φ 0.303 at trial 16, 9.3×",
+            1: "Table III: PID 2.82 → θ 0.309 at trial 16, 9.1×",
+        },
         _ratio_to_pid,
     ),
     _eq_44("sine"),
@@ -184,7 +212,8 @@ def _checks(laws: dict[str, History], pid: History, trajectory: str) -> list[Cla
             continue
         for i in CHANNELS:
             holds, ours = claim.check(hist.channel_error_norms[:, i], float(pid_norms[i]), i)
-            out.append(ClaimCheck(claim, hist.output_names[i], LABELS[i], bool(holds), ours))
+            name, paper = hist.output_names[i], claim.paper_for(i)
+            out.append(ClaimCheck(claim, name, LABELS[i], bool(holds), ours, paper))
     return out
 
 
@@ -221,7 +250,7 @@ def claim_lines(result, trajectory: str) -> list[str]:
     for c in checks:
         lines.append(
             f"  [{'holds' if c.holds else 'fails'}] {c.claim.law}, {c.label}: {c.claim.statement}; "
-            f"ours {c.ours}; paper {c.claim.paper}"
+            f"ours {c.ours}; paper {c.paper}"
         )
     failed = [c for c in checks if not c.holds]
     held = f"{len(checks) - len(failed)} of the paper's {len(checks)} claims hold on our bench"

@@ -4,10 +4,12 @@ Same bench, PID and references as ``ilc-opt paper`` (see
 :mod:`ilc_opt.studies.hummingbird_setup` for every documented choice). Writes a table, a
 convergence figure with all laws and ``results.json`` in the schema of
 ``ilc-opt paper``: ``rotor_slew_limit`` (rad/s per sample, of the
-constrained laws) and, per law and trial, ``rotor_speed_max``,
-``rotor_speed_min`` (rad/s, the commanded speeds over all rotors and
-samples), ``rotor_slew_max`` (the largest ``|ΔΩ|`` between consecutive
-samples of the commanded speeds) and ``saturated_samples``. For the
+constrained laws) and, per law and trial, ``commanded_rotor_speed_max``,
+``commanded_rotor_speed_min`` (rad/s, the speeds the torque command asks for,
+before the rotors clip them, over all rotors and samples),
+``applied_rotor_speed_max`` and ``_min`` (what the clipped rotors gave),
+``commanded_rotor_slew_max`` (the largest ``|ΔΩ|`` between consecutive samples
+of the commanded speeds) and ``saturated_samples``. For the
 constrained laws it prints and records the limit claims of
 :func:`~ilc_opt.studies.hummingbird_setup.limit_claims`.
 """

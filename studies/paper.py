@@ -18,11 +18,11 @@ from .claims import claim_lines
 from .hummingbird_setup import PaperSetup, StudyResult, run_laws
 from .report import (
     check_claims,
+    clipping_line,
     format_claims,
     limit_claims,
     limit_summary,
     results_dict,
-    saturation_fraction,
     table,
     write_results,
 )
@@ -71,11 +71,7 @@ def report(result: StudyResult) -> str:
     lines = [table(result)]
     for traj in result.laws:
         lines += claim_lines(result, traj)
-        sat = {
-            law: round(float(saturation_fraction(h).max()), 3)
-            for law, h in result.laws[traj].items()
-        }
-        lines.append(f"  largest fraction of samples with rotors clipped, per law: {sat}")
+        lines.append("  " + clipping_line(result, traj))
         bounded = [law for law in ("constrained_norm_optimal",) if law in result.laws[traj]]
         lines += ["  " + line for line in limit_summary(result, traj, bounded)]
         lines.append("  " + format_claims(limit_claims(result, traj, bounded)))

@@ -14,12 +14,13 @@ import numpy as np
 from ilc_opt import History
 from ilc_opt.models.hummingbird import HummingbirdParams, rotor_speeds
 
-from .claims import check_claims
+from .claims import check_claims, rad
 from .hummingbird_setup import CONSTRAINED_LAWS, StudyResult
 from .provenance import write_results
 
 __all__ = [
     "check_claims",
+    "clipping_line",
     "commanded_rotor_speeds",
     "limit_claims",
     "results_dict",
@@ -88,7 +89,7 @@ def limit_claims(
     ``monotone``, the error norm of all channels never grew by more than
     :data:`MONOTONE_RTOL` (relative); ``below_pid``, the last trial's
     roll+pitch error norm is below the PID alone's.
-    :func:`limit_summary` prints how much the roll+pitch norm alone grew.
+    :func:`limit_summary` prints how much the error norm of all channels grew.
     """
     params = HummingbirdParams()
     setup = result.setup
@@ -120,12 +121,13 @@ def limit_claims(
 
 
 def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> list[str]:
-    """Lines with each law's commanded rotor speeds, slew and clipping from trial 2."""
+    """Lines with each law's commanded rotor speeds, slew and clipping from trial 2, and its
+    error norm over all channels (the table's column ``all``) at the first and last trial."""
     slew = result.setup.rotor_slew
     lines = [
-        f"{trajectory}: rotor commands from trial 2 (limits {HummingbirdParams().omega_min:.1f}"
-        f" ... {HummingbirdParams().omega_max:.1f} rad/s, slew limit "
-        f"{'none' if slew is None else f'{slew:g} rad/s per sample'}; claims: limits and "
+        f"{trajectory}: rotor speeds commanded from trial 2 on (limits "
+        f"{HummingbirdParams().omega_min:.1f} ... {HummingbirdParams().omega_max:.1f} rad/s, slew "
+        f"limit {'none' if slew is None else f'{slew:g} rad/s per sample'}; claims: limits and "
         f"slew to {100 * LIMIT_TOL:g} %, monotone to {MONOTONE_RTOL:g} relative):"
     ]
     for law in laws:
@@ -133,15 +135,31 @@ def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> 
         if hist is None or hist.trials < 2:
             continue
         w = commanded_rotor_speeds(hist)[1:]
-        rp = roll_pitch_norms(hist)
+        e = hist.error_norms
         lines.append(
-            f"  {law:<26} Ω {w.min():7.2f} ... {w.max():7.2f} rad/s, largest slew "
-            f"{rotor_slew(hist)[1:].max():7.2f}, direction reversals (last trial) "
-            f"{int(rotor_reversals(hist)[-1])}, clipped samples "
-            f"{int(saturated_samples(hist)[1:].sum())}; roll+pitch ‖e‖ {rp[0]:.4f} → "
-            f"{rp[-1]:.4f} rad, largest growth between trials {max(np.diff(rp).max(), 0):.1e}"
+            f"  {law:<26} Ω {w.min():.2f} ... {w.max():.2f} rad/s, largest slew "
+            f"{rotor_slew(hist)[1:].max():.2f} rad/s per sample, direction reversals in trial "
+            f"{hist.trials}: {int(rotor_reversals(hist)[-1])}, clipped samples "
+            f"{int(saturated_samples(hist)[1:].sum())} (column sat); ‖e‖ all {rad(e[0])} → "
+            f"{rad(e[-1])} rad (trial 1 → {hist.trials}), largest rise between trials "
+            f"{max(np.diff(e).max(), 0):.1e} rad"
         )
     return lines
+
+
+def clipping_line(result: StudyResult, trajectory: str) -> str:
+    """Per law, the most samples with the rotors clipped in one trial (the table's column
+    ``sat``), and in which trial, or that they never clipped."""
+    parts = []
+    for law, hist in result.laws[trajectory].items():
+        sat = saturated_samples(hist)
+        k = int(np.argmax(sat)) + 1
+        N = hist.outputs.shape[2]
+        if sat[k - 1]:
+            parts.append(f"{law} {sat[k - 1]} of {N} ({100 * sat[k - 1] / N:.1f} %, trial {k})")
+        else:
+            parts.append(f"{law} none")
+    return f"{trajectory}: most samples with the rotors clipped in one trial: " + ", ".join(parts)
 
 
 def format_claims(claims: dict[str, bool]) -> str:
@@ -150,29 +168,36 @@ def format_claims(claims: dict[str, bool]) -> str:
 
 
 def _cells(values) -> str:
-    """Fixed-point cells for norms, scientific once they no longer fit."""
-    return "".join(f"{v:>10.4f}" if abs(v) < 1e4 else f"{v:>10.3e}" for v in values)
+    """The cells of the error norms, as :func:`~ilc_opt.studies.claims.rad` prints them."""
+    return "".join(f"{rad(v):>10}" for v in values)
 
 
 def table(result: StudyResult, trials: Sequence[int] = (1, 3, 6, 16)) -> str:
-    """A text table shaped like the paper's Table III (error 2-norms, rad)."""
+    """A text table shaped like the paper's Table III (error 2-norms, rad).
+
+    One column per channel, and ``all``: the norm over all channels, which the divergence
+    note under a law's rows speaks of. A law's rows are ``trials`` and the trials its note
+    names (the divergence, the best trial before it, the last).
+    """
     names = next(iter(result.pid.values())).output_names
     lines = []
     for traj, pid in result.pid.items():
         lines.append(
-            f"Trajectory {traj}: ‖e‖₂ per channel (rad); sat = samples with rotors clipped"
+            f"Trajectory {traj}: ‖e‖₂ per channel and over all channels (all), rad; "
+            f"sat = samples with rotors clipped"
         )
         head = f"  {'approach':<26}{'trial':>6}" + "".join(f"{n:>10}" for n in names)
-        lines.append(head + f"{'sat':>6}")
+        lines.append(head + f"{'all':>10}{'sat':>6}")
         row = pid.channel_error_norms[0]
-        lines.append(f"  {'PID':<26}{'-':>6}" + _cells(row))
+        lines.append(f"  {'PID':<26}{'-':>6}" + _cells(row) + f"{rad(pid.error_norms[0]):>10}")
         for law, hist in result.laws[traj].items():
-            shown = [k for k in trials if k <= hist.trials] or [hist.trials]
+            shown = sorted({k for k in trials if k <= hist.trials} | set(noted_trials(hist)))
             sat = saturated_samples(hist)
             for j, k in enumerate(shown):
                 label = law if j == 0 else ""
                 row = hist.channel_error_norms[k - 1]
-                lines.append(f"  {label:<26}{k:>6}{_cells(row)}{sat[k - 1]:>6d}")
+                total = rad(hist.error_norms[k - 1])
+                lines.append(f"  {label:<26}{k:>6}{_cells(row)}{total:>10}{sat[k - 1]:>6d}")
             lines += [f"  {'':<26}↳ {note}" for note in law_notes(hist)]
         lines.append("")
     return "\n".join(lines)
@@ -199,8 +224,27 @@ def diverged_at(history: History) -> int | None:
     return first
 
 
+def noted_trials(history: History) -> list[int]:
+    """The trials the report names for a law: the last; the divergence and the best trial
+    before it (:func:`law_notes`); the trial with the most samples clipped
+    (:func:`clipping_line`). The table shows each."""
+    k = diverged_at(history)
+    out = {history.trials} if history.trials else set()
+    if k is not None:
+        out |= {k, int(np.argmin(history.error_norms[: k - 1])) + 1}
+    if history.trials and {"u_applied", "u_total"} <= set(history.signals):
+        sat = saturated_samples(history)
+        if sat.max() > 0:
+            out.add(int(np.argmax(sat)) + 1)
+    return sorted(out)
+
+
 def law_notes(history: History) -> list[str]:
-    """What a reader of the table must know about a law's run: divergence and saturation."""
+    """What a reader of the table must know about a law's run: divergence and saturation.
+
+    Every number is one the table shows (the column ``all`` at a trial it lists) or the
+    law's inputs figure (the commanded and applied rotor speeds of the last trial).
+    """
     notes = []
     k = diverged_at(history)
     norms = history.error_norms
@@ -208,9 +252,9 @@ def law_notes(history: History) -> list[str]:
         best = int(np.argmin(norms[: k - 1])) + 1
         pid = "above" if norms[-1] > norms[0] else "still below"
         notes.append(
-            f"diverged at trial {k}: ‖e‖ {norms[best - 1]:.4g} rad at trial {best} (its best "
-            f"before) → {norms[-1]:.4g} rad at trial {history.trials}, {pid} the PID alone's "
-            f"{norms[0]:.4g} (trial 1)"
+            f"diverged at trial {k}: ‖e‖ over all channels (column all) {rad(norms[best - 1])} "
+            f"rad at trial {best} (its best before) → {rad(norms[-1])} rad at trial "
+            f"{history.trials}, {pid} the PID alone's {rad(norms[0])} (trial 1)"
         )
     logged = {"u_applied", "u_total"} <= set(history.signals)
     clipped = int(saturated_samples(history)[-1]) if logged else 0
@@ -220,10 +264,12 @@ def law_notes(history: History) -> list[str]:
         params = HummingbirdParams()
         notes.append(
             f"saturates: in trial {history.trials} the rotors clip {clipped} of "
-            f"{history.outputs.shape[2]} samples: the total torque command reaches ±{torque:.3g} "
-            f"N·m, rotor speeds of ±{speed:,.0f} rad/s (limits {params.omega_min:.1f} ... "
-            f"{params.omega_max:.1f}); its linear model knows no limits, so the clipped bench no "
-            f"longer does what it predicts (laws that keep the limits: {CONSTRAINTS_TUTORIAL})"
+            f"{history.outputs.shape[2]} samples (column sat): the total torque command reaches "
+            f"±{torque:.3g} N·m, and the rotor speeds it commands ±{speed:,.0f} rad/s, which "
+            f"the rotors clip to {params.omega_min:.1f} ... {params.omega_max:.1f} rad/s "
+            f"(commanded and applied: the law's inputs figure); its linear model knows no "
+            f"limits, so the clipped bench no longer does what it predicts (laws that keep the "
+            f"limits: {CONSTRAINTS_TUTORIAL})"
         )
     return notes
 
@@ -261,6 +307,7 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
         }
         for law, hist in result.laws[traj].items():
             rotors = commanded_rotor_speeds(hist)
+            applied = hist.signals.get("rotor_speeds")
             entry["laws"][law] = {
                 "error_norms": {
                     n: hist.channel_error_norms[:, i].tolist() for i, n in enumerate(names)
@@ -268,10 +315,16 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "total_error_norms": hist.error_norms.tolist(),
                 "betas": _floats(hist.betas),
                 "predicted_error_norms": _floats(hist.predicted_error_norms),
-                "rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
-                "rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
-                "rotor_slew_max": rotor_slew(hist).tolist(),
-                "rotor_reversals": rotor_reversals(hist).tolist(),
+                "commanded_rotor_speed_max": rotors.max(axis=(1, 2)).tolist(),
+                "commanded_rotor_speed_min": rotors.min(axis=(1, 2)).tolist(),
+                "applied_rotor_speed_max": None
+                if applied is None
+                else applied.max(axis=(1, 2)).tolist(),
+                "applied_rotor_speed_min": None
+                if applied is None
+                else applied.min(axis=(1, 2)).tolist(),
+                "commanded_rotor_slew_max": rotor_slew(hist).tolist(),
+                "commanded_rotor_reversals": rotor_reversals(hist).tolist(),
                 "saturated_samples": saturated_samples(hist).tolist(),
                 "diverged_at": diverged_at(hist),
                 "notes": law_notes(hist),

@@ -143,7 +143,8 @@ def test_cli_writes_results_and_figures(tmp_path, capsys):
     assert doc["provenance"]["command_line"][:2] == ["ilc-opt", "paper"]
     assert doc["rotor_slew_limit"] == 150.0
     entry = doc["trajectories"]["step"]["laws"]["constrained_norm_optimal"]
-    assert len(entry["rotor_slew_max"]) == 2 and entry["rotor_slew_max"][1] <= 150.0 * 1.005
+    slew = entry["commanded_rotor_slew_max"]
+    assert len(slew) == 2 and slew[1] <= 150.0 * 1.005
     assert len(doc["trajectories"]["sine"]["laws"]["gradient"]["error_norms"]["phi"]) == 2
     for name in ("convergence_sine.png", "tracking_step_gradient.png", "inputs_sine_gradient.png"):
         assert (out / name).stat().st_size > 1000
@@ -153,3 +154,106 @@ def test_cli_reports_ilc_errors_in_one_line(capsys):
     assert main(["paper", "--trials", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("ilc-opt paper: error: trials") and "\n" not in err
+
+
+def _rows(text: str, trajectory: str, law: str) -> dict[int, list[str]]:
+    """The table's rows of ``law`` on ``trajectory``: trial -> its cells (phi ... all, sat)."""
+    section = text.split(f"Trajectory {trajectory}:")[1].split("\n\n")[0].splitlines()
+    rows, current = {}, None
+    for line in section[2:]:
+        cells = line.split()
+        if cells[0] == "↳":
+            continue
+        if not cells[0].isdigit():
+            current = cells.pop(0)
+        if current == law and cells[0].isdigit():
+            rows[int(cells[0])] = cells[1:]
+    return rows
+
+
+def test_the_divergence_note_speaks_of_norms_the_table_shows(study):
+    """The note under a diverged law names ‖e‖ over all channels at three trials: each of them
+    is a row of the table, with that number in its column ``all`` (recomputed from the
+    outputs)."""
+    import re
+
+    from ilc_opt.studies.claims import rad
+
+    text = table(study)
+    hist = study.laws["step"]["norm_optimal"]
+    (note,) = [line for line in text.splitlines() if "diverged at trial" in line]
+    k, best_norm, best, last_norm, last = re.search(
+        r"diverged at trial (\d+): ‖e‖ over all channels \(column all\) ([\d.]+) rad at trial "
+        r"(\d+) .* → ([\d.]+) rad at trial (\d+)",
+        note,
+    ).groups()
+    rows = _rows(text, "step", "norm_optimal")
+    e = np.linalg.norm(hist.reference[None] - hist.outputs, axis=(1, 2))  # independently
+    for trial, shown in ((int(best), best_norm), (int(last), last_norm)):
+        assert rows[trial][3] == shown == rad(e[trial - 1])
+    assert int(k) in rows  # the trial where it diverged is a row too
+    assert set(rows) >= {1, 3, 6, 16}  # and the paper's rows stay
+
+
+def test_json_and_notes_say_the_rotor_speeds_are_commanded(study):
+    from ilc_opt.models.hummingbird import HummingbirdParams
+
+    doc = json.loads(json.dumps(results_dict(study)))
+    entry = doc["trajectories"]["step"]["laws"]["norm_optimal"]
+    assert not {"rotor_speed_max", "rotor_speed_min", "rotor_slew_max"} & set(entry)
+    p = HummingbirdParams()
+    # the commanded speeds leave the limits, the applied ones (the rotors' own) do not
+    assert max(entry["commanded_rotor_speed_max"]) > p.omega_max
+    assert max(entry["applied_rotor_speed_max"]) <= p.omega_max * (1 + 1e-12)
+    assert min(entry["applied_rotor_speed_min"]) >= p.omega_min * (1 - 1e-12)
+    hist = study.laws["step"]["norm_optimal"]
+    np.testing.assert_allclose(
+        entry["applied_rotor_speed_max"], hist.signals["rotor_speeds"].max(axis=(1, 2))
+    )
+    (note,) = [n for n in entry["notes"] if n.startswith("saturates")]
+    assert "the rotor speeds it commands ±" in note and "which the rotors clip to" in note
+
+
+def test_the_report_prints_no_raw_dict_and_its_clipping_counts_are_the_tables(study):
+    text = report(study)
+    assert "{'" not in text and "': " not in text
+    for traj in ("sine", "step"):
+        (line,) = [x for x in text.splitlines() if x.strip().startswith(f"{traj}: most samples")]
+        for law in study.laws[traj]:
+            rows = _rows(table(study), traj, law)
+            sat = [int(cells[-1]) for cells in rows.values()]
+            if max(sat):
+                k = max(rows, key=lambda t: int(rows[t][-1]))
+                assert f"{law} {max(sat)} of 400" in line and f"trial {k})" in line
+            else:
+                assert f"{law} none" in line
+
+
+def test_each_claim_cites_the_papers_figure_of_its_channel_and_ours_as_the_table_prints(study):
+    """Roll φ claims cite φ, pitch θ claims θ; our numbers are a channel's norms at a trial
+    (as the table and the convergence figure show them), each printed as the table does."""
+    import re
+
+    from ilc_opt.studies.claims import rad
+
+    text = report(study)
+    lines = [x for x in text.splitlines() if x.lstrip().startswith(("[holds]", "[fails]"))]
+    for line in lines:
+        paper = line.split("; paper ")[1]
+        if "roll φ" in line:
+            assert "θ " not in paper or "φ" in paper
+        if "pitch θ" in line:
+            assert "φ " not in paper or "θ" in paper
+    assert any("roll φ" in x and "φ 1.93, 1.38, 0.331, 0.303" in x for x in lines)
+    assert any("pitch θ" in x and "θ 1.92, 1.38, 0.332, 0.309" in x for x in lines)
+    for line in lines:
+        law = line.split("] ")[1].split(",")[0]
+        i = 0 if "roll φ" in line else 1
+        traj = "sine" if line in text.split("the paper's claims on step")[0] else "step"
+        hist, pid = study.laws[traj][law], study.pid[traj]
+        shown = {rad(v) for v in hist.channel_error_norms[:, i]} | {
+            rad(pid.channel_error_norms[0, i])
+        }
+        ours = line.split("; ours ")[1].split("; paper ")[0]
+        for number in re.findall(r"\d+\.\d{4}", ours):
+            assert number in shown, (number, line)

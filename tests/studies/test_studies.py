@@ -23,7 +23,13 @@ def test_compare_writes_every_law_in_the_paper_schema(tmp_path, capsys):
     assert set(laws) == set(LAWS)
     for entry in laws.values():
         assert set(entry["error_norms"]) == {"phi", "theta", "psi"}
-        for key in ("rotor_speed_max", "rotor_speed_min", "rotor_slew_max", "saturated_samples"):
+        for key in (
+            "commanded_rotor_speed_max",
+            "commanded_rotor_speed_min",
+            "applied_rotor_speed_max",
+            "commanded_rotor_slew_max",
+            "saturated_samples",
+        ):
             assert len(entry[key]) == 2
     assert doc["rotor_slew_limit"] == 150.0
     assert set(doc["trajectories"]["sine"]["limit_claims"]) >= {
