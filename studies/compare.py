@@ -25,9 +25,7 @@ from ilc_opt.laws import LAWS
 from .hummingbird_setup import CONSTRAINED_LAWS, StudyResult, run_laws
 from .report import (
     diverged_at,
-    format_claims,
-    limit_claims,
-    limit_summary,
+    limit_report,
     results_dict,
     table,
     write_results,
@@ -111,8 +109,7 @@ def _run(args: argparse.Namespace) -> int:
     print(experiment_counts(result))
     constrained = [law for law in CONSTRAINED_LAWS if law in args.laws]
     if constrained:
-        print("\n".join(limit_summary(result, args.trajectory, constrained)))
-        print(format_claims(limit_claims(result, args.trajectory, constrained)))
+        print("\n".join(limit_report(result, args.trajectory, constrained)))
     for path in write_outputs(result, args.out, args):
         print(f"wrote {path}")
     return 0

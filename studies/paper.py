@@ -19,9 +19,7 @@ from .hummingbird_setup import PaperSetup, StudyResult, run_laws
 from .report import (
     check_claims,
     clipping_line,
-    format_claims,
-    limit_claims,
-    limit_summary,
+    limit_report,
     results_dict,
     table,
     write_results,
@@ -73,8 +71,7 @@ def report(result: StudyResult) -> str:
         lines += claim_lines(result, traj)
         lines.append("  " + clipping_line(result, traj))
         bounded = [law for law in ("constrained_norm_optimal",) if law in result.laws[traj]]
-        lines += ["  " + line for line in limit_summary(result, traj, bounded)]
-        lines.append("  " + format_claims(limit_claims(result, traj, bounded)))
+        lines += ["  " + line for line in limit_report(result, traj, bounded)]
     return "\n".join(lines)
 
 

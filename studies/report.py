@@ -23,6 +23,7 @@ __all__ = [
     "clipping_line",
     "commanded_rotor_speeds",
     "limit_claims",
+    "limit_report",
     "results_dict",
     "saturated_samples",
     "table",
@@ -145,6 +146,12 @@ def limit_summary(result: StudyResult, trajectory: str, laws: Sequence[str]) -> 
             f"{max(np.diff(e).max(), 0):.1e} rad"
         )
     return lines
+
+
+def limit_report(result: StudyResult, trajectory: str, laws: Sequence[str]) -> list[str]:
+    """:func:`limit_summary`'s lines and the line of the :func:`limit_claims` of ``laws``."""
+    claims = format_claims(limit_claims(result, trajectory, laws))
+    return [*limit_summary(result, trajectory, laws), claims]
 
 
 def clipping_line(result: StudyResult, trajectory: str) -> str:

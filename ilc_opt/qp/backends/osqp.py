@@ -18,16 +18,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ilc_opt.qp import result as qp_result
 from ilc_opt.qp.backends.via_qpsolvers import quiet
-from ilc_opt.qp.result import (
-    Backend,
-    QPResult,
-    _failed,
-    _result,
-    _workspace_data,
-    same_matrix,
-    split_data,
-)
+from ilc_opt.qp.result import Backend, QPResult, _failed, _result, _workspace_data, same_matrix
 
 __all__ = ["OSQP", "OSQP_DEFAULTS", "OSQPWorkspace", "osqp_max_iter"]
 
@@ -254,7 +247,7 @@ def _setting_names() -> set[str]:
 
 def _solve_once(P: sp.spmatrix, q: np.ndarray, *, initvals: Any = None, **kwargs: Any) -> QPResult:
     """One solve in a fresh :class:`OSQPWorkspace`: what :func:`~ilc_opt.qp.solve.solve_qp` runs."""
-    data, settings = split_data(kwargs)
+    data, settings = qp_result.split_data(kwargs)
     return OSQPWorkspace(**settings).solve(P, q, initvals=initvals, **data)
 
 
