@@ -76,7 +76,7 @@ class Command(NamedTuple):
 def add_quiet(parser: argparse.ArgumentParser) -> None:
     """Add ``-q/--quiet`` to a long command: no progress bars (``args.quiet``).
 
-    Bars go to stderr and only to a terminal anyway
+    Bars are drawn only on a terminal or in a notebook anyway
     (:func:`~ilc_opt.progress.progress_bar`); ``--quiet`` turns them off there too.
 
     Parameters
