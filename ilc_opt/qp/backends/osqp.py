@@ -29,7 +29,8 @@ __all__ = ["OSQP", "OSQP_DEFAULTS", "OSQPWorkspace", "osqp_max_iter"]
 #: while it reports "solved"; tighter tolerances with polishing and refinement steps
 #: reach it, for more time. OSQP can still stop without a solution on a feasible
 #: problem (``ilc-opt benchmark-qp`` counts how often), which is why it is not the
-#: default.
+#: default. ``max_iter`` is not among them: without one, the limit follows the
+#: problem's size (:func:`osqp_max_iter`).
 OSQP_DEFAULTS = {
     "eps_abs": 1e-7,
     "eps_rel": 1e-7,
