@@ -6,7 +6,6 @@ a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
 ``nitpicky``).
 """
 
-import os
 import re
 
 import ilc_opt
@@ -53,24 +52,26 @@ nb_execution_timeout = 300  # seconds per cell; every tutorial cell takes a few
 nb_merge_streams = True
 
 
-def _kernel_over_ipc() -> None:
-    """The tutorials' kernel talks to the build over local IPC sockets, not TCP.
+def _encrypted_kernel() -> None:
+    """The tutorials' kernel talks to the build over CurveZMQ-encrypted sockets.
 
-    myst-nb starts an ipykernel through nbclient, whose kernel manager uses TCP on
-    localhost by default, and ipykernel warns "Kernel is running over TCP without
-    encryption" for every notebook executed. Unix domain sockets (beside the kernel's
-    connection file, in Jupyter's runtime directory) carry nothing over the network,
-    which is what the warning asks for. myst-nb passes no configuration to the kernel
-    manager, so the transport's default is set here; not on Windows (no IPC sockets).
+    myst-nb starts an ipykernel through nbclient, whose kernel manager provisions no
+    transport keys by default, and ipykernel warns "Kernel is running over TCP without
+    encryption" for every notebook executed. jupyter_client (8.10 and later) provisions
+    CurveZMQ keys for a kernel that supports them with ``KernelManager.transport_encryption
+    = "auto"``, which is what the warning asks for. myst-nb passes no configuration to the
+    kernel manager, so the trait's default is set here; an older jupyter_client or a libzmq
+    without CurveZMQ leaves it unencrypted (and the warning printed).
     """
-    if os.name != "posix":
-        return
-    from jupyter_client.connect import ConnectionFileMixin
+    import zmq
+    from jupyter_client.manager import KernelManager
 
-    ConnectionFileMixin.transport.default_value = "ipc"
+    trait = KernelManager.class_traits().get("transport_encryption")
+    if trait is not None and zmq.has("curve"):
+        trait.default_value = "auto"
 
 
-_kernel_over_ipc()
+_encrypted_kernel()
 
 
 # -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------
