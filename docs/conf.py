@@ -6,6 +6,7 @@ a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
 ``nitpicky``).
 """
 
+import logging
 import re
 
 import ilc_opt
@@ -72,6 +73,10 @@ def _encrypted_kernel() -> None:
 
 
 _encrypted_kernel()
+# nbclient logs "Executing notebook with kernel" at INFO on the "traitlets" logger, and the
+# a11y-pygments styles (with furo) configure the root logger to print INFO on import: one
+# line per tutorial. Its warnings and errors (a kernel that died) still print.
+logging.getLogger("traitlets").setLevel(logging.WARNING)
 
 
 # -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------
