@@ -6,6 +6,7 @@ a warning or a broken cross-reference fails ``make docs`` (``sphinx-build -W``,
 ``nitpicky``).
 """
 
+import logging
 import re
 
 import ilc_opt
@@ -50,6 +51,32 @@ nb_execution_raise_on_error = True  # a failing cell fails the build, -W or not
 nb_execution_show_tb = True  # print the traceback in the build log (CI)
 nb_execution_timeout = 300  # seconds per cell; every tutorial cell takes a few
 nb_merge_streams = True
+
+
+def _encrypted_kernel() -> None:
+    """The tutorials' kernel talks to the build over CurveZMQ-encrypted sockets.
+
+    myst-nb starts an ipykernel through nbclient, whose kernel manager provisions no
+    transport keys by default, and ipykernel warns "Kernel is running over TCP without
+    encryption" for every notebook executed. jupyter_client (8.10 and later) provisions
+    CurveZMQ keys for a kernel that supports them with ``KernelManager.transport_encryption
+    = "auto"``, which is what the warning asks for. myst-nb passes no configuration to the
+    kernel manager, so the trait's default is set here; an older jupyter_client or a libzmq
+    without CurveZMQ leaves it unencrypted (and the warning printed).
+    """
+    import zmq
+    from jupyter_client.manager import KernelManager
+
+    trait = KernelManager.class_traits().get("transport_encryption")
+    if trait is not None and zmq.has("curve"):
+        trait.default_value = "auto"
+
+
+_encrypted_kernel()
+# nbclient logs "Executing notebook with kernel" at INFO on the "traitlets" logger, and the
+# a11y-pygments styles (with furo) configure the root logger to print INFO on import: one
+# line per tutorial. Its warnings and errors (a kernel that died) still print.
+logging.getLogger("traitlets").setLevel(logging.WARNING)
 
 
 # -- public names: ``ilc_opt.X`` is where ``X`` is defined, and the other way round --------

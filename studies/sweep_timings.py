@@ -63,19 +63,19 @@ def _import_tree(tree: str):
 def _child(tree: str, case: str, N: int, system: str) -> dict:
     import numpy as np
 
-    io = _import_tree(tree)
+    ilc = _import_tree(tree)
     d = np.load(system)
     # Warm up imports, CasADi and the FFT on another model (no cache of it serves the case).
-    _case(io, case, d, 300, 0.999)
-    out: dict = {"source": io.__file__}
-    out.update(_case(io, case, d, N, 1.0))
+    _case(ilc, case, d, 300, 0.999)
+    out: dict = {"source": ilc.__file__}
+    out.update(_case(ilc, case, d, N, 1.0))
     return out
 
 
-def _case(io, case: str, d, N: int, scale: float) -> dict:
+def _case(ilc, case: str, d, N: int, scale: float) -> dict:
     import numpy as np
 
-    model = io.LinearModel(scale * d["A"], d["B"], d["C"], d["D"], DT)
+    model = ilc.LinearModel(scale * d["A"], d["B"], d["C"], d["D"], DT)
     e = np.tile(d["e"], (1, N // d["e"].shape[1] + 1))[:, :N]
     u = np.zeros((model.n_inputs, N))
     out: dict = {}
@@ -87,8 +87,8 @@ def _case(io, case: str, d, N: int, scale: float) -> dict:
         from ilc_opt.models.hummingbird import HummingbirdParams, attitude_model, rotor_actuator
 
         params = HummingbirdParams()
-        pid = io.PID(scale * d["kp"], d["ki"], d["kd"], DT, tf=float(d["tf"]))
-        plant = io.SimulatedPlant(
+        pid = ilc.PID(scale * d["kp"], d["ki"], d["kd"], DT, tf=float(d["tf"]))
+        plant = ilc.SimulatedPlant(
             attitude_model(params),
             pid,
             np.tile(d["ref"], (1, N // d["ref"].shape[1] + 1))[:, :N],
@@ -99,9 +99,9 @@ def _case(io, case: str, d, N: int, scale: float) -> dict:
         plant.run(u)
     else:
         law = {
-            "norm_optimal": lambda: io.NormOptimalILC(model, 100.0, 1e-4, method="riccati"),
-            "gradient": lambda: io.GradientILC(model),
-            "optimal_gain": lambda: io.OptimalGainGradientILC(model, 1e-6),
+            "norm_optimal": lambda: ilc.NormOptimalILC(model, 100.0, 1e-4, method="riccati"),
+            "gradient": lambda: ilc.GradientILC(model),
+            "optimal_gain": lambda: ilc.OptimalGainGradientILC(model, 1e-6),
         }[case]()
         r = law.update(u, e)
         if case == "norm_optimal":

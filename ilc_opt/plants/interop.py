@@ -57,6 +57,16 @@ class ClosedLoopILC:
         # One built by hand may hold python-control systems: converted as a law's model is.
         object.__setattr__(self, "model", require_model(self.model, "ClosedLoopILC model"))
 
+    def __repr__(self) -> str:
+        """The model, its output names, and the shapes of the offset and signals: no arrays."""
+        signals = ", ".join(
+            f"{name} {np.shape(off)}" for name, (_, off) in self.signal_models.items()
+        )
+        return (
+            f"ClosedLoopILC(model={self.model!r}, outputs={self.model.output_names}, "
+            f"offset {np.shape(self.offset)}, signal models {signals or 'none'})"
+        )
+
     def plant(self) -> LinearPlant:
         """The loop as a :class:`~ilc_opt.LinearPlant` logging ``u`` and ``u_controller``."""
         from ilc_opt.plants.linear import LinearPlant

@@ -8,7 +8,7 @@ array ``ValueError``.
 
 from __future__ import annotations
 
-import io as stdio
+import ilc as stdio
 import json
 import zipfile
 

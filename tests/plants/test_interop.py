@@ -156,3 +156,15 @@ def test_closed_loop_helper_at_the_reference_matches_forced_response(plant_tf, p
 def test_closed_loop_helper_refuses_an_unknown_place(plant_tf, pi_controller, bad):
     with pytest.raises(ArgumentError, match="at: expected 'input' or 'reference'"):
         closed_loop_ilc(plant_tf, pi_controller, np.zeros((1, 5)), at=bad)
+
+
+def test_closed_loop_repr_is_short_and_names_what_it_holds(plant_tf, pi_controller):
+    """No array is printed, whatever N: the model, the names, the shapes."""
+    N = 5000
+    loop = closed_loop_ilc(plant_tf, pi_controller, np.ones((1, N)))
+    text = repr(loop)
+    assert len(text) < 300 and "\n" not in text and "array" not in text
+    assert repr(loop.model) in text and str(loop.model.output_names) in text
+    assert loop.offset.shape == (1, N) and f"offset (1, {N})" in text
+    for name, (_, offset) in loop.signal_models.items():
+        assert f"{name} {offset.shape}" in text
