@@ -8,7 +8,7 @@ array ``ValueError``.
 
 from __future__ import annotations
 
-import ilc as stdio
+import io as stdio
 import json
 import zipfile
 
