@@ -44,7 +44,7 @@ COMMAND_GROUPS: dict[str, dict[str, str]] = {
         "init": "create an experiment from a TOML file and write the first input",
         "step": "record the log of the latest trial on the rig and write the next input (exit 3: "
         "the divergence guard stopped the experiment)",
-        "status": "print an experiment's trial table and write its convergence figure",
+        "status": "print an experiment's trial table (--figure: and write its convergence figure)",
         "export": "write an experiment's whole history as one History file",
     },
     "benchmarks (ours against dense lifted baselines, side by side)": {

@@ -287,7 +287,7 @@ def test_osqp_in_chunks_takes_the_iterates_of_one_run(monkeypatch):
 
 def test_a_long_osqp_solve_shows_its_progress_on_a_terminal(monkeypatch):
     """A bar of the iterations to the limit (a ``max_iter`` given, kept), with the residuals."""
-    import ilc as text_io
+    import io as text_io
 
     import ilc_opt.qp.backends.osqp as backend
 
