@@ -16,7 +16,6 @@ import scipy.sparse as sp
 
 from ilc_opt._checks import as_signal
 from ilc_opt.constraints.bounds import Bounds
-from ilc_opt.constraints.measures import ConstraintMeasures
 from ilc_opt.constraints.signal import SignalConstraint, per_sample_bound
 from ilc_opt.errors import DimensionError, InfeasibleError, ParameterError
 from ilc_opt.qp.solve import SparsePrediction
@@ -25,8 +24,12 @@ from ilc_opt.systems.linear import LinearModel
 __all__ = ["PosedBounds"]
 
 
-class PosedBounds(ConstraintMeasures):
+class PosedBounds:
     """A constrained law's :class:`~ilc_opt.Bounds` posed on its model: sparse rows on the QP.
+
+    What they measure on a trial (how far a prediction passes them, ...) is in
+    :mod:`ilc_opt.constraints.measures`, which reads them through :meth:`bands`,
+    :meth:`logged` and :meth:`values`.
 
     Parameters
     ----------
@@ -103,7 +106,20 @@ class PosedBounds(ConstraintMeasures):
                     f"{sorted(logged)}"
                 )
 
-    def _pairs(self, N: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    def bands(self, N: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """``(name, lower, upper)`` per sample of the inputs, the outputs and each constraint.
+
+        In this order: ``"u"`` ``(m, N)``, ``"y"`` ``(p, N)``, then one per
+        :class:`SignalConstraint` (its rows of ``T s + c``, ``(rows, N)``); ``∓inf``
+        where a side is free.
+
+        Raises
+        ------
+        ParameterError
+            When a ``du_max`` is negative.
+        InfeasibleError
+            When a lower bound exceeds its upper bound (naming channel and sample).
+        """
         m, p = self.model.n_inputs, self.model.n_outputs
         out = [
             (
@@ -162,7 +178,7 @@ class PosedBounds(ConstraintMeasures):
         if u0.ndim != 2 or u0.shape[0] != self.model.n_inputs:
             raise DimensionError(f"u0: expected shape ({self.model.n_inputs}, N), got {u0.shape}")
         m, N = u0.shape
-        _, lo, hi = self._pairs(N)[0]
+        _, lo, hi = self.bands(N)[0]
         bad = np.argwhere((u0 < lo - 1e-12) | (u0 > hi + 1e-12))
         if bad.size:
             i, t = bad[0]
@@ -266,6 +282,28 @@ class PosedBounds(ConstraintMeasures):
         T, off = c.transform()
         return T @ signal + off[:, None]
 
+    def logged(
+        self, c: SignalConstraint, signals: dict[str, np.ndarray] | None, N: int
+    ) -> np.ndarray:
+        """The signal ``signals[c.signal]`` that ``c`` constrains, checked: ``(q, N)``.
+
+        Raises
+        ------
+        DimensionError
+            When the signal is missing (naming the logged ones) or not ``(q, N)``.
+        """
+        if not signals or c.signal not in signals:
+            have = sorted(signals) if signals else []
+            raise DimensionError(
+                f"{c.name}: expected the plant to log signal {c.signal!r}, it logs {have}"
+            )
+        s = np.asarray(signals[c.signal], dtype=float)
+        if s.shape != (c.model.n_outputs, N):
+            raise DimensionError(
+                f"{c.signal}: expected shape {(c.model.n_outputs, N)}, got {s.shape}"
+            )
+        return s
+
     def rows(
         self,
         pred: SparsePrediction,
@@ -341,7 +379,7 @@ class PosedBounds(ConstraintMeasures):
             When a lower bound exceeds its upper bound.
         """
         N, m = pred.N, self.model.n_inputs
-        pairs = self._pairs(N)
+        pairs = self.bands(N)
         diff, maps, steps, (diff_stage, map_stages, rate_stages) = structure
         lb = np.full(pred.size, -np.inf)
         ub = np.full(pred.size, np.inf)
@@ -368,7 +406,7 @@ class PosedBounds(ConstraintMeasures):
                     raise DimensionError(f"{name}: needs the measured outputs y of the last trial")
                 now = as_signal(y, self.model.n_outputs, N, "y")
             else:
-                now = self.values(c, self._signal(c, signals, N))
+                now = self.values(c, self.logged(c, signals, N))
             if i in margins:
                 lo, hi = _tightened(lo, hi, margins[i])
             if backoff > 0:

@@ -23,7 +23,7 @@ import scipy.sparse as sp
 from ilc_opt.qp.prediction import SparsePrediction
 from ilc_opt.qp.result import same_matrix
 
-__all__ = ["CostTerm", "StageForm", "flat_hessian", "input_weight"]
+__all__ = ["CostTerm", "StageForm", "block_diag_weight", "flat_hessian", "input_weight"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,6 +64,12 @@ class CostTerm:
             and same_matrix(*(None if r is None else sp.csr_matrix(r) for r in rows))
             and same_matrix(sp.csr_matrix(self.weight), sp.csr_matrix(other.weight))
         )
+
+
+def block_diag_weight(W: np.ndarray, N: int) -> sp.csr_matrix:
+    """``I_N ⊗ W``: a per-sample weight repeated over the trial (time-major), the ``W`` of a
+    :class:`CostTerm` whose rows repeat per sample."""
+    return sp.kron(sp.eye(N), W, format="csr")
 
 
 def input_weight(terms: Sequence[CostTerm]) -> sp.csr_matrix | None:

@@ -10,7 +10,7 @@ import scipy.optimize
 
 import ilc_opt as io
 from ilc_opt import lifted_matrix, to_lifted
-from ilc_opt.laws.constrained._parts import stage_form
+from ilc_opt.laws.constrained.posed import stage_form
 from ilc_opt.laws.gradient import GradientILC
 
 SOLVERS = ["piqp", "osqp"] + (["clarabel"] if importlib.util.find_spec("clarabel") else [])
@@ -250,7 +250,7 @@ def test_sparse_qp_has_linear_size(make_model):
     sizes = []
     for n_samples in (100, 200):
         posed = law.prepared(n_samples)
-        P = stage_form(law, posed, np.zeros(0, int), 0.0).hessian
+        P = stage_form(posed, law._cost, {}, np.zeros(0, int), 0.0).hessian
         sizes.append(P.nnz + posed.dynamics.nnz + posed.M.nnz)
     assert sizes[1] < 2.2 * sizes[0]
 

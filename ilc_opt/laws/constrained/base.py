@@ -9,11 +9,13 @@ from typing import Any
 import numpy as np
 
 from ilc_opt._checks import safe_norm
+from ilc_opt.constraints import measures
 from ilc_opt.constraints.bounds import Bounds, gather_bounds
 from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.errors import ParameterError
 from ilc_opt.laws.base import UpdateResult
-from ilc_opt.laws.constrained._parts import Damping, Posed, block_diag_weight, stage_form
+from ilc_opt.laws.constrained.damping import Damping
+from ilc_opt.laws.constrained.posed import Posed, stage_form
 from ilc_opt.laws.lifted_law import LiftedLaw
 from ilc_opt.qp.nonlinear_prediction import NonlinearPrediction
 from ilc_opt.qp.settings import LAW_SOLVER, check_solver
@@ -28,7 +30,7 @@ from ilc_opt.qp.solve import solver_settings as checked_settings  # an argument'
 from ilc_opt.qp.stage_form import CostTerm
 from ilc_opt.systems.linear import LinearModel
 
-__all__ = ["OSQP_DEFAULTS", "Posed", "QPLaw", "block_diag_weight"]
+__all__ = ["OSQP_DEFAULTS", "QPLaw"]
 
 #: Feasibility tolerance (relative to a bound's band) and iteration limit when
 #: a nonlinear rate limit (``SignalConstraint.rate_of``) is linearised again at
@@ -104,7 +106,7 @@ class QPLaw(LiftedLaw):
         # One solver workspace per trial length (OSQP, PIQP), set up on the first
         # trial and then only updated (vectors), keeping its factorisation.
         self._workspaces: dict[int, Any] = {}
-        self._forms: dict[int, Any] = {}  # the stage form of the law's own model (stage_form)
+        self._forms: dict[int, Any] = {}  # the cost's stage form of the law's own model
         self._last: tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]] | None = None
 
     def check_initial(self, u0: np.ndarray) -> None:
@@ -234,7 +236,7 @@ class QPLaw(LiftedLaw):
         N = e.shape[1]
         y = None if y is None else np.asarray(y, dtype=float)
         cs = self.posed_bounds
-        own = {c.signal: cs._signal(c, signals, N) for c in cs.signal_bounds}
+        own = {c.signal: cs.logged(c, signals, N) for c in cs.signal_bounds}
         margins = self.margins(u, y, signals) if self.tighten else {}
         if self.prediction is None:
             u_star, qp, report, at_star = self._linear(u, e, y, own, target, margins)
@@ -277,7 +279,7 @@ class QPLaw(LiftedLaw):
         G, lower, upper, lb, ub, row_stage = posed.bounds.rows(
             posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
         )
-        form = stage_form(self, posed, row_stage, rho)
+        form = stage_form(posed, self._cost, self._forms, row_stage, rho)
         data = form.flat(self._objective(posed, u_k, target), G, lower, upper, lb, ub)
         data["initvals"] = self._warm.get(N)
         # One workspace per size, kept across trials; "stagewise" keeps one for the sequential
@@ -323,8 +325,8 @@ class QPLaw(LiftedLaw):
             y_lin, s_lin = self._changes(posed, z)
             if not rates:
                 return posed.u + du, qp, {"kind": "linear", "iterations": 1}, (y_lin, s_lin)
-            worst = max(cs.violation(y_lin, s_lin).values(), default=0.0)
-            worst = max(worst, cs.linearization_error(posed.signals, s_lin))
+            worst = max(measures.violation(cs, y_lin, s_lin).values(), default=0.0)
+            worst = max(worst, measures.linearization_error(cs, posed.signals, s_lin))
             history.append(worst)
             u_new = posed.u + du
             if worst <= tol:
@@ -383,7 +385,7 @@ class QPLaw(LiftedLaw):
             sim = pr.simulate(u_new)
             y_nl = None if y is None else y + sim.y - sim_k.y
             s_nl = {n: signals[n] + sim.signals[n] - sim_k.signals[n] for n in names}
-            gap = cs0.disagreement(y_lin, s_lin, y_nl, s_nl)
+            gap = measures.disagreement(cs0, y_lin, s_lin, y_nl, s_nl)
             if self._needs_outputs and y_lin is not None and y_nl is not None:
                 # The cost's prediction too: the outputs, relative to the error's size.
                 size = max(float(np.abs(e).max()), np.finfo(float).tiny)
@@ -391,8 +393,8 @@ class QPLaw(LiftedLaw):
             mismatch.append(gap)
             violation.append(
                 max(
-                    max(cs0.violation(y_nl, s_nl).values(), default=0.0),
-                    cs0.linearization_error(posed.signals, s_nl),
+                    max(measures.violation(cs0, y_nl, s_nl).values(), default=0.0),
+                    measures.linearization_error(cs0, posed.signals, s_nl),
                 )
             )
             u_bar = u_new

@@ -10,9 +10,10 @@ from numpy.typing import ArrayLike
 
 from ilc_opt._checks import weight_matrix
 from ilc_opt.laws.base import UpdateResult
-from ilc_opt.laws.constrained.base import Posed, QPLaw, block_diag_weight
+from ilc_opt.laws.constrained.base import QPLaw
+from ilc_opt.laws.constrained.posed import Posed
 from ilc_opt.laws.norm_optimal import relaxation
-from ilc_opt.qp.stage_form import CostTerm, input_weight
+from ilc_opt.qp.stage_form import CostTerm, block_diag_weight, input_weight
 from ilc_opt.systems.linear import LinearModel
 
 __all__ = ["ConstrainedNormOptimalILC"]
@@ -142,7 +143,7 @@ class ConstrainedNormOptimalILC(QPLaw):
         A scale for the proximal weight of the sequential QPs, not a guarantee:
         it takes ``σ̄(G)`` estimated to convergence
         (:meth:`~ilc_opt.LiftedOperator.norm_estimate`), the value
-        :data:`~ilc_opt.laws.constrained._parts.PROX_START` was measured with; the certified
+        :data:`~ilc_opt.laws.constrained.damping.PROX_START` was measured with; the certified
         bound, up to 10 % above it, changed the iterations' path.
         """
         weight = self.R if self.S is None else self.R + self.S

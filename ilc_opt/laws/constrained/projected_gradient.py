@@ -10,7 +10,8 @@ import scipy.sparse as sp
 from ilc_opt._checks import flag, safe_norm
 from ilc_opt.constraints.bounds import Bounds
 from ilc_opt.laws.base import UpdateResult
-from ilc_opt.laws.constrained.base import Posed, QPLaw
+from ilc_opt.laws.constrained.base import QPLaw
+from ilc_opt.laws.constrained.posed import Posed
 from ilc_opt.laws.gradient import checked_gain, describe_bounds, parse_beta
 from ilc_opt.qp.stage_form import CostTerm
 from ilc_opt.systems.linear import LinearModel
