@@ -1,5 +1,8 @@
-"""The one front door to the QP solvers: :func:`solve_qp` and :func:`workspace`.
+"""The front door to the QP solvers: :func:`solve_qp`, :func:`solve_trial`, :func:`workspace`.
 
+:func:`solve_trial` solves a constrained law's trial QP
+(:class:`~ilc_opt.qp.stage_form.TrialQP`): the stage-wise backend takes the value,
+every other backend its flat QP (:meth:`~ilc_opt.qp.stage_form.TrialQP.flat`).
 :func:`solve_qp` looks the backend up in the dispatch table
 (:data:`~ilc_opt.qp.settings.BACKENDS`; PIQP by default, :data:`DEFAULT_SOLVER`)
 and turns every failure into a typed :class:`~ilc_opt.ILCError` (infeasibility
@@ -33,6 +36,7 @@ from ilc_opt.qp.settings import PIQP_DEFAULTS as PIQP_DEFAULTS
 from ilc_opt.qp.settings import backend
 from ilc_opt.qp.settings import check_solver as check_solver
 from ilc_opt.qp.settings import solver_settings as solver_settings
+from ilc_opt.qp.stage_form import TrialQP
 
 __all__ = [
     "OSQPWorkspace",
@@ -40,6 +44,7 @@ __all__ = [
     "QPResult",
     "infeasibility",
     "solve_qp",
+    "solve_trial",
     "workspace",
 ]
 
@@ -120,14 +125,55 @@ def solve_qp(
     return entry.solve(P, q, initvals=initvals, **data, **settings)
 
 
+def solve_trial(
+    trial: TrialQP,
+    solver: str,
+    settings: dict[str, Any],
+    kept: Any = None,
+    initvals: np.ndarray | None = None,
+) -> QPResult:
+    """Solve a constrained law's trial QP with ``solver``.
+
+    A backend that reads the stages (``"stagewise"``: no one-off solve in the
+    dispatch table) takes ``trial`` itself; every other one takes its flat sparse QP
+    (:meth:`~ilc_opt.qp.stage_form.TrialQP.flat`, the one adapter), through ``kept``
+    or :func:`solve_qp`.
+
+    Parameters
+    ----------
+    trial : TrialQP
+        The QP, as the law posed it.
+    solver : str
+        The backend's name.
+    settings : dict
+        Its settings (:func:`solver_settings`), for a solve without ``kept``.
+    kept : object, optional
+        The workspace (:func:`workspace`) to solve with, kept by the caller across
+        trials; without one the stage-wise backend is set up for this solve alone.
+    initvals : ndarray, optional
+        Warm start (backends that take one).
+
+    Returns
+    -------
+    QPResult
+    """
+    if backend(solver).solve is None:  # it reads the stages
+        ws = workspace(solver, settings) if kept is None else kept
+        return ws.solve(trial, initvals=initvals)
+    if kept is not None:
+        return kept.solve(**trial.flat(), initvals=initvals)
+    return solve_qp(**trial.flat(), solver=solver, initvals=initvals, **settings)
+
+
 def workspace(solver: str, settings: dict[str, Any]) -> Any:
     """A solver object to keep across trials of one size, or ``None`` for ``solver``.
 
     OSQP (:class:`OSQPWorkspace`), PIQP's sparse backend
     (:class:`PIQPWorkspace`) and the constrained laws' own ``"stagewise"``
-    (``ilc_opt.qp.backends.stagewise.StagewiseWorkspace``, whose ``solve`` also
-    takes the law's ``stages``) keep their set-up while the matrices stay the
-    same; other backends are set up by every :func:`solve_qp` call.
+    (``ilc_opt.qp.backends.stagewise.StagewiseWorkspace``, whose ``solve`` takes the
+    law's :class:`~ilc_opt.qp.stage_form.TrialQP`, see :func:`solve_trial`) keep their
+    set-up while the matrices stay the same; other backends are set up by every
+    :func:`solve_qp` call.
 
     Parameters
     ----------

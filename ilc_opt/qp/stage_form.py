@@ -1,20 +1,23 @@
-"""The trial QP as a constrained law poses it: cost terms and rows tagged with their stages.
+"""The trial QP as a constrained law poses it: one value, each piece tagged with its stage.
 
 A constrained law's QP lives on :class:`~ilc_opt.qp.prediction.SparsePrediction`'s
 variables ``z = [Δu; X]`` (``v_t = Δu(t)``, the states ``x_{t+1}``). As the law
 builds each piece it knows the sample it belongs to, so it says so: its
 Hessian ``P = 2 Σ Lᵀ W L`` as :class:`CostTerm` s, each row of each ``L`` with
-its stage, and the stage of each inequality row (``−1`` for a row that spans two
-stages). :class:`StageForm` holds that; :meth:`StageForm.flat` is the one
-adapter that gives every backend (PIQP, OSQP, qpsolvers) the flat sparse QP,
-and the stage-wise interior point writes the stages from the tags
-(``ilc_opt.qp.stages.stage_qp``).
+its stage (:class:`StageForm`, with the dynamics: what stays from trial to
+trial), and each two-sided inequality row ``lower ≤ g z ≤ upper`` with its stage
+(``−1`` for a row that spans two stages). :class:`TrialQP` is the whole QP of
+one solve: the form, the linear cost, the rows with their stages and the box.
+Every solve takes that one value: the stage-wise interior point writes its
+stages from the tags (``ilc_opt.qp.stages.stage_qp``, the one conversion), and
+:meth:`TrialQP.flat` is the one adapter that gives every other backend (PIQP,
+OSQP, qpsolvers) and the stage-wise backend's fallback the flat sparse QP.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -23,7 +26,7 @@ import scipy.sparse as sp
 from ilc_opt.qp.prediction import SparsePrediction
 from ilc_opt.qp.result import same_matrix
 
-__all__ = ["CostTerm", "StageForm", "block_diag_weight", "flat_hessian", "input_weight"]
+__all__ = ["CostTerm", "StageForm", "TrialQP", "block_diag_weight", "flat_hessian", "input_weight"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,13 +103,12 @@ def flat_hessian(pred: SparsePrediction, terms: Sequence[CostTerm]) -> sp.csc_ma
 
 @dataclass(frozen=True, eq=False)
 class StageForm:
-    """A constrained law's trial QP as it poses it, each piece in its stage.
+    """The cost and dynamics of a constrained law's trial QP, each cost row in its stage.
 
-    Compared by :meth:`same` (not ``==``): a workspace keeps its stage matrices
-    while the structure stays the same.
-
-    The flat sparse QP of every backend comes from it through :meth:`flat`; the
-    stage-wise backend reads the stages (``ilc_opt.qp.stages.stage_qp``).
+    What stays from trial to trial of one size (a law keeps the form of its own
+    model); a :class:`TrialQP` adds what each solve poses. Compared by
+    :meth:`same` (not ``==``): a workspace keeps its stage matrices while the
+    structure stays the same.
 
     Attributes
     ----------
@@ -121,9 +123,6 @@ class StageForm:
         ``pred.dynamics()``: the equality rows of the flat QP.
     hessian : scipy.sparse.csc_matrix
         The flat QP's ``P`` (:func:`flat_hessian`, plus ``2 ρ`` on ``Δu``).
-    row_stage : ndarray of int
-        The stage of each (two-sided) inequality row, ``−1`` for a row that spans
-        more than one stage (then the QP is not stage-wise).
     proximal : float
         ``ρ`` of a proximal term ``ρ ‖Δu‖²`` (rows ``Δu(t)`` in stage ``t``).
     """
@@ -133,7 +132,6 @@ class StageForm:
     carry: bool
     dynamics: sp.spmatrix
     hessian: sp.csc_matrix
-    row_stage: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     proximal: float = 0.0
 
     @classmethod
@@ -151,7 +149,6 @@ class StageForm:
             and other.pred is self.pred
             and other.carry == self.carry
             and other.proximal == self.proximal
-            and np.array_equal(other.row_stage, self.row_stage)
             and len(other.terms) == len(self.terms)
             and all(a is b or a.same(b) for a, b in zip(self.terms, other.terms, strict=True))
         )
@@ -171,27 +168,67 @@ class StageForm:
         stage = np.repeat(np.arange(pred.N), pred.m)
         return [*self.terms, CostTerm(None, self.proximal * sp.eye(k, format="csr"), stage, True)]
 
-    def flat(
-        self,
-        q: np.ndarray,
-        G: sp.spmatrix | None,
-        lower: np.ndarray | None,
-        upper: np.ndarray | None,
-        lb: np.ndarray,
-        ub: np.ndarray,
-    ) -> dict[str, Any]:
+
+@dataclass(frozen=True, eq=False)
+class TrialQP:
+    """One QP a constrained law solves, whole: ``min ½ zᵀ P z + qᵀ z`` s.t. the dynamics,
+    ``lower ≤ G z ≤ upper`` and ``lb ≤ z ≤ ub``, each row tagged with its stage.
+
+    Attributes
+    ----------
+    form : StageForm
+        The variables ``z``, the cost ``P`` by stage and the dynamics ``A z = 0``.
+    q : ndarray, shape (z,)
+        The linear cost.
+    G : scipy.sparse.csr_matrix or None
+        The inequality rows (``None``: only the box constrains ``z``).
+    lower, upper : ndarray or None
+        Their two sides (``∓inf`` where a row has none); ``None`` with ``G``.
+    row_stage : ndarray of int
+        The stage of each row of ``G``, ``−1`` for a row that spans more than one
+        stage (then the QP is not stage-wise).
+    lb, ub : ndarray, shape (z,)
+        The box (``∓inf`` where free).
+    """
+
+    form: StageForm
+    q: np.ndarray
+    G: sp.csr_matrix | None
+    lower: np.ndarray | None
+    upper: np.ndarray | None
+    row_stage: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+
+    def same_structure(self, other: TrialQP | None) -> bool:
+        """Whether ``other`` has this QP's stage structure: the same form, rows, row stages
+        and finite sides (only ``q`` and the finite bounds' values may differ)."""
+        finite = lambda qp: tuple(  # noqa: E731
+            None if b is None else np.isfinite(b).tobytes()
+            for b in (qp.lower, qp.upper, qp.lb, qp.ub)
+        )
+        return (
+            other is not None
+            and self.form.same(other.form)
+            and np.array_equal(self.row_stage, other.row_stage)
+            and same_matrix(self.G, other.G)
+            and finite(self) == finite(other)
+        )
+
+    def flat(self) -> dict[str, Any]:
         """The flat sparse QP, as :func:`~ilc_opt.qp.solve.solve_qp` takes it (the adapter
-        of every backend): ``P``, ``q``, the rows ``lower ≤ G z ≤ upper``, the box
-        ``lb ≤ z ≤ ub`` and the dynamics ``A z = 0``."""
-        eq = self.dynamics.shape[0] > 0
+        of every backend but the stage-wise one): ``P``, ``q``, the rows
+        ``h_lower ≤ G z ≤ h``, the box ``lb ≤ z ≤ ub`` and the dynamics ``A z = b = 0``."""
+        dynamics = self.form.dynamics
+        eq = dynamics.shape[0] > 0
         return dict(
-            P=self.hessian,
-            q=q,
-            G=G,
-            h=upper,
-            h_lower=lower,
-            lb=lb,
-            ub=ub,
-            A=self.dynamics if eq else None,
-            b=np.zeros(self.dynamics.shape[0]) if eq else None,
+            P=self.form.hessian,
+            q=self.q,
+            G=self.G,
+            h=self.upper,
+            h_lower=self.lower,
+            lb=self.lb,
+            ub=self.ub,
+            A=dynamics if eq else None,
+            b=np.zeros(dynamics.shape[0]) if eq else None,
         )

@@ -3,30 +3,31 @@
 The constrained laws pose their QP on :class:`~ilc_opt.qp.prediction.SparsePrediction`'s
 variables ``z = [Δu; X]``: the input changes ``v_t = Δu(t)`` and the states
 ``x_{t+1}`` of every model block, tied by ``x_{t+1} = A_t x_t + B_t v_t``,
-``x_0 = 0``. As it poses the QP the law says which stage each piece belongs to
-(:class:`~ilc_opt.qp.stage_form.StageForm`): its Hessian as cost terms
-``P = 2 Σ Lᵀ W L``, each row of each ``L`` tagged with its stage, and each
-inequality row tagged the same way
-(:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`). The flat sparse QP
-of the other backends comes from the same value
-(:meth:`~ilc_opt.qp.stage_form.StageForm.flat`); :func:`stage_qp` writes the stages for
-the stage-wise interior point, ``w_t = (x_t, v_t)`` for ``t = 0 … N-1`` and
-``w_N = x_N``::
+``x_0 = 0``. The law emits the QP as one value,
+:class:`~ilc_opt.qp.stage_form.TrialQP`, and says in it which stage each piece
+belongs to: its Hessian as cost terms ``P = 2 Σ Lᵀ W L``, each row of each ``L``
+tagged with its stage, and each two-sided inequality row tagged the same way
+(:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`). :func:`stage_qp` is
+the one conversion from that value to the stages of the stage-wise interior
+point, ``w_t = (x_t, v_t)`` for ``t = 0 … N-1`` and ``w_N = x_N``::
 
     min  Σ_t ½ w_tᵀ H_t w_t + h_tᵀ w_t,    H_t = 2 E_tᵀ W_t E_t,
     s.t. x_{t+1} = A_t x_t + B_t v_t,   D_t w_t ≤ d_t,
 
 where ``E_t``, ``D_t`` are the rows of stage ``t`` with a state of the next
 stage, ``x_{t+1}``, replaced by ``A_t x_t + B_t v_t`` (the same function of
-``z`` on every point that meets the dynamics, so the same problem). Every
-``H_t`` is then positive semi-definite by construction, so every Riccati step
-of the solver sees a convex cost-to-go. A row that couples ``v_t`` and
-``v_{t+1}`` (an input-rate bound, a smoothness weight) is in stage ``t + 1``
-with the state carrying the last input, ``x̃_t = (x_t, v_{t-1})`` (``m`` more
-states, only when the form says ``carry``). A row that reaches further (a
+``z`` on every point that meets the dynamics, so the same problem), and each
+two-sided row ``lower ≤ g z ≤ upper`` is its finite sides, ``g z ≤ upper`` and
+``−g z ≤ −lower``. Every ``H_t`` is then positive semi-definite by construction,
+so every Riccati step of the solver sees a convex cost-to-go. A row that couples
+``v_t`` and ``v_{t+1}`` (an input-rate bound, a smoothness weight) is in stage
+``t + 1`` with the state carrying the last input, ``x̃_t = (x_t, v_{t-1})`` (``m``
+more states, only when the form says ``carry``). A row that reaches further (a
 signal's rate on an output with relative degree 0 couples ``x_t`` and
 ``x_{t+2}``) is tagged ``−1``: the QP is not stage-wise and :func:`stage_qp`
 returns ``None``. Nothing is inferred from the sparsity of the flat matrices.
+The flat sparse QP of the other backends comes from the same value
+(:meth:`~ilc_opt.qp.stage_form.TrialQP.flat`).
 
 Interior stages ``1 … N-1`` whose ``H_t``, ``D_t`` are one matrix (a constant
 model and weights) are kept as that one matrix; stage 0 (where ``x_0 = 0``,
@@ -42,7 +43,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt.errors import ParameterError
-from ilc_opt.qp.stage_form import StageForm
+from ilc_opt.qp.result import one_sided
+from ilc_opt.qp.stage_form import StageForm, TrialQP
 
 __all__ = ["StageQP", "box_sides", "stage_qp"]
 
@@ -77,6 +79,9 @@ class StageQP:
         Stage and position in ``w`` of every entry of ``z``.
     n_x : int
         The models' states (``n − m`` when the state carries the last input).
+    up, down : ndarray of int
+        The two-sided row of ``G`` each one-sided row is (its upper, then its lower
+        sides; :func:`~ilc_opt.qp.result.one_sided`).
     """
 
     n: int
@@ -101,12 +106,21 @@ class StageQP:
     var_stage: np.ndarray
     var_pos: np.ndarray
     n_x: int
+    up: np.ndarray
+    down: np.ndarray
 
-    def with_vectors(self, q: np.ndarray, h, lb, ub) -> StageQP:
-        """This structure with another linear term ``q`` and other bounds (same finite ones)."""
+    def with_vectors(self, trial: TrialQP, scale: float = 1.0) -> StageQP:
+        """This structure with the linear term and bounds of ``trial``, a QP of the same
+        structure (:meth:`~ilc_opt.qp.stage_form.TrialQP.same_structure`)."""
         hlin = np.zeros_like(self.h)
-        np.add.at(hlin, (self.var_stage, self.var_pos), np.asarray(q, float))
-        bounds = _bounds(h, lb, ub)
+        np.add.at(hlin, (self.var_stage, self.var_pos), np.asarray(trial.q, float) / scale)
+        h = None
+        if trial.G is not None and trial.upper is not None:
+            upper = np.asarray(trial.upper)
+            h = upper if trial.lower is None else upper[self.up]
+            if trial.lower is not None:
+                h = np.concatenate([h, -np.asarray(trial.lower)[self.down]])
+        bounds = _bounds(h, trial.lb, trial.ub)
         d = np.zeros_like(self.d)
         d[self.mask] = bounds[self.row_of[self.mask]] / self.row_scale[self.mask]
         return replace(self, h=hlin, d=d)
@@ -309,22 +323,20 @@ def _bounds(h, lb, ub) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
-def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) -> StageQP | None:
-    """The stage form of ``min ½ zᵀPz + qᵀz`` s.t. ``G z ≤ h``, ``lb ≤ z ≤ ub`` and the dynamics.
+def stage_qp(trial: TrialQP, scale: float = 1.0) -> StageQP | None:
+    """The stages of the trial QP ``trial`` (the module docstring's conversion).
 
     Parameters
     ----------
-    form : StageForm
-        What the law said of its QP's stages: the variables ``z``, the cost terms
-        (``P = 2 Σ Lᵀ W L``) with their stages, whether a stage carries the last input.
-    q, G, h, lb, ub
-        The rest of the QP (``G``, ``h``, ``lb``, ``ub`` may be ``None``). The rows
-        of the returned stages are those of ``G`` followed by the finite upper
-        then lower bounds (``row_of``).
-    row_stage : ndarray of int
-        The stage of each row of ``G`` (``form.row_stage`` in the order of ``G``).
+    trial : TrialQP
+        The QP as the law posed it: the variables ``z``, the cost terms
+        (``P = 2 Σ Lᵀ W L``) with their stages, whether a stage carries the last
+        input, the linear term, the two-sided rows with their stages and the box.
+        The rows of the returned stages are the finite upper sides of ``G``, then
+        its finite lower sides (:func:`~ilc_opt.qp.result.one_sided`), then the
+        finite upper and lower bounds of the box (``row_of``).
     scale : float
-        What the objective was divided by (``P / scale``, ``q / scale``).
+        What the objective is divided by (``P / scale``, ``q / scale``).
 
     Returns
     -------
@@ -332,12 +344,18 @@ def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) ->
         ``None`` when a row spans more than one stage, a row cannot hold, or the
         QP has no states or fewer than 3 stages.
     """
+    form, lb, ub = trial.form, trial.lb, trial.ub
     pred = form.pred
     N, m = pred.N, pred.m
     if N < 3 or not pred._models:  # no dynamics to sweep (a projection): nothing to gain
         return None
+    G, h, up, down = one_sided(trial.G, trial.upper, trial.lower)
+    G = None if G is None else _canonical(G)
     h = None if G is None else h
-    row_stage = np.zeros(0, np.int64) if h is None else np.asarray(row_stage, dtype=np.int64)
+    row_stage = np.zeros(0, np.int64)
+    if h is not None:
+        row_stage = np.asarray(trial.row_stage, dtype=np.int64)
+        row_stage = np.concatenate([row_stage[up], row_stage[down]])
     if np.any(row_stage < 0):
         return None
     lay = _Layout.of(pred, N, form.carry)
@@ -350,7 +368,7 @@ def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) ->
     D, d, mask, row_of, row_scale = grouped
     H = _hessians(form, lay, N, scale)
     hlin = np.zeros((N + 1, lay.n + m))
-    np.add.at(hlin, (lay.stage, lay.pos), np.asarray(q, float))
+    np.add.at(hlin, (lay.stage, lay.pos), np.asarray(trial.q, float) / scale)
     const = lay.const_ab and _constant(H) and _constant(D)
     H0, HN, D0, DN = H[0].copy(), H[N].copy(), D[0].copy(), D[N].copy()
     if const:  # the interior stages' one matrix, and no (N+1, nw, nw) stack
@@ -379,4 +397,13 @@ def stage_qp(form: StageForm, q, G, h, row_stage, lb, ub, scale: float = 1.0) ->
         lay.stage,
         lay.pos,
         lay.n_x,
+        up,
+        down,
     )
+
+
+def _canonical(M) -> sp.csr_matrix:
+    """A CSR copy of ``M`` with sorted indices and no duplicates."""
+    M = sp.csr_matrix(M, copy=True)
+    M.sum_duplicates()
+    return M

@@ -250,7 +250,7 @@ def test_sparse_qp_has_linear_size(make_model):
     sizes = []
     for n_samples in (100, 200):
         posed = law.prepared(n_samples)
-        P = stage_form(posed, law._cost, {}, np.zeros(0, int), 0.0).hessian
+        P = stage_form(posed, law._cost, {}, 0.0).hessian
         sizes.append(P.nnz + posed.dynamics.nnz + posed.M.nnz)
     assert sizes[1] < 2.2 * sizes[0]
 

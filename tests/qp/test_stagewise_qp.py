@@ -28,9 +28,9 @@ def _captured(law, u, e, y=None, signals=None) -> dict:
     seen = {}
     original = StagewiseWorkspace.solve
 
-    def spy(self, P, q, *, stages, **data):
-        seen.update(P=P, q=q, stages=stages, **data)
-        seen["result"] = original(self, P, q, stages=stages, **data)
+    def spy(self, trial, **kw):
+        seen.update(trial.flat(), trial=trial)
+        seen["result"] = original(self, trial, **kw)
         return seen["result"]
 
     StagewiseWorkspace.solve = spy
@@ -42,13 +42,11 @@ def _captured(law, u, e, y=None, signals=None) -> dict:
 
 
 def _stage_form(seen):
-    """The stage form of the captured QP, and its preconditioned data with one-sided rows."""
-    data = (seen[k] for k in ("P", "q", "G", "h"))
-    P, q, G, h, _, _, scale, lower = _precondition(*data, None, None, seen["h_lower"])
-    G, h, up, down = one_sided(G, h, lower)
-    form = seen["stages"]
-    rows = np.concatenate([form.row_stage[up], form.row_stage[down]])
-    return stage_qp(form, q, G, h, rows, seen["lb"], seen["ub"], scale), P, q, G, h
+    """The stages of the captured QP, its objective preconditioned as the backend scales it,
+    and its rows one-sided."""
+    P, q, *_, scale, _ = _precondition(seen["P"], seen["q"], None, None, None, None)
+    G, h, _, _ = one_sided(seen["G"], seen["h"], seen["h_lower"])
+    return stage_qp(seen["trial"], scale), P, q, G, h
 
 
 def _simulated(qp, v):
@@ -111,7 +109,8 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
     # tagged -1 fits in no stage. And the cost rows make the flat Hessian, P = 2 Lᵀ W L.
     law, u, e, y, s = _two_block_law(N=12, **options)
     seen = _captured(law, u, e, y, s)
-    form = seen["stages"]
+    trial = seen["trial"]
+    form = trial.form
     assert seen["P"] is form.hessian  # the flat QP comes from the form
     L = sp.vstack([t.on_z(form.pred) for t in form.terms])
     W = sp.block_diag([t.weight for t in form.terms])
@@ -129,7 +128,7 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
         ok = (ahead == 0) | ((ahead == 1) & ~is_input[cols])
         return np.all(ok | ((ahead == -1) & is_input[cols] & form.carry))
 
-    for M, tags in ((L, cost_stage), (seen["G"], form.row_stage)):
+    for M, tags in ((L, cost_stage), (seen["G"], trial.row_stage)):
         M = sp.csr_matrix(M)
         for r, t in enumerate(tags):
             cols = M.indices[M.indptr[r] : M.indptr[r + 1]]
@@ -138,18 +137,20 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
             else:
                 assert not any(fits(cols, k) for k in range(N + 1)), (r, cols)
     assert form.carry == ("smoothness" in options)
-    assert np.any(form.row_stage < 0) == ("rate" in options)
+    assert np.any(trial.row_stage < 0) == ("rate" in options)
 
 
 def test_a_cost_weight_across_two_stages_is_refused():
     law, u, e, y, s = _two_block_law(N=12)
-    form = _captured(law, u, e, y, s)["stages"]
+    trial = _captured(law, u, e, y, s)["trial"]
+    form = trial.form
     first = form.terms[0]
     k = first.stage.size
     across = first.weight + sp.coo_matrix(([0.1, 0.1], ([0, k - 1], [k - 1, 0])), shape=(k, k))
     bad = replace(form, terms=(replace(first, weight=across), *form.terms[1:]))
     with pytest.raises(io.ParameterError, match="couple rows of one stage"):
-        stage_qp(bad, np.zeros(form.pred.size), None, None, [], None, None)
+        box_only = dict(G=None, lower=None, upper=None, lb=None, ub=None)
+        stage_qp(replace(trial, form=bad, q=np.zeros(form.pred.size), **box_only))
 
 
 def test_the_stagewise_newton_solve_is_the_dense_condensed_solve():

@@ -23,7 +23,7 @@ from ilc_opt.qp.solve import (
     OSQP_DEFAULTS,
     QPResult,
     SparsePrediction,
-    solve_qp,
+    solve_trial,
     workspace,
 )
 from ilc_opt.qp.solve import solver_settings as checked_settings  # an argument's name
@@ -276,23 +276,15 @@ class QPLaw(LiftedLaw):
         backoff: float = 0.0,
     ) -> tuple[np.ndarray, QPResult]:
         N = posed.pred.N
-        G, lower, upper, lb, ub, row_stage = posed.bounds.rows(
-            posed.pred, posed.structure, posed.u, posed.y, posed.signals, margins, backoff
-        )
-        form = stage_form(posed, self._cost, self._forms, row_stage, rho)
-        data = form.flat(self._objective(posed, u_k, target), G, lower, upper, lb, ub)
-        data["initvals"] = self._warm.get(N)
+        form = stage_form(posed, self._cost, self._forms, rho)
+        trial = posed.trial_qp(form, self._objective(posed, u_k, target), margins, backoff)
         # One workspace per size, kept across trials; "stagewise" keeps one for the sequential
-        # QPs too (it reads their stages from the form and rebuilds what changed).
+        # QPs too (it reads their stages from the trial QP and rebuilds what changed).
         key = N if posed.cached else (-N if self.solver == LAW_SOLVER else None)
         if key is not None and key not in self._workspaces:
             self._workspaces[key] = workspace(self.solver, self.solver_settings)
         kept = self._workspaces.get(key)
-        extra = {"stages": form} if self.solver == LAW_SOLVER else {}
-        if kept is not None:
-            result = kept.solve(**data, **extra)
-        else:
-            result = solve_qp(**data, solver=self.solver, **self.solver_settings)
+        result = solve_trial(trial, self.solver, self.solver_settings, kept, self._warm.get(N))
         self._warm[N] = result.x
         return result.x, result
 

@@ -1,22 +1,26 @@
-"""One QP of a constrained law's update, posed about an input: :class:`Posed`, and its stage form.
+"""One QP of a constrained law's update, posed about an input: :class:`Posed`, and the
+trial QP it emits.
 
 A constrained law poses each QP of an update about an input ``u`` (the last
 trial's, or the last iterate of a sequence): the QP's variables, the bounds on
 the models it predicts with, the dynamics and the point it is posed at are one
-:class:`Posed`; :func:`stage_form` gives its cost in stage form.
+:class:`Posed`. :func:`stage_form` gives its cost in stage form, and
+:meth:`Posed.trial_qp` the whole QP as one :class:`~ilc_opt.qp.stage_form.TrialQP`
+(cost, rows and box, each row with its stage), which every backend solves
+(:func:`~ilc_opt.qp.solve.solve_trial`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt.constraints.rows import PosedBounds
 from ilc_opt.qp.prediction import SparsePrediction
-from ilc_opt.qp.stage_form import CostTerm, StageForm
+from ilc_opt.qp.stage_form import CostTerm, StageForm, TrialQP
 
 __all__ = ["Posed", "stage_form"]
 
@@ -56,16 +60,42 @@ class Posed:
     signals: dict[str, np.ndarray]
     cached: bool
 
+    def trial_qp(
+        self,
+        form: StageForm,
+        q: np.ndarray,
+        margins: dict[int, np.ndarray] | None = None,
+        backoff: float = 0.0,
+    ) -> TrialQP:
+        """The whole QP: the cost ``form`` and ``q``, and the bounds' rows and box at this point.
+
+        Parameters
+        ----------
+        form : StageForm
+            The cost by stage (:func:`stage_form`) and the dynamics.
+        q : ndarray
+            The linear cost on ``z``.
+        margins, backoff
+            Tightening of the rows, as :meth:`PosedBounds.rows` takes them.
+
+        Returns
+        -------
+        TrialQP
+        """
+        G, lower, upper, lb, ub, stage = self.bounds.rows(
+            self.pred, self.structure, self.u, self.y, self.signals, margins, backoff
+        )
+        return TrialQP(form, q, G, lower, upper, stage, lb, ub)
+
 
 def stage_form(
     posed: Posed,
     cost: Callable[[Posed], tuple[list[CostTerm], bool]],
     kept: dict[int, StageForm],
-    row_stage: np.ndarray,
     rho: float,
 ) -> StageForm:
-    """The stage form of the QP ``posed``: its cost terms, the stages of its inequality rows
-    ``row_stage`` and, with ``ρ > 0``, the proximal ``ρ ‖δ‖²``.
+    """The stage form of the QP ``posed``: its cost terms, the dynamics and, with ``ρ > 0``,
+    the proximal ``ρ ‖δ‖²``.
 
     Parameters
     ----------
@@ -77,8 +107,6 @@ def stage_form(
     kept : dict of int to StageForm
         The law's forms of its own model by trial length: read and filled for a
         ``posed.cached`` QP.
-    row_stage : ndarray of int
-        The stage of each inequality row.
     rho : float
         The proximal weight.
 
@@ -94,5 +122,4 @@ def stage_form(
         known = StageForm.of(posed.pred, terms, carry, posed.dynamics)
         if posed.cached:
             kept[N] = known
-    form = replace(known, row_stage=row_stage)
-    return form.with_proximal(rho) if rho > 0 else form
+    return known.with_proximal(rho) if rho > 0 else known

@@ -1,10 +1,11 @@
 """The ``"stagewise"`` backend of the constrained laws: a structured interior point, PIQP behind it.
 
 A trial's sparse QP (:class:`~ilc_opt.qp.solve.SparsePrediction`) is, stage by
-stage, an optimal-control QP, and the law says which stage each of its cost
-and inequality rows belongs to (:class:`~ilc_opt.qp.stage_form.StageForm`).
-:class:`StagewiseWorkspace` writes it by those stages
-(:func:`~ilc_opt.qp.stages.stage_qp`) and solves it by Mehrotra's
+stage, an optimal-control QP, and the law emits it as one value that says which
+stage each of its cost and inequality rows belongs to
+(:class:`~ilc_opt.qp.stage_form.TrialQP`). :class:`StagewiseWorkspace` takes that
+value alone, writes it by those stages (:func:`~ilc_opt.qp.stages.stage_qp`) and
+solves it by Mehrotra's
 interior-point method with one Riccati factorisation per iteration
 (:class:`~ilc_opt.qp.backends._stage_ipm.StageIPM`): O(N) work with a small constant,
 against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
@@ -14,17 +15,20 @@ signal with relative degree 0 spans two stages), or an
 interior-point run that stops short of the tolerances (iteration limit, a
 Riccati pivot lost), goes to PIQP (:class:`~ilc_opt.qp.backends.piqp.PIQPWorkspace`,
 :data:`~ilc_opt.qp.settings.PIQP_DEFAULTS`), whose failures are typed
-(:class:`~ilc_opt.InfeasibleError`, :class:`~ilc_opt.SolverError`). The
-result says which one solved (``QPResult.solver``).
+(:class:`~ilc_opt.InfeasibleError`, :class:`~ilc_opt.SolverError`), given the
+flat QP of the value's one adapter (:meth:`~ilc_opt.qp.stage_form.TrialQP.flat`).
+The result says which one solved (``QPResult.solver``).
 
 Across trials of one size the structure (stage matrices, compiled steps) is
-kept while the law's stage form, ``G`` and which bounds are finite stay the
-same; only the linear term and the bounds are read again.
+kept while the QP's structure stays the same
+(:meth:`~ilc_opt.qp.stage_form.TrialQP.same_structure`); only the linear term
+and the bounds are read again.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -32,14 +36,8 @@ import scipy.sparse as sp
 
 from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, StageIPM, _Steps
 from ilc_opt.qp.backends.piqp import PIQP_DEFAULTS, PIQPWorkspace
-from ilc_opt.qp.result import (
-    CONSTRAINTS,
-    Backend,
-    _result,
-    one_sided,
-    same_matrix,
-    two_sided_duals,
-)
+from ilc_opt.qp.result import Backend, _result, two_sided_duals
+from ilc_opt.qp.stage_form import TrialQP
 from ilc_opt.qp.stages import StageQP, box_sides, stage_qp
 
 __all__ = ["STAGEWISE", "StagewiseWorkspace"]
@@ -66,29 +64,22 @@ class StagewiseWorkspace:
         self.settings = {**IPM_DEFAULTS, **settings}
         self.fallback = PIQPWorkspace(**(PIQP_DEFAULTS if fallback is None else fallback))
         self.fallbacks = 0
-        self._key: tuple | None = None
+        self._key: tuple[TrialQP, float] | None = None
         self._qp: StageQP | None = None
         self._steps: tuple[tuple, _Steps] | None = None
         self._norms: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
 
-    def _stages(self, form, q, G, h, row_stage, lb, ub, A, scale) -> StageQP | None:
-        """The stage form, its structure kept while the matrices stay the same (and the
-        largest entry of each row of ``G`` and ``A``, for the multipliers)."""
-        finite = tuple(None if b is None else np.isfinite(b).tobytes() for b in (lb, ub))
-        G = _canonical(G)  # own copy: the caller's may be sorted later
-        old = self._key
-        if (
-            old is not None
-            and form.same(old[0])
-            and same_matrix(old[1], G)
-            and old[2] == finite
-            and old[3] == scale
-            and self._qp is not None
-        ):
-            return self._qp.with_vectors(q, h, lb, ub)
-        self._key = (form, G, finite, scale)
-        self._qp = stage_qp(form, q, G, h, row_stage, lb, ub, scale)
-        self._norms = tuple(_row_norms(M) for M in (G, A))
+    def _stages(self, trial: TrialQP, scale: float) -> StageQP | None:
+        """The stages of ``trial``, their structure kept while the QP's stays the same (and
+        the largest entry of each row of ``G`` and of the dynamics, for the multipliers)."""
+        # Its own copy of the rows, canonical: the caller's may be sorted later.
+        keyed, old = replace(trial, G=_canonical(trial.G)), self._key
+        same = old is not None and old[1] == scale and keyed.same_structure(old[0])
+        if same and self._qp is not None:
+            return self._qp.with_vectors(trial, scale)
+        self._key = (keyed, scale)
+        self._qp = stage_qp(keyed, scale)
+        self._norms = tuple(_row_norms(M) for M in (keyed.G, trial.form.dynamics))
         return self._qp
 
     def _compiled(self, qp: StageQP) -> _Steps:
@@ -100,26 +91,17 @@ class StagewiseWorkspace:
             self._steps = (key, _Steps(qp))
         return self._steps[1]
 
-    def solve(
-        self,
-        P: sp.spmatrix,
-        q: np.ndarray,
-        *,
-        stages: Any,
-        initvals: np.ndarray | None = None,
-        **data: Any,
-    ) -> Any:
-        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``h_lower ≤ G z ≤ h``, the dynamics, ``lb ≤ z ≤ ub``.
+    def solve(self, trial: TrialQP, initvals: np.ndarray | None = None) -> Any:
+        """Minimise ``½ zᵀ P z + qᵀ z`` s.t. ``lower ≤ G z ≤ upper``, the dynamics, ``lb ≤ z ≤ ub``.
 
         Parameters
         ----------
-        P, q, **data
-            As :func:`~ilc_opt.qp.solve.solve_qp` (``A z = b`` must be ``stages.dynamics()``).
-        stages : StageForm
-            The stages the law posed the QP in (its variables ``z``, the stage of
-            each cost row and inequality row); ``P`` is its ``hessian``.
+        trial : TrialQP
+            The QP, as the law posed it: the stages of its cost and inequality rows
+            are read from it.
         initvals : ndarray, optional
-            Ignored (the interior-point method starts from its own point).
+            Ignored by the interior-point method (it starts from its own point); PIQP's
+            warm start when it goes there.
 
         Returns
         -------
@@ -132,20 +114,13 @@ class StagewiseWorkspace:
             From PIQP, when neither solves it.
         """
         start = time.perf_counter()
-        unknown = sorted(set(data) - set(CONSTRAINTS))
-        if unknown:
-            raise TypeError(f"StagewiseWorkspace.solve: unexpected keyword arguments {unknown}")
-        G, h, A, _, lb, ub, h_lower = (data.get(k) for k in CONSTRAINTS)
-        k = 0 if G is None or h is None else h.size
-        G, h, up, down = one_sided(G, h, h_lower)  # the interior point takes D w ≤ d rows
         # The objective scaled to a unit largest Hessian entry as every backend does; the
         # rows are scaled by the stage form itself (after moving them to their stage).
-        P2 = sp.csc_matrix(P)
-        scale = float(np.abs(P2.data).max()) if P2.nnz else 1.0
+        P = sp.csc_matrix(trial.form.hessian)
+        scale = float(np.abs(P.data).max()) if P.nnz else 1.0
         scale = scale if scale > 0 else 1.0
-        P2, q2 = P2 / scale, np.asarray(q, dtype=float) / scale
-        rs = np.asarray(stages.row_stage, dtype=np.int64)
-        qp = self._stages(stages, q2, G, h, np.concatenate([rs[up], rs[down]]), lb, ub, A, scale)
+        P, q = P / scale, np.asarray(trial.q, dtype=float) / scale
+        qp = self._stages(trial, scale)
         if qp is not None and qp.N > 2:
             ipm = StageIPM(qp, self._compiled(qp), **self.settings)
             built = time.perf_counter()
@@ -153,13 +128,14 @@ class StagewiseWorkspace:
             w, lam, costates, converged = out if out is not None else (None,) * 3 + (False,)
             if converged and np.all(np.isfinite(w)):
                 z = qp.to_z(w)
-                duals = _duals(qp, lam, costates, self._norms, lb, ub)
-                duals["ineq"] = two_sided_duals(duals["ineq"], up, down, k)
+                duals = _duals(qp, lam, costates, self._norms, trial.lb, trial.ub)
+                k = 0 if trial.G is None or trial.upper is None else trial.upper.size
+                duals["ineq"] = two_sided_duals(duals["ineq"], qp.up, qp.down, k)
                 solved = time.perf_counter() - built
                 return _result(
                     z,
-                    P2,
-                    q2,
+                    P,
+                    q,
                     scale,
                     "solved",
                     "stagewise",
@@ -169,7 +145,7 @@ class StagewiseWorkspace:
                     ipm.iterations,
                 )
         self.fallbacks += 1
-        return self.fallback.solve(P, q, initvals=initvals, **data)
+        return self.fallback.solve(**trial.flat(), initvals=initvals)
 
 
 def _canonical(M) -> sp.csr_matrix | None:
@@ -190,9 +166,12 @@ def _row_norms(M) -> np.ndarray:
 
 
 def _duals(qp: StageQP, lam, costates, norms, lb, ub) -> dict[str, np.ndarray]:
-    """Multipliers of the preconditioned problem (unit rows, scaled objective), as
-    :func:`~ilc_opt.qp.solve.solve_qp` reports them."""
+    """Multipliers of the preconditioned problem (unit rows, scaled objective) of the
+    one-sided rows and the box, as :func:`~ilc_opt.qp.solve.solve_qp` reports them
+    (``norms``: the largest entry of each two-sided row and of each dynamics row)."""
     norm_G, norm_A = norms
+    if norm_G.size:  # each one-sided row's: its two-sided row's
+        norm_G = norm_G[np.concatenate([qp.up, qp.down])]
     k, sides = norm_G.size, list(box_sides(lb, ub))
     rows = np.zeros(k + sum(at.size for _, at, _ in sides))
     rows[qp.row_of[qp.mask]] = lam[qp.mask] / qp.row_scale[qp.mask]
