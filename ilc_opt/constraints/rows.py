@@ -10,12 +10,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt._checks import as_signal
 from ilc_opt.constraints.bounds import Bounds
+from ilc_opt.constraints.rate_rows import rate_rows, stack_carried
 from ilc_opt.constraints.signal import SignalConstraint, per_sample_bound
 from ilc_opt.errors import DimensionError, InfeasibleError, ParameterError
 from ilc_opt.qp.solve import SparsePrediction
@@ -240,8 +242,8 @@ class PosedBounds:
         ``Δu(t)``); a signal row at sample ``k`` where its output map puts it
         (:meth:`~ilc_opt.qp.prediction.SparsePrediction.output_stages`; the earliest
         of the outputs ``T``'s row reads); a signal's rate row at ``t`` in stage
-        ``t + 1`` when both its samples read the next state only (``r ≥ 1``), else
-        ``−1``: it couples ``x_t`` and ``x_{t+2}`` and spans two stages.
+        ``t + 1`` (reading sample ``t`` carried from stage ``t`` where that sample is
+        there, :mod:`~ilc_opt.constraints.rate_rows`).
 
         Returns
         -------
@@ -261,8 +263,7 @@ class PosedBounds:
             )
             rows = np.minimum(rows, np.arange(N)[:, None] + 1)  # a zero row: its sample's
             maps.append(rows.reshape(-1))
-            late = rows[:-1] == np.arange(1, N)[:, None]  # sample t read through x_{t+1} only
-            rates.append(None if c.rate is None else np.where(late, rows[:-1], -1).reshape(-1))
+            rates.append(None if c.rate is None else np.repeat(np.arange(1, N), T.shape[0]))
         return diff, maps, rates
 
     def values(self, c: SignalConstraint, signal: np.ndarray) -> np.ndarray:
@@ -313,15 +314,9 @@ class PosedBounds:
         signals: dict[str, np.ndarray] | None,
         margins: dict[int, np.ndarray] | None = None,
         backoff: float = 0.0,
-    ) -> tuple[
-        sp.csr_matrix | None,
-        np.ndarray | None,
-        np.ndarray | None,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-    ]:
-        """``(G, lower, upper, lb, ub, stage)``: ``lower ≤ G z ≤ upper``, ``lb ≤ Δu ≤ ub``.
+    ) -> tuple[sp.csr_matrix | None, Any, Any, np.ndarray, np.ndarray, np.ndarray, Any]:
+        """``(G, lower, upper, lb, ub, stage, carried)``: ``lower ≤ (G + U F) z ≤ upper``,
+        ``lb ≤ Δu ≤ ub``.
 
         Each bounded row comes once with both its sides (``∓inf`` where one
         side is free); rows with neither side finite are left out.
@@ -368,7 +363,10 @@ class PosedBounds:
             Box bounds on ``z``: ``u_min − u`` and ``u_max − u`` on the
             ``Δu`` part (time-major), ``∓inf`` on the states.
         stage : ndarray of int
-            The stage of each row of ``G`` (:meth:`row_stages`; ``−1``: it spans two).
+            The stage of each row of ``G`` (:meth:`row_stages`).
+        carried : CarriedRows or None
+            The signal rows that rate rows read from the stage before (``U F`` of the
+            rows, :func:`~ilc_opt.constraints.rate_rows.rate_rows`); ``None`` when none does.
 
         Raises
         ------
@@ -391,6 +389,7 @@ class PosedBounds:
         )
         blocks: list[tuple[sp.csr_matrix, np.ndarray, np.ndarray]] = []
         stages: list[np.ndarray] = []
+        carried: dict[int, Any] = {}  # CarriedRows, by block
         if self.bounds.du_max is not None:
             rate = per_sample_bound(self.bounds.du_max, m, N - 1, "du_max", np.inf).T.reshape(-1)
             du_k = diff @ u.T.reshape(-1)
@@ -415,16 +414,14 @@ class PosedBounds:
                 base = now.T.reshape(-1)
                 blocks.append((M, lo.T.reshape(-1) - base, hi.T.reshape(-1) - base))
                 stages.append(map_stages[i])
-            rate = None if c is None else c.rate_bound(N)
-            if rate is not None:
-                phi, slope = c.rated(now)
-                change = np.diff(phi, axis=1).T.reshape(-1)
-                bound = (1.0 - backoff) * rate.T.reshape(-1)
-                R = steps[i - 1] @ sp.diags(slope.T.reshape(-1)) @ M
-                blocks.append((sp.csr_matrix(R), -bound - change, bound - change))
+            if c is not None and c.rate is not None:
+                *block, carry = rate_rows(c, now, steps[i - 1], M, map_stages[i], backoff)
+                if carry is not None:
+                    carried[len(blocks)] = carry
+                blocks.append(tuple(block))
                 stages.append(rate_stages[i - 1])
         if not blocks:
-            return None, None, None, lb, ub, np.zeros(0, np.int64)
+            return None, None, None, lb, ub, np.zeros(0, np.int64), None
         # Each row once, with both its sides; a row with neither finite is left out.
         finite = [np.isfinite(lo) | np.isfinite(hi) for _, lo, hi in blocks]
         G = sp.vstack([M[f] for (M, _, _), f in zip(blocks, finite, strict=True)], format="csr")
@@ -433,7 +430,7 @@ class PosedBounds:
             for side in (1, 2)
         )
         stage = np.concatenate([s[f] for s, f in zip(stages, finite, strict=True)])
-        return G, lower, upper, lb, ub, stage
+        return G, lower, upper, lb, ub, stage, stack_carried(carried, finite)
 
 
 def _tightened(lo: np.ndarray, hi: np.ndarray, margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

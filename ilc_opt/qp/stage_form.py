@@ -6,7 +6,8 @@ builds each piece it knows the sample it belongs to, so it says so: its
 Hessian ``P = 2 Σ Lᵀ W L`` as :class:`CostTerm` s, each row of each ``L`` with
 its stage (:class:`StageForm`, with the dynamics: what stays from trial to
 trial), and each two-sided inequality row ``lower ≤ g z ≤ upper`` with its stage
-(``−1`` for a row that spans two stages). :class:`TrialQP` is the whole QP of
+(``−1`` for a row that fits none); the values a row of stage ``t + 1`` reads from
+stage ``t`` are carried rows (:class:`CarriedRows`). :class:`TrialQP` is the whole QP of
 one solve: the form, the linear cost, the rows with their stages and the box.
 Every solve takes that one value: the stage-wise interior point writes its
 stages from the tags (``ilc_opt.qp.stages.stage_qp``, the one conversion), and
@@ -26,7 +27,15 @@ import scipy.sparse as sp
 from ilc_opt.qp.prediction import SparsePrediction
 from ilc_opt.qp.result import same_matrix
 
-__all__ = ["CostTerm", "StageForm", "TrialQP", "block_diag_weight", "flat_hessian", "input_weight"]
+__all__ = [
+    "CarriedRows",
+    "CostTerm",
+    "StageForm",
+    "TrialQP",
+    "block_diag_weight",
+    "flat_hessian",
+    "input_weight",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,9 +179,46 @@ class StageForm:
 
 
 @dataclass(frozen=True, eq=False)
+class CarriedRows:
+    """Values carried from one stage to the next, and the rows that read them there.
+
+    Each row of ``F`` is a function of the variables of its stage ``s`` (``F_s w_s``);
+    the stage-wise QP holds its value in the state of stage ``s + 1``
+    (``c_{s+1} = F_s w_s``), where rows of ``G`` of stage ``s + 1`` read it through
+    ``U``: the whole row is ``(G + U F) z``. A signal's rate limit on an output with
+    relative degree 0, ``|s(t+1) − s(t)| ≤ rate``, reads the signal at samples ``t``
+    (stage ``t``) and ``t + 1`` (stage ``t + 1``): ``F`` holds the signal's rows, each
+    carried one stage, and ``U`` their weights in the rate rows.
+
+    Attributes
+    ----------
+    rows : scipy.sparse.csr_matrix
+        ``F``, ``(k, z)``.
+    stage : ndarray of int
+        The stage of each row of ``F``.
+    use : scipy.sparse.csr_matrix
+        ``U``, ``(rows of G, k)``: row ``i`` of ``G`` (stage ``s + 1``) reads row ``j``
+        of ``F`` (stage ``s``) with weight ``U[i, j]``.
+    """
+
+    rows: sp.csr_matrix
+    stage: np.ndarray
+    use: sp.csr_matrix
+
+    def same(self, other: CarriedRows | None) -> bool:
+        """Whether ``other`` carries the same rows, from the same stages, read the same way."""
+        return (
+            other is not None
+            and np.array_equal(self.stage, other.stage)
+            and same_matrix(self.rows, other.rows)
+            and same_matrix(self.use, other.use)
+        )
+
+
+@dataclass(frozen=True, eq=False)
 class TrialQP:
     """One QP a constrained law solves, whole: ``min ½ zᵀ P z + qᵀ z`` s.t. the dynamics,
-    ``lower ≤ G z ≤ upper`` and ``lb ≤ z ≤ ub``, each row tagged with its stage.
+    ``lower ≤ (G + U F) z ≤ upper`` and ``lb ≤ z ≤ ub``, each row tagged with its stage.
 
     Attributes
     ----------
@@ -181,7 +227,8 @@ class TrialQP:
     q : ndarray, shape (z,)
         The linear cost.
     G : scipy.sparse.csr_matrix or None
-        The inequality rows (``None``: only the box constrains ``z``).
+        The inequality rows on the variables of their stage (``None``: only the box
+        constrains ``z``).
     lower, upper : ndarray or None
         Their two sides (``∓inf`` where a row has none); ``None`` with ``G``.
     row_stage : ndarray of int
@@ -189,6 +236,9 @@ class TrialQP:
         stage (then the QP is not stage-wise).
     lb, ub : ndarray, shape (z,)
         The box (``∓inf`` where free).
+    carried : CarriedRows or None
+        Values of an earlier stage that rows of ``G`` read (``U F`` of the rows); ``None``
+        when no row reads one.
     """
 
     form: StageForm
@@ -199,6 +249,13 @@ class TrialQP:
     row_stage: np.ndarray
     lb: np.ndarray
     ub: np.ndarray
+    carried: CarriedRows | None = None
+
+    def rows(self) -> sp.csr_matrix | None:
+        """The whole inequality rows on ``z``: ``G + U F`` (``G`` when nothing is carried)."""
+        if self.carried is None or self.G is None:
+            return self.G
+        return sp.csr_matrix(self.G + self.carried.use @ self.carried.rows)
 
     def same_structure(self, other: TrialQP | None) -> bool:
         """Whether ``other`` has this QP's stage structure: the same form, rows, row stages
@@ -213,18 +270,21 @@ class TrialQP:
             and np.array_equal(self.row_stage, other.row_stage)
             and same_matrix(self.G, other.G)
             and finite(self) == finite(other)
+            and (self.carried is None) == (other.carried is None)
+            and (self.carried is None or self.carried.same(other.carried))
         )
 
     def flat(self) -> dict[str, Any]:
         """The flat sparse QP, as :func:`~ilc_opt.qp.solve.solve_qp` takes it (the adapter
         of every backend but the stage-wise one): ``P``, ``q``, the rows
-        ``h_lower ≤ G z ≤ h``, the box ``lb ≤ z ≤ ub`` and the dynamics ``A z = b = 0``."""
+        ``h_lower ≤ (G + U F) z ≤ h`` (:meth:`rows`), the box ``lb ≤ z ≤ ub`` and the
+        dynamics ``A z = b = 0``."""
         dynamics = self.form.dynamics
         eq = dynamics.shape[0] > 0
         return dict(
             P=self.form.hessian,
             q=self.q,
-            G=self.G,
+            G=self.rows(),
             h=self.upper,
             h_lower=self.lower,
             lb=self.lb,

@@ -21,11 +21,15 @@ two-sided row ``lower ≤ g z ≤ upper`` is its finite sides, ``g z ≤ upper``
 ``−g z ≤ −lower``. Every ``H_t`` is then positive semi-definite by construction,
 so every Riccati step of the solver sees a convex cost-to-go. A row that couples
 ``v_t`` and ``v_{t+1}`` (an input-rate bound, a smoothness weight) is in stage
-``t + 1`` with the state carrying the last input, ``x̃_t = (x_t, v_{t-1})`` (``m``
-more states, only when the form says ``carry``). A row that reaches further (a
-signal's rate on an output with relative degree 0 couples ``x_t`` and
-``x_{t+2}``) is tagged ``−1``: the QP is not stage-wise and :func:`stage_qp`
-returns ``None``. Nothing is inferred from the sparsity of the flat matrices.
+``t + 1`` with the state carrying the last input (``m`` more states, only when
+the form says ``carry``). A row of stage ``t + 1`` that reads the variables of
+stage ``t`` otherwise (a signal's rate on an output with relative degree 0 reads
+``x_t``, ``v_t`` and ``x_{t+1}``, ``v_{t+1}``) reads them as values the law carries
+from stage ``t`` (:class:`~ilc_opt.qp.stage_form.CarriedRows`, ``c_{t+1} = F_t w_t``,
+more states again): the state is ``x̃_t = (x_t, c_t, v_{t-1})``
+(``ilc_opt.qp._stage_layout``). A row tagged ``−1`` (no stage) makes the QP not
+stage-wise and :func:`stage_qp` return ``None``. Nothing is inferred from the
+sparsity of the flat matrices.
 The flat sparse QP of the other backends comes from the same value
 (:meth:`~ilc_opt.qp.stage_form.TrialQP.flat`).
 
@@ -37,12 +41,12 @@ so only the input columns matter) and stage ``N`` apart.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
 from ilc_opt.errors import ParameterError
+from ilc_opt.qp._stage_layout import Layout, by_stage
 from ilc_opt.qp.result import one_sided
 from ilc_opt.qp.stage_form import StageForm, TrialQP
 
@@ -56,7 +60,8 @@ class StageQP:
     Attributes
     ----------
     n, m, N : int
-        States (all model blocks, and the last input when carried), inputs, stages.
+        States (all model blocks, the carried values, and the last input when carried),
+        inputs, stages.
     A, B : ndarray
         ``(n, n)``, ``(n, m)`` (constant) or ``(N, n, n)``, ``(N, n, m)``.
     H : ndarray
@@ -78,7 +83,8 @@ class StageQP:
     var_stage, var_pos : ndarray of int
         Stage and position in ``w`` of every entry of ``z``.
     n_x : int
-        The models' states (``n − m`` when the state carries the last input).
+        The models' states, the first of the ``n`` (then the carried values and, when
+        carried, the last input).
     up, down : ndarray of int
         The two-sided row of ``G`` each one-sided row is (its upper, then its lower
         sides; :func:`~ilc_opt.qp.result.one_sided`).
@@ -151,103 +157,7 @@ class StageQP:
         return z
 
 
-@dataclass
-class _Layout:
-    """Where each entry of ``z`` sits in the stages, and the (augmented) dynamics.
-
-    ``w_t = (x_t, [v_{t-1}], v_t)``: with ``memory`` the state carries the last
-    input (``x̃_{t+1} = [A 0; 0 0] x̃_t + [B; I] v_t``), for entries and rows that
-    couple ``v_t`` and ``v_{t+1}``.
-    """
-
-    stage: np.ndarray
-    pos: np.ndarray
-    is_input: np.ndarray
-    x_index: np.ndarray
-    v_index: np.ndarray
-    n_x: int
-    n: int
-    m: int
-    memory: bool
-    A: np.ndarray
-    B: np.ndarray
-    const_ab: bool
-
-    @classmethod
-    def of(cls, pred, N: int, memory: bool) -> _Layout:
-        m = pred.m
-        blocks = [(mdl.n_states, off) for mdl, off in zip(pred._models, pred._offsets, strict=True)]
-        n_x = sum(k for k, _ in blocks)
-        n = n_x + (m if memory else 0)
-        stage = np.empty(pred.size, dtype=np.int64)
-        pos = np.empty(pred.size, dtype=np.int64)
-        v_index = np.arange(m * N).reshape(N, m)
-        stage[v_index] = np.arange(N)[:, None]
-        pos[v_index] = n + np.arange(m)
-        x_index, at = np.empty((N, n_x), dtype=np.int64), 0
-        for k, off in blocks:
-            x_index[:, at : at + k] = off + np.arange(k * N).reshape(N, k)
-            at += k
-        stage[x_index] = np.arange(1, N + 1)[:, None]
-        pos[x_index] = np.arange(n_x)
-        is_input = np.zeros(pred.size, bool)
-        is_input[v_index] = True
-        mats = [mdl.matrices(N)[:2] for mdl in pred._models]
-        A, B, at = np.zeros((N, n, n)), np.zeros((N, n, m)), 0
-        for Ak, Bk in mats:
-            k = Ak.shape[-1]
-            A[:, at : at + k, at : at + k], B[:, at : at + k] = Ak[:N], Bk[:N]
-            at += k
-        if memory:
-            B[:, n_x:] = np.eye(m)
-        const = bool(np.all(A == A[:1]) and np.all(B == B[:1]))
-        return cls(stage, pos, is_input, x_index, v_index, n_x, n, m, memory, A, B, const)
-
-    @cached_property
-    def AB(self) -> np.ndarray:
-        """``[A_t B_t]``: ``(n, n + m)`` for a constant model, else ``(N, n, n + m)``."""
-        if self.const_ab:
-            return np.concatenate([self.A[0], self.B[0]], axis=1)
-        return np.concatenate([self.A, self.B], axis=2)
-
-    def single(self, var: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """Position in ``w_s`` of variables of stage ``s`` or (memory) inputs of ``s - 1``."""
-        behind = self.stage[var] < s
-        return np.where(behind, self.pos[var] - self.m, self.pos[var])
-
-    def expand(self, s, var, val):
-        """Entries on the variables ``var`` placed in stages ``s``: ``(entry, position, value)``;
-        a next stage's state becomes its row of ``(A_s, B_s)`` (one triple per non-zero)."""
-        nxt = np.flatnonzero(self.stage[var] - s == 1)
-        single = np.setdiff1d(np.arange(var.size), nxt, assume_unique=True)
-        parts = [(single, self.single(var[single], s[single]), val[single])]
-        if nxt.size:
-            AB, at = self.AB, self.pos[var][nxt]
-            E = AB[at] if AB.ndim == 2 else AB[s[nxt], at]
-            k, j = np.nonzero(E)
-            parts.append((nxt[k], j, val[nxt][k] * E[k, j]))
-        return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
-
-
-def _dense_rows(M: sp.coo_matrix, stage: np.ndarray, lay: _Layout) -> np.ndarray:
-    """The rows of ``M`` written in the stage variables ``w`` of their stages ``(k, nw)``."""
-    moved = lay.expand(stage[M.row], M.col, M.data)
-    dense = np.zeros((M.shape[0], lay.n + lay.m))
-    np.add.at(dense, (M.row[moved[0]], moved[1]), moved[2])
-    return dense
-
-
-def _by_stage(stage: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """The rows sorted by stage (stable) and each one's rank in its stage, and the most
-    rows a stage has (at least 1)."""
-    order = np.argsort(stage, kind="stable")
-    counts = np.bincount(stage, minlength=N + 1)
-    rank = np.empty(stage.size, dtype=np.int64)
-    rank[order] = np.arange(stage.size) - np.repeat(np.cumsum(counts) - counts, counts)
-    return order, rank, max(int(counts.max(initial=0)), 1)
-
-
-def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray:
+def _hessians(form: StageForm, lay: Layout, N: int, scale: float) -> np.ndarray:
     """``H_t = (2 / scale) E_tᵀ W_t E_t`` ``(N+1, nw, nw)``: the cost rows ``E_t`` of stage
     ``t`` (every term's ``L``, written in ``w_t``) and their weights ``W_t``."""
     terms = form.all_terms()
@@ -261,8 +171,8 @@ def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray
             f"StageForm: expected cost weights that couple rows of one stage, got one "
             f"between stages {i} and {j}"
         )
-    E = _dense_rows(L, stage, lay)
-    _, rank, kc = _by_stage(stage, N)
+    E = lay.in_stages(L, stage)
+    _, rank, kc = by_stage(stage, N)
     Es = np.zeros((N + 1, kc, lay.n + lay.m))
     Es[stage, rank] = E
     Ws = np.zeros((N + 1, kc, kc))
@@ -270,20 +180,20 @@ def _hessians(form: StageForm, lay: _Layout, N: int, scale: float) -> np.ndarray
     return (2.0 / scale) * (np.swapaxes(Es, 1, 2) @ Ws @ Es)
 
 
-def _rows(G: sp.coo_matrix, d: np.ndarray, stage: np.ndarray, lay: _Layout, N: int):
-    """The rows ``G z ≤ d`` by their stages, padded and scaled to a unit largest entry.
+def _rows(dense: np.ndarray, d: np.ndarray, stage: np.ndarray, N: int):
+    """The rows ``dense w ≤ d`` (written in their stages) by stage, padded and scaled to a
+    unit largest entry.
 
     Returns ``(D, d, mask, row_of, scale)`` per stage (see :class:`StageQP`), or
     ``None`` when a row cannot hold (``0 ≤ d < 0``).
     """
-    nw = lay.n + lay.m
-    dense = _dense_rows(G, stage, lay)
+    nw = dense.shape[1]
     size = np.abs(dense).max(axis=1, initial=0.0)
     if np.any((size == 0) & (d < 0)):
         return None
     keep = np.flatnonzero(size > 0)
     first = stage[keep]
-    _, rank, nc = _by_stage(first, N)
+    _, rank, nc = by_stage(first, N)
     D, dd = np.zeros((N + 1, nc, nw)), np.zeros((N + 1, nc))
     mask, row_of = np.zeros((N + 1, nc), bool), np.full((N + 1, nc), -1)
     scale = np.ones((N + 1, nc))
@@ -358,11 +268,17 @@ def stage_qp(trial: TrialQP, scale: float = 1.0) -> StageQP | None:
         row_stage = np.concatenate([row_stage[up], row_stage[down]])
     if np.any(row_stage < 0):
         return None
-    lay = _Layout.of(pred, N, form.carry)
+    lay = Layout.of(pred, N, form.carry, trial.carried)
     box = [lay.stage[at] for _, at, _ in box_sides(lb, ub)]
     rows = ([] if h is None else [sp.coo_matrix(G)]) + _box_rows(lb, ub, pred.size)
     Gall = sp.vstack(rows, format="coo") if rows else sp.coo_matrix((0, pred.size))
-    grouped = _rows(Gall, _bounds(h, lb, ub), np.concatenate([row_stage, *box]), lay, N)
+    stage = np.concatenate([row_stage, *box])
+    dense = lay.in_stages(Gall, stage)
+    if h is not None and trial.carried is not None:  # the values they read from the last stage
+        U = sp.csr_matrix(trial.carried.use)
+        U = sp.coo_matrix(sp.vstack([U[up], -U[down]]))
+        np.add.at(dense, lay.reads(U, row_stage, trial.carried)[:2], U.data)
+    grouped = _rows(dense, _bounds(h, lb, ub), stage, N)
     if grouped is None:
         return None
     D, d, mask, row_of, row_scale = grouped

@@ -7,7 +7,8 @@ The next input minimises
     J(Δu) = Q ‖e − G Δu‖² + R ‖Δu‖²,   u_{k+1} = u + Δu,
 
 under ``u_min ≤ u_{k+1} ≤ u_max``, ``|u_{k+1}(t+1) − u_{k+1}(t)| ≤ du_max``,
-``y_min ≤ y + G Δu ≤ y_max`` and ``lower ≤ s + G_s Δu ≤ upper``.
+``y_min ≤ y + G Δu ≤ y_max``, ``lower ≤ s + G_s Δu ≤ upper`` and, in the cases of
+:func:`rate_case`, ``|Δ_t (s + G_s Δu)| ≤ rate`` (a signal's rate limit).
 
 :func:`random_case` makes a case feasible by construction: it draws a smooth input
 ``u*`` and puts every bound at or a little beyond what ``u*`` reaches, so ``Δu = u* − u``
@@ -23,7 +24,7 @@ dense lifted ``G``; :func:`sparse_reference` in ``[Δu; x(1..N)]`` with the dyna
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import clarabel
@@ -49,6 +50,7 @@ class Case:
     e: np.ndarray
     y: np.ndarray
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    u_star: np.ndarray | None = None  # a feasible next input (random cases)
 
     @property
     def N(self) -> int:
@@ -133,7 +135,43 @@ def random_case(seed: int, N_max: int = 300) -> Case:
         lower, upper = band(s + _lifted(io.lifted_matrix(signal, N), du, m))
         kw["signal_bounds"] = [io.SignalConstraint("s", signal, lower=lower, upper=upper)]
         signals["s"] = s
-    return Case(seed, model, Q, R, io.Bounds(**kw), u, e, y, signals)
+    return Case(seed, model, Q, R, io.Bounds(**kw), u, e, y, signals, u + du)
+
+
+def rate_case(seed: int, N_max: int = 300) -> Case:
+    """:func:`random_case` with its signal constraint replaced by one with a rate limit.
+
+    The signal model has the case's ``A``, ``B`` and a random ``C_s``, ``D_s`` (relative
+    degree 0: each rate row reads two stages); with two inputs, half the time ``D_s``'s
+    first row is zero (that output has ``r = 1``) and ``T = [[1, 0], [a, b]]``, so one
+    row's rate reads the next stage only and the other's two. Drawn after the case: the
+    signal ``s``; a band on ``T s`` (probability ½) at the extreme ``u*`` reaches or up to
+    20 % beyond; the rate at the largest ``|Δ_t T s|`` of ``u*`` or up to 20 % above.
+    Its reference is :func:`dense_reference` (:func:`sparse_reference` writes every
+    signal output at relative degree 0).
+    """
+    case = random_case(seed, N_max)
+    rng = np.random.default_rng([seed, 1])
+    mdl, N, m = case.model, case.N, case.model.n_inputs
+    C_s, D_s = rng.standard_normal((m, mdl.n_states)), rng.standard_normal((m, m))
+    T = np.eye(m)
+    if m == 2 and rng.random() < 0.5:
+        D_s[0] = 0.0
+        T = np.array([[1.0, 0.0], rng.standard_normal(2)])
+    smodel = io.LinearModel(mdl.A, mdl.B, C_s, D_s, mdl.dt)
+    s = _smooth(rng, m, N, 1.0)
+    v = T @ (s + _lifted(io.lifted_matrix(smodel, N), case.u_star - case.u, m))
+    wider = lambda: rng.choice([0.0, rng.uniform(0, 0.2)])  # noqa: E731
+    band = {}
+    if rng.random() < 0.5:
+        band = {
+            "lower": float(v.min() - wider() * np.ptp(v)),
+            "upper": float(v.max() + wider() * np.ptp(v)),
+        }
+    rate = float(np.abs(np.diff(v, axis=1)).max()) * (1 + wider())
+    limit = io.SignalConstraint("s", smodel, matrix=T, rate=rate, **band)
+    bounds = replace(case.bounds, signal_bounds=[limit])
+    return replace(case, bounds=bounds, signals={"s": s})
 
 
 def tiny_siso() -> Case:
@@ -189,8 +227,12 @@ def violation(case: Case, u_next: np.ndarray) -> float:
     if b.du_max is not None:
         pairs.append((np.diff(u_next, axis=1), -b.du_max, b.du_max))
     if case.signal is not None:
-        s = case.signals["s"] + _lifted(case.G_signal, du, case.signal.model.n_outputs)
-        pairs.append((s, case.signal.lower, case.signal.upper))
+        c = case.signal
+        T, off = c.transform()
+        s = T @ (case.signals["s"] + _lifted(case.G_signal, du, c.model.n_outputs))
+        pairs.append((s + off[:, None], c.lower, c.upper))
+        if c.rate is not None:
+            pairs.append((np.diff(s, axis=1), -c.rate, c.rate))
     worst = 0.0
     for v, lo, hi in pairs:
         if lo is not None:
@@ -213,7 +255,13 @@ def _optimum(case: Case, Eu, Y, S, dynamics=None) -> tuple[float, np.ndarray]:
         bands.append((D @ Eu, -b.du_max, b.du_max, D @ uk))
     if case.signal is not None:
         c = case.signal
-        bands.append((S, c.lower, c.upper, io.to_lifted(case.signals["s"])))
+        T, off = c.transform()
+        TS = sp.kron(sp.eye(N), T) @ S if c.matrix is not None else S
+        now = (T @ case.signals["s"] + off[:, None]).T.reshape(-1)
+        bands.append((TS, c.lower, c.upper, now))
+        if c.rate is not None:
+            D = sp.kron(sp.eye(N - 1, N, k=1) - sp.eye(N - 1, N), sp.eye(T.shape[0]))
+            bands.append((D @ TS, -c.rate, c.rate, D @ now))
     # lo ≤ M z + offset ≤ hi as the rows M z ≤ hi − offset and −M z ≤ offset − lo.
     rows, rhs = [], []
     for M, lo, hi, offset in bands:

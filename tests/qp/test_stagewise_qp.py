@@ -13,13 +13,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from qp_cases import cost, dense_reference, random_case, violation
+from qp_cases import cost, dense_reference, random_case, rate_case, violation
 
 import ilc_opt as io
 from ilc_opt.qp.backends._stage_ipm import StageIPM, _Steps
 from ilc_opt.qp.backends.stagewise import StagewiseWorkspace
 from ilc_opt.qp.result import _precondition, one_sided
-from ilc_opt.qp.solve import solve_qp, solver_settings
+from ilc_opt.qp.solve import solve_qp, solve_trial, solver_settings
 from ilc_opt.qp.stages import stage_qp
 
 
@@ -128,7 +128,13 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
         ok = (ahead == 0) | ((ahead == 1) & ~is_input[cols])
         return np.all(ok | ((ahead == -1) & is_input[cols] & form.carry))
 
-    for M, tags in ((L, cost_stage), (seen["G"], trial.row_stage)):
+    carried = trial.carried
+    tagged = [(L, cost_stage), (trial.G, trial.row_stage)]
+    if carried is not None:  # a value of stage s, read by rows of stage s + 1
+        tagged.append((carried.rows, carried.stage))
+        use = sp.coo_matrix(carried.use)
+        assert np.all(trial.row_stage[use.row] == carried.stage[use.col] + 1)
+    for M, tags in tagged:
         M = sp.csr_matrix(M)
         for r, t in enumerate(tags):
             cols = M.indices[M.indptr[r] : M.indptr[r + 1]]
@@ -136,8 +142,18 @@ def test_the_laws_stage_tags_are_where_each_row_reads(options):
                 assert fits(cols, t), (r, t, cols)
             else:
                 assert not any(fits(cols, k) for k in range(N + 1)), (r, cols)
+    # The rows of the flat QP that fit no stage (a signal's rate at relative degree 0 reads
+    # x_t, v_t and x_{t+1}, v_{t+1}) are the rows that read a carried value, and no others.
+    flat = sp.csr_matrix(seen["G"])
+    spans = [
+        not any(fits(flat.indices[flat.indptr[r] : flat.indptr[r + 1]], k) for k in range(N + 1))
+        for r in range(flat.shape[0])
+    ]
+    reads = np.zeros(flat.shape[0], bool) if carried is None else np.diff(carried.use.indptr) > 0
+    np.testing.assert_array_equal(spans, reads)
     assert form.carry == ("smoothness" in options)
-    assert np.any(trial.row_stage < 0) == ("rate" in options)
+    assert not np.any(trial.row_stage < 0)
+    assert (carried is not None) == ("rate" in options) == any(spans)
 
 
 def test_a_cost_weight_across_two_stages_is_refused():
@@ -190,8 +206,10 @@ def test_random_cases_reach_the_dense_optimum(seed):
     assert _stage_form(seen)[0] is not None and seen["result"].solver == "stagewise"
 
 
-def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
-    case = random_case(7, 300)  # input, rate, output and signal bounds
+@pytest.mark.parametrize("case", [random_case(7, 300), rate_case(4, 300)], ids=["bands", "rate"])
+def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp(case):
+    # random case 7: input, rate, output and signal bounds; rate case 4: a signal's rate
+    # carried one stage, active on 50 rows.
     law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
     seen = _captured(law, case.u, case.e, case.y, case.signals)
     res = seen["result"]
@@ -209,7 +227,8 @@ def test_the_multipliers_meet_the_stationarity_of_the_preconditioned_qp():
     assert abs(gap.sum()) <= 1e-9 * (1 + size)
 
 
-def test_a_time_varying_model_against_piqp():
+@pytest.mark.parametrize("slew", [False, True])
+def test_a_time_varying_model_against_piqp(slew):
     N = 60
     t = np.arange(N + 2)  # relative degree 2: the matrices of N + 2 samples
     A = np.stack([[[0.8 + 0.1 * np.sin(k / 7.0), 0.1], [0.0, 0.6]] for k in t])
@@ -219,34 +238,72 @@ def test_a_time_varying_model_against_piqp():
     e = np.sin(np.arange(N) / 4.0)[None, :]
     u, y = np.zeros((1, N)), np.zeros((1, N))
     bounds = io.Bounds(u_min=-0.3, u_max=0.3, y_max=0.4)
+    signals = None
+    if slew:  # and a rate limit on a time-varying signal of relative degree 0 (carried)
+        Cs = np.stack([[[0.5 + 0.3 * np.sin(k / 3.0), 1.0]] for k in t])
+        Ds = np.stack([[[0.4 + 0.1 * np.cos(k / 4.0)]] for k in t])
+        lag = io.LinearModel(A, B, Cs, Ds, 0.1)
+        bounds = io.Bounds(
+            u_min=-0.3,
+            u_max=0.3,
+            y_max=0.4,
+            signal_bounds=[io.SignalConstraint("s", lag, rate=0.02)],
+        )
+        signals = {"s": np.zeros((1, N))}
     ours = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds)
-    seen = _captured(ours, u, e, y)
+    seen = _captured(ours, u, e, y, signals)
     assert seen["result"].solver == "stagewise" and not _stage_form(seen)[0].const
+    assert (seen["trial"].carried is not None) == slew
     ref = io.ConstrainedNormOptimalILC(model, 1.0, 1e-3, bounds=bounds, solver="piqp")
-    a, b = ours.update(u, e, y=y), ref.update(u, e, y=y)
+    a, b = ours.update(u, e, y=y, signals=signals), ref.update(u, e, y=y, signals=signals)
     np.testing.assert_allclose(a.u, b.u, atol=1e-6 * np.abs(b.u).max())
+    Ja, Jb = a.info["qp"].objective, b.info["qp"].objective
+    assert abs(Ja - Jb) <= 1e-9 * abs(Jb)
+    if slew:  # the limit binds
+        s = a.info["predicted_signals"]["s"]
+        assert np.sum(np.abs(np.diff(s, axis=1)) > 0.02 * (1 - 1e-6)) > 0
+        assert np.abs(np.diff(s, axis=1)).max() <= 0.02 * (1 + 1e-8)
 
 
 @pytest.mark.parametrize(
-    ("options", "solver", "carried"),
+    ("options", "extra", "tol"),
     [
-        ({"smoothness": 1e-2}, "stagewise", True),  # couples v_t, v_{t+1}: the last input carried
-        ({"rate": 0.05}, "piqp", None),  # couples x_t, x_{t+1}, x_{t+2}: not stage-wise
+        ({"smoothness": 1e-2}, "input", 1e-11),  # couples v_t, v_{t+1}: the last input carried
+        ({"rate": 0.05}, "signal", 1e-9),  # couples x_t, v_t, x_{t+1}, v_{t+1}: the last signal
     ],
 )
-def test_neighbouring_stages_carry_the_last_input_or_go_to_piqp(options, solver, carried):
+def test_neighbouring_stages_carry_the_last_input_or_the_last_signal(options, extra, tol):
     law, u, e, y, s = _two_block_law(**options)
     seen = _captured(law, u, e, y, s)
     qp = _stage_form(seen)[0]
-    assert seen["result"].solver == solver
-    assert (qp is None) if carried is None else (qp.n == qp.n_x + qp.m)
+    assert seen["result"].solver == "stagewise"
+    assert qp.n == qp.n_x + (qp.m if extra == "input" else 1)  # one signal row carried
     ref, *_ = _two_block_law(**options, solver="piqp")
     a, b = law.update(u, e, y=y, signals=s), ref.update(u, e, y=y, signals=s)
     # The same optimum: the objectives to 1e-11 relative (PIQP stops at 1e-10 in the
     # gap, so its inputs differ from ours by up to 1e-6 along the flat directions).
     Ja, Jb = a.info["qp"].objective, b.info["qp"].objective
-    assert abs(Ja - Jb) <= 1e-11 * abs(Jb)
+    assert abs(Ja - Jb) <= tol * abs(Jb)
     np.testing.assert_allclose(a.u, b.u, atol=1e-5 * np.abs(b.u).max())
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_signal_rate_limits_reach_the_dense_optimum_without_piqp(seed):
+    # A rate limit on a signal of relative degree 0 (in half the two-input cases one row of
+    # T reads an output with r = 1 too): solved by the interior point with the signal
+    # carried one stage, against Clarabel on the dense condensed problem.
+    case = rate_case(seed, 300)
+    law = io.ConstrainedNormOptimalILC(case.model, case.Q, case.R, **case.law_kwargs())
+    seen = _captured(law, case.u, case.e, case.y, case.signals)
+    res = seen["result"]
+    assert res.solver == "stagewise" and seen["trial"].carried is not None, case.describe()
+    u_next = case.u + seen["trial"].form.pred.input_part(res.x)
+    J_ref, _ = dense_reference(case)
+    assert abs(cost(case, u_next) - J_ref) <= 1e-7 * abs(J_ref), case.describe()
+    assert violation(case, u_next) <= 1e-8, case.describe()
+    # And it is PIQP's optimum of the same QP (the flat QP of the same value).
+    piqp = solve_trial(seen["trial"], "piqp", solver_settings("piqp", None))
+    assert abs(res.objective - piqp.objective) <= 1e-7 * abs(piqp.objective)
 
 
 def test_a_run_that_stops_short_goes_to_piqp():

@@ -82,10 +82,10 @@ class Posed:
         -------
         TrialQP
         """
-        G, lower, upper, lb, ub, stage = self.bounds.rows(
+        G, lower, upper, lb, ub, stage, carried = self.bounds.rows(
             self.pred, self.structure, self.u, self.y, self.signals, margins, backoff
         )
-        return TrialQP(form, q, G, lower, upper, stage, lb, ub)
+        return TrialQP(form, q, G, lower, upper, stage, lb, ub, carried)
 
 
 def stage_form(

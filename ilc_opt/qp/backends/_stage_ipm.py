@@ -38,7 +38,6 @@ import numpy as np
 from ilc_opt._jit import Chunked
 from ilc_opt.lifted.riccati import cholesky_inverse, packed, symmetric_symbol, unpacked
 from ilc_opt.qp.stages import StageQP
-from ilc_opt.systems.sweep import flat, sample_matrix
 
 __all__ = ["IPM_DEFAULTS", "StageIPM"]
 
@@ -93,20 +92,34 @@ class _Steps:
         nc = qp.d.shape[1]
         S = ca.SX
         varying_ab = qp.A.ndim == 3
-        ab_syms = [S.sym("a", n * n), S.sym("b", n * m)] if varying_ab else []
-        if varying_ab:
-            A, B = sample_matrix(ab_syms[0], n, n), sample_matrix(ab_syms[1], n, m)
+        ab_syms = []
+        if varying_ab:  # A_t, B_t on the union of their patterns
+            self.ab_pattern = tuple(union_pattern(M[1 : qp.N]) for M in (qp.A, qp.B))
+            ab_syms = [
+                S.sym(name, len(at[0])) for name, at in zip("ab", self.ab_pattern, strict=True)
+            ]
+            A, B = (
+                _on(S, shape, at, sym)
+                for shape, at, sym in zip(((n, n), (n, m)), self.ab_pattern, ab_syms, strict=True)
+            )
         else:
             A, B = _sparse(qp.A), _sparse(qp.B)
-        hd_syms = [] if qp.const else [S.sym("H", nw * nw), S.sym("D", nc * nw)]
+        hd_syms = []
         if qp.const:
             # Rows equal up to sign (the two sides of a band) enter H̃ once, with their Σ summed.
             self.lead = _leaders(qp.D)
             nc = int(self.lead.max()) + 1
             H, D = _sparse(qp.H), _sparse(qp.D[np.unique(self.lead, return_index=True)[1]])
         else:
-            self.lead = None
-            H, D = sample_matrix(hd_syms[0], nw, nw), sample_matrix(hd_syms[1], nc, nw)
+            # Per stage: the rows equal up to sign in every interior stage likewise, and H_t,
+            # D_t on the union of their patterns (their zeros cost nothing either).
+            self.lead, self.keep, self.pattern = interior_structure(qp)
+            nc = int(self.lead.max()) + 1
+            hd_syms = [S.sym(name, len(at[0])) for name, at in zip("HD", self.pattern, strict=True)]
+            H, D = (
+                _on(S, shape, at, sym)
+                for shape, at, sym in zip(((nw, nw), (nc, nw)), self.pattern, hd_syms, strict=True)
+            )
         P, Pm = symmetric_symbol(S, "P", n)  # the upper triangle: half the data per sample
         sig = S.sym("sigma", nc)
         Ht = H + ca.mtimes([D.T, ca.diag(sig), D])
@@ -137,6 +150,43 @@ class _Steps:
         )
         run = lambda f: Chunked(f, compile_after=COMPILE_AFTER)  # noqa: E731
         self.factor, self.back, self.forward = run(factor), run(back), run(fwd)
+
+    def data(self, qp: StageQP) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """The per-stage data of the steps: ``H_t`` and ``D_t`` (its leading rows), and
+        ``A_t``, ``B_t``, of the interior stages on their patterns, ``(N-1, nnz)`` each;
+        none of those that are constants of the steps."""
+        hd, ab, N = [], [], qp.N
+        if not qp.const:
+            H, D = qp.H[1:N], qp.D[1:N][:, self.keep]
+            hd = [H[:, r, c] for (r, c), H in zip(self.pattern, (H, D), strict=True)]
+        if qp.A.ndim == 3:
+            ab = [M[1:N][:, r, c] for (r, c), M in zip(self.ab_pattern, (qp.A, qp.B), strict=True)]
+        return [np.ascontiguousarray(a) for a in hd], [np.ascontiguousarray(a) for a in ab]
+
+
+def interior_structure(qp: StageQP) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """``(lead, keep, pattern)`` of the interior stages of a ``qp`` whose stage matrices vary:
+    the leading row (up to sign, in every stage) of each row of ``D_t``, the leading rows,
+    and the union of the patterns of ``H_t`` and of ``D_t``'s leading rows, each
+    ``(rows, cols)`` in CasADi's (column-major) order."""
+    D = qp.D[1 : qp.N]
+    lead = _leaders(np.moveaxis(D, 1, 0).reshape(D.shape[1], -1))
+    keep = np.unique(lead, return_index=True)[1]
+    return lead, keep, (union_pattern(qp.H[1 : qp.N]), union_pattern(D[:, keep]))
+
+
+def union_pattern(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, cols)`` of the entries of a stack ``(T, r, c)`` non-zero in some matrix, in
+    CasADi's (column-major) order; one entry at least (a step input of no data is refused)."""
+    cols, rows = np.nonzero(np.any(M != 0, axis=0).T)
+    if not rows.size:
+        rows, cols = np.zeros(1, np.int64), np.zeros(1, np.int64)
+    return rows, cols
+
+
+def _on(S, shape: tuple[int, int], at: tuple[np.ndarray, np.ndarray], values) -> ca.SX:
+    """A matrix of ``shape`` whose non-zeros at ``at`` (column-major) are ``values``."""
+    return S(ca.Sparsity.triplet(*shape, at[0].tolist(), at[1].tolist()), values)
 
 
 def _sparse(M: np.ndarray) -> ca.DM:
@@ -179,8 +229,7 @@ class StageIPM:
         self.settings = {**IPM_DEFAULTS, **settings}
         self.steps = _Steps(qp) if steps is None else steps
         N = qp.N
-        self._ab = [] if qp.A.ndim == 2 else [flat(qp.A[1:N]), flat(qp.B[1:N])]
-        self._hd = [] if qp.const else [flat(qp.H[1:N]), flat(qp.D[1:N])]
+        self._hd, self._ab = self.steps.data(qp)
         self.iterations = 0
         #: Samples the run's factorisations are counted as, at the first (``Chunked``).
         self._planned = PLANNED_ITERATIONS * N

@@ -10,9 +10,8 @@ interior-point method with one Riccati factorisation per iteration
 (:class:`~ilc_opt.qp.backends._stage_ipm.StageIPM`): O(N) work with a small constant,
 against a general sparse LDLᵀ of the whole KKT matrix in PIQP.
 
-It solves what PIQP solves: a QP that is not stage-wise (a rate bound on a
-signal with relative degree 0 spans two stages), or an
-interior-point run that stops short of the tolerances (iteration limit, a
+It solves what PIQP solves: a QP that is not stage-wise (a row the law tags with
+no stage), or an interior-point run that stops short of the tolerances (iteration limit, a
 Riccati pivot lost), goes to PIQP (:class:`~ilc_opt.qp.backends.piqp.PIQPWorkspace`,
 :data:`~ilc_opt.qp.settings.PIQP_DEFAULTS`), whose failures are typed
 (:class:`~ilc_opt.InfeasibleError`, :class:`~ilc_opt.SolverError`), given the
@@ -34,7 +33,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ilc_opt.qp.backends._stage_ipm import IPM_DEFAULTS, StageIPM, _Steps
+from ilc_opt.qp.backends._stage_ipm import (
+    IPM_DEFAULTS,
+    StageIPM,
+    _Steps,
+    interior_structure,
+    union_pattern,
+)
 from ilc_opt.qp.backends.piqp import PIQP_DEFAULTS, PIQPWorkspace
 from ilc_opt.qp.result import Backend, _result, two_sided_duals
 from ilc_opt.qp.stage_form import TrialQP
@@ -79,13 +84,19 @@ class StagewiseWorkspace:
             return self._qp.with_vectors(trial, scale)
         self._key = (keyed, scale)
         self._qp = stage_qp(keyed, scale)
-        self._norms = tuple(_row_norms(M) for M in (keyed.G, trial.form.dynamics))
+        self._norms = tuple(_row_norms(M) for M in (keyed.rows(), trial.form.dynamics))
         return self._qp
 
     def _compiled(self, qp: StageQP) -> _Steps:
         """The per-stage steps of ``qp``, built again only when its constants change."""
-        consts = (qp.A, qp.B) if qp.A.ndim == 2 else ()
-        consts += (qp.H, qp.D) if qp.const else ()
+        consts = (qp.A, qp.B)
+        if qp.A.ndim == 3:  # the pattern of the interior stages' A_t, B_t (their values are data)
+            consts = union_pattern(qp.A[1 : qp.N]) + union_pattern(qp.B[1 : qp.N])
+        if qp.const:
+            consts += (qp.H, qp.D)
+        else:  # the structure of the stage matrices (their values are data)
+            lead, _, ((hr, hc), (dr, dc)) = interior_structure(qp)
+            consts += (lead, hr, hc, dr, dc)
         key = (qp.n, qp.m, qp.d.shape[1], qp.A.ndim, qp.const, *(c.tobytes() for c in consts))
         if self._steps is None or self._steps[0] != key:
             self._steps = (key, _Steps(qp))
