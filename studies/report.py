@@ -334,6 +334,8 @@ def results_dict(result: StudyResult, laws_for_claims: Sequence[str] | None = No
                 "commanded_rotor_reversals": rotor_reversals(hist).tolist(),
                 "saturated_samples": saturated_samples(hist).tolist(),
                 "diverged_at": diverged_at(hist),
+                # per update, the QP backend that solved it (None: the law solves no QP)
+                "qp_backend": hist.metadata.get("qp_backends"),
                 "notes": law_notes(hist),
             }
         entry["claims"] = check_claims(result, traj, laws_for_claims)

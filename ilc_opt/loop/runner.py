@@ -65,7 +65,9 @@ def run_trials(
     guard : DivergenceGuard, optional
         Fall back to the best input so far (or stop) when the error grows;
         the trials where it acted are in ``metadata["guard_events"]`` and the
-        step scale of every update in ``metadata["step_scales"]``.
+        step scale of every update in ``metadata["step_scales"]``. (A law that
+        solves a QP: the backend that solved each update's in
+        ``metadata["qp_backends"]``.)
     progress : bool
         Show a bar of the trials, with ``‖e‖`` of the last trial beside it
         (:func:`~ilc_opt.progress.progress_bar`: a widget in a Jupyter notebook,
@@ -308,4 +310,14 @@ def _history(plant, law, reference, inputs, outputs, logs, updates) -> History:
         input_names=tuple(plant.input_names),
         output_names=tuple(plant.output_names),
         law=law.name,
+        metadata=_qp_backends(updates, trials),
     )
+
+
+def _qp_backends(updates, trials: int) -> dict:
+    """``{"qp_backends": [...]}``: per trial, the backend that solved the QP of the update
+    after it (a QP law's ``info["qp"].solver``, e.g. ``"stagewise"`` or a fallback's
+    ``"piqp"``; ``None`` after the last trial), as ``betas``; empty when no update had one."""
+    infos = [res.info if isinstance(res.info, dict) else {} for res in updates]
+    names = [getattr(info.get("qp"), "solver", None) for info in infos]
+    return {"qp_backends": names + [None] * (trials - len(names))} if any(names) else {}

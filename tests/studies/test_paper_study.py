@@ -145,6 +145,10 @@ def test_cli_writes_results_and_figures(tmp_path, capsys):
     entry = doc["trajectories"]["step"]["laws"]["constrained_norm_optimal"]
     slew = entry["commanded_rotor_slew_max"]
     assert len(slew) == 2 and slew[1] <= 150.0 * 1.005
+    # the rotor-limited law's slew-limited QP is solved stage-wise, no fallback to PIQP
+    for trajectory in doc["trajectories"].values():
+        assert trajectory["laws"]["constrained_norm_optimal"]["qp_backend"] == ["stagewise", None]
+        assert trajectory["laws"]["gradient"]["qp_backend"] is None
     assert len(doc["trajectories"]["sine"]["laws"]["gradient"]["error_norms"]["phi"]) == 2
     for name in ("convergence_sine.png", "tracking_step_gradient.png", "inputs_sine_gradient.png"):
         assert (out / name).stat().st_size > 1000
