@@ -48,7 +48,7 @@ def rate_rows(
         (:meth:`~ilc_opt.constraints.rows.PosedBounds.structure`).
     M : scipy.sparse.csr_matrix
         ``δv = M z``: the constraint's rows over the trial, time-major ``(N q, z)``.
-    map_stage : ndarray of int, shape (N q,)
+    map_stage : ndarray of int
         The stage of each row of ``M``
         (:meth:`~ilc_opt.constraints.rows.PosedBounds.row_stages`).
     backoff : float
@@ -97,7 +97,7 @@ def stack_carried(carried: dict[int, CarriedRows], kept: list[np.ndarray]) -> Ca
 
     Parameters
     ----------
-    carried : dict of int to CarriedRows
+    carried : dict
         By block (in order), those of the blocks that carry rows.
     kept : list of ndarray of bool
         Per block, which of its rows are kept (in ``G``).

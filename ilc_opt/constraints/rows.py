@@ -203,7 +203,7 @@ class PosedBounds:
     def structure(self, pred: SparsePrediction) -> tuple:
         """Trial-independent rows: the rate differences and one map per bounded signal.
 
-        Build it once per trial length (and model) and pass it to :meth:`rows`.
+        Build it once per trial length (and model) and pass it to :meth:`PosedBounds.rows`.
 
         Parameters
         ----------

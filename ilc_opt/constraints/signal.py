@@ -196,7 +196,7 @@ class SignalConstraint:
 
         Parameters
         ----------
-        values : ndarray, shape (rows, N)
+        values : ndarray, shape (k, N)
             ``v = T s + c``.
 
         Returns

@@ -277,7 +277,7 @@ class TrialQP:
     def flat(self) -> dict[str, Any]:
         """The flat sparse QP, as :func:`~ilc_opt.qp.solve.solve_qp` takes it (the adapter
         of every backend but the stage-wise one): ``P``, ``q``, the rows
-        ``h_lower ≤ (G + U F) z ≤ h`` (:meth:`rows`), the box ``lb ≤ z ≤ ub`` and the
+        ``h_lower ≤ (G + U F) z ≤ h`` (:meth:`TrialQP.rows`), the box ``lb ≤ z ≤ ub`` and the
         dynamics ``A z = b = 0``."""
         dynamics = self.form.dynamics
         eq = dynamics.shape[0] > 0

@@ -104,7 +104,7 @@ def stage_form(
     cost : callable
         ``cost(posed) -> (terms, carry)``: the law's Hessian ``P = 2 Σ Lᵀ W L`` by
         stage and whether a term couples neighbouring inputs.
-    kept : dict of int to StageForm
+    kept : dict
         The law's forms of its own model by trial length: read and filled for a
         ``posed.cached`` QP.
     rho : float
