@@ -11,6 +11,7 @@ from typing import ClassVar
 
 import numpy as np
 import pytest
+from executors import ReversedExecutor, SerialExecutor
 
 import ilc_opt
 from ilc_opt import ArgumentError, DimensionError, History, ParameterError
@@ -54,34 +55,6 @@ def assert_same(draws: Draws, expected: list[History]) -> None:
 @pytest.fixture(scope="module")
 def expected() -> list[History]:
     return serial(5)
-
-
-class SerialExecutor(Executor):
-    """Runs each draw in the caller's thread when it is submitted."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut: Future = Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # handed to the caller
-            fut.set_exception(exc)
-        return fut
-
-
-class ReversedExecutor(Executor):
-    """Holds the draws until ``expected`` are submitted, then runs them last to first."""
-
-    def __init__(self, expected: int) -> None:
-        self.expected, self.pending, self.finished = expected, [], []
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut: Future = Future()
-        self.pending.append((fut, fn, args, kwargs))
-        if len(self.pending) == self.expected:
-            for f, g, a, k in reversed(self.pending):
-                f.set_result(g(*a, **k))
-                self.finished.append(a[0])
-        return fut
 
 
 def test_task_seed_is_the_spawned_child_of_the_base_seed():

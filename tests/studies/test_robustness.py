@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from executors import ReversedExecutor, SerialExecutor
 
 from ilc_opt import ParameterError
 from ilc_opt.cli import main
@@ -17,34 +18,6 @@ from ilc_opt.studies.robustness import VARIANTS, run_study, run_sweep
 from ilc_opt.studies.scenarios import SCENARIOS, build_scenario
 
 SHORT = replace(PaperSetup(), duration=4.0)  # one period of the sine: N = 200
-
-
-class SerialExecutor(Executor):
-    """Runs each task in the caller's thread when it is submitted."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut: Future = Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # handed to the caller
-            fut.set_exception(exc)
-        return fut
-
-
-class ReversedExecutor(Executor):
-    """Holds the tasks until ``expected`` are submitted, then runs them last to first."""
-
-    def __init__(self, expected: int) -> None:
-        self.expected, self.pending, self.finished = expected, [], []
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut: Future = Future()
-        self.pending.append((fut, fn, args, kwargs))
-        if len(self.pending) == self.expected:
-            for f, g, a, k in reversed(self.pending):
-                f.set_result(g(*a, **k))
-                self.finished.append(a[0])
-        return fut
 
 
 @pytest.fixture(scope="module")
