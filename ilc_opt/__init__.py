@@ -44,6 +44,8 @@ _EXPORTS = {
     "ButterworthQ": "laws.qfilter",
     "ConstrainedNormOptimalILC": "laws.constrained.norm_optimal",
     "CustomCostILC": "laws.custom.law",
+    "DecayingGain": "laws.decaying",
+    "Harmonic": "laws.decaying",
     "FilterILC": "laws.filter",
     "GradientILC": "laws.gradient",
     "ModelFreeGradientILC": "laws.model_free",

@@ -15,6 +15,8 @@ _EXPORTS = {
     "ButterworthQ": "qfilter",
     "ConstrainedNormOptimalILC": "constrained.norm_optimal",
     "CustomCostILC": "custom.law",
+    "DecayingGain": "decaying",
+    "Harmonic": "decaying",
     "FilterILC": "filter",
     "GradientILC": "gradient",
     "Law": "base",

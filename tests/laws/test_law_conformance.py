@@ -65,6 +65,8 @@ WRAPPERS = {
     "relinearized(factory)": lambda: ilc.RelinearizedLaw(
         Plant(), lambda model: ilc.NormOptimalILC(model, 1.0, 0.1)
     ),
+    "decaying(norm_optimal)": lambda: ilc.DecayingGain(_law("norm_optimal"), "2/(k+1)"),
+    "decaying(constrained)": lambda: ilc.DecayingGain(_law("constrained_norm_optimal"), "1/k"),
 }
 #: Laws of the registry built a second way: what a trait per instance changes.
 VARIANTS = {
@@ -83,6 +85,8 @@ SHOWN = {
     "custom(ctx, y and signals)": {"cost": None, "constraints": None, "signal_models": None},
     "q_filtered(norm_optimal)": {"cutoff": 2.0, "Q": 1.0},
     "q_filtered(constrained)": {"cutoff": 2.0, "bounds": None},
+    "decaying(norm_optimal)": {"schedule": None, "Q": 1.0},
+    "decaying(constrained)": {"schedule": None, "bounds": None},
     "relinearized(constrained)": {"law": None, "Q": 1.0, "bounds": None},
     "relinearized(factory)": {"law": None},
 }
@@ -145,7 +149,8 @@ def test_wrappers_pass_on_model_hooks_and_traits(case):
     assert isinstance(law, LawWrapper)
     inner = law._inner
     assert law.model is inner.model is not None
-    assert law.warm_started == inner.warm_started
+    # a decaying gain counts its updates: warm-started whatever it wraps
+    assert law.warm_started == (inner.warm_started or isinstance(law, ilc.DecayingGain))
     bounded = isinstance(inner, ilc.ConstrainedNormOptimalILC)
     u0 = np.full((M, N), 20.0)  # outside u_max = 10
     if bounded:
