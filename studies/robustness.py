@@ -10,7 +10,10 @@ reference's 0.25 Hz, well below the 25 Hz Nyquist frequency), with the
 :class:`~ilc_opt.DivergenceGuard` (its defaults), and both. It reports the
 measured error per trial, the final error against the PID alone, whether the
 error fell monotonically, the guard's interventions and the roughness of the
-final input (``‖Δu‖₂`` along time).
+final input (``‖Δu‖₂`` along time). On the ``noise`` scenario each law also
+runs with a decreasing gain (:class:`~ilc_opt.DecayingGain`, ``γ_k = 1/k``),
+on the same random numbers: the noise-free error ``‖r − y_true‖`` after the
+last trial of each is the error floor of constant against decaying gain.
 
 A Monte-Carlo sweep (:func:`run_sweep`) draws the five uncertain parameters
 (inertias, rotor constants) uniformly in ``[1 − spread, 1 + spread]`` times
@@ -32,7 +35,7 @@ import numpy as np
 
 from ilc_opt import DivergenceGuard, History, ParameterError, PerturbedPlant, run_trials
 from ilc_opt.cli import Command, add_quiet
-from ilc_opt.laws import LAWS, QFiltered
+from ilc_opt.laws import LAWS, DecayingGain, QFiltered
 from ilc_opt.models.hummingbird import HummingbirdParams
 from ilc_opt.montecarlo import map_seeded
 from ilc_opt.progress import progress_bar
@@ -52,6 +55,8 @@ VARIANTS = {
 }
 
 DEFAULT_LAWS = ("gradient", "norm_optimal")
+#: The scenario with measurement noise, and the decreasing gain run on it.
+NOISE_SCENARIO, DECAYING_SCHEDULE = "noise", "1/k"
 
 
 def _true_error_norms(hist: History) -> list[float]:
@@ -112,8 +117,12 @@ def run_study(
     -------
     dict
         The ``results.json`` document: ``setup``, ``sizes``, ``seed``,
-        ``trials`` and ``scenarios[name] = {"description", "pid", "laws":
-        {law: {variant: summary}}}``.
+        ``trials``, ``scenarios[name] = {"description", "pid", "laws":
+        {law: {variant: summary}}}`` and, when the ``noise`` scenario ran,
+        ``decaying_gain = {"scenario", "schedule", "laws": {law: {"constant",
+        "decaying", "true_error_norms"}}}`` (the final noise-free errors of
+        the plain law and of :class:`~ilc_opt.DecayingGain`, and the latter's
+        per trial).
     """
     setup = PaperSetup() if setup is None else setup
     sizes = Perturbations() if sizes is None else sizes
@@ -154,8 +163,26 @@ def run_study(
                 entry["laws"][law_name][variant] = _summary(hist, pid)
                 bar.update(1)
         doc["scenarios"][scen] = entry
+        if scen == NOISE_SCENARIO:
+            doc["decaying_gain"] = _decaying_gain(plant, seq, base_laws, ref, trials, entry)
     bar.close()
     return doc
+
+
+def _decaying_gain(plant, seq, base_laws: dict, ref, trials: int, entry: dict) -> dict:
+    """Each law with the gain ``γ_k = 1/k`` on the noise scenario's random numbers."""
+    out: dict = {"scenario": NOISE_SCENARIO, "schedule": DECAYING_SCHEDULE, "laws": {}}
+    for law_name, law in base_laws.items():
+        plant.rng = np.random.default_rng(seq)  # the random numbers of the plain run
+        norms = _true_error_norms(
+            run_trials(plant, DecayingGain(law, DECAYING_SCHEDULE), ref, trials)
+        )
+        out["laws"][law_name] = {
+            "constant": entry["laws"][law_name]["plain"]["true_error_norms"][-1],
+            "decaying": norms[-1],
+            "true_error_norms": norms,
+        }
+    return out
 
 
 def write_outputs(doc: dict, out: Path, args=None) -> list[Path]:
@@ -207,6 +234,13 @@ def table(doc: dict) -> str:
                 mark = ("*" if not s["monotone"] else " ") + ("g" if s["guard_events"] else " ")
                 row += f"{s['final_error']:>18.4g}{mark}"
         lines.append(row)
+    decaying = doc.get("decaying_gain")
+    for law, floors in ({} if decaying is None else decaying["laws"]).items():
+        lines.append(
+            f"  {decaying['scenario']}: {law} noise-free ‖r − y_true‖ after {doc['trials']} "
+            f"trials: constant gain {floors['constant']:.4g}, gain {decaying['schedule']} "
+            f"{floors['decaying']:.4g}"
+        )
     return "\n".join(lines)
 
 

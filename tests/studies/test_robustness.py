@@ -155,3 +155,16 @@ def test_cli_tiny_run(tmp_path, capsys):
     assert list(doc["scenarios"]["lag"]["laws"]) == ["gradient"]
     assert len(doc["sweep"]["samples"]) == 2
     assert "mismatch_50" in capsys.readouterr().out
+
+
+def test_decaying_gain_row_replays_the_plain_run_until_its_gain_drops(study):
+    """γ_1 = 1: on the same random numbers trial 2 is the plain law's; trial 3 is not."""
+    row = study["decaying_gain"]
+    assert row["scenario"] == "noise" and row["schedule"] == "1/k"
+    for law, floors in row["laws"].items():
+        plain = study["scenarios"]["noise"]["laws"][law]["plain"]["true_error_norms"]
+        np.testing.assert_allclose(floors["true_error_norms"][:2], plain[:2], rtol=1e-9)
+        assert floors["true_error_norms"][2] != pytest.approx(plain[2], rel=1e-6), law
+        assert (
+            floors["constant"] == plain[-1] and floors["decaying"] == floors["true_error_norms"][-1]
+        )
