@@ -106,6 +106,8 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
         "allow_divergent": False,
     },
     "QFiltered": lambda tmp: {"law": ilc.GradientILC(MODEL), "cutoff": 2.0, "dt": 0.1, "order": 2},
+    "DecayingGain": lambda tmp: {"law": ilc.GradientILC(MODEL), "schedule": 0.5},
+    "Harmonic": lambda tmp: {"a": 2.0, "b": 3.0},
     "SignalConstraint": lambda tmp: {
         "signal": "s",
         "model": MODEL,
