@@ -63,6 +63,7 @@ _EXPORTS = {
     "UpdateResult": "laws.base",
     "make_law": "laws.registry",
     "model_inverse": "laws.filter",
+    "point_to_point": "laws.weights",
     "LiftedOperator": "lifted.operator",
     "from_lifted": "lifted.operator",
     "lifted_matrix": "lifted.operator",

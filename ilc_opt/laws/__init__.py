@@ -35,6 +35,7 @@ _EXPORTS = {
     "as_law": "wrapper",
     "make_law": "registry",
     "model_inverse": "filter",
+    "point_to_point": "weights",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ilc_opt._checks import positive_int, safe_norm, weight_matrix
-from ilc_opt.errors import ParameterError, SolverError
+from ilc_opt._checks import positive_int, real_array, safe_norm
+from ilc_opt.errors import DimensionError, ParameterError, SolverError
 from ilc_opt.laws.base import UpdateResult
 from ilc_opt.laws.lifted_law import LiftedLaw
+from ilc_opt.laws.weights import sample_weight, weigh, weight_samples
 from ilc_opt.lifted.ltv import shifted_output
 from ilc_opt.lifted.operator import LiftedOperator, from_lifted, lifted_matrix, to_lifted
 from ilc_opt.lifted.riccati import RiccatiCore
@@ -74,6 +75,15 @@ class NormOptimalILC(LiftedLaw):
     balance of tracking and effort instead of to zero. ``α`` (default 1) is a
     relaxation of the step.
 
+    **Per-sample weights.** ``Q``, ``R`` and ``S`` may change from sample to
+    sample (Freeman, Cai, Rogers and Lewin 2011; Owens 2016, ch. 9): then
+    ``Q̄ = diag(Q_0, ..., Q_(N−1))`` and likewise ``R̄``, ``S̄``, so that
+    ``J = Σ_t e_{k+1}(t)ᵀ Q_t e_{k+1}(t) + Δu(t)ᵀ R_t Δu(t) + u_{k+1}(t)ᵀ S_t u_{k+1}(t)``.
+    A ``Q`` that is zero except at a few samples (:func:`~ilc_opt.point_to_point`)
+    asks only for those points to be met, and leaves the input free elsewhere
+    (point-to-point ILC). The error then decreases in the ``Q̄``-seminorm.
+    Per-sample weights use the lifted form.
+
     **Convergence.** Without ``S``, ``Δu = 0`` is admissible, so on the model
     ``‖e_{k+1}‖²_Q + ‖Δu*‖²_R ≤ ‖e_k‖²_Q``: the error decreases monotonically
     in the ``Q``-norm for any positive weights and any ``N``, with no step
@@ -94,22 +104,27 @@ class NormOptimalILC(LiftedLaw):
     model : LinearModel or control system
         The discrete model the law trusts (ILC signal to outputs); a
         python-control system is converted (:class:`~ilc_opt.Law`).
-    Q : float or array_like, shape (p, p)
-        Error weight per sample: a positive scalar (``Q = q I``) or a
-        symmetric positive semi-definite matrix.
-    R : float or array_like, shape (m, m)
+    Q : float or array_like, shape (p, p), (p, N) or (N, p, p)
+        Error weight per sample: a positive scalar (``Q = q I``), a
+        symmetric positive semi-definite matrix, or per sample a non-negative
+        weight per output and sample ``(p, N)`` (zeros allowed) or a matrix
+        per sample ``(N, p, p)``. A ``(p, p)`` array is always a constant
+        matrix (for ``N = p`` give per-sample weights as ``(N, p, p)``).
+    R : float or array_like, shape (m, m), (m, N) or (N, m, m)
         Weight on the input change per sample: a positive scalar or a
-        symmetric positive definite matrix.
-    S : float or array_like, shape (m, m), optional
+        symmetric positive definite matrix, or per sample (positive
+        definite at every sample).
+    S : float or array_like, shape (m, m), (m, N) or (N, m, m), optional
         Weight on the next input itself: a positive scalar or a symmetric
-        positive semi-definite matrix.
+        positive semi-definite matrix, or per sample.
     alpha : float
         Relaxation in ``(0, 1]`` (:func:`relaxation`); default 1.
     method : {"auto", "lifted", "riccati"}
         ``"lifted"``: the dense solve above. ``"riccati"``: the causal
         time-domain form (see Notes). ``"auto"``: ``"lifted"`` when
         ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``. Both give the same
-        ``Δu`` up to rounding.
+        ``Δu`` up to rounding. Per-sample weights need ``"lifted"`` (``"auto"``
+        picks it; ``"riccati"`` raises a :class:`~ilc_opt.ParameterError`).
     allow_singular : bool
         Accept a model whose outputs cannot be steered independently
         (:func:`~ilc_opt.laws.lifted_law.check_decoupling`), with a warning.
@@ -155,6 +170,13 @@ class NormOptimalILC(LiftedLaw):
     N. Amann, D. H. Owens, E. Rogers, "Iterative learning control for
     discrete-time systems with exponential rate of convergence", IEE Proc.
     Control Theory Appl. 143(2), 217–224, 1996.
+
+    C. T. Freeman, Z. Cai, E. Rogers, P. L. Lewin, "Iterative learning control
+    for multiple point-to-point tracking application", IEEE Trans. Control
+    Systems Technology 19(3), 590–600, 2011.
+
+    D. H. Owens, *Iterative Learning Control: An Optimization Paradigm*,
+    Springer, 2016.
     """
 
     name = "norm_optimal"
@@ -176,16 +198,40 @@ class NormOptimalILC(LiftedLaw):
                 f"method: expected one of {', '.join(map(repr, _METHODS))}, got {method!r}"
             )
         self.method = method
-        self._Q, self._q = weight_matrix(Q, model.n_outputs, "Q", definite=False)
-        self._R, self._r = weight_matrix(R, model.n_inputs, "R", definite=True)
-        self._S = None if S is None else weight_matrix(S, model.n_inputs, "S", definite=False)[0]
+        p, m = model.n_outputs, model.n_inputs
+        self._Q, self._q = sample_weight(Q, p, "Q", definite=False)
+        self._R, self._r = sample_weight(R, m, "R", definite=True)
+        self._S = None if S is None else sample_weight(S, m, "S", definite=False)[0]
+        given = {"Q": Q, "R": R} if S is None else {"Q": Q, "R": R, "S": S}
+        #: The per-sample weights: name -> the shape given (none for constant weights).
+        self._varying = {
+            k: real_array(v, k).shape for k, v in given.items() if getattr(self, f"_{k}").ndim == 3
+        }
+        lengths = {k: getattr(self, f"_{k}").shape[0] for k in self._varying}
+        if len(set(lengths.values())) > 1:
+            raise DimensionError(
+                "Q, R, S: expected per-sample weights for the same number of samples, got "
+                + ", ".join(
+                    f"{k} of shape {self._varying[k]} ({n} samples)" for k, n in lengths.items()
+                )
+            )
+        if self._varying and method == "riccati":
+            raise ParameterError(
+                f"method: per-sample weights ({', '.join(self._varying)}) need the lifted form; "
+                f"expected method='lifted' or 'auto', got 'riccati'"
+            )
         self.alpha = relaxation(alpha)
         self._lifted: dict[int, _LiftedFactor] = {}
         self._riccati: dict[int, RiccatiCore] = {}
 
-    Q = property(lambda self: self._Q, doc="Error weight per sample, ``(p, p)``.")
-    R = property(lambda self: self._R, doc="Input-change weight per sample, ``(m, m)``.")
-    S = property(lambda self: self._S, doc="Input weight per sample, ``(m, m)``, or ``None``.")
+    Q = property(lambda self: self._Q, doc="Error weight, ``(p, p)`` or per sample ``(N, p, p)``.")
+    R = property(
+        lambda self: self._R, doc="Input-change weight, ``(m, m)`` or per sample ``(N, m, m)``."
+    )
+    S = property(
+        lambda self: self._S,
+        doc="Input weight, ``(m, m)`` or per sample ``(N, m, m)``, or ``None``.",
+    )
 
     def _overflow(self, N: int, what: str) -> ParameterError:
         """The error for weights so large that ``what`` leaves the float range."""
@@ -212,11 +258,14 @@ class NormOptimalILC(LiftedLaw):
         -------
         str
             ``method`` unless it is ``"auto"``; then ``"lifted"`` when
-            ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``.
+            ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``; always ``"lifted"``
+            with per-sample weights.
         """
         N = positive_int(N, "N")
         if self.method != "auto":
             return self.method
+        if self._varying:
+            return "lifted"
         size = N * max(self.model.n_inputs, self.model.n_outputs)
         return "lifted" if size <= _AUTO_LIFTED_MAX else "riccati"
 
@@ -263,6 +312,8 @@ class NormOptimalILC(LiftedLaw):
 
     def _update(self, u, e, y, signals) -> UpdateResult:
         """``u + α Δu*`` with ``Δu*`` minimising ``‖e − G Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S``."""
+        for k, shape in self._varying.items():
+            weight_samples(getattr(self, f"_{k}"), e.shape[1], k, shape)
         op = self.operator(e.shape[1])
         method = self.method_for(op.N)
         step = self._lifted_step if method == "lifted" else self._riccati_step
@@ -272,9 +323,11 @@ class NormOptimalILC(LiftedLaw):
             raise self._overflow(op.N, f"the {method} solve")
         at_optimum = e - (op.matvec(du) if change is None else change)
         with np.errstate(over="ignore"):  # a huge error gives an infinite cost, not a warning
-            cost = float(np.sum(at_optimum * (self._Q @ at_optimum)) + np.sum(du * (self._R @ du)))
+            cost = float(
+                np.sum(at_optimum * weigh(self._Q, at_optimum)) + np.sum(du * weigh(self._R, du))
+            )
             if self._S is not None:
-                cost += float(np.sum((u + du) * (self._S @ (u + du))))
+                cost += float(np.sum((u + du) * weigh(self._S, u + du)))
         du = self.alpha * du
         predicted = e - self.alpha * (e - at_optimum) if self.alpha != 1.0 else at_optimum
         return UpdateResult(
@@ -288,9 +341,18 @@ class NormOptimalILC(LiftedLaw):
         if N not in self._lifted:
             p, m = self.model.n_outputs, self.model.n_inputs
             G = lifted_matrix(self.model, N)
-            QG = np.einsum("ab,ibj->iaj", self._Q, G.reshape(N, p, N * m)).reshape(N * p, N * m)
+            Gs, W = G.reshape(N, p, N * m), self._input_weight()
+            if self._Q.ndim == 3:  # Q̄ = diag(Q_0, ..., Q_(N−1))
+                QG = np.einsum("iab,ibj->iaj", self._Q, Gs).reshape(N * p, N * m)
+            else:  # Q̄ = I_N ⊗ Q
+                QG = np.einsum("ab,ibj->iaj", self._Q, Gs).reshape(N * p, N * m)
             with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused here
-                H = G.T @ QG + np.kron(np.eye(N), self._input_weight())
+                Wbar = (
+                    scipy.linalg.block_diag(*np.broadcast_to(W, (N, m, m)))
+                    if W.ndim == 3
+                    else np.kron(np.eye(N), W)
+                )
+                H = G.T @ QG + Wbar
                 H = 0.5 * H + 0.5 * H.T
             if not np.isfinite(H).all():
                 raise self._overflow(N, "GᵀQ̄G + R̄")
@@ -307,9 +369,9 @@ class NormOptimalILC(LiftedLaw):
     def _lifted_step(self, e: np.ndarray, u: np.ndarray, op: LiftedOperator) -> tuple:
         lifted = self._lifted_factor(op.N)
         with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused here
-            rhs = lifted.G.T @ to_lifted(self._Q @ e)  # Gᵀ Q̄ e
+            rhs = lifted.G.T @ to_lifted(weigh(self._Q, e))  # Gᵀ Q̄ e
             if self._S is not None:
-                rhs = rhs - to_lifted(self._S @ u)  # − S̄ u_k
+                rhs = rhs - to_lifted(weigh(self._S, u))  # − S̄ u_k
         if not np.isfinite(rhs).all():
             raise self._overflow(op.N, "GᵀQ̄e")
         return from_lifted(scipy.linalg.cho_solve(lifted.factor, rhs), self.model.n_inputs), None
