@@ -82,7 +82,7 @@ class NormOptimalILC(LiftedLaw):
     A ``Q`` that is zero except at a few samples (:func:`~ilc_opt.point_to_point`)
     asks only for those points to be met, and leaves the input free elsewhere
     (point-to-point ILC). The error then decreases in the ``Q̄``-seminorm.
-    Per-sample weights use the lifted form.
+    Both forms take per-sample weights (the Riccati one as a time-varying recursion).
 
     **Convergence.** Without ``S``, ``Δu = 0`` is admissible, so on the model
     ``‖e_{k+1}‖²_Q + ‖Δu*‖²_R ≤ ‖e_k‖²_Q``: the error decreases monotonically
@@ -123,8 +123,9 @@ class NormOptimalILC(LiftedLaw):
         ``"lifted"``: the dense solve above. ``"riccati"``: the causal
         time-domain form (see Notes). ``"auto"``: ``"lifted"`` when
         ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``. Both give the same
-        ``Δu`` up to rounding. Per-sample weights need ``"lifted"`` (``"auto"``
-        picks it; ``"riccati"`` raises a :class:`~ilc_opt.ParameterError`).
+        ``Δu`` up to rounding, per-sample weights included (the Riccati
+        recursion is then time-varying: ``Q_i``, ``R_i``, ``S_i`` in place of
+        ``Q``, ``R``, ``S`` at sample ``i``).
     allow_singular : bool
         Accept a model whose outputs cannot be steered independently
         (:func:`~ilc_opt.laws.lifted_law.check_decoupling`), with a warning.
@@ -159,7 +160,8 @@ class NormOptimalILC(LiftedLaw):
                = (A − B K(i))ᵀ ξ(i+1) + (C̃ − D̃ K(i))ᵀ Q e_k(i),
 
       and forwards from ``x(0) = 0``: ``Δu(i) = −K(i) x(i) + k(i)``,
-      ``x(i+1) = A x(i) + B Δu(i)``.
+      ``x(i+1) = A x(i) + B Δu(i)``. Per-sample weights read ``Q_i``,
+      ``R_i``, ``S_i`` at sample ``i`` of both (and have no stationary tail).
 
     Both forms, and the dense ``G`` used by the lifted one, are cached per
     trial length. The predicted error ``e_k − G Δu`` is computed matrix-free
@@ -215,11 +217,6 @@ class NormOptimalILC(LiftedLaw):
                     f"{k} of shape {self._varying[k]} ({n} samples)" for k, n in lengths.items()
                 )
             )
-        if self._varying and method == "riccati":
-            raise ParameterError(
-                f"method: per-sample weights ({', '.join(self._varying)}) need the lifted form; "
-                f"expected method='lifted' or 'auto', got 'riccati'"
-            )
         self.alpha = relaxation(alpha)
         self._lifted: dict[int, _LiftedFactor] = {}
         self._riccati: dict[int, RiccatiCore] = {}
@@ -258,14 +255,11 @@ class NormOptimalILC(LiftedLaw):
         -------
         str
             ``method`` unless it is ``"auto"``; then ``"lifted"`` when
-            ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``; always ``"lifted"``
-            with per-sample weights.
+            ``N · max(m, p) ≤ 600``, otherwise ``"riccati"``.
         """
         N = positive_int(N, "N")
         if self.method != "auto":
             return self.method
-        if self._varying:
-            return "lifted"
         size = N * max(self.model.n_inputs, self.model.n_outputs)
         return "lifted" if size <= _AUTO_LIFTED_MAX else "riccati"
 

@@ -11,6 +11,8 @@ the LQ-tracking form with a cross term)::
     K(i)   = Ruu(i)⁻¹ Sxu(i)ᵀ
     P(i)   = C̃ᵀ Q C̃ + Aᵀ P(i+1) A − Sxu(i) K(i),
 
+(with per-sample weights ``Q_i``, ``R_i`` in place of ``Q``, ``R``: a time-varying
+recursion, the weights per-sample inputs of the step like ``A_i``, ``B_i``),
 one sample per step of a CasADi function with an explicit Cholesky
 factorisation of ``Ruu(i) = L Lᵀ`` (``m × m``; the pivots are returned, and a
 pivot ``≤ 0`` is the loss of positive definiteness the error names), only the
@@ -129,9 +131,14 @@ class RiccatiCore:
         Per-sample ``(N, n, n)``, ``(N, n, m)``, ``(N, p, n)``, ``(N, p, m)``
         (broadcast views for a constant model).
     Q, R : ndarray
-        ``(p, p)`` error weight and ``(m, m)`` input-change weight (``R + S``).
+        ``(p, p)`` error weight and ``(m, m)`` input-change weight (``R + S``), or
+        per sample ``(N, p, p)`` and ``(N, m, m)``: then ``Q_i``, ``R_i`` replace ``Q``,
+        ``R`` at sample ``i`` of the recursion and of the backward sweep (a time-varying
+        Riccati recursion; they are per-sample inputs of the steps, as ``A_i``, ``B_i``
+        are of a time-varying model, and there is no stationary tail).
     S : ndarray or None
-        The input weight, for the ``− S u_k`` term of the backward sweep.
+        The input weight, ``(m, m)`` or ``(N, m, m)``, for the ``− S u_k`` term of the
+        backward sweep.
     varying : bool
         Whether the matrices change per sample (else those of sample 0 are
         compiled into the steps).
@@ -149,6 +156,8 @@ class RiccatiCore:
         self.n, self.m, self.p = A.shape[-1], B.shape[-1], Ct.shape[1]
         self.Q, self.R, self.S, self.varying, self.jit = Q, R, S, varying, jit
         self._data = [flat(M) for M in (A, B, Ct, Dt)] if varying else []
+        #: Per-sample weights ``"q"``, ``"r"``: data rows ``(N, size²)`` after the model's.
+        self._weights = {k: flat(W) for k, W in (("q", Q), ("r", R)) if np.ndim(W) == 3}
         #: Samples ``0 ... tail-1`` take the stationary gains (0: every sample computed).
         self.tail = 0
         self._const = [M[0] for M in (A, B, Ct, Dt)]
@@ -168,12 +177,21 @@ class RiccatiCore:
         syms = [sym.sym(k, r * c) for k, (r, c) in zip("abcd", dims, strict=True)]
         return [sample_matrix(v, r, c) for v, (r, c) in zip(syms, dims, strict=True)], syms
 
+    def _weight(self, sym: type, key: str, size: int, syms: list, data: list) -> tuple:
+        """``Q`` or ``R`` of one step: a constant, or (per sample) a symbol appended to
+        ``syms`` with its data rows appended to ``data``."""
+        if key not in self._weights:
+            return ca.DM(self.Q if key == "q" else self.R), syms, data
+        v = sym.sym(key.upper(), size * size)
+        return sample_matrix(v, size, size), [*syms, v], [*data, self._weights[key]]
+
     def _gains(self) -> tuple[np.ndarray, np.ndarray]:
         n, m, N = self.n, self.m, self.N
         sym = symbols(n)
         (A, B, Ct, Dt), syms = self._matrices(sym)
         Pv, P = symmetric_symbol(sym, "P", n)
-        Q, R = ca.DM(self.Q), ca.DM(self.R)
+        Q, syms, series = self._weight(sym, "q", self.p, syms, self._data)
+        R, syms, series = self._weight(sym, "r", m, syms, series)
         PB = ca.mtimes(P, B)
         Ruu = R + ca.mtimes([Dt.T, Q, Dt]) + ca.mtimes(B.T, PB)
         Sxu = ca.mtimes([Ct.T, Q, Dt]) + ca.mtimes(A.T, PB)
@@ -189,14 +207,14 @@ class RiccatiCore:
         P, end, last = np.zeros(Pv.numel()), N, None
         while end > 0:
             size = min(run.chunk, end)
-            data = [M[end - size : end] for M in self._data]
+            data = [M[end - size : end] for M in series]
             Ps, Kc, Rc, piv = run(data, size, P, reverse=True, planned=N if end == N else 0)
             self._check(piv, end - size)
             K[end - size : end], Rinv[end - size : end] = Kc, Rc
             end -= size
             delta = float(np.max(np.abs(Ps[0] - P)))
             P = Ps[0]
-            if self.varying:
+            if self.varying or self._weights:
                 continue
             c = delta / last if last else np.inf
             rest = delta * c / (1 - c) if c < 1 else np.inf  # the change still to come
@@ -220,11 +238,11 @@ class RiccatiCore:
         n, m, p = self.n, self.m, self.p
         sym = symbols(n)
         (A, B, Ct, Dt), syms = self._matrices(sym)
-        Q = ca.DM(self.Q)
+        Q, qsyms, _ = self._weight(sym, "q", p, syms, [])
         xi, e, kv, rv = sym.sym("xi", n), sym.sym("e", p), sym.sym("K", m * n), sym.sym("Ri", m * m)
         K, Rinv = ca.reshape(kv, m, n), ca.reshape(rv, m, m)
         g = ca.mtimes([Dt.T, Q, e]) + ca.mtimes(B.T, xi)
-        back_in = [xi, e, kv, rv, *syms]
+        back_in = [xi, e, kv, rv, *qsyms]
         if self.S is not None:
             w = sym.sym("Su", m)
             back_in.insert(2, w)
@@ -245,8 +263,13 @@ class RiccatiCore:
         N, n = self.N, self.n
         planned = SWEEP_TRIALS * N if self._trials == 0 else N
         self._trials += 1
-        extra = [] if self.S is None else [(self.S @ u).T]
+        if self.S is None:
+            extra = []
+        else:  # − S u_k per sample
+            extra = [(self.S @ u).T if self.S.ndim == 2 else np.einsum("tab,bt->ta", self.S, u)]
         ins = [e.T, *extra, self.K, self.Rinv, *self._data]
+        if "q" in self._weights:  # Q_i per sample, after the model's rows
+            ins.append(self._weights["q"])
         _, k = self._backward(ins, N, np.zeros(n), reverse=True, planned=planned)
         _, du, change = self._forward([self.K, k, *self._data], N, np.zeros(n), planned=planned)
         return du.T, change.T

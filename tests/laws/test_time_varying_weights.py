@@ -52,7 +52,6 @@ def test_point_to_point_error_at_the_points_is_the_dense_prediction(siso):
     predicted = hist.errors[0] - (G @ du.T.reshape(-1)).reshape(N, 1).T
     np.testing.assert_allclose(hist.inputs[1], du, rtol=0, atol=1e-10)
     np.testing.assert_allclose(hist.errors[1][:, points], predicted[:, points], rtol=0, atol=1e-8)
-    assert law.method_for(N) == "lifted"
 
 
 def test_matrix_weights_per_sample_and_input_weight_mimo(mimo):
@@ -110,8 +109,6 @@ def test_trial_length_must_match_per_sample_weights(siso):
 
 
 def test_bad_per_sample_weights(siso, mimo):
-    with pytest.raises(ilc.ParameterError, match="lifted form"):
-        ilc.NormOptimalILC(siso, np.ones((1, N)), 0.1, method="riccati")
     with pytest.raises(ilc.ParameterError, match="positive weights"):
         ilc.NormOptimalILC(siso, 1.0, np.r_[np.ones(N - 1), 0.0][None])
     with pytest.raises(ilc.ParameterError, match="non-negative"):
@@ -164,3 +161,62 @@ def test_point_to_point_bad_input(samples, kw, match):
 def test_point_to_point_wrong_number_of_lists():
     with pytest.raises(ilc.DimensionError, match="p=3"):
         ilc.point_to_point(10, [[1], [2]], p=3)
+
+
+@pytest.mark.parametrize("weights", ["point", "matrix"])
+def test_riccati_equals_lifted_for_per_sample_weights(mimo, weights):
+    """The time-varying Riccati recursion gives the dense lifted step (1e-8), S included,
+    also where Q is zero over whole stretches (point-to-point)."""
+    rng = np.random.default_rng(5)
+    e, u = rng.standard_normal((2, N)), 0.2 * rng.standard_normal((2, N))
+    if weights == "point":
+        Q, R, S = ilc.point_to_point(N, [[4, 20], [11, 39]], p=2), 1e-3, None
+    else:
+        M = rng.standard_normal((N, 2, 2))
+        Q, R = M @ M.transpose(0, 2, 1), 0.01 + rng.random((2, N))
+        S = 0.1 * diag_stack(rng.random((2, N)))
+    steps = {}
+    for method in ("lifted", "riccati"):
+        law = ilc.NormOptimalILC(mimo, Q, R, S=S, method=method)
+        result = law.update(u, e)
+        assert result.info["method"] == method
+        steps[method] = result.u
+    scale = np.abs(steps["lifted"]).max()
+    np.testing.assert_allclose(steps["riccati"], steps["lifted"], rtol=0, atol=1e-8 * scale)
+
+
+def test_auto_takes_the_riccati_form_for_long_trials_with_per_sample_weights(siso):
+    """N · max(m, p) > 600: ``"auto"`` runs the time-varying Riccati form, equal to the lifted."""
+    n_long = 700
+    rng = np.random.default_rng(6)
+    e = rng.standard_normal((1, n_long))
+    Q = ilc.point_to_point(n_long, list(range(50, n_long, 50)))
+    R = 1e-4 * (1.0 + rng.random((1, n_long)))
+    auto = ilc.NormOptimalILC(siso, Q, R)
+    assert auto.method_for(n_long) == "riccati"
+    fast = auto.update(np.zeros((1, n_long)), e).u
+    dense = ilc.NormOptimalILC(siso, Q, R, method="lifted").update(np.zeros((1, n_long)), e).u
+    np.testing.assert_allclose(fast, dense, rtol=0, atol=1e-8 * np.abs(dense).max())
+
+
+@pytest.mark.parametrize("r", [0, 1, 2])
+def test_riccati_per_sample_weights_on_a_time_varying_model(r):
+    """An LTV model (per-sample A_t ... D_t) and per-sample weights together: the Riccati
+    step equals the dense weighted solve with ``G = lifted_matrix(model, N)`` (1e-8)."""
+    rng = np.random.default_rng(7 + r)
+    n, m, p, T = 4, 2, 2, N + 3
+    A = np.stack([0.6 * np.eye(n) + 0.2 * rng.standard_normal((n, n)) for _ in range(T)])
+    B, C = rng.standard_normal((T, n, m)), rng.standard_normal((T, p, n))
+    D = rng.standard_normal((T, p, m)) if r == 0 else None
+    if r == 2:  # C_(t+1) B_t = 0
+        for t in range(T - 1):
+            null = np.linalg.svd(C[t + 1])[2][p:].T
+            B[t] = null @ null.T @ B[t]
+    model = ilc.LinearModel(A, B, C, D, dt=0.1)
+    e, u = rng.standard_normal((p, N)), 0.3 * rng.standard_normal((m, N))
+    Q, R = rng.random((p, N)), 0.05 + rng.random((m, N))
+    Q[:, : N // 2] = 0.0
+    S = 0.2 * rng.random((m, N))
+    got = ilc.NormOptimalILC(model, Q, R, S=S, method="riccati").update(u, e).u
+    du = dense_step(ilc.lifted_matrix(model, N), diag_stack(Q), diag_stack(R), e, diag_stack(S), u)
+    np.testing.assert_allclose(got, u + du, rtol=0, atol=1e-8 * np.abs(du).max())
