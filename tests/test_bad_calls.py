@@ -121,6 +121,7 @@ VALID: dict[str, Callable[[Path], dict[str, Any]]] = {
     "from_lifted": lambda tmp: {"vector": np.zeros(4), "channels": 2},
     "lifted_matrix": lambda tmp: {"model": MODEL, "N": N},
     "make_law": lambda tmp: {"name": "gradient", "model": MODEL},
+    "point_to_point": lambda tmp: {"N": N, "samples": [1, 5], "p": 1, "weight": 2.0},
     "model_inverse": lambda tmp: {"model": MODEL, "gain": 1.0},
     "read_signals": lambda tmp: {**READ_SAMPLE, "path": _csv(tmp)},
     "run_trials": lambda tmp: {
